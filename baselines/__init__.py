@@ -1,0 +1,1 @@
+"""Benchmark, RL training, reports and the command line (may use SB3 and torch)."""

@@ -1,0 +1,185 @@
+"""Every physical number of the PUMA 560 model, in one place, with its source.
+
+Units are SI throughout: m, kg, kg m^2 (inertia), kg m (first moments), rad,
+N m, s. Other modules and docstrings refer to the names defined here instead of
+repeating values.
+
+Sources:
+    [VM05] Vivas & Mosquera, "Predictive functional control of a PUMA robot",
+        ACSE 2005 (Table 3: grouped base parameters; Table 4: CTC gains).
+    [KD02] Khalil & Dombre, "Modeling, Identification and Control of Robots"
+        (modified Denavit-Hartenberg convention and parameter grouping).
+    [AKB86] Armstrong, Khatib & Burdick, "The explicit dynamic model and
+        inertial parameters of the PUMA 560 arm", ICRA 1986 (link masses).
+    [CA94] Corke & Armstrong-Helouvry, "A search for consensus among model
+        parameters reported for the PUMA 560 robot", ICRA 1994 (joint limits;
+        the realistic-arm variant's gear ratios, rotor inertias and friction).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+N_JOINTS = 6
+"""Number of revolute joints of the arm."""
+
+GRAVITY = 9.81
+"""Magnitude of gravity (m/s^2), acting along -z of the base frame (frame 0)."""
+
+CONTROL_DT = 1e-3
+"""The paper's sampling period [VM05, Sec. 5] (s): the env's default control step."""
+
+
+@dataclass(frozen=True)
+class MDHJoint:
+    """One row of the modified Denavit-Hartenberg table [KD02].
+
+    The transform from frame j-1 to frame j is Rx(alpha) Tx(d) Rz(theta) Tz(r),
+    with theta the joint variable.
+
+    Attributes:
+        alpha: Twist about x_{j-1} (rad).
+        d: Distance along x_{j-1} (m).
+        r: Offset along z_j (m).
+    """
+
+    alpha: float
+    d: float
+    r: float
+
+
+# The shoulder offset sits in r2 (not r3) so that the grouped parameters the
+# paper sets to zero (XZR2, XYR3, MXR3) really are zero for this frame choice.
+MDH_GEOMETRY: tuple[MDHJoint, ...] = (
+    MDHJoint(alpha=0.0, d=0.0, r=0.0),
+    MDHJoint(alpha=-math.pi / 2, d=0.0, r=0.15005),
+    MDHJoint(alpha=0.0, d=0.4318, r=0.0),
+    MDHJoint(alpha=-math.pi / 2, d=0.0203, r=0.4318),
+    MDHJoint(alpha=math.pi / 2, d=0.0, r=0.0),
+    MDHJoint(alpha=-math.pi / 2, d=0.0, r=0.0),
+)
+"""PUMA 560 geometry in modified DH form [KD02], frames 1..6."""
+
+
+@dataclass(frozen=True)
+class LinkInertial:
+    """Inertial parameters of one link, expressed in its MDH frame.
+
+    Attributes:
+        mass: Link mass (kg).
+        com: Centre of mass (x, y, z) in the link frame (m).
+        inertia: Inertia about the centre of mass in link-frame axes,
+            (Ixx, Iyy, Izz, Ixy, Ixz, Iyz) (kg m^2).
+    """
+
+    mass: float
+    com: tuple[float, float, float]
+    inertia: tuple[float, float, float, float, float, float]
+
+
+# A physically consistent set of standard parameters that reproduces every entry
+# of [VM05] Table 3 exactly (with ZZG5 read as 6.9e-4, see TABLE3_ZZG5_PRINTED).
+# Masses of links 2..6 are [AKB86]; link 1's mass and COM have no dynamic effect
+# (its axis is vertical) and are chosen only to make the inertia plausible.
+# The entries that [KD02]'s grouping ties to Table 3 (COMs from first moments,
+# grouped moments, products of inertia that must cancel) were solved to full
+# precision by scripts/derive_paper_arm.py, starting from the 10-digit set in
+# DESIGN.md; tests/test_model.py re-identifies the base parameters from
+# pinocchio's regressor and checks them against Table 3.
+LINK_INERTIALS: tuple[LinkInertial, ...] = (
+    LinkInertial(
+        mass=10.0,
+        com=(0.0, 0.0, -0.15),
+        inertia=(0.0761661077, 0.0761661077, 0.05233221545456187, 0.0, 0.0, 0.0),
+    ),
+    LinkInertial(
+        mass=17.4,
+        com=(0.15495459770114942, 0.006436781609195412, -0.08),
+        inertia=(
+            0.3,
+            0.6115007816724141,
+            0.7090589425919537,
+            0.017354914942528846,
+            -0.2156968000000002,
+            -0.008959999999999881,
+        ),
+    ),
+    LinkInertial(
+        mass=4.8,
+        com=(-0.005286458333333323, -0.03795208333333332, 0.0),
+        inertia=(0.09093034335937503, 0.012, 0.08573183059895836, 0.011603685114583312, 0.0, 0.0),
+    ),
+    LinkInertial(
+        mass=0.82,
+        com=(0.0, 0.0, -0.019),
+        inertia=(0.00205, 0.0018, 0.00355, 0.0, 0.0, 0.0),
+    ),
+    LinkInertial(
+        mass=0.34,
+        com=(0.0, 0.0, 0.0),
+        inertia=(4.34e-4, 3.5e-4, 6.54e-4, 0.0, 0.0, 0.0),
+    ),
+    LinkInertial(
+        mass=0.09,
+        com=(0.0, 0.0, 0.013333333333333195),
+        inertia=(2e-5, 2e-5, 5.8e-6, 0.0, 0.0, 0.0),
+    ),
+)
+"""Standard inertial parameters of links 1..6 (the paper's arm, Table 3 dynamics)."""
+
+ROTOR_INERTIA: tuple[float, ...] = (2e-4, 2e-4, 2e-4, 3.3e-5, 3.3e-5, 3.3e-5)
+"""Rotor inertia Ia_j on each joint (kg m^2). Ia3..Ia6 are [VM05] Table 3's IA3..IA6
+(motor-side values, not multiplied by the gear ratio squared, so the simulated
+wrist is very light); Ia1 and Ia2 are folded into Table 3's ZZG1 and ZZG2."""
+
+TABLE3_ZZG5_PRINTED = 6.9e-6
+"""ZZG5 as printed in [VM05] Table 3 (kg m^2). Not physical: link 5's triangle
+inequality forces XXR5 <= ZZR5, but XXG5 = 1.2e-4 > 6.9e-6. We read it as a typo
+for 6.9e-4 (also what [AKB86]'s data gives) and use that value everywhere."""
+
+TABLE3_BASE_PARAMETERS: dict[str, float] = {
+    "ZZG1": 2.4441,
+    "XXG2": -1.8566,
+    "ZZG2": 2.2558,
+    "MXG2": 5.3086,
+    "MY2": 0.1120,
+    "XXG3": 0.3069,
+    "ZZG3": 0.3150,
+    "MYG3": 0.3420,
+    "IA3": 200e-6,
+    "XXG4": 6.0e-4,
+    "ZZG4": 0.0039,
+    "IA4": 3.3e-5,
+    "XXG5": 1.2e-4,
+    "ZZG5": 6.9e-4,  # printed as TABLE3_ZZG5_PRINTED; corrected, see there
+    "MYG5": 0.0012,
+    "IA5": 3.3e-5,
+    "XXG6": 0.0,
+    "ZZ6": 5.8e-6,
+    "IA6": 3.3e-5,
+}
+"""[VM05] Table 3 grouped base parameters (kg m^2 and kg m), ZZG5 corrected.
+Every base parameter not listed is zero."""
+
+JOINT_LIMITS: tuple[float, ...] = tuple(math.radians(deg) for deg in (160.0, 110.0, 135.0, 266.0, 100.0, 266.0))
+"""Symmetric joint position limits |q_j| <= limit (rad), from [CA94] (degrees)."""
+
+PEAK_TORQUES: tuple[float, ...] = (97.6, 186.4, 89.4, 24.2, 20.1, 21.3)
+"""Peak joint torques often quoted for the PUMA 560 (N m). An assumption, not a
+measured value of any particular arm: the env's default saturation limits."""
+
+PAPER_TARGET: tuple[float, ...] = (1.2, 0.7, 0.5, 0.3, 0.65, 0.35)
+"""Final joint positions of the paper's tracking test [VM05, Sec. 5] (rad)."""
+
+PAPER_EPISODE_DURATION = 2.0
+"""Length of the paper's simulations [VM05, Figs. 5-10] (s)."""
+
+PAPER_MOVE_DURATION = 1.0
+"""Duration of the paper-reference motion (s). Our choice, not the paper's: a
+1 s move makes eq. 18's predicted CTC error peak near 2e-3 rad, which fits the
+3e-3 rad axis of [VM05] Fig. 5; a 2 s move would peak near 1.2e-3 rad."""
+
+PAPER_BLEND_DURATION = 0.25
+"""Duration of each acceleration/deceleration blend of the paper reference (s).
+Our choice (the paper gives none)."""

@@ -1,0 +1,169 @@
+"""The simulated arm: a PyBullet multibody with exact rotor inertia.
+
+PyBullet has no rotor inertia (armature). Each physics substep we compute the
+acceleration the arm *with* rotor inertia would have, qdd = (A + Ia)^-1 (tau - H),
+with pinocchio's ABA on a model that mirrors the plant's parameters, and command
+tau_bullet = tau - Ia qdd. PyBullet's rigid-body solve then yields exactly that
+qdd (A qdd = tau - Ia qdd - H), and it integrates it with semi-implicit Euler.
+There are no contacts, so nothing else enters the solve.
+
+This module is the only place that talks to PyBullet's joint API.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pybullet
+from pybullet_utils import bullet_client
+
+from puma_envs.constants import GRAVITY, N_JOINTS
+from puma_envs.model import PAPER_ARM, ArmParameters, RigidBodyModel
+from puma_envs.urdf import shipped_urdf_path
+
+# PyBullet clamps joint speed at 100 rad/s by default; a diverging controller
+# must be seen diverging, so the clamp is lifted far above anything physical.
+_MAX_JOINT_VELOCITY = 1e6
+
+
+class BulletPlant:
+    """PyBullet simulation of the arm, stepped one control period at a time.
+
+    Args:
+        arm: Parameters of the simulated arm.
+        control_dt: Control period (s); torques are held over it (zero-order hold).
+        substeps: Physics steps per control period (>= 1).
+        gui: Open the PyBullet GUI instead of the headless DIRECT server.
+    """
+
+    def __init__(
+        self,
+        arm: ArmParameters = PAPER_ARM,
+        control_dt: float = 1e-3,
+        substeps: int = 1,
+        gui: bool = False,
+    ) -> None:
+        self.control_dt = float(control_dt)
+        self.substeps = int(substeps)
+        self._client = bullet_client.BulletClient(connection_mode=pybullet.GUI if gui else pybullet.DIRECT)
+        self._client.setGravity(0.0, 0.0, -GRAVITY)
+        self._client.setPhysicsEngineParameter(fixedTimeStep=self.control_dt / self.substeps, numSubSteps=0)
+        self._joints = list(range(N_JOINTS))
+        self._body = -1
+        self._q = np.zeros(N_JOINTS)
+        self._qd = np.zeros(N_JOINTS)
+        self.load_arm(arm)
+
+    # -- set-up ------------------------------------------------------------------
+    def load_arm(self, arm: ArmParameters) -> None:
+        """(Re)load the simulated arm with new parameters; the joint state is kept."""
+        client = self._client
+        if self._body >= 0:
+            client.removeBody(self._body)
+        flags = pybullet.URDF_USE_INERTIA_FROM_FILE
+        if arm.links == PAPER_ARM.links:
+            body = client.loadURDF(str(shipped_urdf_path()), useFixedBase=True, flags=flags)
+        else:
+            # loadURDF reads files only; the generated text lives just long enough.
+            with tempfile.TemporaryDirectory() as tmp:
+                path = Path(tmp) / "arm.urdf"
+                path.write_text(arm.urdf())
+                body = client.loadURDF(str(path), useFixedBase=True, flags=flags)
+        client.changeDynamics(body, -1, linearDamping=0.0, angularDamping=0.0)
+        for joint in self._joints:
+            # PyBullet enforces URDF joint limits even under torque control (a
+            # stiff constraint; measured: accelerations off by 100% beyond a
+            # limit). The arm is simulated without hard stops; the env watches
+            # the limits instead. jointLimitForce=0 switches the constraint off.
+            client.changeDynamics(
+                body,
+                joint,
+                linearDamping=0.0,
+                angularDamping=0.0,
+                jointDamping=0.0,
+                maxJointVelocity=_MAX_JOINT_VELOCITY,
+            )
+            # Must be its own call: passed together with the arguments above,
+            # PyBullet 3.2.7 silently ignores it (measured).
+            client.changeDynamics(body, joint, jointLimitForce=0.0)
+        # The default velocity motors would otherwise brake every joint.
+        client.setJointMotorControlArray(body, self._joints, pybullet.VELOCITY_CONTROL, forces=[0.0] * N_JOINTS)
+        self._body = body
+        # Bind the per-step calls once: BulletClient builds a new partial on
+        # every attribute access, which costs more than the calls themselves.
+        self._set_torques = functools.partial(
+            client.setJointMotorControlArray, body, self._joints, pybullet.TORQUE_CONTROL
+        )
+        self._step_simulation = client.stepSimulation
+        self._get_joint_states = functools.partial(client.getJointStates, body, self._joints)
+        self.arm = arm
+        self._mirror = RigidBodyModel(arm)
+        self._rotor = self._mirror.rotor_inertia
+        self._has_rotor = bool(np.any(self._rotor > 0.0))
+        self.reset(self._q, self._qd)
+
+    def reset(self, q: np.ndarray, qd: np.ndarray) -> None:
+        """Place the arm at joint angles q (rad) and speeds qd (rad/s), shape (6,)."""
+        for j in self._joints:
+            self._client.resetJointState(self._body, j, float(q[j]), float(qd[j]))
+        self._read_state()
+
+    # -- the hot path ----------------------------------------------------------------
+    def step(self, tau: np.ndarray) -> None:
+        """Apply joint torques tau (N m, shape (6,)) for one control period."""
+        for _ in range(self.substeps):
+            if self._has_rotor:
+                qdd = self._mirror.forward_dynamics(self._q, self._qd, tau)
+                applied = (tau - self._rotor * qdd).tolist()
+            else:
+                applied = tau.tolist()
+            self._set_torques(forces=applied)
+            self._step_simulation()
+            self._read_state()
+
+    def _read_state(self) -> None:
+        states = self._get_joint_states()
+        # One fresh (12,) array per read; q and qd are views into it.
+        self._state = np.array([s[0] for s in states] + [s[1] for s in states])
+        self._q = self._state[:N_JOINTS]
+        self._qd = self._state[N_JOINTS:]
+
+    def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """True joint angles (rad) and speeds (rad/s), each shape (6,).
+
+        The arrays are fresh after every step; callers may keep them.
+        """
+        return self._q, self._qd
+
+    def state_vector(self) -> np.ndarray:
+        """True (q, qd) stacked, shape (12,); the arrays of :meth:`joint_state` are views of it."""
+        return self._state
+
+    @property
+    def model(self) -> RigidBodyModel:
+        """A rigid-body model of exactly the simulated arm (the plant's mirror)."""
+        return self._mirror
+
+    # -- rendering and teardown --------------------------------------------------------
+    def render_rgb(self, width: int = 480, height: int = 360) -> np.ndarray:
+        """Offscreen camera image of the arm, uint8 array (height, width, 3)."""
+        client = self._client
+        view = client.computeViewMatrixFromYawPitchRoll(
+            cameraTargetPosition=[0.2, 0.0, 0.1], distance=1.8, yaw=50.0, pitch=-25.0, roll=0.0, upAxisIndex=2
+        )
+        proj = client.computeProjectionMatrixFOV(fov=60.0, aspect=width / height, nearVal=0.05, farVal=10.0)
+        _, _, rgba, _, _ = client.getCameraImage(
+            width, height, viewMatrix=view, projectionMatrix=proj, renderer=pybullet.ER_TINY_RENDERER
+        )
+        return np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[:, :, :3].copy()
+
+    def close(self) -> None:
+        """Disconnect from the physics server (idempotent)."""
+        if self._client is not None:
+            with contextlib.suppress(pybullet.error):
+                self._client.disconnect()
+            self._client = None

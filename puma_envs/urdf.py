@@ -1,0 +1,143 @@
+"""Generate the PUMA 560 URDF from the parameters in :mod:`puma_envs.constants`.
+
+The shipped file ``assets/puma560.urdf`` is the output of :func:`build_urdf` for
+the paper's arm; ``tests/test_model.py`` checks the two agree, so the constants
+module stays the one source of every number. Mismatched plants (scaled links,
+payloads) are generated the same way from modified parameters.
+
+Rotor inertia is not part of URDF: the plant and the model add it separately.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from importlib import resources
+from pathlib import Path
+
+from puma_envs.constants import JOINT_LIMITS, LINK_INERTIALS, MDH_GEOMETRY, PEAK_TORQUES, LinkInertial, MDHJoint
+
+ROBOT_NAME = "puma560"
+JOINT_NAMES: tuple[str, ...] = tuple(f"joint{j}" for j in range(1, 7))
+LINK_NAMES: tuple[str, ...] = ("base", *(f"link{j}" for j in range(1, 7)))
+
+# Visual-only geometry (m): the shapes never touch the dynamics because the
+# plant loads inertia from file and there are no collision shapes.
+_PEDESTAL_HEIGHT = 0.6718
+_LINK_RADIUS = 0.05
+
+
+def _num(x: float) -> str:
+    # repr() round-trips a float exactly; the tests need full precision.
+    return repr(float(x))
+
+
+def _vec(xs: Sequence[float]) -> str:
+    return " ".join(_num(x) for x in xs)
+
+
+def _joint_origin(mdh: MDHJoint) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """URDF origin (xyz, rpy) of Rx(alpha) Tx(d) Rz(theta) Tz(r) at theta = 0."""
+    xyz = (mdh.d, -mdh.r * math.sin(mdh.alpha), mdh.r * math.cos(mdh.alpha))
+    return xyz, (mdh.alpha, 0.0, 0.0)
+
+
+def _inertial(link: LinkInertial) -> str:
+    ixx, iyy, izz, ixy, ixz, iyz = link.inertia
+    return (
+        "    <inertial>\n"
+        f'      <origin xyz="{_vec(link.com)}" rpy="0 0 0"/>\n'
+        f'      <mass value="{_num(link.mass)}"/>\n'
+        f'      <inertia ixx="{_num(ixx)}" ixy="{_num(ixy)}" ixz="{_num(ixz)}"'
+        f' iyy="{_num(iyy)}" iyz="{_num(iyz)}" izz="{_num(izz)}"/>\n'
+        "    </inertial>\n"
+    )
+
+
+def _cylinder(xyz: Sequence[float], rpy: Sequence[float], length: float, rgba: str) -> str:
+    return (
+        "    <visual>\n"
+        f'      <origin xyz="{_vec(xyz)}" rpy="{_vec(rpy)}"/>\n'
+        f'      <geometry><cylinder radius="{_num(_LINK_RADIUS)}" length="{_num(length)}"/></geometry>\n'
+        f'      <material name="m{rgba.replace(" ", "_")}"><color rgba="{rgba}"/></material>\n'
+        "    </visual>\n"
+    )
+
+
+def _link_visual(j: int) -> str:
+    """A cylinder from frame j towards frame j+1 (rough, for rendering only)."""
+    grey, orange = "0.6 0.6 0.6 1", "0.9 0.5 0.1 1"
+    if j == 1:
+        # The shoulder offset: frame 2 sits r2 along y1.
+        length = MDH_GEOMETRY[1].r
+        return _cylinder((0, length / 2, 0), (math.pi / 2, 0, 0), length, grey)
+    if j == 2:
+        length = MDH_GEOMETRY[2].d
+        return _cylinder((length / 2, 0, 0), (0, math.pi / 2, 0), length, orange)
+    if j == 3:
+        length = MDH_GEOMETRY[3].r
+        return _cylinder((0, length / 2, 0), (math.pi / 2, 0, 0), length, orange)
+    return _cylinder((0, 0, 0), (0, 0, 0), 0.06, grey)
+
+
+def build_urdf(
+    links: Sequence[LinkInertial] = LINK_INERTIALS,
+    geometry: Sequence[MDHJoint] = MDH_GEOMETRY,
+    joint_limits: Sequence[float] = JOINT_LIMITS,
+    effort_limits: Sequence[float] = PEAK_TORQUES,
+) -> str:
+    """Build the URDF text of a 6-joint arm in modified-DH form.
+
+    Args:
+        links: Inertial parameters of links 1..6 (6 entries).
+        geometry: MDH rows of joints 1..6 (6 entries).
+        joint_limits: Symmetric position limits (rad), 6 entries.
+        effort_limits: Torque limits written to the URDF (N m), 6 entries; the
+            plant does not enforce them (the env saturates).
+
+    Returns:
+        The URDF document as a string. Link j's frame is MDH frame j.
+
+    Raises:
+        ValueError: If any sequence does not have 6 entries.
+    """
+    for name, seq in (
+        ("links", links),
+        ("geometry", geometry),
+        ("joint_limits", joint_limits),
+        ("effort_limits", effort_limits),
+    ):
+        if len(seq) != len(JOINT_NAMES):
+            raise ValueError(f"{name} must have {len(JOINT_NAMES)} entries, got {len(seq)}")
+    parts = [f'<?xml version="1.0"?>\n<robot name="{ROBOT_NAME}">\n']
+    # The base carries a visual pedestal; it is fixed to the world, so its
+    # (nominal) inertial has no dynamic effect and only silences PyBullet.
+    parts.append(
+        '  <link name="base">\n'
+        + _inertial(LinkInertial(mass=1.0, com=(0.0, 0.0, 0.0), inertia=(1e-3, 1e-3, 1e-3, 0.0, 0.0, 0.0)))
+        + _cylinder((0, 0, -_PEDESTAL_HEIGHT / 2), (0, 0, 0), _PEDESTAL_HEIGHT, "0.3 0.3 0.3 1")
+        + "  </link>\n"
+    )
+    for j in range(len(JOINT_NAMES)):
+        parts.append(
+            f'  <link name="{LINK_NAMES[j + 1]}">\n' + _inertial(links[j]) + _link_visual(j + 1) + "  </link>\n"
+        )
+        xyz, rpy = _joint_origin(geometry[j])
+        parts.append(
+            f'  <joint name="{JOINT_NAMES[j]}" type="revolute">\n'
+            f'    <parent link="{LINK_NAMES[j]}"/>\n'
+            f'    <child link="{LINK_NAMES[j + 1]}"/>\n'
+            f'    <origin xyz="{_vec(xyz)}" rpy="{_vec(rpy)}"/>\n'
+            '    <axis xyz="0 0 1"/>\n'
+            f'    <limit lower="{_num(-joint_limits[j])}" upper="{_num(joint_limits[j])}"'
+            f' effort="{_num(effort_limits[j])}" velocity="10.0"/>\n'
+            '    <dynamics damping="0" friction="0"/>\n'
+            "  </joint>\n"
+        )
+    parts.append("</robot>\n")
+    return "".join(parts)
+
+
+def shipped_urdf_path() -> Path:
+    """Path of the URDF shipped as package data (the paper's arm)."""
+    return Path(str(resources.files("puma_envs") / "assets" / "puma560.urdf"))

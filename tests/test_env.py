@@ -1,0 +1,411 @@
+"""The Gymnasium environment: API conformance, physics through the API, bad input."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env as gym_check_env
+from gymnasium.utils.passive_env_checker import env_render_passive_checker
+
+import puma_envs
+from puma_envs.constants import CONTROL_DT, JOINT_LIMITS, N_JOINTS, PAPER_EPISODE_DURATION, PEAK_TORQUES
+from puma_envs.env import DEFAULT_PREVIEW_STEPS, PumaTrackingEnv
+from tests.conftest import ENV_IDS, make
+
+# The one warning we accept: actions are in physical units (README: RL users
+# wrap with gymnasium.wrappers.RescaleAction).
+NORMALIZE_ADVICE = "symmetric and normalized"
+
+
+def _unexpected(caught: list[warnings.WarningMessage]) -> list[str]:
+    return [str(w.message) for w in caught if NORMALIZE_ADVICE not in str(w.message)]
+
+
+def _random_actions(env: gym.Env, rng: np.random.Generator, n: int) -> list[np.ndarray]:
+    """Actions that move the arm without diverging within a few hundred steps."""
+    if env.unwrapped.action_mode == "outer_loop":
+        scale = np.full(N_JOINTS, 20.0)  # rad/s^2
+    else:
+        # The wrist's inertia is tiny (M(0)[5, 5] ~ 4e-5 kg m^2): N m there is a lot.
+        scale = np.array([5.0, 5.0, 2.0, 1e-2, 1e-2, 1e-3])
+    return [rng.uniform(-1.0, 1.0, N_JOINTS) * scale for _ in range(n)]
+
+
+# -- API conformance ---------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_gymnasium_check_env_passes_without_warnings(env_id: str) -> None:
+    """gymnasium's env_checker accepts every registered env, warning only about action normalization."""
+    env = make(env_id)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        # The human render mode needs a display; rgb_array is checked below.
+        gym_check_env(env.unwrapped, skip_render_check=True)
+    env.close()
+    assert _unexpected(caught) == []
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_sb3_check_env_passes_without_warnings(env_id: str) -> None:
+    """SB3's env_checker accepts every registered env, warning only about action normalization."""
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    env = make(env_id)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        sb3_check_env(env.unwrapped, warn=True)
+    env.close()
+    assert _unexpected(caught) == []
+
+
+def test_rgb_array_render_gives_an_image_of_the_arm() -> None:
+    """render_mode='rgb_array' returns an offscreen uint8 (H, W, 3) frame that shows something."""
+    env = make(render_mode="rgb_array")
+    env.reset(seed=0)
+    env_render_passive_checker(env.unwrapped)
+    frame = env.render()
+    env.close()
+    assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
+    assert frame.std() > 5.0  # not a blank image
+
+
+def test_human_render_without_display_fails_politely(monkeypatch: pytest.MonkeyPatch) -> None:
+    """render_mode='human' with no display raises ValueError instead of PyBullet killing the process."""
+    monkeypatch.delenv("DISPLAY", raising=False)
+    with pytest.raises(ValueError, match="rgb_array"):
+        make(render_mode="human")
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_make_from_spec_rebuilds_the_same_env(env_id: str) -> None:
+    """gym.make(env.spec) rebuilds an env with the same kwargs and the same rollout."""
+    env = make(env_id, torque_limits=None, preview_steps=(5, 20))
+    clone = gym.make(env.spec)
+    assert clone.unwrapped.preview_steps == (5, 20)
+    assert clone.unwrapped.torque_limits is None
+    assert clone.unwrapped.action_mode == env.unwrapped.action_mode
+    obs_a, _ = env.reset(seed=3)
+    obs_b, _ = clone.reset(seed=3)
+    np.testing.assert_array_equal(obs_a, obs_b)
+    env.close()
+    clone.close()
+
+
+@pytest.mark.parametrize("mode", ["sync", "async"])
+def test_make_vec_runs(mode: str) -> None:
+    """gym.make_vec builds and steps a vector of envs (sync and async)."""
+    envs = gym.make_vec("PumaTracking-v0", num_envs=2, vectorization_mode=mode)
+    obs, _ = envs.reset(seed=0)
+    assert obs.shape == (2, *envs.single_observation_space.shape)
+    obs, reward, terminated, truncated, _ = envs.step(np.zeros((2, N_JOINTS)))
+    assert np.all(np.isfinite(obs)) and reward.shape == (2,)
+    assert not terminated.any() and not truncated.any()
+    envs.close()
+
+
+def test_sb3_subproc_vec_env_runs() -> None:
+    """SB3's SubprocVecEnv steps the env in worker processes."""
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+
+    # "module:id" makes each worker import puma_envs, which registers the ids.
+    venv = SubprocVecEnv([lambda: gym.make("puma_envs:PumaTrackingOuterLoop-v0") for _ in range(2)])
+    obs = venv.reset()
+    assert obs.shape == (2, venv.observation_space.shape[0])
+    obs, rewards, dones, _ = venv.step(np.zeros((2, N_JOINTS)))
+    assert np.all(np.isfinite(obs)) and np.all(np.isfinite(rewards)) and not dones.any()
+    venv.close()
+
+
+def test_package_import_registers_every_env_id() -> None:
+    """Importing puma_envs registers each id in ENV_IDS with its entry point."""
+    for env_id in puma_envs.ENV_IDS:
+        assert gym.spec(env_id).entry_point == "puma_envs.env:PumaTrackingEnv"
+
+
+def test_puma_envs_imports_no_controllers_sb3_or_torch() -> None:
+    """Dependencies point one way: importing puma_envs loads neither controllers, baselines, SB3 nor torch."""
+    code = (
+        "import sys, gymnasium as gym, puma_envs; gym.make('PumaTracking-v0').reset(seed=0);"
+        "bad = [m for m in ('controllers', 'baselines', 'stable_baselines3', 'torch') if m in sys.modules];"
+        "print(bad); sys.exit(1 if bad else 0)"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=dict(os.environ))
+    assert result.returncode == 0, result.stdout + result.stderr
+
+
+# -- episodes, determinism, layout ----------------------------------------------------------------
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_same_seed_same_actions_bit_identical_in_two_instances(env_id: str, rng: np.random.Generator) -> None:
+    """Two env instances with the same seed and actions produce bit-identical observations and rewards."""
+    actions = _random_actions(gym.make(env_id), rng, 300)
+    runs = []
+    for _ in range(2):
+        env = make(env_id)
+        obs, _ = env.reset(seed=42)
+        trace = [obs]
+        for a in actions:
+            obs, reward, *_ = env.step(a)
+            trace.extend([obs, np.array([reward])])
+        runs.append(np.concatenate(trace))
+        env.close()
+    np.testing.assert_array_equal(runs[0], runs[1])
+
+
+def test_reset_restores_the_initial_state(rng: np.random.Generator) -> None:
+    """A second episode in the same instance replays the first bit for bit."""
+    env = make()
+    actions = _random_actions(env, rng, 200)
+    traces = []
+    for _ in range(2):
+        obs, _ = env.reset(seed=7)
+        traces.append(np.concatenate([obs] + [env.step(a)[0] for a in actions]))
+    env.close()
+    np.testing.assert_array_equal(traces[0], traces[1])
+
+
+def test_episode_truncates_at_the_scenario_duration() -> None:
+    """The default episode lasts the paper's 2 s: truncated exactly at step duration / control_dt."""
+    env = make("PumaTrackingOuterLoop-v0")
+    env.reset(seed=0)
+    n_expected = round(PAPER_EPISODE_DURATION / CONTROL_DT)
+    for k in range(1, n_expected + 1):
+        _, _, terminated, truncated, info = env.step(np.zeros(N_JOINTS))
+        assert not terminated
+        assert truncated == (k == n_expected)
+    assert info["time"] == pytest.approx(PAPER_EPISODE_DURATION)
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(np.zeros(N_JOINTS))
+    env.close()
+
+
+def test_observation_layout_decodes_state_reference_and_preview() -> None:
+    """obs_slices decodes q, qd, the reference now and its preview at each preview step."""
+    env = make("PumaTrackingOuterLoop-v0")
+    layout = env.unwrapped.obs_slices
+    assert {"q", "qd", "q_ref", "qd_ref", "qdd_ref", "preview", "time"} <= set(layout)
+    sizes = [s.stop - s.start for s in layout.values()]
+    assert sum(sizes) == env.observation_space.shape[0]
+    episode_ref = env.unwrapped.scenario.reference
+    obs, _ = env.reset(seed=0)
+    for _ in range(100):
+        obs, *_ = env.step(np.zeros(N_JOINTS))
+    t = obs[layout["time"]][0]
+    assert t == pytest.approx(100 * CONTROL_DT)
+    q_ref, qd_ref, qdd_ref = episode_ref.sample(np.array([t]))
+    np.testing.assert_allclose(obs[layout["q_ref"]], q_ref[0])
+    np.testing.assert_allclose(obs[layout["qd_ref"]], qd_ref[0])
+    np.testing.assert_allclose(obs[layout["qdd_ref"]], qdd_ref[0])
+    preview = obs[layout["preview"]].reshape(len(DEFAULT_PREVIEW_STEPS), N_JOINTS)
+    future = episode_ref.sample(t + CONTROL_DT * np.array(DEFAULT_PREVIEW_STEPS))[0]
+    np.testing.assert_allclose(preview, future)
+    q, qd = env.unwrapped.plant.joint_state()
+    np.testing.assert_array_equal(obs[layout["q"]], q)
+    np.testing.assert_array_equal(obs[layout["qd"]], qd)
+    env.close()
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_reward_is_the_sum_of_its_terms(env_id: str, rng: np.random.Generator) -> None:
+    """Every step's reward equals the sum of info['reward_terms'] (all weights non-zero)."""
+    weights = {"tracking": 1.0, "velocity": 0.1, "effort": 0.01, "divergence": 1.0}
+    env = make(env_id, reward_weights=weights)
+    env.reset(seed=0)
+    for a in _random_actions(env, rng, 200):
+        _, reward, _, _, info = env.step(a)
+        assert set(info["reward_terms"]) == set(weights)
+        assert reward == sum(info["reward_terms"].values())
+    env.close()
+
+
+def test_tracking_term_is_the_output_error_norm() -> None:
+    """reward_terms['tracking'] = -w ||y - q_ref||, with info['error'] = y - q_ref."""
+    env = make(reward_weights={"tracking": 2.0})
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(np.zeros(N_JOINTS))
+    assert info["reward_terms"]["tracking"] == pytest.approx(-2.0 * np.linalg.norm(info["error"]))
+    env.close()
+
+
+# -- physics through the env -------------------------------------------------------------------------
+
+
+def test_outer_loop_linearizes_the_nominal_arm_exactly(rng: np.random.Generator) -> None:
+    """In the nominal episode the measured joint acceleration equals the commanded u (to 1e-8 relative)."""
+    env = make("PumaTrackingOuterLoop-v0", torque_limits=None)
+    obs, _ = env.reset(seed=0)
+    layout = env.unwrapped.obs_slices
+    for _ in range(200):
+        u = rng.uniform(-50.0, 50.0, N_JOINTS)
+        qd_before = obs[layout["qd"]]
+        obs, _, terminated, _, info = env.step(u)
+        assert not terminated and not info["clipped"].any()
+        measured = (obs[layout["qd"]] - qd_before) / CONTROL_DT
+        np.testing.assert_allclose(measured, u, rtol=0, atol=1e-8 * np.max(np.abs(u)))
+    env.close()
+
+
+def test_gravity_compensation_holds_a_pose_for_two_seconds() -> None:
+    """Torque = g_hat(q_measured) keeps the arm still for 2 s; zero torque lets it fall."""
+    pose = np.array([0.4, -0.6, 0.9, 0.3, -0.8, 0.2])
+    drift = {}
+    for label, compensate in (("held", True), ("dropped", False)):
+        env = make()
+        env.reset(seed=0)
+        env.unwrapped.plant.reset(pose, np.zeros(N_JOINTS))
+        env.unwrapped._measure()  # the pose set by hand becomes the measurement
+        model = env.unwrapped.nominal_model
+        layout = env.unwrapped.obs_slices
+        q = pose
+        for _ in range(round(2.0 / CONTROL_DT) - 1):
+            action = model.gravity_torque(q) if compensate else np.zeros(N_JOINTS)
+            obs, _, terminated, truncated, _ = env.step(action)
+            q = obs[layout["q"]]
+            if terminated or truncated:
+                break
+        drift[label] = float(np.max(np.abs(q - pose)))
+        env.close()
+    assert drift["held"] < 1e-9
+    assert drift["dropped"] > 0.1
+
+
+def test_numerical_blow_up_terminates_with_a_reason() -> None:
+    """Absurd torques make the state diverge; the episode terminates (no exception) with the reason in info."""
+    env = make(torque_limits=None)
+    env.reset(seed=0)
+    for _ in range(2000):
+        obs, reward, terminated, truncated, info = env.step(np.full(N_JOINTS, 1e5))
+        if terminated:
+            break
+    assert terminated and not truncated
+    assert info.get("termination_reason")
+    assert env.observation_space.contains(obs)
+    assert np.isfinite(reward) and reward == sum(info["reward_terms"].values())
+    assert info["reward_terms"]["divergence"] < 0
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(np.zeros(N_JOINTS))
+    env.close()
+
+
+def test_divergence_bound_is_beyond_the_joint_limits() -> None:
+    """A joint driven past its limit is simulated (no hard stop) until far beyond it, then terminated."""
+    env = make(torque_limits=None)
+    env.reset(seed=0)
+    q_max = 0.0
+    for _ in range(3000):
+        action = np.zeros(N_JOINTS)
+        action[0] = 20.0  # joint 1 only: spins up about the vertical axis
+        _, _, terminated, truncated, info = env.step(action)
+        q_max = max(q_max, abs(env.unwrapped.plant.joint_state()[0][0]))
+        if terminated or truncated:
+            break
+    assert terminated
+    assert q_max > JOINT_LIMITS[0] + 1.0
+    assert "joint(s) [1]" in info["termination_reason"]
+    env.close()
+
+
+# -- actions: clipping and bad input -----------------------------------------------------------------------
+
+
+def test_out_of_range_torques_are_clipped_and_flagged() -> None:
+    """A torque beyond the limit is applied at the limit and flagged in info['clipped'], never rescaled."""
+    env = make()
+    env.reset(seed=0)
+    action = np.zeros(N_JOINTS)
+    action[1] = 10 * PEAK_TORQUES[1]
+    action[2] = 0.5 * PEAK_TORQUES[2]
+    _, _, _, _, info = env.step(action)
+    assert info["clipped"].tolist() == [False, True, False, False, False, False]
+    assert info["torque"][1] == PEAK_TORQUES[1]
+    assert info["torque"][2] == 0.5 * PEAK_TORQUES[2]
+    env.close()
+
+
+def test_outer_loop_torque_saturation_is_flagged() -> None:
+    """In outer-loop mode a linearized torque beyond the limits is saturated and flagged in info['saturated']."""
+    env = make("PumaTrackingOuterLoop-v0")
+    env.reset(seed=0)
+    u = np.zeros(N_JOINTS)
+    u[0] = 5000.0  # ~12 kN m on joint 1
+    _, _, _, _, info = env.step(u)
+    assert not info["clipped"].any()
+    assert info["saturated"][0] and info["torque"][0] == PEAK_TORQUES[0]
+    env.close()
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+@pytest.mark.parametrize(
+    ("action", "message"),
+    [
+        (np.zeros(5), r"shape \(6,\)"),
+        (np.zeros((1, 6)), r"shape \(6,\)"),
+        (np.array([np.nan, 0, 0, 0, 0, 0]), "finite"),
+        (np.array([0, 0, np.inf, 0, 0, 0]), "finite"),
+    ],
+)
+def test_malformed_actions_raise_value_error(env_id: str, action: np.ndarray, message: str) -> None:
+    """Wrong-shape and non-finite actions raise ValueError and leave the episode untouched."""
+    env = make(env_id)
+    env.reset(seed=0)
+    state_before = env.unwrapped.plant.state_vector().copy()
+    with pytest.raises(ValueError, match=message):
+        env.step(action)
+    np.testing.assert_array_equal(env.unwrapped.plant.state_vector(), state_before)
+    env.step(np.zeros(N_JOINTS))  # the episode goes on
+    env.close()
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"action_mode": "velocity"}, r"action_mode must be one of \('torque', 'outer_loop'\)"),
+        ({"scenario": "no-such-scenario"}, "registered scenarios"),
+        ({"control_dt": 0.0}, r"control_dt must be in \(0, 0.1\]"),
+        ({"control_dt": float("nan")}, r"control_dt must be in \(0, 0.1\]"),
+        ({"control_dt": "1ms"}, "control_dt must be a number"),
+        ({"substeps": 0}, r"substeps must be an integer in \[1, 100\]"),
+        ({"substeps": 2.5}, r"substeps must be an integer in \[1, 100\]"),
+        ({"torque_limits": [1.0, 2.0]}, "torque_limits must be a positive finite number or 6"),
+        ({"torque_limits": -5.0}, "torque_limits must be a positive finite number or 6"),
+        ({"accel_limits": [np.inf] * 6}, "accel_limits must be a positive finite number or 6"),
+        ({"preview_steps": (16, 10)}, "preview_steps must be strictly increasing integers"),
+        ({"preview_steps": (0, 10)}, "preview_steps must be strictly increasing integers"),
+        ({"preview_steps": 10}, "preview_steps must be strictly increasing integers"),
+        ({"reward_weights": {"tracknig": 1.0}}, "allowed terms"),
+        ({"reward_weights": {"effort": -1.0}}, "must be a finite number >= 0"),
+        ({"render_mode": "video"}, "render_mode must be one of"),
+    ],
+)
+def test_bad_constructor_arguments_raise_value_error_naming_the_allowed_values(
+    kwargs: dict[str, object], message: str
+) -> None:
+    """Every invalid keyword argument raises ValueError whose message names what is allowed."""
+    with pytest.raises(ValueError, match=message):
+        PumaTrackingEnv(**kwargs)
+
+
+def test_unknown_reset_option_raises_value_error() -> None:
+    """reset(options=...) accepts only known keys and says which."""
+    env = make()
+    with pytest.raises(ValueError, match=r"allowed: \['scenario'\]"):
+        env.reset(options={"scenery": "paper-tracking"})
+    env.close()
+
+
+def test_reset_option_switches_scenario() -> None:
+    """reset(options={'scenario': name}) switches the scenario and reports it in info."""
+    env = make()
+    _, info = env.reset(seed=0, options={"scenario": "paper-tracking"})
+    assert info["scenario"] == "paper-tracking"
+    with pytest.raises(ValueError, match="registered scenarios"):
+        env.reset(options={"scenario": "nope"})
+    env.close()

@@ -1,0 +1,146 @@
+"""The PUMA 560 model: URDF, Table 3 dynamics, rotor inertia, PyBullet agreement."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pybullet
+import pytest
+from pybullet_utils import bullet_client
+
+import puma_envs
+from puma_envs.constants import (
+    GRAVITY,
+    LINK_INERTIALS,
+    N_JOINTS,
+    ROTOR_INERTIA,
+    TABLE3_BASE_PARAMETERS,
+    TABLE3_ZZG5_PRINTED,
+)
+from puma_envs.identification import (
+    identify_base_parameters,
+    is_physically_consistent,
+    table3_standard_parameters,
+)
+from puma_envs.model import PAPER_ARM, RigidBodyModel
+from puma_envs.urdf import build_urdf
+
+
+def _random_states(rng: np.random.Generator, n: int) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    return [
+        (rng.uniform(-np.pi, np.pi, N_JOINTS), rng.uniform(-3, 3, N_JOINTS), rng.uniform(-20, 20, N_JOINTS))
+        for _ in range(n)
+    ]
+
+
+def test_shipped_urdf_is_generated_from_constants() -> None:
+    """The packaged URDF is exactly what the constants module generates (one source of numbers)."""
+    with open(puma_envs.PUMA560_URDF) as f:
+        assert f.read() == build_urdf()
+
+
+def test_urdf_and_rotor_inertia_give_table3_torques(rng: np.random.Generator) -> None:
+    """Regressor torques of the URDF + rotor inertia equal the Table 3 base model's to 1e-9 relative."""
+    model = pin.buildModelFromXML(build_urdf())
+    data = model.createData()
+    pi_urdf = np.concatenate([model.inertias[j].toDynamicParameters() for j in range(1, N_JOINTS + 1)])
+    pi_table, rotor_table = table3_standard_parameters()
+    rotor = np.asarray(ROTOR_INERTIA)
+    for q, qd, qdd in _random_states(rng, 200):
+        regressor = pin.computeJointTorqueRegressor(model, data, q, qd, qdd)
+        tau_urdf = regressor @ pi_urdf + rotor * qdd
+        tau_table = regressor @ pi_table + rotor_table * qdd
+        assert np.max(np.abs(tau_urdf - tau_table)) <= 1e-9 * np.max(np.abs(tau_table))
+
+
+def test_identified_base_parameters_are_table3_with_only_zzg5_corrected(rng: np.random.Generator) -> None:
+    """Identifying the URDF's base parameters returns every Table 3 entry; only ZZG5 differs from print."""
+    model = pin.buildModelFromXML(build_urdf())
+    identified, residual = identify_base_parameters(model, ROTOR_INERTIA, rng)
+    # Zero residual: every base parameter Table 3 leaves out is zero in the URDF.
+    assert residual < 1e-12
+    scale = max(abs(v) for v in TABLE3_BASE_PARAMETERS.values())
+    for name, value in TABLE3_BASE_PARAMETERS.items():
+        assert identified[name] == pytest.approx(value, abs=1e-9 * scale), name
+    printed = dict(TABLE3_BASE_PARAMETERS, ZZG5=TABLE3_ZZG5_PRINTED)
+    deviating = [n for n in printed if abs(identified[n] - printed[n]) > 1e-9 * scale]
+    assert deviating == ["ZZG5"]
+
+
+def test_printed_zzg5_is_unphysical_and_the_correction_is_not() -> None:
+    """Link 5's triangle inequality forces XXR5 <= ZZR5: the printed ZZG5 breaks it, 6.9e-4 does not."""
+    assert TABLE3_BASE_PARAMETERS["XXG5"] > TABLE3_ZZG5_PRINTED
+    assert TABLE3_BASE_PARAMETERS["XXG5"] <= TABLE3_BASE_PARAMETERS["ZZG5"]
+    # The inequality itself: XXR5 - ZZR5 = XX5 - YY5 - ZZ5 (about the origin) <= 0 for any real body.
+    link5 = LINK_INERTIALS[4]
+    ixx, iyy, izz = link5.inertia[:3]
+    assert ixx - iyy - izz <= 0.0
+
+
+@pytest.mark.parametrize("j", range(N_JOINTS))
+def test_every_link_inertia_is_physically_consistent(j: int) -> None:
+    """Each link has positive mass and principal moments satisfying the triangle inequality."""
+    assert is_physically_consistent(LINK_INERTIALS[j])
+
+
+def test_consistency_check_rejects_a_broken_inertia() -> None:
+    """The physical-consistency check can fail: a moment larger than the sum of the others is rejected."""
+    link = LINK_INERTIALS[4]
+    broken = type(link)(mass=link.mass, com=link.com, inertia=(1.0, 0.1, 0.1, 0.0, 0.0, 0.0))
+    assert not is_physically_consistent(broken)
+
+
+def test_mass_matrix_includes_rotor_inertia(rng: np.random.Generator) -> None:
+    """A(q) of the model equals the rigid-body inertia plus diag(Ia)."""
+    with_rotor = RigidBodyModel(PAPER_ARM)
+    without = RigidBodyModel(type(PAPER_ARM)(rotor_inertia=(0.0,) * N_JOINTS))
+    q = rng.uniform(-np.pi, np.pi, N_JOINTS)
+    np.testing.assert_allclose(
+        with_rotor.mass_matrix(q) - without.mass_matrix(q), np.diag(ROTOR_INERTIA), rtol=0, atol=1e-14
+    )
+
+
+def test_mass_matrix_at_zero_matches_the_documented_light_wrist() -> None:
+    """M(0)'s diagonal is ~[2.45, 2.57, 0.317, 3.9e-3, 7.2e-4, 3.9e-5] kg m^2, as the README states."""
+    diag = np.diag(RigidBodyModel().mass_matrix(np.zeros(N_JOINTS)))
+    np.testing.assert_allclose(diag, [2.45, 2.57, 0.317, 3.9e-3, 7.2e-4, 3.9e-5], rtol=0.02)
+
+
+def test_model_dynamics_are_mutually_consistent(rng: np.random.Generator) -> None:
+    """inverse_dynamics = A qdd + H and forward_dynamics inverts it."""
+    model = RigidBodyModel()
+    for q, qd, qdd in _random_states(rng, 20):
+        tau = model.inverse_dynamics(q, qd, qdd)
+        np.testing.assert_allclose(tau, model.mass_matrix(q) @ qdd + model.bias_torque(q, qd), rtol=1e-12, atol=1e-11)
+        np.testing.assert_allclose(model.forward_dynamics(q, qd, tau), qdd, rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(model.bias_torque(q, np.zeros(N_JOINTS)), model.gravity_torque(q), atol=1e-12)
+
+
+def test_pybullet_and_pinocchio_agree_on_the_shipped_urdf(rng: np.random.Generator) -> None:
+    """PyBullet (inertia from file) and pinocchio agree on M(q), g(q) and inverse dynamics to 1e-9."""
+    client = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
+    try:
+        client.setGravity(0.0, 0.0, -GRAVITY)
+        body = client.loadURDF(puma_envs.PUMA560_URDF, useFixedBase=True, flags=pybullet.URDF_USE_INERTIA_FROM_FILE)
+        model = pin.buildModelFromXML(build_urdf())
+        data = model.createData()
+        zero = [0.0] * N_JOINTS
+        for q, qd, qdd in _random_states(rng, 50):
+            mass_b = np.array(client.calculateMassMatrix(body, q.tolist()))
+            mass_p = pin.crba(model, data, q)
+            mass_p = np.triu(mass_p) + np.triu(mass_p, 1).T
+            np.testing.assert_allclose(mass_b, mass_p, rtol=0, atol=1e-9 * np.max(np.abs(mass_p)))
+            grav_b = np.array(client.calculateInverseDynamics(body, q.tolist(), zero, zero))
+            grav_p = pin.computeGeneralizedGravity(model, data, q)
+            np.testing.assert_allclose(grav_b, grav_p, rtol=0, atol=1e-9 * np.max(np.abs(grav_p)))
+            tau_b = np.array(client.calculateInverseDynamics(body, q.tolist(), qd.tolist(), qdd.tolist()))
+            tau_p = pin.rnea(model, data, q, qd, qdd)
+            np.testing.assert_allclose(tau_b, tau_p, rtol=0, atol=1e-9 * np.max(np.abs(tau_p)))
+    finally:
+        client.disconnect()
+
+
+def test_gravity_on_joint_2_is_about_mxg2_g() -> None:
+    """With the arm stretched horizontally, joint 2 holds ~ MXG2 g (the ~52 N m the README quotes)."""
+    tau = RigidBodyModel().gravity_torque(np.zeros(N_JOINTS))
+    assert abs(tau[1]) == pytest.approx(TABLE3_BASE_PARAMETERS["MXG2"] * GRAVITY, rel=0.01)
