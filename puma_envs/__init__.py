@@ -9,7 +9,7 @@ from gymnasium.envs.registration import register, registry
 
 from puma_envs.env import ACTION_MODES, PumaTrackingEnv
 from puma_envs.model import PAPER_ARM, ArmParameters, RigidBodyModel
-from puma_envs.scenario import Scenario, list_scenarios
+from puma_envs.scenario import EVALUATION_SUITES, SCENARIOS, Scenario, evaluation_suite, list_scenarios
 from puma_envs.urdf import shipped_urdf_path
 
 __version__ = "0.1.0"
@@ -17,11 +17,21 @@ __version__ = "0.1.0"
 PUMA560_URDF: str = str(shipped_urdf_path())
 """Path of the shipped URDF (the paper's arm; rotor inertia is added by the plant)."""
 
+
+def _camel(name: str) -> str:
+    return "".join(part.capitalize() for part in name.split("-"))
+
+
 ENV_IDS: dict[str, dict[str, object]] = {
     "PumaTracking-v0": {"action_mode": "torque"},
     "PumaTrackingOuterLoop-v0": {"action_mode": "outer_loop"},
 }
-"""Registered environment ids and the keyword arguments they fix."""
+for _name in SCENARIOS:
+    if _name != "paper-tracking":  # the default ids above already use it
+        ENV_IDS[f"PumaTracking{_camel(_name)}-v0"] = {"action_mode": "torque", "scenario": _name}
+        ENV_IDS[f"PumaTrackingOuterLoop{_camel(_name)}-v0"] = {"action_mode": "outer_loop", "scenario": _name}
+"""Registered environment ids and the keyword arguments they fix: both action modes
+for every registered scenario, e.g. ``PumaTrackingPaperOutputDisturbance-v0``."""
 
 for _env_id, _kwargs in ENV_IDS.items():
     if _env_id not in registry:
@@ -30,11 +40,13 @@ for _env_id, _kwargs in ENV_IDS.items():
 __all__ = [
     "ACTION_MODES",
     "ENV_IDS",
+    "EVALUATION_SUITES",
     "PAPER_ARM",
     "PUMA560_URDF",
     "ArmParameters",
     "PumaTrackingEnv",
     "RigidBodyModel",
     "Scenario",
+    "evaluation_suite",
     "list_scenarios",
 ]

@@ -183,3 +183,39 @@ PAPER_MOVE_DURATION = 1.0
 PAPER_BLEND_DURATION = 0.25
 """Duration of each acceleration/deceleration blend of the paper reference (s).
 Our choice (the paper gives none)."""
+
+PAPER_OUTPUT_STEP = 0.2
+"""Output disturbance of the paper's rejection test [VM05, Sec. 5] (rad, all joints)."""
+
+PAPER_OUTPUT_STEP_TIME = 0.3
+"""Time the paper's output disturbance is applied (s)."""
+
+PAYLOAD_OFFSET = 0.1
+"""Distance of a payload's centre of mass along z6 from the wrist centre (m).
+Our choice (a gripper-held load); [CA94]'s model defines no tool frame."""
+
+# The realistic-arm variant [CA94], as stored in Corke's Robotics Toolbox PUMA
+# 560 model (motor-referred values). Joint-side values: rotor inertia G^2 Jm,
+# viscous friction B G^2, Coulomb friction Tc |G|.
+REALISTIC_MOTOR_INERTIA: tuple[float, ...] = (200e-6, 200e-6, 200e-6, 33e-6, 33e-6, 33e-6)
+"""Motor rotor inertia Jm (kg m^2), motor side [CA94]."""
+
+REALISTIC_GEAR_RATIO: tuple[float, ...] = (-62.6111, 107.815, -53.7063, 76.0364, 71.923, 76.686)
+"""Gear ratio G (motor angle / joint angle) [CA94]."""
+
+REALISTIC_VISCOUS_FRICTION: tuple[float, ...] = (1.48e-3, 0.817e-3, 1.38e-3, 71.2e-6, 82.6e-6, 36.7e-6)
+"""Viscous friction B (N m s/rad), motor side [CA94]."""
+
+REALISTIC_COULOMB_FRICTION: tuple[tuple[float, float], ...] = (
+    (0.395, -0.435),
+    (0.126, -0.071),
+    (0.132, -0.105),
+    (11.2e-3, -16.9e-3),
+    (9.26e-3, -14.5e-3),
+    (3.96e-3, -10.5e-3),
+)
+"""Coulomb friction (Tc+ for qd > 0, Tc- for qd < 0) (N m), motor side [CA94]."""
+
+FRICTION_SMOOTHING_SPEED = 0.01
+"""Coulomb friction is modelled as Tc tanh(qd / v0) with this v0 (rad/s): a
+continuous stand-in for the sign function that the plant integrates implicitly."""

@@ -238,6 +238,11 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
         return self._scenario
 
     @property
+    def episode(self) -> Episode | None:
+        """The current episode's concrete schedule (None before the first reset)."""
+        return self._episode
+
+    @property
     def plant(self) -> BulletPlant:
         """The simulated arm (for tests and diagnostics; policies see only observations)."""
         return self._plant
@@ -251,27 +256,46 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
-        """Start an episode; ``options={"scenario": name_or_Scenario}`` switches scenario."""
-        super().reset(seed=seed)
+        """Start an episode.
+
+        Args:
+            seed: Seeds ``self.np_random``, the only source of randomness.
+            options: ``{"scenario": name | path.json | Scenario}`` switches the
+                scenario (validated before anything changes).
+
+        Returns:
+            The first observation and an info dict with ``scenario``,
+            ``scenario_hash``, ``episode_digest`` and ``episode`` (the realized
+            schedule, JSON-ready).
+        """
         options = options or {}
         unknown = set(options) - {"scenario"}
         if unknown:
             raise ValueError(f"unknown reset options {sorted(unknown)}; allowed: ['scenario']")
-        if "scenario" in options:
-            self._scenario = resolve_scenario(options["scenario"])
-        episode = self._scenario.sample(self.np_random)
+        scenario = resolve_scenario(options["scenario"]) if "scenario" in options else self._scenario
+        super().reset(seed=seed)
+        self._scenario = scenario
+        episode = scenario.sample(self.np_random, self.control_dt)
         if episode.plant != self._plant.arm:
             self._plant.load_arm(episode.plant)
         if episode.nominal != self._nominal.arm:
             self._nominal = RigidBodyModel(episode.nominal)
         self._episode = episode
-        self._n_steps = max(1, round(episode.duration / self.control_dt))
+        self._n_steps = episode.schedule.n_steps
         self._precompute_reference(episode)
+        self._precompute_disturbances(episode)
         self._step = 0
         self._done = False
         self._plant.reset(episode.q0, episode.qd0)
         self._measure()
-        return self._observation(), {"scenario": self._scenario.name}
+        summary = episode.summary()
+        info = {
+            "scenario": scenario.name,
+            "scenario_hash": scenario.hash,
+            "episode_digest": summary["digest"],
+            "episode": summary,
+        }
+        return self._observation(), info
 
     def _precompute_reference(self, episode: Episode) -> None:
         """Sample the reference for the whole episode once, with preview rows."""
@@ -285,14 +309,38 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
         self._ref_q = q[steps]
         self._ref_qd = qd[steps]
 
+    def _precompute_disturbances(self, episode: Episode) -> None:
+        """Lay the schedule out for the hot path: one add per step, skipped when zero."""
+        schedule = episode.schedule
+        self._input_torque = schedule.input_torque
+        self._has_input = bool(np.any(schedule.input_torque))
+        self._output_offset = schedule.output_offset
+        self._has_output = bool(np.any(schedule.output_offset))
+        # The measurement of (q, qd): output offset and noise on q, noise on qd.
+        self._measurement_offset = np.hstack(
+            [schedule.output_offset + schedule.position_noise, schedule.velocity_noise]
+        )
+        self._has_measurement_offset = bool(np.any(self._measurement_offset))
+        self._payload_events = list(schedule.payload_events)
+        self._next_event = self._payload_events[0][0] if self._payload_events else -1
+
+    def _apply_payload_events(self) -> None:
+        """The plant picks up the payloads due before this control interval."""
+        while self._payload_events and self._payload_events[0][0] == self._step:
+            _, mass, offset = self._payload_events.pop(0)
+            self._plant.load_arm(self._plant.arm.with_payload(mass, offset))
+        self._next_event = self._payload_events[0][0] if self._payload_events else -1
+
     def _measure(self) -> None:
-        """Read the plant and form the controlled output and the measurement."""
+        """Read the plant; form the controlled output y and the measurement."""
+        k = self._step
         self._state_true = self._plant.state_vector()
         self._q_true, self._qd_true = self._plant.joint_state()
-        # Output disturbance and sensor noise arrive with the scenario work; today
-        # the controlled output is the true state and the sensor is perfect.
-        self._y = self._q_true
-        self._measurement = self._state_true
+        self._y = self._q_true + self._output_offset[k] if self._has_output else self._q_true
+        if self._has_measurement_offset:
+            self._measurement = self._state_true + self._measurement_offset[k]
+        else:
+            self._measurement = self._state_true
         self._q_meas = self._measurement[:N_JOINTS]
         self._qd_meas = self._measurement[N_JOINTS:]
 
@@ -332,7 +380,10 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
             tau = saturated_tau
         else:
             saturated = np.zeros(N_JOINTS, dtype=bool)
-        self._plant.step(tau)
+        disturbance = self._input_torque[self._step]
+        if self._step == self._next_event:
+            self._apply_payload_events()
+        self._plant.step(tau + disturbance if self._has_input else tau)
         self._step += 1
         self._measure()
 
@@ -360,6 +411,7 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
             "error": error,
             "true_error": self._q_true - self._ref_q[self._step],
             "torque": tau,
+            "disturbance_torque": disturbance,
             "clipped": clipped,
             "saturated": saturated,
             "reward_terms": terms,

@@ -7,40 +7,154 @@ Model mismatch is simply two different parameter sets.
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
 
-from puma_envs.constants import GRAVITY, LINK_INERTIALS, N_JOINTS, ROTOR_INERTIA, LinkInertial
+from puma_envs.constants import (
+    FRICTION_SMOOTHING_SPEED,
+    GRAVITY,
+    LINK_INERTIALS,
+    N_JOINTS,
+    PAYLOAD_OFFSET,
+    REALISTIC_COULOMB_FRICTION,
+    REALISTIC_GEAR_RATIO,
+    REALISTIC_MOTOR_INERTIA,
+    REALISTIC_VISCOUS_FRICTION,
+    ROTOR_INERTIA,
+    LinkInertial,
+)
 from puma_envs.urdf import build_urdf
+
+
+def add_point_mass(link: LinkInertial, mass: float, position: Sequence[float]) -> LinkInertial:
+    """The inertial parameters of a link carrying a point mass.
+
+    Args:
+        link: The bare link.
+        mass: Point mass (kg), >= 0.
+        position: Its position in the link frame (m), 3 entries.
+
+    Returns:
+        Combined mass, centre of mass and inertia about the new centre of mass.
+    """
+    if mass == 0.0:
+        return link
+    ixx, iyy, izz, ixy, ixz, iyz = link.inertia
+    body = pin.Inertia(link.mass, np.array(link.com), np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]]))
+    total = body + pin.Inertia(mass, np.asarray(position, dtype=float), np.zeros((3, 3)))
+    inertia = total.inertia
+    return LinkInertial(
+        mass=float(total.mass),
+        com=tuple(float(x) for x in total.lever),
+        inertia=(
+            float(inertia[0, 0]),
+            float(inertia[1, 1]),
+            float(inertia[2, 2]),
+            float(inertia[0, 1]),
+            float(inertia[0, 2]),
+            float(inertia[1, 2]),
+        ),
+    )
+
+
+def _six(name: str, values: Sequence[float]) -> tuple[float, ...]:
+    out = tuple(float(v) for v in values)
+    if len(out) != N_JOINTS or not all(np.isfinite(out)) or any(v < 0.0 for v in out):
+        raise ValueError(f"{name} needs {N_JOINTS} finite values >= 0, got {values}")
+    return out
 
 
 @dataclass(frozen=True)
 class ArmParameters:
-    """Everything that defines the arm's rigid-body dynamics.
+    """Everything that defines the arm's joint-space dynamics.
 
     Attributes:
         links: Inertial parameters of links 1..6 (see ``LinkInertial``).
-        rotor_inertia: Rotor inertia on each joint (kg m^2), 6 entries.
+        rotor_inertia: Rotor inertia on each joint, joint side (kg m^2).
+        viscous_friction: Viscous friction B per joint, joint side (N m s/rad).
+        coulomb_friction: Coulomb friction magnitude for qd > 0, joint side (N m).
+        coulomb_friction_negative: Magnitude for qd < 0 (N m); ``None`` = same as
+            ``coulomb_friction``.
+
+    Friction torque opposing motion: B qd + Tc tanh(qd / v0), Tc the magnitude for
+    the direction of qd and v0 = ``FRICTION_SMOOTHING_SPEED``.
     """
 
     links: tuple[LinkInertial, ...] = LINK_INERTIALS
     rotor_inertia: tuple[float, ...] = ROTOR_INERTIA
+    viscous_friction: tuple[float, ...] = (0.0,) * N_JOINTS
+    coulomb_friction: tuple[float, ...] = (0.0,) * N_JOINTS
+    coulomb_friction_negative: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
-        if len(self.links) != N_JOINTS or len(self.rotor_inertia) != N_JOINTS:
-            raise ValueError(f"ArmParameters needs {N_JOINTS} links and {N_JOINTS} rotor inertias")
-        if any(not np.isfinite(ia) or ia < 0.0 for ia in self.rotor_inertia):
-            raise ValueError(f"rotor_inertia must be finite and >= 0, got {self.rotor_inertia}")
+        if len(self.links) != N_JOINTS:
+            raise ValueError(f"ArmParameters needs {N_JOINTS} links, got {len(self.links)}")
+        _six("rotor_inertia", self.rotor_inertia)
+        _six("viscous_friction", self.viscous_friction)
+        _six("coulomb_friction", self.coulomb_friction)
+        if self.coulomb_friction_negative is not None:
+            _six("coulomb_friction_negative", self.coulomb_friction_negative)
+
+    @property
+    def has_friction(self) -> bool:
+        """Whether any joint has viscous or Coulomb friction."""
+        negative = self.coulomb_friction_negative or ()
+        return any(v > 0.0 for v in (*self.viscous_friction, *self.coulomb_friction, *negative))
 
     def urdf(self) -> str:
-        """The URDF text of this arm (rotor inertia is not part of URDF)."""
+        """The URDF text of this arm (rotor inertia and friction are not part of it)."""
         return build_urdf(self.links)
+
+    def with_payload(self, mass: float, offset: float = PAYLOAD_OFFSET) -> ArmParameters:
+        """This arm holding a point mass (kg) at ``offset`` (m) along z6 from the wrist centre."""
+        links = (*self.links[:-1], add_point_mass(self.links[-1], mass, (0.0, 0.0, offset)))
+        return dataclasses.replace(self, links=links)
+
+    def with_scaled_links(self, factors: Sequence[float]) -> ArmParameters:
+        """Each link's mass and inertia scaled by its factor (centres of mass unchanged)."""
+        links = tuple(
+            dataclasses.replace(link, mass=link.mass * f, inertia=tuple(i * f for i in link.inertia))
+            for link, f in zip(self.links, factors, strict=True)
+        )
+        return dataclasses.replace(self, links=links)
+
+    def to_dict(self) -> dict[str, object]:
+        """A JSON-ready description (for episode summaries and hashes)."""
+        return {
+            "links": [{"mass": k.mass, "com": list(k.com), "inertia": list(k.inertia)} for k in self.links],
+            "rotor_inertia": list(self.rotor_inertia),
+            "viscous_friction": list(self.viscous_friction),
+            "coulomb_friction": list(self.coulomb_friction),
+            "coulomb_friction_negative": (
+                None if self.coulomb_friction_negative is None else list(self.coulomb_friction_negative)
+            ),
+        }
 
 
 PAPER_ARM = ArmParameters()
-"""The paper's arm: Table 3 dynamics (ZZG5 corrected) with rotor inertia."""
+"""The paper's arm: Table 3 dynamics (ZZG5 corrected) with rotor inertia, no friction."""
+
+
+def realistic_arm(links: tuple[LinkInertial, ...] = LINK_INERTIALS) -> ArmParameters:
+    """The realistic-arm variant: reflected rotor inertia and friction of [CA94].
+
+    Joint-side values from the motor-side constants: G^2 Jm, B G^2, Tc |G|. The
+    links stay the paper's, so against the paper's nominal model the mismatch is
+    the drive train alone.
+    """
+    gear = np.abs(np.asarray(REALISTIC_GEAR_RATIO))
+    coulomb = np.abs(np.asarray(REALISTIC_COULOMB_FRICTION))
+    return ArmParameters(
+        links=links,
+        rotor_inertia=tuple((gear**2 * np.asarray(REALISTIC_MOTOR_INERTIA)).tolist()),
+        viscous_friction=tuple((gear**2 * np.asarray(REALISTIC_VISCOUS_FRICTION)).tolist()),
+        coulomb_friction=tuple((gear * coulomb[:, 0]).tolist()),
+        coulomb_friction_negative=tuple((gear * coulomb[:, 1]).tolist()),
+    )
 
 
 class RigidBodyModel:
@@ -61,7 +175,16 @@ class RigidBodyModel:
         # pinocchio adds armature to the diagonal in crba, rnea and aba.
         self._model.armature = np.asarray(arm.rotor_inertia, dtype=float)
         self._data = self._model.createData()
-        self._zeros = np.zeros(N_JOINTS)
+        self._viscous = np.asarray(arm.viscous_friction)
+        self._coulomb_pos = np.asarray(arm.coulomb_friction)
+        self._coulomb_neg = np.asarray(
+            arm.coulomb_friction if arm.coulomb_friction_negative is None else arm.coulomb_friction_negative
+        )
+        self.has_friction = arm.has_friction
+        # A second model whose armature carries the implicit friction terms, so
+        # the public methods keep the true rotor inertia.
+        self._implicit = pin.Model(self._model) if self.has_friction else None
+        self._implicit_data = self._implicit.createData() if self._implicit is not None else None
 
     @property
     def pinocchio_model(self) -> pin.Model:
@@ -78,9 +201,24 @@ class RigidBodyModel:
         upper = pin.crba(self._model, self._data, q)
         return np.triu(upper) + np.triu(upper, 1).T
 
+    def friction_torque(self, qd: np.ndarray) -> np.ndarray:
+        """Friction torque opposing motion, B qd + Tc tanh(qd / v0) (N m), shape (6,)."""
+        if not self.has_friction:
+            return np.zeros(N_JOINTS)
+        coulomb = np.where(qd >= 0.0, self._coulomb_pos, self._coulomb_neg)
+        return self._viscous * qd + coulomb * np.tanh(qd / FRICTION_SMOOTHING_SPEED)
+
+    def friction_slope(self, qd: np.ndarray) -> np.ndarray:
+        """d(friction_torque)/d(qd) per joint (N m s/rad), shape (6,)."""
+        coulomb = np.where(qd >= 0.0, self._coulomb_pos, self._coulomb_neg)
+        v0 = FRICTION_SMOOTHING_SPEED
+        # 1 - tanh^2 = sech^2 without cosh's overflow at high speed.
+        return self._viscous + coulomb / v0 * (1.0 - np.tanh(qd / v0) ** 2)
+
     def bias_torque(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        """Coriolis, centrifugal and gravity torque H(q, qd) (N m), shape (6,)."""
-        return pin.nle(self._model, self._data, q, qd).copy()
+        """Everything but A(q) qdd: Coriolis, centrifugal, gravity and friction H(q, qd) (N m), shape (6,)."""
+        h = pin.nle(self._model, self._data, q, qd).copy()
+        return h + self.friction_torque(qd) if self.has_friction else h
 
     def gravity_torque(self, q: np.ndarray) -> np.ndarray:
         """Gravity torque g(q) (N m), shape (6,)."""
@@ -91,8 +229,40 @@ class RigidBodyModel:
 
         This is also the outer-loop linearization tau = A_hat u + H_hat with qdd = u.
         """
-        return pin.rnea(self._model, self._data, q, qd, qdd).copy()
+        tau = pin.rnea(self._model, self._data, q, qd, qdd).copy()
+        return tau + self.friction_torque(qd) if self.has_friction else tau
 
     def forward_dynamics(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """Joint acceleration A(q)^-1 (tau - H(q, qd)) (rad/s^2), shape (6,), via ABA."""
+        if self.has_friction:
+            tau = tau - self.friction_torque(qd)
         return pin.aba(self._model, self._data, q, qd, tau).copy()
+
+    def step_acceleration(
+        self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray, dt: float
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The acceleration of one semi-implicit Euler step, friction linearly implicit.
+
+        Solves (A(q) + diag(d)) qdd = tau - H(q, qd) with d = dt * friction_slope(qd),
+        i.e. friction evaluated at the step's *new* speed to first order, which keeps
+        stiff Coulomb friction on the light wrist stable at any step length.
+        Without friction this is :meth:`forward_dynamics`.
+
+        Args:
+            q: Joint angles (rad), shape (6,).
+            qd: Joint speeds (rad/s), shape (6,).
+            tau: Joint torques (N m), shape (6,).
+            dt: Step length (s).
+
+        Returns:
+            (qdd, extra): the acceleration (rad/s^2) and the torque that friction
+            and rotor inertia take from the rigid links, tau - A_links qdd - h (N m).
+        """
+        if not self.has_friction:
+            qdd = pin.aba(self._model, self._data, q, qd, tau).copy()
+            return qdd, self._model.armature * qdd
+        friction = self.friction_torque(qd)
+        implicit = self._model.armature + dt * self.friction_slope(qd)
+        self._implicit.armature = implicit
+        qdd = pin.aba(self._implicit, self._implicit_data, q, qd, tau - friction).copy()
+        return qdd, friction + implicit * qdd

@@ -1,11 +1,13 @@
 """The simulated arm: a PyBullet multibody with exact rotor inertia.
 
-PyBullet has no rotor inertia (armature). Each physics substep we compute the
-acceleration the arm *with* rotor inertia would have, qdd = (A + Ia)^-1 (tau - H),
-with pinocchio's ABA on a model that mirrors the plant's parameters, and command
-tau_bullet = tau - Ia qdd. PyBullet's rigid-body solve then yields exactly that
-qdd (A qdd = tau - Ia qdd - H), and it integrates it with semi-implicit Euler.
-There are no contacts, so nothing else enters the solve.
+PyBullet has no rotor inertia (armature) and no joint friction we trust. Each
+physics substep we compute the acceleration the full arm would have,
+qdd = (A + Ia)^-1 (tau - H - f(qd)), with pinocchio's ABA on a model that mirrors
+the plant's parameters (friction f linearly implicit, see
+``RigidBodyModel.step_acceleration``), and command tau_bullet = tau - f - Ia qdd.
+PyBullet's rigid-body solve then yields exactly that qdd (A qdd = tau_bullet - H),
+and it integrates it with semi-implicit Euler. There are no contacts, so nothing
+else enters the solve.
 
 This module is the only place that talks to PyBullet's joint API.
 """
@@ -49,6 +51,7 @@ class BulletPlant:
     ) -> None:
         self.control_dt = float(control_dt)
         self.substeps = int(substeps)
+        self._physics_dt = self.control_dt / self.substeps
         self._client = bullet_client.BulletClient(connection_mode=pybullet.GUI if gui else pybullet.DIRECT)
         self._client.setGravity(0.0, 0.0, -GRAVITY)
         self._client.setPhysicsEngineParameter(fixedTimeStep=self.control_dt / self.substeps, numSubSteps=0)
@@ -102,8 +105,7 @@ class BulletPlant:
         self._get_joint_states = functools.partial(client.getJointStates, body, self._joints)
         self.arm = arm
         self._mirror = RigidBodyModel(arm)
-        self._rotor = self._mirror.rotor_inertia
-        self._has_rotor = bool(np.any(self._rotor > 0.0))
+        self._needs_correction = bool(np.any(self._mirror.rotor_inertia > 0.0)) or self._mirror.has_friction
         self.reset(self._q, self._qd)
 
     def reset(self, q: np.ndarray, qd: np.ndarray) -> None:
@@ -116,9 +118,9 @@ class BulletPlant:
     def step(self, tau: np.ndarray) -> None:
         """Apply joint torques tau (N m, shape (6,)) for one control period."""
         for _ in range(self.substeps):
-            if self._has_rotor:
-                qdd = self._mirror.forward_dynamics(self._q, self._qd, tau)
-                applied = (tau - self._rotor * qdd).tolist()
+            if self._needs_correction:
+                _, taken = self._mirror.step_acceleration(self._q, self._qd, tau, self._physics_dt)
+                applied = (tau - taken).tolist()
             else:
                 applied = tau.tolist()
             self._set_torques(forces=applied)
@@ -142,6 +144,22 @@ class BulletPlant:
     def state_vector(self) -> np.ndarray:
         """True (q, qd) stacked, shape (12,); the arrays of :meth:`joint_state` are views of it."""
         return self._state
+
+    def rigid_inverse_dynamics(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
+        """PyBullet's own inverse dynamics of the loaded links (N m), shape (6,).
+
+        A diagnostic straight from the simulator: rigid links only, without the
+        rotor inertia and friction the plant adds on top.
+        """
+        return np.array(
+            self._client.calculateInverseDynamics(
+                self._body, list(map(float, q)), list(map(float, qd)), list(map(float, qdd))
+            )
+        )
+
+    def rigid_mass_matrix(self, q: np.ndarray) -> np.ndarray:
+        """PyBullet's mass matrix of the loaded links (kg m^2), shape (6, 6); no rotor inertia."""
+        return np.array(self._client.calculateMassMatrix(self._body, list(map(float, q))))
 
     @property
     def model(self) -> RigidBodyModel:

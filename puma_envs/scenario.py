@@ -1,27 +1,69 @@
 """Scenarios: what happens in an episode, described once, replayed identically.
 
-A :class:`Scenario` is a frozen description (reference, duration and, as the
-scenario work grows, disturbances, plant mismatch and noise). Sampling it with
-the env's RNG gives an :class:`Episode`: the concrete schedule one episode
-follows. The same (scenario, seed) gives the same episode for every policy.
+A :class:`Scenario` is a frozen, validated description (reference, duration,
+disturbances, plant mismatch; any number may be a range) that round-trips
+through JSON a user can write by hand. Sampling it with the env's RNG gives an
+:class:`Episode`: the concrete schedule one episode follows. The same
+(scenario, seed, control_dt) gives the same episode -- bit for bit -- in every
+process and for every policy, because nothing the policy does enters the draw.
+
+JSON form::
+
+    {"name": "my-test", "description": "...", "duration": 2.0,
+     "reference": {"kind": "point_to_point", "target": [1.2, 0.7, 0.5, 0.3, 0.65, 0.35]},
+     "disturbances": [{"kind": "output_step", "start": 0.3, "amplitude": 0.2}],
+     "mismatch": [{"kind": "payload", "mass": {"uniform": [0, 5]}}]}
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import dataclasses
+import hashlib
+import json
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from puma_envs.constants import (
-    CONTROL_DT,
     N_JOINTS,
     PAPER_BLEND_DURATION,
     PAPER_EPISODE_DURATION,
     PAPER_MOVE_DURATION,
+    PAPER_OUTPUT_STEP,
+    PAPER_OUTPUT_STEP_TIME,
     PAPER_TARGET,
 )
+from puma_envs.disturbance import (
+    Disturbance,
+    OutputStep,
+    Schedule,
+    SensorNoise,
+    TorqueNoise,
+    TorqueSine,
+    TorqueStep,
+    disturbance_from_json,
+)
+from puma_envs.mismatch import Friction, Mismatch, Payload, RealisticArm, ScaleInertia, mismatch_from_json
 from puma_envs.model import PAPER_ARM, ArmParameters
-from puma_envs.reference import PointToPoint, Reference
+from puma_envs.reference import (
+    MultiSineSpec,
+    PointToPointSpec,
+    RandomPointToPointSpec,
+    Reference,
+    ReferenceSpec,
+    reference_from_json,
+)
+from puma_envs.spec import Bounds, ScenarioError, Uniform, parse_value, require_keys, value_high
+
+DURATION = Bounds(0.0, 600.0, "s", open_low=True)
+"""Allowed episode duration."""
+
+
+def _canonical(data: Any) -> str:
+    return json.dumps(data, sort_keys=True, separators=(",", ":"), allow_nan=False)
 
 
 @dataclass(frozen=True)
@@ -29,20 +71,50 @@ class Episode:
     """The concrete schedule of one episode (a sampled scenario).
 
     Attributes:
+        scenario: Name of the scenario it was drawn from.
+        scenario_hash: That scenario's :attr:`Scenario.hash`.
         reference: The joint trajectory to follow.
         duration: Episode length (s).
-        plant: Parameters of the simulated arm.
+        plant: Parameters of the simulated arm at the start of the episode.
         nominal: Parameters of the model the linearizer and controllers use.
         q0: Initial joint angles (rad), shape (6,).
         qd0: Initial joint speeds (rad/s), shape (6,).
+        schedule: Per-step disturbance arrays and payload events.
+        realized: What was drawn, JSON-ready: ``reference``, ``disturbances``, ``mismatch``.
     """
 
+    scenario: str
+    scenario_hash: str
     reference: Reference
     duration: float
     plant: ArmParameters
     nominal: ArmParameters
     q0: np.ndarray
     qd0: np.ndarray
+    schedule: Schedule
+    realized: dict[str, Any] = field(repr=False)
+
+    def summary(self) -> dict[str, Any]:
+        """A printable, JSON-ready record of the realization (for reports and logs)."""
+        return {
+            "scenario": self.scenario,
+            "scenario_hash": self.scenario_hash,
+            "duration": self.duration,
+            "control_dt": self.schedule.control_dt,
+            **self.realized,
+            "digest": self.digest,
+        }
+
+    @property
+    def digest(self) -> str:
+        """SHA-256 (first 16 hex digits) of everything realized, arrays included."""
+        h = hashlib.sha256(_canonical({k: v for k, v in self.realized.items()}).encode())
+        s = self.schedule
+        for array in (s.input_torque, s.output_offset, s.position_noise, s.velocity_noise):
+            h.update(np.ascontiguousarray(array).tobytes())
+        h.update(_canonical(s.payload_events).encode())
+        h.update(_canonical(self.plant.to_dict()).encode())
+        return h.hexdigest()[:16]
 
 
 @dataclass(frozen=True)
@@ -50,51 +122,169 @@ class Scenario:
     """A frozen description of an episode.
 
     Attributes:
-        name: Registry name.
-        reference: The reference motion.
-        duration: Episode length (s); at least one control step.
+        name: Registry or file name.
+        reference: The reference motion (a spec; may be random).
+        duration: Episode length (s), in (0, 600].
+        disturbances: Disturbance events (see :mod:`puma_envs.disturbance`).
+        mismatch: Plant mismatch, applied in order (see :mod:`puma_envs.mismatch`).
         description: One line for reports and the README.
     """
 
     name: str
-    reference: PointToPoint
+    reference: ReferenceSpec
     duration: float
+    disturbances: tuple[Disturbance, ...] = ()
+    mismatch: tuple[Mismatch, ...] = ()
     description: str = ""
 
     def __post_init__(self) -> None:
-        if not (np.isfinite(self.duration) and self.duration >= CONTROL_DT):
-            raise ValueError(f"duration must be finite and >= {CONTROL_DT} s, got {self.duration}")
+        # Re-parse our own JSON: one validation path for code and files alike.
+        _parse(self.to_json())
 
-    def sample(self, rng: np.random.Generator) -> Episode:
+    # -- serialization -------------------------------------------------------------
+    def to_json(self) -> dict[str, Any]:
+        """The JSON-ready form (``Scenario.from_json(s.to_json()) == s``)."""
+        return {
+            "name": self.name,
+            "description": self.description,
+            "duration": self.duration,
+            "reference": self.reference.to_json(),
+            "disturbances": [d.to_json() for d in self.disturbances],
+            "mismatch": [m.to_json() for m in self.mismatch],
+        }
+
+    @classmethod
+    def from_json(cls, raw: Any) -> Scenario:
+        """Parse and validate a scenario description (the form :meth:`to_json` writes).
+
+        Raises:
+            ScenarioError: Naming the first bad field and its allowed values.
+        """
+        return cls(**_parse(raw))
+
+    @classmethod
+    def from_file(cls, path: str | Path) -> Scenario:
+        """Load a scenario from a JSON file (errors name the file and the field)."""
+        path = Path(path)
+        try:
+            raw = json.loads(path.read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise ScenarioError(f"{path}: cannot read a scenario: {exc}") from exc
+        try:
+            return cls.from_json(raw)
+        except ScenarioError as exc:
+            raise ScenarioError(f"{path}: {exc}") from exc
+
+    def to_file(self, path: str | Path) -> None:
+        """Write the scenario as indented JSON."""
+        Path(path).write_text(json.dumps(self.to_json(), indent=2, allow_nan=False) + "\n")
+
+    @property
+    def hash(self) -> str:
+        """Stable content hash (16 hex digits): what happens, not the name or description."""
+        content = {k: v for k, v in self.to_json().items() if k not in ("name", "description")}
+        return hashlib.sha256(_canonical(content).encode()).hexdigest()[:16]
+
+    # -- sampling ---------------------------------------------------------------------
+    def sample(self, rng: np.random.Generator, control_dt: float) -> Episode:
         """Draw this scenario's concrete episode.
+
+        Draw order (fixed, so equal seeds give equal episodes): the reference,
+        then each mismatch entry, then each disturbance, in list order.
 
         Args:
             rng: The env's generator (``env.np_random``); the only source of randomness.
+            control_dt: Control period (s) the per-step arrays are laid out on.
 
         Returns:
-            The episode schedule. The nominal scenarios draw nothing from ``rng``.
+            The episode schedule.
         """
-        q0, qd0, _ = self.reference.sample(np.zeros(1))
+        reference = self.reference.draw(rng, self.duration)
+        plant, mismatch = PAPER_ARM, []
+        for entry in self.mismatch:
+            plant, realized = entry.apply(plant, rng)
+            mismatch.append(realized)
+        schedule = Schedule(control_dt=control_dt, n_steps=max(1, round(self.duration / control_dt)))
+        disturbances = [d.realize(schedule, rng) for d in self.disturbances]
+        schedule.payload_events.sort()
+        q0, qd0, _ = reference.sample(np.zeros(1))
         return Episode(
-            reference=self.reference,
+            scenario=self.name,
+            scenario_hash=self.hash,
+            reference=reference,
             duration=self.duration,
-            plant=PAPER_ARM,
+            plant=plant,
             nominal=PAPER_ARM,
             q0=q0[0],
             qd0=qd0[0],
+            schedule=schedule,
+            realized={
+                "reference": {"type": type(reference).__name__, **dataclasses.asdict(reference)},
+                "mismatch": mismatch,
+                "disturbances": disturbances,
+            },
         )
 
 
-PAPER_REFERENCE = PointToPoint(
+def _parse(raw: Any) -> dict[str, Any]:
+    """Validate a scenario's JSON form and return the constructor arguments."""
+    raw = require_keys(raw, "scenario", {"name", "reference", "duration"}, {"description", "disturbances", "mismatch"})
+    name, description = raw["name"], raw.get("description", "")
+    if not isinstance(name, str) or not name:
+        raise ScenarioError(f"name: expected a non-empty string, got {name!r}")
+    if not isinstance(description, str):
+        raise ScenarioError(f"description: expected a string, got {description!r}")
+    duration = parse_value(raw["duration"], "duration", DURATION)
+    if isinstance(duration, Uniform):
+        raise ScenarioError("duration: must be a number, not a range")
+    reference = reference_from_json(raw["reference"])
+    disturbances = tuple(
+        disturbance_from_json(d, f"disturbances[{i}]") for i, d in enumerate(_list(raw, "disturbances"))
+    )
+    for i, d in enumerate(disturbances):
+        if value_high(d.start) > duration:
+            raise ScenarioError(
+                f"disturbances[{i}].start: may reach {value_high(d.start):g} s, outside the episode [0, {duration:g}] s"
+            )
+    mismatch = tuple(mismatch_from_json(m, f"mismatch[{i}]") for i, m in enumerate(_list(raw, "mismatch")))
+    return {
+        "name": name,
+        "reference": reference,
+        "duration": float(duration),
+        "disturbances": disturbances,
+        "mismatch": mismatch,
+        "description": description,
+    }
+
+
+def _list(raw: Mapping[str, Any], key: str) -> Sequence[Any]:
+    value = raw.get(key, [])
+    if not isinstance(value, Sequence) or isinstance(value, str):
+        raise ScenarioError(f"{key}: expected a list, got {type(value).__name__}")
+    return value
+
+
+# -- the registry --------------------------------------------------------------------------
+
+PAPER_REFERENCE = PointToPointSpec(
     start=(0.0,) * N_JOINTS,
     target=PAPER_TARGET,
     t_start=0.0,
     move_duration=PAPER_MOVE_DURATION,
-    blend_duration=PAPER_BLEND_DURATION,
+    blend_fraction=PAPER_BLEND_DURATION / PAPER_MOVE_DURATION,
     profile="trapezoid",
 )
 """The paper's tracking motion [VM05 Sec. 5]; profile and timing are our choice
 (see ``PAPER_MOVE_DURATION`` in :mod:`puma_envs.constants`)."""
+
+PAPER_MODEL_ERROR_SCALE = 1.2
+"""``paper-model-error``: plant link masses and inertias x this factor (our choice;
+the paper's text for this test is lost)."""
+
+PAPER_MODEL_ERROR_PAYLOAD = 1.0
+"""``paper-model-error``: payload the plant carries and the model ignores (kg)."""
+
+_PER_JOINT_TORQUE = (5.0, 5.0, 2.0, 0.05, 0.05, 0.02)  # N m: sized to each joint's inertia
 
 SCENARIOS: dict[str, Scenario] = {
     s.name: s
@@ -105,9 +295,92 @@ SCENARIOS: dict[str, Scenario] = {
             duration=PAPER_EPISODE_DURATION,
             description="Paper Sec. 5 tracking test: exact model, no disturbance.",
         ),
+        Scenario(
+            name="paper-output-disturbance",
+            reference=PAPER_REFERENCE,
+            duration=PAPER_EPISODE_DURATION,
+            disturbances=(OutputStep(amplitude=(PAPER_OUTPUT_STEP,) * N_JOINTS, start=PAPER_OUTPUT_STEP_TIME),),
+            description="Paper Sec. 5 rejection test: +0.2 rad output step on every joint at 0.3 s.",
+        ),
+        Scenario(
+            name="paper-model-error",
+            reference=PAPER_REFERENCE,
+            duration=PAPER_EPISODE_DURATION,
+            mismatch=(
+                ScaleInertia(factor=(PAPER_MODEL_ERROR_SCALE,) * N_JOINTS),
+                Payload(mass=PAPER_MODEL_ERROR_PAYLOAD),
+            ),
+            description="Paper tracking test on a plant with +20% link inertia and an unmodelled 1 kg payload.",
+        ),
+        Scenario(
+            name="realistic-arm",
+            reference=PAPER_REFERENCE,
+            duration=PAPER_EPISODE_DURATION,
+            mismatch=(RealisticArm(),),
+            description="Paper tracking test on the realistic arm (Corke's gear-reflected rotor inertia and friction).",
+        ),
+        Scenario(
+            name="train",
+            reference=RandomPointToPointSpec(
+                target_fraction=0.6, move_duration=Uniform(0.5, 1.5), dwell=Uniform(0.0, 0.3)
+            ),
+            duration=4.0,
+            mismatch=(Payload(mass=Uniform(0.0, 3.0)), ScaleInertia(factor=(Uniform(0.8, 1.2),) * N_JOINTS)),
+            disturbances=(
+                OutputStep(amplitude=(Uniform(-0.1, 0.1),) * N_JOINTS, start=Uniform(0.3, 3.5)),
+                TorqueNoise(amplitude=tuple(0.2 * a for a in _PER_JOINT_TORQUE), bandwidth=20.0),
+                SensorNoise(position_std=(1e-5,) * N_JOINTS, velocity_std=(1e-3,) * N_JOINTS),
+            ),
+            description="Randomized training distribution: random moves, payload 0-3 kg, +/-20% inertia, disturbances.",
+        ),
+        Scenario(
+            name="robustness",
+            reference=PAPER_REFERENCE,
+            duration=PAPER_EPISODE_DURATION,
+            mismatch=(
+                Payload(mass=Uniform(0.0, 5.0)),
+                ScaleInertia(factor=(Uniform(0.7, 1.3),) * N_JOINTS),
+                Friction(
+                    viscous=tuple(Uniform(0.0, a) for a in _PER_JOINT_TORQUE),
+                    coulomb=tuple(Uniform(0.0, a) for a in _PER_JOINT_TORQUE),
+                ),
+            ),
+            disturbances=(
+                TorqueStep(
+                    amplitude=tuple(Uniform(-a, a) for a in _PER_JOINT_TORQUE),
+                    start=Uniform(0.2, 1.5),
+                    duration=0.2,
+                ),
+                TorqueSine(amplitude=_PER_JOINT_TORQUE, frequency=Uniform(1.0, 10.0), phase=Uniform(0.0, 6.283)),
+                SensorNoise(position_std=(1e-4,) * N_JOINTS, velocity_std=(1e-2,) * N_JOINTS),
+            ),
+            description=(
+                "Held-out robustness suite: payload 0-5 kg, inertia +/-30%, friction,"
+                " torque step and sine, sensor noise."
+            ),
+        ),
+        Scenario(
+            name="generalization",
+            reference=MultiSineSpec(
+                offset=(Uniform(-0.3, 0.3),) * N_JOINTS,
+                amplitude=(0.1,) * N_JOINTS,
+                frequencies=(Uniform(0.1, 0.5), Uniform(0.5, 1.5), Uniform(1.5, 3.0)),
+                ramp_duration=0.5,
+            ),
+            duration=4.0,
+            description="Held-out generalization suite: multi-sine references never seen in training, exact model.",
+        ),
     )
 }
 """Registered scenarios by name."""
+
+EVALUATION_SUITES: dict[str, tuple[tuple[str, int], ...]] = {
+    "paper": tuple((name, 0) for name in ("paper-tracking", "paper-output-disturbance", "paper-model-error")),
+    "robustness": tuple(("robustness", seed) for seed in range(1000, 1020)),
+    "generalization": tuple(("generalization", seed) for seed in range(2000, 2020)),
+}
+"""Fixed (scenario, seed) lists for evaluation. Training scripts should use the
+``train`` scenario with seeds below 1000, so evaluation seeds stay held out."""
 
 
 def list_scenarios() -> list[str]:
@@ -115,14 +388,31 @@ def list_scenarios() -> list[str]:
     return sorted(SCENARIOS)
 
 
-def resolve_scenario(scenario: str | Scenario) -> Scenario:
-    """Turn a registry name or a ``Scenario`` into a ``Scenario``.
+def resolve_scenario(scenario: str | Path | Scenario) -> Scenario:
+    """Turn a registry name, a JSON file path or a ``Scenario`` into a ``Scenario``.
 
     Raises:
-        ValueError: If the name is unknown (the message lists the registered names).
+        ValueError: If the name is neither registered nor an existing ``.json``
+            file (the message lists the registered names), or the file is invalid.
     """
     if isinstance(scenario, Scenario):
         return scenario
     if isinstance(scenario, str) and scenario in SCENARIOS:
         return SCENARIOS[scenario]
-    raise ValueError(f"unknown scenario {scenario!r}; registered scenarios: {list_scenarios()}")
+    if isinstance(scenario, (str, Path)) and str(scenario).endswith(".json") and Path(scenario).is_file():
+        return Scenario.from_file(scenario)
+    raise ValueError(
+        f"unknown scenario {scenario!r}; give a registered name {list_scenarios()},"
+        " a Scenario, or a path to a .json file"
+    )
+
+
+def evaluation_suite(name: str) -> tuple[tuple[str, int], ...]:
+    """The fixed (scenario name, seed) pairs of an evaluation suite.
+
+    Raises:
+        ValueError: If the suite is unknown (the message lists the suites).
+    """
+    if name not in EVALUATION_SUITES:
+        raise ValueError(f"unknown evaluation suite {name!r}; suites: {sorted(EVALUATION_SUITES)}")
+    return EVALUATION_SUITES[name]

@@ -40,27 +40,25 @@ def _random_actions(env: gym.Env, rng: np.random.Generator, n: int) -> list[np.n
 # -- API conformance ---------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("env_id", ENV_IDS)
-def test_gymnasium_check_env_passes_without_warnings(env_id: str) -> None:
-    """gymnasium's env_checker accepts every registered env, warning only about action normalization."""
-    env = make(env_id)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        # The human render mode needs a display; rgb_array is checked below.
-        gym_check_env(env.unwrapped, skip_render_check=True)
-    env.close()
-    assert _unexpected(caught) == []
+def _gymnasium_check(env: gym.Env) -> None:
+    # The human render mode needs a display; rgb_array is checked below.
+    gym_check_env(env, skip_render_check=True)
 
 
-@pytest.mark.parametrize("env_id", ENV_IDS)
-def test_sb3_check_env_passes_without_warnings(env_id: str) -> None:
-    """SB3's env_checker accepts every registered env, warning only about action normalization."""
+def _sb3_check(env: gym.Env) -> None:
     from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
+    sb3_check_env(env, warn=True)
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+@pytest.mark.parametrize("checker", [_gymnasium_check, _sb3_check], ids=["gymnasium", "sb3"])
+def test_env_checkers_pass_without_warnings(env_id: str, checker: object) -> None:
+    """gymnasium's and SB3's env checkers accept every registered env, warning only about action normalization."""
     env = make(env_id)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        sb3_check_env(env.unwrapped, warn=True)
+        checker(env.unwrapped)
     env.close()
     assert _unexpected(caught) == []
 
@@ -194,8 +192,8 @@ def test_observation_layout_decodes_state_reference_and_preview() -> None:
     assert {"q", "qd", "q_ref", "qd_ref", "qdd_ref", "preview", "time"} <= set(layout)
     sizes = [s.stop - s.start for s in layout.values()]
     assert sum(sizes) == env.observation_space.shape[0]
-    episode_ref = env.unwrapped.scenario.reference
     obs, _ = env.reset(seed=0)
+    episode_ref = env.unwrapped.episode.reference
     for _ in range(100):
         obs, *_ = env.step(np.zeros(N_JOINTS))
     t = obs[layout["time"]][0]
@@ -368,7 +366,7 @@ def test_malformed_actions_raise_value_error(env_id: str, action: np.ndarray, me
     ("kwargs", "message"),
     [
         ({"action_mode": "velocity"}, r"action_mode must be one of \('torque', 'outer_loop'\)"),
-        ({"scenario": "no-such-scenario"}, "registered scenarios"),
+        ({"scenario": "no-such-scenario"}, "give a registered name"),
         ({"control_dt": 0.0}, r"control_dt must be in \(0, 0.1\]"),
         ({"control_dt": float("nan")}, r"control_dt must be in \(0, 0.1\]"),
         ({"control_dt": "1ms"}, "control_dt must be a number"),
@@ -406,6 +404,6 @@ def test_reset_option_switches_scenario() -> None:
     env = make()
     _, info = env.reset(seed=0, options={"scenario": "paper-tracking"})
     assert info["scenario"] == "paper-tracking"
-    with pytest.raises(ValueError, match="registered scenarios"):
+    with pytest.raises(ValueError, match="give a registered name"):
         env.reset(options={"scenario": "nope"})
     env.close()

@@ -63,7 +63,8 @@ def test_trapezoid_cruises_at_the_predicted_speed() -> None:
 
 def test_paper_reference_reaches_the_paper_targets_in_one_second() -> None:
     """The default episode's reference goes from 0 to [1.2, 0.7, 0.5, 0.3, 0.65, 0.35] rad and rests."""
-    q, qd, _ = PAPER_REFERENCE.sample(np.array([0.0, 1.0, 2.0]))
+    reference = PAPER_REFERENCE.draw(np.random.default_rng(0), 2.0)
+    q, qd, _ = reference.sample(np.array([0.0, 1.0, 2.0]))
     np.testing.assert_allclose(q[0], 0.0)
     np.testing.assert_allclose(q[1:], [PAPER_TARGET, PAPER_TARGET])
     np.testing.assert_allclose(qd[1:], 0.0)
