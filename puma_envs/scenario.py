@@ -322,7 +322,7 @@ SCENARIOS: dict[str, Scenario] = {
         Scenario(
             name="train",
             reference=RandomPointToPointSpec(
-                target_fraction=0.6, move_duration=Uniform(0.5, 1.5), dwell=Uniform(0.0, 0.3)
+                target_fraction=0.5, move_duration=Uniform(1.0, 2.5), dwell=Uniform(0.0, 0.5)
             ),
             duration=4.0,
             mismatch=(Payload(mass=Uniform(0.0, 3.0)), ScaleInertia(factor=(Uniform(0.8, 1.2),) * N_JOINTS)),
