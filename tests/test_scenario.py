@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from itertools import pairwise
 import subprocess
 import sys
 from pathlib import Path
@@ -256,7 +257,7 @@ def test_random_point_to_point_targets_stay_within_the_joint_limits() -> None:
         assert ref.segments[-1].t_start + ref.segments[-1].move_duration >= 0.0
         t_end = ref.segments[-1].t_start
         assert t_end < 4.0
-        for prev, nxt in zip(ref.segments, ref.segments[1:], strict=False):
+        for prev, nxt in pairwise(ref.segments):
             assert prev.target == nxt.start and nxt.t_start >= prev.t_start + prev.move_duration - 1e-12
         q, _, _ = ref.sample(np.linspace(0, 4.0, 4001))
         assert np.all(np.abs(q) <= 0.6 * np.asarray(JOINT_LIMITS) + 1e-12)

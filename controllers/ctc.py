@@ -1,0 +1,87 @@
+"""Computed torque control: the outer-loop laws of the paper's eq. 18 and the textbook.
+
+Both return the outer-loop acceleration u (rad/s^2); the linearizer
+tau = A_hat(q) u + H_hat(q, qd) is the env's (outer-loop mode) or the policy
+adapter's (torque mode).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from puma_envs.constants import N_JOINTS
+
+PAPER_KP: tuple[float, ...] = (18000.0, 10000.0, 8900.0, 6200.0, 10500.0, 5500.0)
+"""Position gains of [VM05] Table 4 (1/s^2)."""
+
+PAPER_KV: tuple[float, ...] = (19.0, 16.0, 16.0, 14.0, 18.0, 16.0)
+"""Velocity gains of [VM05] Table 4 (1/s). With PAPER_KP they give a damping
+ratio of only ~0.07-0.09 per joint: the paper's CTC rings after a disturbance."""
+
+TEXTBOOK_OMEGA = 60.0
+"""Natural frequency of the textbook CTC's critically damped error dynamics (rad/s);
+our choice, ~6 % of the 1 kHz sampling rate."""
+
+
+@dataclass(frozen=True)
+class ComputedTorqueGains:
+    """Gains of w = [qdd_ref] + Kv ([qd_ref] - qd) + Kp (q_ref - q).
+
+    Attributes:
+        kp: Position gains per joint (1/s^2).
+        kv: Velocity gains per joint (1/s).
+        feedforward: Include qdd_ref and qd_ref (textbook). Without it the law is
+            the paper's eq. 18, w = Kp (q_ref - q) - Kv qd.
+    """
+
+    kp: tuple[float, ...]
+    kv: tuple[float, ...]
+    feedforward: bool
+
+    def __post_init__(self) -> None:
+        for name, gains in (("kp", self.kp), ("kv", self.kv)):
+            if len(gains) != N_JOINTS or not all(np.isfinite(gains)) or any(g < 0 for g in gains):
+                raise ValueError(f"{name} needs {N_JOINTS} finite non-negative gains, got {gains}")
+
+    @classmethod
+    def paper(cls) -> ComputedTorqueGains:
+        """[VM05] eq. 18 with Table 4 gains, no feedforward (``ctc-paper``)."""
+        return cls(PAPER_KP, PAPER_KV, feedforward=False)
+
+    @classmethod
+    def critically_damped(cls, omega: float | Sequence[float] = TEXTBOOK_OMEGA) -> ComputedTorqueGains:
+        """Textbook CTC with feedforward and Kp = omega^2, Kv = 2 omega (``ctc``)."""
+        w = np.broadcast_to(np.asarray(omega, dtype=float), (N_JOINTS,))
+        if not np.all(np.isfinite(w)) or np.any(w <= 0):
+            raise ValueError(f"omega must be positive and finite, got {omega}")
+        return cls(tuple((w**2).tolist()), tuple((2.0 * w).tolist()), feedforward=True)
+
+    def damping_ratio(self) -> np.ndarray:
+        """zeta = Kv / (2 sqrt(Kp)) per joint, for the exactly linearized arm."""
+        return np.asarray(self.kv) / (2.0 * np.sqrt(np.asarray(self.kp)))
+
+    def natural_frequency(self) -> np.ndarray:
+        """omega_n = sqrt(Kp) per joint (rad/s)."""
+        return np.sqrt(np.asarray(self.kp))
+
+
+class ComputedTorqueLaw:
+    """Stateless outer-loop law; see :class:`ComputedTorqueGains`."""
+
+    def __init__(self, gains: ComputedTorqueGains) -> None:
+        self.gains = gains
+        self._kp = np.asarray(gains.kp)
+        self._kv = np.asarray(gains.kv)
+
+    def reset(self, parts: dict[str, np.ndarray]) -> None:
+        """Nothing to reset: the law has no memory."""
+
+    def acceleration(self, parts: dict[str, np.ndarray]) -> np.ndarray:
+        """Outer-loop acceleration u (rad/s^2), shape (6,), from decoded observation parts."""
+        q, qd, q_ref = parts["q"], parts["qd"], parts["q_ref"]
+        if self.gains.feedforward:
+            return parts["qdd_ref"] + self._kv * (parts["qd_ref"] - qd) + self._kp * (q_ref - q)
+        return self._kp * (q_ref - q) - self._kv * qd

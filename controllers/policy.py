@@ -1,0 +1,170 @@
+"""Policy adapters: any control law behind SB3's ``predict`` signature.
+
+The same evaluator then runs CTC, PFC and SB3 models. An adapter reads only the
+observation (through its published layout), resets the law at episode start,
+and works in both action modes: in torque mode it linearizes with its *own*
+nominal model, tau = A_hat(q) u + H_hat(q, qd), exactly as the env's outer
+loop would.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import Any, Protocol
+
+import numpy as np
+
+from controllers.ctc import ComputedTorqueGains, ComputedTorqueLaw
+from controllers.observation import ObservationLayout
+from controllers.pfc import PAPER_COINCIDENCE, PAPER_SMOOTHING, PFCDesign, PFCLaw, design_pfc
+from puma_envs.model import PAPER_ARM, ArmParameters, RigidBodyModel
+
+ACTION_MODES = ("torque", "outer_loop")
+
+
+class ControlLaw(Protocol):
+    """An outer-loop law: joint accelerations from decoded observations."""
+
+    def reset(self, parts: dict[str, np.ndarray]) -> None: ...
+
+    def acceleration(self, parts: dict[str, np.ndarray]) -> np.ndarray: ...
+
+
+class Policy(Protocol):
+    """What the evaluator runs: SB3's ``predict``."""
+
+    def predict(
+        self,
+        observation: np.ndarray,
+        state: Any = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, Any]: ...
+
+
+class ControllerPolicy:
+    """A control law behind SB3's ``predict``, for one env or a vector of them.
+
+    Args:
+        make_law: Builds a fresh law (one per env in a vector).
+        layout: The env's observation layout.
+        action_mode: The env's action mode, one of ``("torque", "outer_loop")``.
+        nominal: Parameters of the model used to linearize in torque mode.
+        name: Label for reports.
+    """
+
+    def __init__(
+        self,
+        make_law: Callable[[], ControlLaw],
+        layout: ObservationLayout,
+        action_mode: str,
+        nominal: ArmParameters = PAPER_ARM,
+        name: str = "controller",
+    ) -> None:
+        if action_mode not in ACTION_MODES:
+            raise ValueError(f"action_mode must be one of {ACTION_MODES}, got {action_mode!r}")
+        self.name = name
+        self.layout = layout
+        self.action_mode = action_mode
+        self._make_law = make_law
+        self._laws: list[ControlLaw] = []
+        self._model = RigidBodyModel(nominal) if action_mode == "torque" else None
+        # Compute time per control step, everything predict does for one env.
+        self.steps = 0
+        self.total_time = 0.0
+        self.max_time = 0.0
+
+    @property
+    def mean_step_time(self) -> float:
+        """Mean compute time per control step so far (s)."""
+        return self.total_time / self.steps if self.steps else float("nan")
+
+    def predict(
+        self,
+        observation: np.ndarray,
+        state: Any = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, Any]:
+        """Actions for one observation (6,) or a batch (n_envs, obs_dim).
+
+        A law is reset when ``episode_start`` is true for its env, or when the
+        observation's time is 0 (so plain ``env.reset`` loops need no flag).
+        ``state`` is passed through; ``deterministic`` is ignored (the laws are).
+        """
+        obs = np.asarray(observation, dtype=np.float64)
+        if obs.ndim == 1:
+            first = episode_start is not None and bool(np.asarray(episode_start).reshape(-1)[0])
+            return self._act(0, obs, first), state
+        flags = np.zeros(len(obs), dtype=bool)
+        if episode_start is not None:
+            flags = np.broadcast_to(np.asarray(episode_start, dtype=bool).reshape(-1), (len(obs),))
+        return np.stack([self._act(i, row, bool(flags[i])) for i, row in enumerate(obs)]), state
+
+    def _act(self, index: int, obs: np.ndarray, episode_start: bool) -> np.ndarray:
+        """One env's action, timed."""
+        start = time.perf_counter()
+        while len(self._laws) <= index:
+            self._laws.append(self._make_law())
+        law = self._laws[index]
+        parts = self.layout.split(obs)
+        if episode_start or parts["time"] == 0.0:
+            law.reset(parts)
+        u = law.acceleration(parts)
+        if self._model is not None:
+            u = self._model.inverse_dynamics(parts["q"], parts["qd"], u)
+        elapsed = time.perf_counter() - start
+        self.steps += 1
+        self.total_time += elapsed
+        if elapsed > self.max_time:
+            self.max_time = elapsed
+        return u
+
+
+def ctc_paper_policy(layout: ObservationLayout, action_mode: str) -> ControllerPolicy:
+    """``ctc-paper``: eq. 18 with Table 4 gains, no feedforward."""
+    gains = ComputedTorqueGains.paper()
+    return ControllerPolicy(lambda: ComputedTorqueLaw(gains), layout, action_mode, name="ctc-paper")
+
+
+def ctc_policy(layout: ObservationLayout, action_mode: str) -> ControllerPolicy:
+    """``ctc``: textbook CTC with feedforward, critically damped."""
+    gains = ComputedTorqueGains.critically_damped()
+    return ControllerPolicy(lambda: ComputedTorqueLaw(gains), layout, action_mode, name="ctc")
+
+
+def pfc_policy(
+    layout: ObservationLayout,
+    action_mode: str,
+    smoothing: float = PAPER_SMOOTHING,
+    design: PFCDesign | None = None,
+    name: str = "pfc",
+) -> ControllerPolicy:
+    """``pfc``: the paper's PFC (coincidence points from ``design``, set point from the preview)."""
+    design = design or PFCDesign(ts=layout.control_dt, coincidence=PAPER_COINCIDENCE, smoothing=smoothing)
+    if abs(design.ts - layout.control_dt) > 1e-12:
+        raise ValueError(f"PFC designed for Ts = {design.ts} s but the env steps every {layout.control_dt} s")
+    gains = design_pfc(design)
+    rows = layout.preview_rows(design.coincidence)
+    return ControllerPolicy(lambda: PFCLaw(gains, rows), layout, action_mode, name=name)
+
+
+POLICIES: dict[str, Callable[[ObservationLayout, str], ControllerPolicy]] = {
+    "ctc-paper": ctc_paper_policy,
+    "ctc": ctc_policy,
+    "pfc": pfc_policy,
+}
+"""Classical baselines by name."""
+
+
+def make_policy(name: str, env: Any) -> ControllerPolicy:
+    """Build a named classical baseline for an env.
+
+    Raises:
+        ValueError: If the name is unknown (the message lists the baselines).
+    """
+    if name not in POLICIES:
+        raise ValueError(f"unknown controller {name!r}; choose one of {sorted(POLICIES)}")
+    base = getattr(env, "unwrapped", env)
+    return POLICIES[name](ObservationLayout.from_env(env), base.action_mode)
