@@ -80,6 +80,11 @@ class Schedule:
         self.position_noise = np.zeros((n + 1, N_JOINTS))
         self.velocity_noise = np.zeros((n + 1, N_JOINTS))
 
+    def freeze(self) -> None:
+        """Make the arrays read-only: the env hands out views of them in ``info``."""
+        for array in (self.input_torque, self.output_offset, self.position_noise, self.velocity_noise):
+            array.flags.writeable = False
+
     def window(self, start: float, duration: float | None, measurement: bool) -> slice:
         """Indices k whose time t_k lies in [start, start + duration) (None = to the end)."""
         last = self.n_steps + 1 if measurement else self.n_steps

@@ -1,4 +1,4 @@
-"""``PumaTracking-v0``: a PUMA 560 following a joint-space reference at 1 kHz.
+"""``PumaTracking-v0``: a PUMA 560 following a joint-space reference (1 ms control period by default).
 
 One step reads as a sentence: act -> (linearize) -> saturate -> disturb ->
 simulate -> measure -> reward. The env is composed of a plant
@@ -47,7 +47,8 @@ DEFAULT_PREVIEW_STEPS = (10, 16, 32)
 
 DEFAULT_ACCEL_LIMIT = 1e4
 """Default outer-loop action bound (rad/s^2, every joint). Wide enough for eq. 18's
-response to the paper's 0.2 rad output step (Kp 0.2 <= 3600 rad/s^2)."""
+response to the paper's output step (``PAPER_OUTPUT_STEP`` times the largest
+Table 4 position gain, 18000 1/s^2, is 3600 rad/s^2)."""
 
 UNSATURATED_TORQUE_BOUND = 1e6
 """Torque action bound (N m) when ``torque_limits=None``: effectively no saturation,
@@ -67,16 +68,25 @@ OBS_TIME_BOUND = 1e6
 """Bound of the time entry of the observation space (s)."""
 
 _MAX_SUBSTEPS = 100
+_MAX_CONTROL_DT = 0.1
 _MAX_PREVIEW = 10_000
 
 
 def _per_joint(name: str, value: float | Sequence[float]) -> np.ndarray:
     """A positive finite bound per joint from a scalar or 6 numbers."""
-    arr = np.array(value, dtype=float)
+    message = f"{name} must be a positive finite number or {N_JOINTS} of them, got {value!r}"
+    if isinstance(value, (bool, str, bytes)) or (
+        isinstance(value, Sequence) and any(isinstance(v, bool) for v in value)
+    ):
+        raise ValueError(message)
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(message) from exc
     if arr.ndim == 0:
         arr = np.full(N_JOINTS, float(arr))
     if arr.shape != (N_JOINTS,) or not np.all(np.isfinite(arr)) or not np.all(arr > 0.0):
-        raise ValueError(f"{name} must be a positive finite number or {N_JOINTS} of them, got {value!r}")
+        raise ValueError(message)
     return arr
 
 
@@ -87,9 +97,9 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
         action_mode: One of :data:`ACTION_MODES`.
         scenario: A registered scenario name (``puma_envs.list_scenarios()``) or a
             :class:`~puma_envs.scenario.Scenario`.
-        control_dt: Control period (s), in (0, 0.1]; default
+        control_dt: Control period (s), in (0, ``_MAX_CONTROL_DT``]; default
             :data:`~puma_envs.constants.CONTROL_DT`.
-        substeps: Physics steps per control period, 1 to 100.
+        substeps: Physics steps per control period, 1 to ``_MAX_SUBSTEPS``.
         torque_limits: Actuator saturation (N m), a scalar or 6 values; default
             :data:`~puma_envs.constants.PEAK_TORQUES`; ``None`` disables
             saturation (the paper's ideal arm).
@@ -131,17 +141,20 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
             # PyBullet's GUI calls exit() when it finds no X server; fail politely instead.
             raise ValueError("render_mode='human' needs a display (DISPLAY is not set); use 'rgb_array' or None")
         if isinstance(control_dt, bool) or not isinstance(control_dt, (int, float)):
-            raise ValueError(f"control_dt must be a number of seconds in (0, 0.1], got {control_dt!r}")
-        if not (np.isfinite(control_dt) and 0.0 < control_dt <= 0.1):
-            raise ValueError(f"control_dt must be in (0, 0.1] s, got {control_dt!r}")
+            raise ValueError(f"control_dt must be a number of seconds in (0, {_MAX_CONTROL_DT}], got {control_dt!r}")
+        if not (np.isfinite(control_dt) and 0.0 < control_dt <= _MAX_CONTROL_DT):
+            raise ValueError(f"control_dt must be in (0, {_MAX_CONTROL_DT}] s, got {control_dt!r}")
         if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)):
             raise ValueError(f"substeps must be an integer in [1, {_MAX_SUBSTEPS}], got {substeps!r}")
         if not 1 <= substeps <= _MAX_SUBSTEPS:
             raise ValueError(f"substeps must be an integer in [1, {_MAX_SUBSTEPS}], got {substeps!r}")
-        preview = tuple(int(k) for k in preview_steps) if isinstance(preview_steps, Sequence) else None
+        valid_type = isinstance(preview_steps, Sequence) and not isinstance(preview_steps, (str, bytes))
+        if valid_type and all(isinstance(k, (int, np.integer)) and not isinstance(k, bool) for k in preview_steps):
+            preview = tuple(int(k) for k in preview_steps)
+        else:
+            preview = None
         if (
             preview is None
-            or any(not isinstance(k, (int, np.integer)) or isinstance(k, bool) for k in preview_steps)
             or any(k < 1 or k > _MAX_PREVIEW for k in preview)
             or any(b <= a for a, b in pairwise(preview))
         ):
@@ -149,6 +162,8 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
                 f"preview_steps must be strictly increasing integers in [1, {_MAX_PREVIEW}], got {preview_steps!r}"
             )
         weights = dict(DEFAULT_REWARD_WEIGHTS)
+        if reward_weights is not None and not isinstance(reward_weights, Mapping):
+            raise ValueError(f"reward_weights must be a mapping from {REWARD_TERMS} to weights, got {reward_weights!r}")
         for key, value in (reward_weights or {}).items():
             if key not in REWARD_TERMS:
                 raise ValueError(f"unknown reward term {key!r}; allowed terms: {REWARD_TERMS}")
@@ -273,9 +288,15 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
         if unknown:
             raise ValueError(f"unknown reset options {sorted(unknown)}; allowed: ['scenario']")
         scenario = resolve_scenario(options["scenario"]) if "scenario" in options else self._scenario
+        previous_rng = (self._np_random, self._np_random_seed)
         super().reset(seed=seed)
+        try:
+            episode = scenario.sample(self.np_random, self.control_dt)
+        except Exception:
+            # Nothing half-applied: the generator and the scenario stay as they were.
+            self._np_random, self._np_random_seed = previous_rng
+            raise
         self._scenario = scenario
-        episode = scenario.sample(self.np_random, self.control_dt)
         if episode.plant != self._plant.arm:
             self._plant.load_arm(episode.plant)
         if episode.nominal != self._nominal.arm:
@@ -362,7 +383,12 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
         """
         if self._done:
             raise RuntimeError("the episode is over (or never started): call reset() first")
-        action = np.asarray(action, dtype=np.float64)
+        if getattr(action, "dtype", None) is not None and action.dtype.kind not in "fiu":
+            raise ValueError(f"action must hold {N_JOINTS} real numbers, got dtype {action.dtype}")
+        try:
+            action = np.asarray(action, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"action must hold {N_JOINTS} real numbers, got {action!r}") from exc
         if action.shape != (N_JOINTS,):
             raise ValueError(f"action must have shape ({N_JOINTS},), got {action.shape}")
         if not np.isfinite(action).all():
@@ -379,6 +405,7 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
             saturated = saturated_tau != tau
             tau = saturated_tau
         else:
+            # A fresh array each step: callers keep infos, and shared objects bite.
             saturated = np.zeros(N_JOINTS, dtype=bool)
         disturbance = self._input_torque[self._step]
         if self._step == self._next_event:

@@ -174,6 +174,7 @@ class RigidBodyModel:
         self._model.gravity.linear = np.array([0.0, 0.0, -gravity])
         # pinocchio adds armature to the diagonal in crba, rnea and aba.
         self._model.armature = np.asarray(arm.rotor_inertia, dtype=float)
+        self._armature = np.asarray(arm.rotor_inertia, dtype=float)  # pinocchio's getter copies
         self._data = self._model.createData()
         self._viscous = np.asarray(arm.viscous_friction)
         self._coulomb_pos = np.asarray(arm.coulomb_friction)
@@ -194,7 +195,7 @@ class RigidBodyModel:
     @property
     def rotor_inertia(self) -> np.ndarray:
         """Rotor inertia per joint (kg m^2), shape (6,)."""
-        return self._model.armature.copy()
+        return self._armature.copy()
 
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
         """Joint-space inertia A(q) including rotor inertia (kg m^2), shape (6, 6)."""
@@ -260,9 +261,9 @@ class RigidBodyModel:
         """
         if not self.has_friction:
             qdd = pin.aba(self._model, self._data, q, qd, tau).copy()
-            return qdd, self._model.armature * qdd
+            return qdd, self._armature * qdd
         friction = self.friction_torque(qd)
-        implicit = self._model.armature + dt * self.friction_slope(qd)
+        implicit = self._armature + dt * self.friction_slope(qd)
         self._implicit.armature = implicit
         qdd = pin.aba(self._implicit, self._implicit_data, q, qd, tau - friction).copy()
         return qdd, friction + implicit * qdd

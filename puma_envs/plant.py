@@ -23,7 +23,7 @@ import numpy as np
 import pybullet
 from pybullet_utils import bullet_client
 
-from puma_envs.constants import GRAVITY, N_JOINTS
+from puma_envs.constants import CONTROL_DT, GRAVITY, N_JOINTS
 from puma_envs.model import PAPER_ARM, ArmParameters, RigidBodyModel
 from puma_envs.urdf import shipped_urdf_path
 
@@ -45,7 +45,7 @@ class BulletPlant:
     def __init__(
         self,
         arm: ArmParameters = PAPER_ARM,
-        control_dt: float = 1e-3,
+        control_dt: float = CONTROL_DT,
         substeps: int = 1,
         gui: bool = False,
     ) -> None:

@@ -217,6 +217,7 @@ class MultiSine:
 _ANGLE = Bounds(-2.0 * np.pi, 2.0 * np.pi, "rad")
 _TIME = Bounds(0.0, 600.0, "s")
 _DURATION = Bounds(0.0, 600.0, "s", open_low=True)
+_MOVE = Bounds(0.05, 600.0, "s")  # a floor keeps accelerations and segment counts sane
 _BLEND = Bounds(0.0, 0.5, "", open_low=True)
 _FRACTION = Bounds(0.0, 1.0, "", open_low=True)
 _FREQUENCY = Bounds(0.0, 20.0, "Hz", open_low=True)
@@ -265,7 +266,7 @@ class PointToPointSpec:
             start=parse_joint_values(raw.get("start", 0.0), f"{field}.start", _ANGLE),
             target=parse_joint_values(raw["target"], f"{field}.target", _ANGLE),
             t_start=parse_value(raw.get("t_start", 0.0), f"{field}.t_start", _TIME),
-            move_duration=parse_value(raw.get("move_duration", 1.0), f"{field}.move_duration", _DURATION),
+            move_duration=parse_value(raw.get("move_duration", 1.0), f"{field}.move_duration", _MOVE),
             blend_fraction=parse_value(raw.get("blend_fraction", 0.25), f"{field}.blend_fraction", _BLEND),
             profile=profile,
         )
@@ -335,7 +336,7 @@ class RandomPointToPointSpec:
             start=parse_joint_values(raw.get("start", 0.0), f"{field}.start", _ANGLE),
             target_fraction=fraction,
             move_duration=parse_value(
-                raw.get("move_duration", cls.move_duration.to_json()), f"{field}.move_duration", _DURATION
+                raw.get("move_duration", cls.move_duration.to_json()), f"{field}.move_duration", _MOVE
             ),
             dwell=parse_value(raw.get("dwell", cls.dwell.to_json()), f"{field}.dwell", _TIME),
             blend_fraction=parse_value(raw.get("blend_fraction", 0.25), f"{field}.blend_fraction", _BLEND),

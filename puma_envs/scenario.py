@@ -37,6 +37,7 @@ from puma_envs.constants import (
     PAPER_TARGET,
 )
 from puma_envs.disturbance import (
+    OUTPUT_AMPLITUDE,
     Disturbance,
     OutputStep,
     Schedule,
@@ -56,7 +57,7 @@ from puma_envs.reference import (
     ReferenceSpec,
     reference_from_json,
 )
-from puma_envs.spec import Bounds, ScenarioError, Uniform, parse_value, require_keys, value_high
+from puma_envs.spec import Bounds, ScenarioError, Uniform, parse_value, require_keys, value_high, value_low
 
 DURATION = Bounds(0.0, 600.0, "s", open_low=True)
 """Allowed episode duration."""
@@ -138,8 +139,11 @@ class Scenario:
     description: str = ""
 
     def __post_init__(self) -> None:
-        # Re-parse our own JSON: one validation path for code and files alike.
-        _parse(self.to_json())
+        # Re-parse our own JSON: one validation path for code and files alike,
+        # and keep the parsed fields, so a scenario built in code (a one-element
+        # factor, an int duration) is the same object its file would give.
+        for key, value in _parse(self.to_json()).items():
+            object.__setattr__(self, key, value)
 
     # -- serialization -------------------------------------------------------------
     def to_json(self) -> dict[str, Any]:
@@ -207,6 +211,7 @@ class Scenario:
         schedule = Schedule(control_dt=control_dt, n_steps=max(1, round(self.duration / control_dt)))
         disturbances = [d.realize(schedule, rng) for d in self.disturbances]
         schedule.payload_events.sort()
+        schedule.freeze()
         q0, qd0, _ = reference.sample(np.zeros(1))
         return Episode(
             scenario=self.name,
@@ -242,10 +247,22 @@ def _parse(raw: Any) -> dict[str, Any]:
         disturbance_from_json(d, f"disturbances[{i}]") for i, d in enumerate(_list(raw, "disturbances"))
     )
     for i, d in enumerate(disturbances):
-        if value_high(d.start) > duration:
+        if value_high(d.start) >= duration:
             raise ScenarioError(
-                f"disturbances[{i}].start: may reach {value_high(d.start):g} s, outside the episode [0, {duration:g}] s"
+                f"disturbances[{i}].start: may reach {value_high(d.start):g} s, outside the episode [0, {duration:g}) s"
             )
+    # Output steps add up; their total must stay within one step's range so the
+    # observation stays inside its Box.
+    total = np.zeros(N_JOINTS)
+    for d in disturbances:
+        if isinstance(d, OutputStep):
+            total += [max(abs(value_low(a)), abs(value_high(a))) for a in d.amplitude]
+    if np.any(total > OUTPUT_AMPLITUDE.high):
+        j = int(np.argmax(total))
+        raise ScenarioError(
+            f"disturbances: output steps may add up to {total[j]:g} rad on joint {j + 1};"
+            f" allowed total {OUTPUT_AMPLITUDE.describe()}"
+        )
     mismatch = tuple(mismatch_from_json(m, f"mismatch[{i}]") for i, m in enumerate(_list(raw, "mismatch")))
     return {
         "name": name,
@@ -351,7 +368,7 @@ SCENARIOS: dict[str, Scenario] = {
                     start=Uniform(0.2, 1.5),
                     duration=0.2,
                 ),
-                TorqueSine(amplitude=_PER_JOINT_TORQUE, frequency=Uniform(1.0, 10.0), phase=Uniform(0.0, 6.283)),
+                TorqueSine(amplitude=_PER_JOINT_TORQUE, frequency=Uniform(1.0, 10.0), phase=Uniform(0.0, 2.0 * np.pi)),
                 SensorNoise(position_std=(1e-4,) * N_JOINTS, velocity_std=(1e-2,) * N_JOINTS),
             ),
             description=(

@@ -220,7 +220,9 @@ def _energy(model: RigidBodyModel, q: np.ndarray, qd: np.ndarray) -> float:
 
 def test_friction_dissipates_energy_as_specified() -> None:
     """In a free swing the energy lost equals the work of B qd + Tc tanh(qd / v0) (within integrator drift)."""
-    viscous, coulomb = np.array([0.5, 0.8, 0.3, 0.0, 0.0, 0.0]), np.array([0.4, 0.6, 0.2, 0.0, 0.0, 0.0])
+    # The wrist terms exercise the stiff implicit case (tiny inertia, Coulomb slope Tc / v0).
+    viscous = np.array([0.5, 0.8, 0.3, 2e-3, 2e-3, 1e-3])
+    coulomb = np.array([0.4, 0.6, 0.2, 3e-3, 3e-3, 1e-3])
     lossy = ArmParameters(viscous_friction=tuple(viscous), coulomb_friction=tuple(coulomb))
     results = {}
     for label, arm in (("lossless", PAPER_ARM), ("lossy", lossy)):
@@ -238,8 +240,8 @@ def test_friction_dissipates_energy_as_specified() -> None:
     drift, _ = results["lossless"]
     lost, work = results["lossy"]
     assert work > 1.0  # joules: friction really acted
-    assert abs(lost + work) < 0.02 * work + 2 * abs(drift)
-    assert abs(drift) < 0.02 * work
+    assert abs(lost + work) < 0.005 * work + 2 * abs(drift)
+    assert abs(drift) < 0.005 * work
 
 
 def test_friction_exists_in_the_plant_only() -> None:

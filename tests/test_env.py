@@ -92,31 +92,45 @@ def test_make_from_spec_rebuilds_the_same_env(env_id: str) -> None:
     obs_a, _ = env.reset(seed=3)
     obs_b, _ = clone.reset(seed=3)
     np.testing.assert_array_equal(obs_a, obs_b)
+    for _ in range(50):
+        obs_a, *_ = env.step(np.zeros(N_JOINTS))
+        obs_b, *_ = clone.step(np.zeros(N_JOINTS))
+    np.testing.assert_array_equal(obs_a, obs_b)
     env.close()
     clone.close()
 
 
+@pytest.mark.parametrize("env_id", ["PumaTracking-v0", "PumaTrackingOuterLoop-v0"])
 @pytest.mark.parametrize("mode", ["sync", "async"])
-def test_make_vec_runs(mode: str) -> None:
-    """gym.make_vec builds and steps a vector of envs (sync and async)."""
-    envs = gym.make_vec("PumaTracking-v0", num_envs=2, vectorization_mode=mode)
-    obs, _ = envs.reset(seed=0)
-    assert obs.shape == (2, *envs.single_observation_space.shape)
-    obs, reward, terminated, truncated, _ = envs.step(np.zeros((2, N_JOINTS)))
-    assert np.all(np.isfinite(obs)) and reward.shape == (2,)
+def test_make_vec_runs_and_matches_single_envs(env_id: str, mode: str) -> None:
+    """gym.make_vec (sync and async) steps like the same envs made one by one."""
+    envs = gym.make_vec(env_id, num_envs=2, vectorization_mode=mode)
+    obs, _ = envs.reset(seed=[3, 4])
+    single = make(env_id)
+    single_obs, _ = single.reset(seed=4)
+    np.testing.assert_array_equal(obs[1], single_obs)
+    hold = np.zeros((2, N_JOINTS))
+    for _ in range(20):
+        obs, reward, terminated, truncated, _ = envs.step(hold)
+        single_obs, single_reward, *_ = single.step(hold[1])
     assert not terminated.any() and not truncated.any()
+    np.testing.assert_array_equal(obs[1], single_obs)
+    assert reward[1] == single_reward
     envs.close()
+    single.close()
 
 
-def test_sb3_subproc_vec_env_runs() -> None:
-    """SB3's SubprocVecEnv steps the env in worker processes."""
+@pytest.mark.parametrize("env_id", ["PumaTracking-v0", "PumaTrackingOuterLoop-v0"])
+def test_sb3_subproc_vec_env_runs(env_id: str) -> None:
+    """SB3's SubprocVecEnv steps the env in worker processes, in both action modes."""
     from stable_baselines3.common.vec_env import SubprocVecEnv
 
     # "module:id" makes each worker import puma_envs, which registers the ids.
-    venv = SubprocVecEnv([lambda: gym.make("puma_envs:PumaTrackingOuterLoop-v0") for _ in range(2)])
+    venv = SubprocVecEnv([lambda: gym.make(f"puma_envs:{env_id}") for _ in range(2)])
     obs = venv.reset()
     assert obs.shape == (2, venv.observation_space.shape[0])
-    obs, rewards, dones, _ = venv.step(np.zeros((2, N_JOINTS)))
+    for _ in range(20):
+        obs, rewards, dones, _ = venv.step(np.zeros((2, N_JOINTS)))
     assert np.all(np.isfinite(obs)) and np.all(np.isfinite(rewards)) and not dones.any()
     venv.close()
 
@@ -293,6 +307,21 @@ def test_numerical_blow_up_terminates_with_a_reason() -> None:
     env.close()
 
 
+def test_non_finite_state_terminates_with_a_finite_in_bounds_observation(monkeypatch: pytest.MonkeyPatch) -> None:
+    """If the simulator ever returns NaN, the step terminates with 'non-finite joint state' and a usable observation."""
+    env = make()
+    env.reset(seed=0)
+    plant = env.unwrapped.plant
+    poisoned = np.full(2 * N_JOINTS, np.nan)
+    monkeypatch.setattr(plant, "state_vector", lambda: poisoned)
+    monkeypatch.setattr(plant, "joint_state", lambda: (poisoned[:N_JOINTS], poisoned[N_JOINTS:]))
+    obs, reward, terminated, truncated, info = env.step(np.zeros(N_JOINTS))
+    assert terminated and not truncated
+    assert info["termination_reason"] == "non-finite joint state"
+    assert env.observation_space.contains(obs) and np.isfinite(reward)
+    env.close()
+
+
 def test_divergence_bound_is_beyond_the_joint_limits() -> None:
     """A joint driven past its limit is simulated (no hard stop) until far beyond it, then terminated."""
     env = make(torque_limits=None)
@@ -328,6 +357,19 @@ def test_out_of_range_torques_are_clipped_and_flagged() -> None:
     env.close()
 
 
+def test_out_of_range_outer_loop_actions_are_clipped_and_flagged() -> None:
+    """An acceleration beyond accel_limits is applied at the limit and flagged, never rescaled."""
+    env = make("PumaTrackingOuterLoop-v0", accel_limits=100.0, torque_limits=None)
+    obs, _ = env.reset(seed=0)
+    qd_before = obs[env.unwrapped.obs_slices["qd"]]
+    u = np.array([500.0, -50.0, 0.0, 0.0, 0.0, -1e4])
+    obs, _, _, _, info = env.step(u)
+    assert info["clipped"].tolist() == [True, False, False, False, False, True]
+    measured = (obs[env.unwrapped.obs_slices["qd"]] - qd_before) / CONTROL_DT
+    np.testing.assert_allclose(measured, [100.0, -50.0, 0.0, 0.0, 0.0, -100.0], atol=1e-6)
+    env.close()
+
+
 def test_outer_loop_torque_saturation_is_flagged() -> None:
     """In outer-loop mode a linearized torque beyond the limits is saturated and flagged in info['saturated']."""
     env = make("PumaTrackingOuterLoop-v0")
@@ -348,6 +390,8 @@ def test_outer_loop_torque_saturation_is_flagged() -> None:
         (np.zeros((1, 6)), r"shape \(6,\)"),
         (np.array([np.nan, 0, 0, 0, 0, 0]), "finite"),
         (np.array([0, 0, np.inf, 0, 0, 0]), "finite"),
+        (np.zeros(6, dtype=complex), "real numbers"),
+        (["a", "b", "c", "d", "e", "f"], "real numbers"),
     ],
 )
 def test_malformed_actions_raise_value_error(env_id: str, action: np.ndarray, message: str) -> None:
@@ -379,6 +423,11 @@ def test_malformed_actions_raise_value_error(env_id: str, action: np.ndarray, me
         ({"preview_steps": (0, 10)}, "preview_steps must be strictly increasing integers"),
         ({"preview_steps": 10}, "preview_steps must be strictly increasing integers"),
         ({"reward_weights": {"tracknig": 1.0}}, "allowed terms"),
+        ({"reward_weights": [1.0, 0.0]}, "reward_weights must be a mapping"),
+        ({"torque_limits": "abc"}, "torque_limits must be a positive finite number or 6"),
+        ({"torque_limits": True}, "torque_limits must be a positive finite number or 6"),
+        ({"preview_steps": "ab"}, "preview_steps must be strictly increasing integers"),
+        ({"preview_steps": (10.5, 16)}, "preview_steps must be strictly increasing integers"),
         ({"reward_weights": {"effort": -1.0}}, "must be a finite number >= 0"),
         ({"render_mode": "video"}, "render_mode must be one of"),
     ],

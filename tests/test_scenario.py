@@ -91,11 +91,11 @@ def _mutate(path: str, value: object) -> dict:
         ("reference.kind", "spline", r"reference.kind: must be one of \['multisine', 'point_to_point'"),
         ("reference.target", [1.2, 0.7, 0.5], r"reference.target: expected one value or a list of 6"),
         ("reference.target", [1.2, 2.5, 0.5, 0.3, 0.65, 0.35], r"reference.target\[1\]: .*beyond joint 2's limit"),
-        ("reference.move_duration", 0.0, r"reference.move_duration: 0 is outside the allowed range \(0, 600\] s"),
+        ("reference.move_duration", 0.0, r"reference.move_duration: 0 is outside the allowed range \[0.05, 600\] s"),
         ("reference.profile", "cubic", r"reference.profile: must be one of \('trapezoid', 'quintic'\)"),
         ("disturbances.0.amplitude", 5.0, r"disturbances\[0\].amplitude: 5 is outside the allowed range \[-1, 1\] rad"),
         ("disturbances.0.amplitude", {"uniform": [0.5, 0.1]}, r"disturbances\[0\].amplitude: range .* low <= high"),
-        ("disturbances.0.start", 3.0, r"disturbances\[0\].start: may reach 3 s, outside the episode \[0, 2\] s"),
+        ("disturbances.0.start", 3.0, r"disturbances\[0\].start: may reach 3 s, outside the episode \[0, 2\) s"),
         ("disturbances.0.kind", "earthquake", r"disturbances\[0\].kind: must be one of"),
         ("disturbances.0.colour", "red", r"disturbances\[0\]: unknown keys \['colour'\]"),
         (
@@ -301,3 +301,44 @@ def test_command_line_lists_shows_and_validates(tmp_path: Path, capsys: pytest.C
     bad.write_text(json.dumps(_mutate("duration", 0)))
     assert main(["validate", str(bad)]) == 2
     assert "duration: 0 is outside the allowed range" in capsys.readouterr().err
+
+
+def test_scenario_built_in_code_is_normalized_like_its_file() -> None:
+    """A one-value factor and an int duration give the same scenario, hash and episodes as the JSON form."""
+    from puma_envs.mismatch import ScaleInertia
+    from puma_envs.scenario import PAPER_REFERENCE
+
+    short = Scenario("code", PAPER_REFERENCE, 2, mismatch=(ScaleInertia(factor=(1.3,)),))
+    again = Scenario.from_json(json.loads(json.dumps(short.to_json())))
+    assert short == again and short.hash == again.hash
+    assert short.mismatch[0].factor == (1.3,) * N_JOINTS
+    env = PumaTrackingEnv()
+    env.reset(seed=0, options={"scenario": short})
+    env.reset(seed=0)  # the switched scenario keeps working
+    assert env.episode.plant != env.nominal_model.arm
+
+
+def test_output_steps_may_not_add_up_beyond_one_step_range() -> None:
+    """Stacked output steps whose total exceeds 1 rad on a joint are rejected, naming the joint and the total."""
+    raw = _base()
+    raw["disturbances"] = [{"kind": "output_step", "start": t, "amplitude": 0.4} for t in (0.1, 0.2, 0.3)]
+    with pytest.raises(ScenarioError, match=r"output steps may add up to 1.2 rad on joint 1; allowed total \[-1, 1\]"):
+        Scenario.from_json(raw)
+
+
+def test_an_event_at_the_episode_end_is_rejected_not_dropped() -> None:
+    """An impulse starting exactly when the episode ends would never act: it is an error."""
+    raw = _base()
+    raw["disturbances"] = [{"kind": "torque_impulse", "start": 2.0, "amplitude": 0.01}]
+    with pytest.raises(ScenarioError, match=r"disturbances\[0\].start: may reach 2 s, outside the episode \[0, 2\)"):
+        Scenario.from_json(raw)
+
+
+def test_schedule_handed_out_in_info_is_read_only() -> None:
+    """info['disturbance_torque'] cannot be edited into the schedule other policies will see."""
+    env = gym.make("PumaTrackingRobustness-v0")
+    env.reset(seed=1000)
+    _, _, _, _, info = env.step(np.zeros(N_JOINTS))
+    with pytest.raises(ValueError, match="read-only"):
+        info["disturbance_torque"][0] = 1e3
+    env.close()
