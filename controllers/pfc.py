@@ -38,7 +38,7 @@ k_u above 0.97 for lambda >= 0.1 and destabilizes the loop (see
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from itertools import pairwise
 
@@ -275,10 +275,24 @@ class PFCLaw:
     Args:
         gains: Offline gains from :func:`design_pfc`.
         preview_rows: Row of the observation's preview block holding c(n + h_j), per h_j.
+        achievable: Optional anti-windup: maps (y, y', u) to the acceleration the
+            actuators can really deliver (u after torque saturation). The
+            internal model is then driven by what was applied, not by what was
+            asked, so it does not run away from a saturated plant.
     """
 
-    def __init__(self, gains: PFCGains, preview_rows: Sequence[int]) -> None:
+    def __init__(
+        self,
+        gains: PFCGains,
+        preview_rows: Sequence[int],
+        achievable: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray] | None = None,
+    ) -> None:
         self.gains = gains
+        self._achievable = achievable
+        self._a0, self._a1 = gains.design.inner_loop
+        # How the next state depends on v: G for the model, 1 for v(n-1), 0 for errors.
+        self._state_per_v = np.zeros(3 + gains.design.error_window)
+        self._state_per_v[:2], self._state_per_v[2] = gains.G, 1.0
         rows = list(preview_rows)
         consecutive = rows == list(range(rows[0], rows[0] + len(rows)))
         # Consecutive rows are read as a view; others need a gather.
@@ -321,4 +335,11 @@ class PFCLaw:
         buffer[n + 3 :] = parts["preview"][self._rows]
         out = self._matrix @ buffer
         buffer[:n] = out[:n]
-        return out[n]
+        u = out[n]
+        if self._achievable is not None:
+            applied = self._achievable(parts["q"], parts["qd"], u)
+            if applied is not u:
+                # Re-drive the model with the applied v (the state is linear in v).
+                buffer[:n] += np.outer(self._state_per_v, applied - u)
+                u = applied
+        return u

@@ -43,6 +43,38 @@ class Policy(Protocol):
     ) -> tuple[np.ndarray, Any]: ...
 
 
+class AchievableAcceleration:
+    """The outer-loop acceleration the actuators can deliver, by the nominal model.
+
+    The env clips u to its action bounds, linearizes tau = A_hat u + H_hat and
+    saturates tau at its torque limits; this replays that with the controller's
+    own model: u_eff = A_hat^-1 (sat(A_hat clip(u) + H_hat) - H_hat). Returns the
+    input object itself when nothing saturates (cheap: one RNEA pass).
+
+    Args:
+        model: The controller's nominal model.
+        torque_limits: The env's torque limits (N m), or None.
+        accel_limits: The env's outer-loop action bounds (rad/s^2), or None.
+    """
+
+    def __init__(
+        self, model: RigidBodyModel, torque_limits: np.ndarray | None, accel_limits: np.ndarray | None
+    ) -> None:
+        self._model = model
+        self._tau_max = None if torque_limits is None else np.asarray(torque_limits, dtype=float)
+        self._u_max = None if accel_limits is None else np.asarray(accel_limits, dtype=float)
+
+    def __call__(self, q: np.ndarray, qd: np.ndarray, u: np.ndarray) -> np.ndarray:
+        if self._u_max is not None and not (np.abs(u) <= self._u_max).all():
+            u = np.clip(u, -self._u_max, self._u_max)
+        if self._tau_max is None:
+            return u
+        tau = self._model.inverse_dynamics(q, qd, u)
+        if (np.abs(tau) <= self._tau_max).all():
+            return u
+        return self._model.forward_dynamics(q, qd, np.clip(tau, -self._tau_max, self._tau_max))
+
+
 class ControllerPolicy:
     """A control law behind SB3's ``predict``, for one env or a vector of them.
 
@@ -140,14 +172,39 @@ def pfc_policy(
     smoothing: float = PAPER_SMOOTHING,
     design: PFCDesign | None = None,
     name: str = "pfc",
+    achievable: AchievableAcceleration | None = None,
 ) -> ControllerPolicy:
-    """``pfc``: the paper's PFC (coincidence points from ``design``, set point from the preview)."""
+    """``pfc``: the paper's PFC (coincidence points from ``design``, set point from the preview).
+
+    Args:
+        layout: The env's observation layout.
+        action_mode: The env's action mode.
+        smoothing: Normalized smoothing weight (used when ``design`` is None).
+        design: Full design; default the paper's with ``smoothing``.
+        name: Label for reports.
+        achievable: Anti-windup model of the actuators (None: the paper's PFC, none).
+    """
     design = design or PFCDesign(ts=layout.control_dt, coincidence=PAPER_COINCIDENCE, smoothing=smoothing)
     if abs(design.ts - layout.control_dt) > 1e-12:
         raise ValueError(f"PFC designed for Ts = {design.ts} s but the env steps every {layout.control_dt} s")
     gains = design_pfc(design)
     rows = layout.preview_rows(design.coincidence)
-    return ControllerPolicy(lambda: PFCLaw(gains, rows), layout, action_mode, name=name)
+    return ControllerPolicy(lambda: PFCLaw(gains, rows, achievable), layout, action_mode, name=name)
+
+
+def pfc_robust_policy(env: Any) -> ControllerPolicy:
+    """``pfc-robust``: PFC with a degree-1 error fit and anti-windup from the env's known limits.
+
+    Degree 1 keeps the loop stable for plants up to ~20x heavier than the model
+    (degree 2: ~5x); the anti-windup drives the internal model with the
+    acceleration the saturated actuators deliver.
+    """
+    base = getattr(env, "unwrapped", env)
+    layout = ObservationLayout.from_env(env)
+    design = PFCDesign(ts=layout.control_dt, smoothing=PAPER_SMOOTHING, error_degree=1)
+    accel = None if base.action_mode == "torque" else np.asarray(base.action_space.high, dtype=float)
+    achievable = AchievableAcceleration(RigidBodyModel(PAPER_ARM), base.torque_limits, accel)
+    return pfc_policy(layout, base.action_mode, design=design, name="pfc-robust", achievable=achievable)
 
 
 POLICIES: dict[str, Callable[[ObservationLayout, str], ControllerPolicy]] = {
@@ -159,12 +216,14 @@ POLICIES: dict[str, Callable[[ObservationLayout, str], ControllerPolicy]] = {
 
 
 def make_policy(name: str, env: Any) -> ControllerPolicy:
-    """Build a named classical baseline for an env.
+    """Build a named classical baseline (``ctc-paper``, ``ctc``, ``pfc``, ``pfc-robust``) for an env.
 
     Raises:
         ValueError: If the name is unknown (the message lists the baselines).
     """
+    if name == "pfc-robust":
+        return pfc_robust_policy(env)
     if name not in POLICIES:
-        raise ValueError(f"unknown controller {name!r}; choose one of {sorted(POLICIES)}")
+        raise ValueError(f"unknown controller {name!r}; choose one of {sorted([*POLICIES, 'pfc-robust'])}")
     base = getattr(env, "unwrapped", env)
     return POLICIES[name](ObservationLayout.from_env(env), base.action_mode)

@@ -1,0 +1,151 @@
+"""One evaluator for every policy: anything with SB3's ``predict`` runs the same episodes.
+
+An episode is fixed by (scenario, seed) and the env's keyword arguments; the
+policy is the only thing that changes between rows of a results table.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+import puma_envs  # noqa: F401  (registers the environments)
+from controllers.policy import Policy
+
+
+@dataclass
+class EpisodeRecord:
+    """Everything one episode produced, per control step.
+
+    Attributes:
+        policy: Policy label.
+        scenario: Scenario name.
+        seed: Reset seed.
+        env_kwargs: The keyword arguments the env was made with.
+        time: Time at the end of each step (s), shape (T,).
+        error: Controlled output minus reference, y - q_ref (rad), shape (T, 6).
+        true_error: q - q_ref (rad), shape (T, 6).
+        torque: Actuator torque after saturation (N m), shape (T, 6).
+        saturated: Torque saturation flags, shape (T, 6).
+        clipped: Action clipping flags, shape (T, 6).
+        reward: Reward per step, shape (T,).
+        terminated: Whether the episode diverged.
+        termination_reason: Why, if it did.
+        episode: The realized schedule (``info["episode"]`` at reset).
+        step_time: Mean policy compute time per step (s), NaN if not measured.
+    """
+
+    policy: str
+    scenario: str
+    seed: int
+    env_kwargs: dict[str, Any]
+    time: np.ndarray
+    error: np.ndarray
+    true_error: np.ndarray
+    torque: np.ndarray
+    saturated: np.ndarray
+    clipped: np.ndarray
+    reward: np.ndarray
+    terminated: bool
+    termination_reason: str
+    episode: dict[str, Any] = field(repr=False)
+    step_time: float = float("nan")
+
+
+def run_episode(
+    policy: Policy,
+    scenario: str,
+    seed: int,
+    env_id: str = "PumaTrackingOuterLoop-v0",
+    env_kwargs: Mapping[str, Any] | None = None,
+    label: str | None = None,
+) -> EpisodeRecord:
+    """Run one episode of ``policy`` on (scenario, seed).
+
+    Args:
+        policy: Anything with ``predict(obs, state, episode_start, deterministic)``.
+        scenario: Scenario name or path.
+        seed: Reset seed.
+        env_id: Registered env id (its action mode must match the policy's).
+        env_kwargs: Extra keyword arguments for ``gym.make``.
+        label: Policy label (default: ``policy.name`` or its class name).
+
+    Returns:
+        The episode's record.
+    """
+    kwargs = dict(env_kwargs or {})
+    env = gym.make(env_id, scenario=scenario, **kwargs)
+    try:
+        obs, info = env.reset(seed=seed)
+        summary = info["episode"]
+        rows: dict[str, list[np.ndarray]] = {k: [] for k in ("error", "true_error", "torque", "saturated", "clipped")}
+        times, rewards = [], []
+        state, start = None, np.ones(1, dtype=bool)
+        steps_before, time_before = getattr(policy, "steps", 0), getattr(policy, "total_time", 0.0)
+        reason = ""
+        while True:
+            action, state = policy.predict(obs, state=state, episode_start=start, deterministic=True)
+            start = np.zeros(1, dtype=bool)
+            obs, reward, terminated, truncated, step_info = env.step(action)
+            for key, values in rows.items():
+                values.append(np.asarray(step_info[key]))
+            times.append(step_info["time"])
+            rewards.append(float(reward))
+            if terminated or truncated:
+                reason = step_info.get("termination_reason", "")
+                break
+    finally:
+        env.close()
+    steps = getattr(policy, "steps", 0) - steps_before
+    step_time = (getattr(policy, "total_time", 0.0) - time_before) / steps if steps else float("nan")
+    return EpisodeRecord(
+        policy=label or getattr(policy, "name", type(policy).__name__),
+        scenario=summary["scenario"],
+        seed=seed,
+        env_kwargs=kwargs,
+        time=np.asarray(times),
+        reward=np.asarray(rewards),
+        terminated=bool(terminated),
+        termination_reason=reason,
+        episode=summary,
+        step_time=step_time,
+        **{k: np.array(v) for k, v in rows.items()},
+    )
+
+
+def evaluate(
+    make_policy: Callable[[gym.Env], Policy],
+    pairs: list[tuple[str, int]],
+    env_id: str = "PumaTrackingOuterLoop-v0",
+    env_kwargs: Mapping[str, Any] | None = None,
+    label: str | None = None,
+    on_episode: Callable[[EpisodeRecord], None] | None = None,
+) -> list[EpisodeRecord]:
+    """Run a policy on each (scenario, seed) pair; results are reported as they complete.
+
+    Args:
+        make_policy: Builds the policy for an env (called once, on a probe env,
+            so policies can read the observation layout).
+        pairs: (scenario, seed) pairs, e.g. ``puma_envs.evaluation_suite("robustness")``.
+        env_id: Registered env id.
+        env_kwargs: Extra keyword arguments for ``gym.make``.
+        label: Policy label.
+        on_episode: Called with each record as soon as it exists (progress, incremental output).
+
+    Returns:
+        The records in the order of ``pairs``.
+    """
+    probe = gym.make(env_id, **dict(env_kwargs or {}))
+    policy = make_policy(probe)
+    probe.close()
+    records = []
+    for scenario, seed in pairs:
+        record = run_episode(policy, scenario, seed, env_id, env_kwargs, label)
+        records.append(record)
+        if on_episode is not None:
+            on_episode(record)
+    return records
