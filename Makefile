@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml Makefile
 	touch $(STAMP)
 
 bench: $(STAMP)
-	$(PY) -m baselines.demo
+	$(PY) -m baselines.cli paper --out results/paper
 
 test: $(STAMP)
 	$(PY) -m ruff check .

@@ -23,7 +23,9 @@ def disturbance_onset(record: EpisodeRecord) -> float | None:
 
 
 def recovery_time(time: np.ndarray, error: np.ndarray, onset: float, band: float = RECOVERY_BAND) -> np.ndarray:
-    """Per joint: time after ``onset`` until |error| enters ``band`` for good (s).
+    """Per joint: time after ``onset`` until |error| is inside ``band`` for good (s).
+
+    Measured to the last step outside the band (one-sample resolution).
 
     NaN for a joint that never settles inside the band before the episode ends.
 
@@ -35,13 +37,15 @@ def recovery_time(time: np.ndarray, error: np.ndarray, onset: float, band: float
     """
     after = time >= onset - 1e-12
     out = np.full(error.shape[1], np.nan)
+    if not after.any():
+        return out  # the episode ended before the disturbance
     t, e = time[after], np.abs(error[after])
     for j in range(error.shape[1]):
         outside = np.flatnonzero(e[:, j] >= band)
         if len(outside) == 0:
             out[j] = 0.0
         elif outside[-1] + 1 < len(t):
-            out[j] = t[outside[-1] + 1] - onset
+            out[j] = t[outside[-1]] - onset  # the last step still outside, to one sample
     return out
 
 
@@ -68,7 +72,10 @@ def episode_metrics(record: EpisodeRecord) -> dict[str, Any]:
         "rms_torque": np.sqrt(np.mean(tau**2, axis=0)),
         "peak_torque": np.max(np.abs(tau), axis=0),
         "saturation": np.mean(record.saturated, axis=0),
-        "recovery_time": recovery_time(t, e, onset) if onset is not None else np.full(e.shape[1], np.nan),
+        # A diverged episode never recovered, whatever its last samples say.
+        "recovery_time": (
+            recovery_time(t, e, onset) if onset is not None and not record.terminated else np.full(e.shape[1], np.nan)
+        ),
         "overall_rms_error": float(np.sqrt(np.mean(e_ok**2))),
         "overall_max_error": float(np.max(np.abs(e_ok))),
         "diverged": bool(record.terminated),

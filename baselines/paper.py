@@ -168,8 +168,11 @@ def error_window_study(log: CsvLog) -> str:
             for r in (tr, od):
                 log.add_record("pfc-error-fit", r)
             m_tr, m_od = episode_metrics(tr), episode_metrics(od)
-            rows.append([window, degree, lam, m_tr["overall_max_error"], float(np.max(m_od["recovery_time"]) * 1e3)])
-    return markdown_table(["window", "degree", "λ", "tracking peak err (rad)", "output-step recovery (ms)"], rows)
+            diverged = ", ".join(r.scenario for r in (tr, od) if r.terminated) or "no"
+            recovery = float(np.max(m_od["recovery_time"]) * 1e3)
+            rows.append([window, degree, lam, m_tr["overall_max_error"], recovery, diverged])
+    header = ["window", "degree", "λ", "tracking peak err (rad)", "output-step recovery (ms)", "diverged"]
+    return markdown_table(header, rows)
 
 
 def robustness_study(out: Path, log: CsvLog, n_seeds: int) -> str:
@@ -231,7 +234,8 @@ def run(out: Path, robustness_seeds: int = 20, progress: Callable[[str], None] =
         "error",
         out / "fig5_6_tracking_error.png",
         "Tracking error, exact model, no saturation (paper Figs. 5 and 6)",
-        "y − q_ref (rad)",
+        "q_ref − y (rad)",
+        sign=-1.0,
     )
     plot_joints(
         pick("ideal", "paper-tracking"),

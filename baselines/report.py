@@ -117,7 +117,13 @@ def _pyplot():
 
 
 def plot_joints(
-    records: Sequence[EpisodeRecord], quantity: str, path: Path, title: str, ylabel: str, xlim: tuple | None = None
+    records: Sequence[EpisodeRecord],
+    quantity: str,
+    path: Path,
+    title: str,
+    ylabel: str,
+    xlim: tuple | None = None,
+    sign: float = 1.0,
 ) -> None:
     """One panel per record, six joint traces each (the layout of the paper's Figs. 5-10).
 
@@ -128,11 +134,14 @@ def plot_joints(
         title: Figure title.
         ylabel: Axis label with unit.
         xlim: Optional time window (ms).
+        sign: Multiplies the values (-1 plots q_ref - y, the paper's eq. 18 convention).
     """
     plt = _pyplot()
-    fig, axes = plt.subplots(1, len(records), figsize=(5.2 * len(records), 3.6), sharey=False, squeeze=False)
-    for ax, r in zip(axes[0], records, strict=True):
-        values = getattr(r, quantity)
+    cols = min(len(records), 2)
+    rows = (len(records) + cols - 1) // cols
+    fig, axes = plt.subplots(rows, cols, figsize=(5.6 * cols, 3.4 * rows), squeeze=False)
+    for ax, r in zip(axes.flat, records, strict=False):
+        values = sign * getattr(r, quantity)
         for j in range(values.shape[1]):
             ax.plot(r.time * 1e3, values[:, j], lw=1.0, label=f"joint {j + 1}")
         ax.set_title(f"{r.policy} — {r.scenario}", fontsize=10)
@@ -141,6 +150,8 @@ def plot_joints(
         ax.grid(alpha=0.3)
         if xlim:
             ax.set_xlim(*xlim)
+    for ax in list(axes.flat)[len(records) :]:
+        ax.set_visible(False)
     axes[0][0].legend(fontsize=7, ncol=2)
     fig.suptitle(title, fontsize=11)
     fig.tight_layout()
