@@ -6,6 +6,7 @@ policy is the only thing that changes between rows of a results table.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -36,7 +37,7 @@ class EpisodeRecord:
         terminated: Whether the episode diverged.
         termination_reason: Why, if it did.
         episode: The realized schedule (``info["episode"]`` at reset).
-        step_time: Mean policy compute time per step (s), NaN if not measured.
+        step_time: Mean time of the policy's ``predict`` call per step (s).
     """
 
     policy: str
@@ -85,10 +86,12 @@ def run_episode(
         rows: dict[str, list[np.ndarray]] = {k: [] for k in ("error", "true_error", "torque", "saturated", "clipped")}
         times, rewards = [], []
         state, start = None, np.ones(1, dtype=bool)
-        steps_before, time_before = getattr(policy, "steps", 0), getattr(policy, "total_time", 0.0)
-        reason = ""
+        reason, predict_time = "", 0.0
         while True:
+            # Every policy is timed the same way: the predict call, nothing else.
+            tic = time.perf_counter()
             action, state = policy.predict(obs, state=state, episode_start=start, deterministic=True)
+            predict_time += time.perf_counter() - tic
             start = np.zeros(1, dtype=bool)
             obs, reward, terminated, truncated, step_info = env.step(action)
             for key, values in rows.items():
@@ -100,8 +103,7 @@ def run_episode(
                 break
     finally:
         env.close()
-    steps = getattr(policy, "steps", 0) - steps_before
-    step_time = (getattr(policy, "total_time", 0.0) - time_before) / steps if steps else float("nan")
+    step_time = predict_time / len(times)
     return EpisodeRecord(
         policy=label or getattr(policy, "name", type(policy).__name__),
         scenario=summary["scenario"],

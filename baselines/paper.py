@@ -106,21 +106,38 @@ def ringing_table(record: EpisodeRecord, onset: float) -> str:
 
 
 def compute_time_table() -> str:
-    """Mean predict() time per step for each controller and action mode (20 000 calls on a live observation)."""
+    """predict() time per step of each controller over a live, saturating episode, in both action modes.
+
+    The episode is ``paper-output-disturbance`` with the PUMA peak torques, so the
+    anti-windup path of ``pfc-robust`` (and every law's reset at t = 0) is included.
+    """
     rows = []
     for env_id, mode in (("PumaTrackingOuterLoop-v0", "outer_loop"), ("PumaTracking-v0", "torque")):
-        env = gym.make(env_id)
-        obs, _ = env.reset(seed=0)
         for name in CONTROLLERS:
+            env = gym.make(env_id, scenario="paper-output-disturbance")
             policy = make_policy(name, env)
-            policy.predict(obs)
+            obs, _ = env.reset(seed=0)
+            times, probe = [], obs
+            while True:
+                tic = time.perf_counter()
+                action, _ = policy.predict(obs)
+                times.append(time.perf_counter() - tic)
+                obs, _, terminated, truncated, _ = env.step(action)
+                if len(times) == 250:
+                    probe = obs  # mid-move, before the disturbance (the paper's PFC may diverge after it)
+                if terminated or truncated:
+                    break
+            env.close()
+            # The same call in a tight loop: the cost without the env evicting caches.
             n = 20_000
-            start = time.perf_counter()
+            tic = time.perf_counter()
             for _ in range(n):
-                policy.predict(obs)
-            rows.append([name, mode, (time.perf_counter() - start) / n * 1e6])
-        env.close()
-    return markdown_table(["controller", "action mode", "µs per step"], rows)
+                policy.predict(probe)
+            hot = (time.perf_counter() - tic) / n * 1e6
+            t = np.array(times) * 1e6
+            rows.append([name, mode, len(t), float(np.mean(t)), float(np.percentile(t, 99)), hot])
+    header = ["controller", "action mode", "live steps", "live mean µs", "live 99th pct µs", "tight-loop mean µs"]
+    return markdown_table(header, rows)
 
 
 def smoothing_study(out: Path, log: CsvLog) -> str:
@@ -184,6 +201,7 @@ def robustness_study(out: Path, log: CsvLog, n_seeds: int) -> str:
             _named(name), pairs, ENV_ID, SETTINGS["peak-torques"], name, lambda r: log.add_record("robustness", r)
         )
         metrics = [episode_metrics(r) for r in records]
+        failures = [r for r in records if r.terminated]
         overall = np.array([m["overall_rms_error"] for m in metrics])
         worst_joint = np.array([int(np.argmax(m["rms_error"])) + 1 for m in metrics])
         rms[name] = overall
@@ -196,6 +214,7 @@ def robustness_study(out: Path, log: CsvLog, n_seeds: int) -> str:
                 float(np.max(overall)),
                 float(np.max([m["overall_max_error"] for m in metrics])),
                 int(np.bincount(worst_joint, minlength=7).argmax()),
+                _failure_summary(failures),
             ]
         )
     plot_robustness(
@@ -209,7 +228,17 @@ def robustness_study(out: Path, log: CsvLog, n_seeds: int) -> str:
         "worst RMS err (rad)",
         "worst peak err (rad)",
     ]
-    return markdown_table([*header, "most often worst joint"], rows)
+    return markdown_table([*header, "most often worst joint", "how it fails"], rows)
+
+
+def _failure_summary(failures: list[EpisodeRecord]) -> str:
+    """The commonest termination reason and when divergences happen (read from the records)."""
+    if not failures:
+        return "–"
+    reasons = [r.termination_reason for r in failures]
+    common = max(set(reasons), key=reasons.count)
+    ends = np.array([r.time[-1] for r in failures])
+    return f"{reasons.count(common)}× {common}; at {np.min(ends):.2f}–{np.max(ends):.2f} s"
 
 
 def run(out: Path, robustness_seeds: int = 20, progress: Callable[[str], None] = print) -> Path:

@@ -13,7 +13,18 @@ import numpy as np
 from baselines.evaluate import EpisodeRecord
 from baselines.metrics import JOINT_METRICS, episode_metrics
 
-JOINT_COLUMNS = ("setting", "scenario", "seed", "controller", "joint", *JOINT_METRICS, "diverged", "step_time_us")
+JOINT_COLUMNS = (
+    "setting",
+    "scenario",
+    "seed",
+    "controller",
+    "joint",
+    *JOINT_METRICS,
+    "diverged",
+    "termination_time",
+    "termination_reason",
+    "step_time_us",
+)
 
 
 class CsvLog:
@@ -29,13 +40,15 @@ class CsvLog:
     def add_record(self, setting: str, record: EpisodeRecord) -> None:
         """Append the per-joint metrics of one episode."""
         m = episode_metrics(record)
+        end_time = float(record.time[-1]) if len(record.time) else float("nan")
         with self.path.open("a", newline="") as f:
             writer = csv.writer(f)
             for j in range(record.error.shape[1]):
                 writer.writerow(
                     [setting, record.scenario, record.seed, record.policy, j + 1]
                     + [_fmt(m[k][j]) for k in JOINT_METRICS]
-                    + [int(m["diverged"]), _fmt(m["step_time_us"])]
+                    + [int(m["diverged"]), _fmt(end_time if m["diverged"] else float("nan")), record.termination_reason]
+                    + [_fmt(m["step_time_us"])]
                 )
 
 

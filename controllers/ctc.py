@@ -19,7 +19,7 @@ PAPER_KP: tuple[float, ...] = (18000.0, 10000.0, 8900.0, 6200.0, 10500.0, 5500.0
 
 PAPER_KV: tuple[float, ...] = (19.0, 16.0, 16.0, 14.0, 18.0, 16.0)
 """Velocity gains of [VM05] Table 4 (1/s). With PAPER_KP they give a damping
-ratio of only ~0.07-0.09 per joint: the paper's CTC rings after a disturbance."""
+ratio of only ~0.07-0.11 per joint: the paper's CTC rings after a disturbance."""
 
 TEXTBOOK_OMEGA = 60.0
 """Natural frequency of the textbook CTC's critically damped error dynamics (rad/s);

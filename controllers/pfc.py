@@ -312,10 +312,15 @@ class PFCLaw:
         self.reset_state()
 
     def reset_state(self, y: np.ndarray | None = None, yd: np.ndarray | None = None) -> None:
-        """Model state from the measurement (so e(0) = 0); errors and v(n-1) zeroed."""
+        """Model state from the measurement (so e(0) = 0), errors zeroed.
+
+        v(n-1) starts at a0 y + a1 y', the v that holds the model where it is
+        (u = 0), so smoothing does not kick an arm that starts away from zero.
+        """
         self._buffer[:] = 0.0
         if y is not None and yd is not None:
             self._buffer[0], self._buffer[1] = y, yd
+            self._buffer[2] = self._a0 * np.asarray(y) + self._a1 * np.asarray(yd)
 
     @property
     def model_state(self) -> tuple[np.ndarray, np.ndarray]:

@@ -9,7 +9,6 @@ loop would.
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable
 from typing import Any, Protocol
 
@@ -100,17 +99,10 @@ class ControllerPolicy:
         self.layout = layout
         self.action_mode = action_mode
         self._make_law = make_law
-        self._laws: list[ControlLaw] = []
+        # Built now, not at the first step: assembling a law (e.g. PFC's matrix)
+        # is set-up cost, and must not land inside a timed control step.
+        self._laws: list[ControlLaw] = [make_law()]
         self._model = RigidBodyModel(nominal) if action_mode == "torque" else None
-        # Compute time per control step, everything predict does for one env.
-        self.steps = 0
-        self.total_time = 0.0
-        self.max_time = 0.0
-
-    @property
-    def mean_step_time(self) -> float:
-        """Mean compute time per control step so far (s)."""
-        return self.total_time / self.steps if self.steps else float("nan")
 
     def predict(
         self,
@@ -135,8 +127,7 @@ class ControllerPolicy:
         return np.stack([self._act(i, row, bool(flags[i])) for i, row in enumerate(obs)]), state
 
     def _act(self, index: int, obs: np.ndarray, episode_start: bool) -> np.ndarray:
-        """One env's action, timed."""
-        start = time.perf_counter()
+        """One env's action."""
         while len(self._laws) <= index:
             self._laws.append(self._make_law())
         law = self._laws[index]
@@ -146,29 +137,27 @@ class ControllerPolicy:
         u = law.acceleration(parts)
         if self._model is not None:
             u = self._model.inverse_dynamics(parts["q"], parts["qd"], u)
-        elapsed = time.perf_counter() - start
-        self.steps += 1
-        self.total_time += elapsed
-        if elapsed > self.max_time:
-            self.max_time = elapsed
         return u
 
 
-def ctc_paper_policy(layout: ObservationLayout, action_mode: str) -> ControllerPolicy:
+def ctc_paper_policy(
+    layout: ObservationLayout, action_mode: str, nominal: ArmParameters = PAPER_ARM
+) -> ControllerPolicy:
     """``ctc-paper``: eq. 18 with Table 4 gains, no feedforward."""
     gains = ComputedTorqueGains.paper()
-    return ControllerPolicy(lambda: ComputedTorqueLaw(gains), layout, action_mode, name="ctc-paper")
+    return ControllerPolicy(lambda: ComputedTorqueLaw(gains), layout, action_mode, nominal, name="ctc-paper")
 
 
-def ctc_policy(layout: ObservationLayout, action_mode: str) -> ControllerPolicy:
+def ctc_policy(layout: ObservationLayout, action_mode: str, nominal: ArmParameters = PAPER_ARM) -> ControllerPolicy:
     """``ctc``: textbook CTC with feedforward, critically damped."""
     gains = ComputedTorqueGains.critically_damped()
-    return ControllerPolicy(lambda: ComputedTorqueLaw(gains), layout, action_mode, name="ctc")
+    return ControllerPolicy(lambda: ComputedTorqueLaw(gains), layout, action_mode, nominal, name="ctc")
 
 
 def pfc_policy(
     layout: ObservationLayout,
     action_mode: str,
+    nominal: ArmParameters = PAPER_ARM,
     smoothing: float = PAPER_SMOOTHING,
     design: PFCDesign | None = None,
     name: str = "pfc",
@@ -179,6 +168,7 @@ def pfc_policy(
     Args:
         layout: The env's observation layout.
         action_mode: The env's action mode.
+        nominal: The model used to linearize in torque mode.
         smoothing: Normalized smoothing weight (used when ``design`` is None).
         design: Full design; default the paper's with ``smoothing``.
         name: Label for reports.
@@ -189,7 +179,7 @@ def pfc_policy(
         raise ValueError(f"PFC designed for Ts = {design.ts} s but the env steps every {layout.control_dt} s")
     gains = design_pfc(design)
     rows = layout.preview_rows(design.coincidence)
-    return ControllerPolicy(lambda: PFCLaw(gains, rows, achievable), layout, action_mode, name=name)
+    return ControllerPolicy(lambda: PFCLaw(gains, rows, achievable), layout, action_mode, nominal, name=name)
 
 
 def pfc_robust_policy(env: Any) -> ControllerPolicy:
@@ -201,13 +191,20 @@ def pfc_robust_policy(env: Any) -> ControllerPolicy:
     """
     base = getattr(env, "unwrapped", env)
     layout = ObservationLayout.from_env(env)
+    nominal = _nominal_arm(env)
     design = PFCDesign(ts=layout.control_dt, smoothing=PAPER_SMOOTHING, error_degree=1)
     accel = None if base.action_mode == "torque" else np.asarray(base.action_space.high, dtype=float)
-    achievable = AchievableAcceleration(RigidBodyModel(PAPER_ARM), base.torque_limits, accel)
-    return pfc_policy(layout, base.action_mode, design=design, name="pfc-robust", achievable=achievable)
+    achievable = AchievableAcceleration(RigidBodyModel(nominal), base.torque_limits, accel)
+    return pfc_policy(layout, base.action_mode, nominal, design=design, name="pfc-robust", achievable=achievable)
 
 
-POLICIES: dict[str, Callable[[ObservationLayout, str], ControllerPolicy]] = {
+def _nominal_arm(env: Any) -> ArmParameters:
+    """The nominal model's parameters the env publishes (the paper's arm if it publishes none)."""
+    model = getattr(getattr(env, "unwrapped", env), "nominal_model", None)
+    return model.arm if model is not None else PAPER_ARM
+
+
+POLICIES: dict[str, Callable[[ObservationLayout, str, ArmParameters], ControllerPolicy]] = {
     "ctc-paper": ctc_paper_policy,
     "ctc": ctc_policy,
     "pfc": pfc_policy,
@@ -226,4 +223,4 @@ def make_policy(name: str, env: Any) -> ControllerPolicy:
     if name not in POLICIES:
         raise ValueError(f"unknown controller {name!r}; choose one of {sorted([*POLICIES, 'pfc-robust'])}")
     base = getattr(env, "unwrapped", env)
-    return POLICIES[name](ObservationLayout.from_env(env), base.action_mode)
+    return POLICIES[name](ObservationLayout.from_env(env), base.action_mode, _nominal_arm(env))

@@ -46,8 +46,16 @@ def test_any_predict_policy_runs_through_the_evaluator() -> None:
     records = evaluate(lambda env: ZeroAcceleration(), [("paper-tracking", 0), ("paper-tracking", 1)])
     assert [r.seed for r in records] == [0, 1]
     assert records[0].error.shape == (2000, N_JOINTS) and records[0].torque.shape == (2000, N_JOINTS)
-    assert np.isnan(records[0].step_time)  # it does not time itself
+    assert records[0].step_time > 0.0  # the evaluator times every predict call
     np.testing.assert_array_equal(records[0].error, records[1].error)  # the nominal scenario draws nothing
+
+
+def test_sb3_models_run_through_the_same_evaluator() -> None:
+    """An (untrained) SB3 PPO model, float32 actions and all, is evaluated like the controllers."""
+    from stable_baselines3 import PPO
+
+    records = evaluate(lambda env: PPO("MlpPolicy", env, seed=0, device="cpu"), [("paper-tracking", 0)])
+    assert records[0].error.shape[1] == N_JOINTS and records[0].step_time > 0.0
 
 
 def test_metrics_of_a_constant_error_match_their_closed_forms() -> None:

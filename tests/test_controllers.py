@@ -66,8 +66,18 @@ def test_pfc_gains_follow_the_design_parameters() -> None:
     assert dominant == pytest.approx(slow.alpha, abs=1e-3) and dominant > float(
         np.max(np.abs(fast.closed_loop_poles()))
     )
-    other = design_pfc(PFCDesign(coincidence=(8, 20, 40)))
+    other = design_pfc(PFCDesign(coincidence=(8, 20, 40), smoothing=0.0))
     assert not np.allclose(other.w, fast.w)
+    # With as many bases as points, the law meets the reference trajectory exactly at
+    # every new coincidence point: w' Y = e1, and Y holds the model's forced responses.
+    np.testing.assert_allclose(other.w @ other.Y, [1.0, 0.0, 0.0], atol=1e-9)
+    for j, h in enumerate((8, 20, 40)):
+        for k in range(3):
+            x = np.zeros(2)
+            for i in range(h):
+                x = other.F @ x + other.G * float(i) ** k
+            assert other.Y[j, k] == pytest.approx(x[0], rel=1e-12)
+    assert other.k0 == pytest.approx(float(np.sum(other.w * (1 - other.alpha ** np.array([8, 20, 40])))), rel=1e-12)
 
 
 def test_smoothing_is_exact_exponential_smoothing_under_our_normalization() -> None:
