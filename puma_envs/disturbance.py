@@ -111,6 +111,33 @@ def _realize_timing(spec: Any, rng: np.random.Generator) -> tuple[float, float |
     return start, duration
 
 
+def _parse_step(cls: type, raw: Any, field_name: str, bounds: Bounds) -> Any:
+    """Parse a step-shaped event: per-joint ``amplitude`` within ``bounds`` over a window."""
+    raw = require_keys(raw, field_name, {"kind", "amplitude"}, {"start", "duration"})
+    amplitude = parse_joint_values(raw["amplitude"], f"{field_name}.amplitude", bounds)
+    return cls(amplitude=amplitude, **_timing(raw, field_name))
+
+
+def _step_json(event: Any) -> dict[str, Any]:
+    """The JSON form of a step-shaped event (kind, window, amplitude)."""
+    return {
+        "kind": event.kind,
+        "start": value_to_json(event.start),
+        "duration": value_to_json(event.duration),
+        "amplitude": joints_to_json(event.amplitude),
+    }
+
+
+def _realize_step(
+    event: Any, schedule: Schedule, rng: np.random.Generator, target: np.ndarray, measurement: bool
+) -> dict[str, Any]:
+    """Draw a step's window and amplitude and add it to ``target`` over the window."""
+    start, duration = _realize_timing(event, rng)
+    amplitude = draw_joints(event.amplitude, rng)
+    target[schedule.window(start, duration, measurement=measurement)] += amplitude
+    return {"kind": event.kind, "start": start, "duration": duration, "amplitude": amplitude.tolist()}
+
+
 @dataclass(frozen=True)
 class OutputStep:
     """A step on the controlled output y = q + d (the paper's disturbance); q itself is untouched.
@@ -125,23 +152,13 @@ class OutputStep:
 
     @classmethod
     def from_json(cls, raw: Any, field_name: str) -> OutputStep:
-        raw = require_keys(raw, field_name, {"kind", "amplitude"}, {"start", "duration"})
-        amplitude = parse_joint_values(raw["amplitude"], f"{field_name}.amplitude", OUTPUT_AMPLITUDE)
-        return cls(amplitude=amplitude, **_timing(raw, field_name))
+        return _parse_step(cls, raw, field_name, OUTPUT_AMPLITUDE)
 
     def to_json(self) -> dict[str, Any]:
-        return {
-            "kind": self.kind,
-            "start": value_to_json(self.start),
-            "duration": value_to_json(self.duration),
-            "amplitude": joints_to_json(self.amplitude),
-        }
+        return _step_json(self)
 
     def realize(self, schedule: Schedule, rng: np.random.Generator) -> dict[str, Any]:
-        start, duration = _realize_timing(self, rng)
-        amplitude = draw_joints(self.amplitude, rng)
-        schedule.output_offset[schedule.window(start, duration, measurement=True)] += amplitude
-        return {"kind": self.kind, "start": start, "duration": duration, "amplitude": amplitude.tolist()}
+        return _realize_step(self, schedule, rng, schedule.output_offset, measurement=True)
 
 
 @dataclass(frozen=True)
@@ -155,18 +172,13 @@ class TorqueStep:
 
     @classmethod
     def from_json(cls, raw: Any, field_name: str) -> TorqueStep:
-        raw = require_keys(raw, field_name, {"kind", "amplitude"}, {"start", "duration"})
-        amplitude = parse_joint_values(raw["amplitude"], f"{field_name}.amplitude", TORQUE_AMPLITUDE)
-        return cls(amplitude=amplitude, **_timing(raw, field_name))
+        return _parse_step(cls, raw, field_name, TORQUE_AMPLITUDE)
 
     def to_json(self) -> dict[str, Any]:
-        return OutputStep.to_json(self)  # same fields, its own kind
+        return _step_json(self)
 
     def realize(self, schedule: Schedule, rng: np.random.Generator) -> dict[str, Any]:
-        start, duration = _realize_timing(self, rng)
-        amplitude = draw_joints(self.amplitude, rng)
-        schedule.input_torque[schedule.window(start, duration, measurement=False)] += amplitude
-        return {"kind": self.kind, "start": start, "duration": duration, "amplitude": amplitude.tolist()}
+        return _realize_step(self, schedule, rng, schedule.input_torque, measurement=False)
 
 
 @dataclass(frozen=True)
@@ -217,7 +229,7 @@ class TorqueSine:
 
     def to_json(self) -> dict[str, Any]:
         return {
-            **OutputStep.to_json(self),
+            **_step_json(self),
             "frequency": value_to_json(self.frequency),
             "phase": value_to_json(self.phase),
         }
@@ -263,7 +275,7 @@ class TorqueNoise:
         )
 
     def to_json(self) -> dict[str, Any]:
-        return {**OutputStep.to_json(self), "bandwidth": value_to_json(self.bandwidth)}
+        return {**_step_json(self), "bandwidth": value_to_json(self.bandwidth)}
 
     def realize(self, schedule: Schedule, rng: np.random.Generator) -> dict[str, Any]:
         start, duration = _realize_timing(self, rng)
