@@ -140,6 +140,16 @@ def compute_time_table() -> str:
     return markdown_table(header, rows)
 
 
+def realistic_arm_study(log: CsvLog) -> str:
+    """Every controller, designed on the paper's model, driving the realistic arm (gear-reflected inertia, friction)."""
+    records = []
+    for name in CONTROLLERS:
+        record = evaluate(_named(name), [("realistic-arm", 0)], ENV_ID, SETTINGS["peak-torques"], name)[0]
+        log.add_record("realistic-arm", record)
+        records.append(record)
+    return summary_table(records)
+
+
 def smoothing_study(out: Path, log: CsvLog) -> str:
     """Sweep the PFC smoothing weight: design poles, tracking error and disturbance recovery."""
     rows, track, recover, torque = [], [], [], []
@@ -310,6 +320,8 @@ def run(out: Path, robustness_seeds: int = 20, progress: Callable[[str], None] =
         ringing_table(records[("ideal", "paper-output-disturbance", "ctc-paper")], onset),
     ]
     progress("running the PFC smoothing and error-fit studies")
+    progress("running the realistic-arm comparison")
+    sections += ["## Paper model vs realistic arm (peak torques)\n", realistic_arm_study(log)]
     sections += ["## PFC smoothing sensitivity (ideal arm)\n", smoothing_study(out, log)]
     sections += ["## PFC error extrapolation (ideal arm)\n", error_window_study(log)]
     progress(f"running the robustness suite ({robustness_seeds} seeds x {len(CONTROLLERS)} controllers)")
