@@ -104,7 +104,10 @@ def test_make_from_spec_rebuilds_the_same_env(env_id: str) -> None:
 @pytest.mark.parametrize("mode", ["sync", "async"])
 def test_make_vec_runs_and_matches_single_envs(env_id: str, mode: str) -> None:
     """gym.make_vec (sync and async) steps like the same envs made one by one."""
-    envs = gym.make_vec(env_id, num_envs=2, vectorization_mode=mode)
+    # Async workers are spawned, not forked: earlier tests import torch, whose
+    # threads make a fork of this process unsafe.
+    vector_kwargs = {"context": "spawn"} if mode == "async" else None
+    envs = gym.make_vec(env_id, num_envs=2, vectorization_mode=mode, vector_kwargs=vector_kwargs)
     obs, _ = envs.reset(seed=[3, 4])
     single = make(env_id)
     single_obs, _ = single.reset(seed=4)
