@@ -105,7 +105,7 @@ def run_episode(
         env.close()
     step_time = predict_time / len(times)
     return EpisodeRecord(
-        policy=label or getattr(policy, "name", type(policy).__name__),
+        policy=str(label or getattr(policy, "name", type(policy).__name__)),
         scenario=summary["scenario"],
         seed=seed,
         env_kwargs=kwargs,

@@ -33,6 +33,7 @@ from controllers.ctc import ComputedTorqueGains
 from controllers.observation import ObservationLayout
 from controllers.pfc import PAPER_SMOOTHING, PFCDesign, design_pfc
 from controllers.policy import ControllerPolicy, make_policy, pfc_policy
+from puma_envs.constants import PAPER_OUTPUT_STEP_TIME
 
 PAPER_SCENARIOS = ("paper-tracking", "paper-output-disturbance", "paper-model-error")
 CONTROLLERS = ("ctc-paper", "ctc", "pfc", "pfc-robust")
@@ -56,7 +57,7 @@ def _pfc_with(smoothing: float, window: int = 20, degree: int = 2) -> Callable[[
     def build(env: gym.Env) -> ControllerPolicy:
         layout = ObservationLayout.from_env(env)
         design = PFCDesign(ts=layout.control_dt, smoothing=smoothing, error_window=window, error_degree=degree)
-        return pfc_policy(layout, env.unwrapped.action_mode, design=design)
+        return pfc_policy(layout, getattr(env.unwrapped, "action_mode", "outer_loop"), design=design)
 
     return build
 
@@ -314,7 +315,7 @@ def run(out: Path, robustness_seeds: int = 20, progress: Callable[[str], None] =
         "## CTC-paper vs the closed form of eq. 18 (exact model)\n",
         ctc_prediction_table(records[("ideal", "paper-tracking", "ctc-paper")]),
     ]
-    onset = puma_envs.SCENARIOS["paper-output-disturbance"].disturbances[0].start
+    onset = float(PAPER_OUTPUT_STEP_TIME)
     sections += [
         "## CTC-paper ringing after the output step\n",
         ringing_table(records[("ideal", "paper-output-disturbance", "ctc-paper")], onset),

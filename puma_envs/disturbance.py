@@ -99,7 +99,7 @@ class Schedule:
 
 
 def _timing(raw: Mapping[str, Any], field_name: str, with_duration: bool = True) -> dict[str, Any]:
-    out = {"start": parse_value(raw.get("start", 0.0), f"{field_name}.start", START)}
+    out: dict[str, Any] = {"start": parse_value(raw.get("start", 0.0), f"{field_name}.start", START)}
     if with_duration:
         out["duration"] = parse_optional(raw.get("duration"), f"{field_name}.duration", DURATION)
     return out
@@ -381,7 +381,7 @@ class PayloadPickup:
 
 
 Disturbance = OutputStep | TorqueStep | TorqueImpulse | TorqueSine | TorqueNoise | SensorNoise | PayloadPickup
-DISTURBANCE_KINDS: dict[str, type] = {
+DISTURBANCE_KINDS: dict[str, Any] = {
     c.kind: c for c in (OutputStep, TorqueStep, TorqueImpulse, TorqueSine, TorqueNoise, SensorNoise, PayloadPickup)
 }
 """Disturbance classes by their JSON ``kind``."""

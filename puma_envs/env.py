@@ -13,7 +13,7 @@ import os
 import sys
 from collections.abc import Mapping, Sequence
 from itertools import pairwise
-from typing import Any, ClassVar, SupportsFloat
+from typing import Any, SupportsFloat
 
 import gymnasium as gym
 import numpy as np
@@ -117,7 +117,7 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
     and time in episode (s).
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}  # noqa: RUF012 (gym.Env's own attribute)
 
     def __init__(
         self,
@@ -197,6 +197,8 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
         self._action_low, self._action_high = -bound, bound
         self.obs_slices = self._layout(len(preview))
         self.observation_space = self._observation_box(self.obs_slices)
+        self._observation_box_low = self.observation_space.low
+        self._observation_box_high = self.observation_space.high
 
         self._plant = BulletPlant(control_dt=self.control_dt, substeps=int(substeps), gui=render_mode == "human")
         self._nominal = RigidBodyModel(self._plant.arm)
@@ -462,7 +464,7 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
     def _safe_observation(self) -> np.ndarray:
         """The last observation of a diverged episode, made finite and in bounds."""
         obs = np.nan_to_num(self._observation(), nan=0.0)
-        return np.clip(obs, self.observation_space.low, self.observation_space.high)
+        return np.clip(obs, self._observation_box_low, self._observation_box_high)
 
     # -- rendering and teardown ----------------------------------------------------------
     def render(self) -> np.ndarray | None:

@@ -78,7 +78,7 @@ class ScaleInertia:
 
     def apply(self, arm: ArmParameters, rng: np.random.Generator) -> tuple[ArmParameters, dict[str, Any]]:
         factor = draw_joints(self.factor, rng)
-        return arm.with_scaled_links(factor), {"kind": self.kind, "factor": factor.tolist()}
+        return arm.with_scaled_links(factor.tolist()), {"kind": self.kind, "factor": factor.tolist()}
 
 
 @dataclass(frozen=True)
@@ -152,7 +152,7 @@ class RealisticArm:
 
 
 Mismatch = Payload | ScaleInertia | Friction | RotorInertia | RealisticArm
-MISMATCH_KINDS: dict[str, type] = {c.kind: c for c in (Payload, ScaleInertia, Friction, RotorInertia, RealisticArm)}
+MISMATCH_KINDS: dict[str, Any] = {c.kind: c for c in (Payload, ScaleInertia, Friction, RotorInertia, RealisticArm)}
 """Mismatch classes by their JSON ``kind``."""
 
 

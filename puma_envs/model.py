@@ -49,7 +49,7 @@ def add_point_mass(link: LinkInertial, mass: float, position: Sequence[float]) -
     inertia = total.inertia
     return LinkInertial(
         mass=float(total.mass),
-        com=tuple(float(x) for x in total.lever),
+        com=(float(total.lever[0]), float(total.lever[1]), float(total.lever[2])),
         inertia=(
             float(inertia[0, 0]),
             float(inertia[1, 1]),
@@ -117,8 +117,19 @@ class ArmParameters:
     def with_scaled_links(self, factors: Sequence[float]) -> ArmParameters:
         """Each link's mass and inertia scaled by its factor (centres of mass unchanged)."""
         links = tuple(
-            dataclasses.replace(link, mass=link.mass * f, inertia=tuple(i * f for i in link.inertia))
-            for link, f in zip(self.links, factors, strict=True)
+            LinkInertial(
+                mass=link.mass * f,
+                com=link.com,
+                inertia=(
+                    link.inertia[0] * f,
+                    link.inertia[1] * f,
+                    link.inertia[2] * f,
+                    link.inertia[3] * f,
+                    link.inertia[4] * f,
+                    link.inertia[5] * f,
+                ),
+            )
+            for link, f in zip(self.links, (float(x) for x in factors), strict=True)
         )
         return dataclasses.replace(self, links=links)
 
@@ -262,6 +273,7 @@ class RigidBodyModel:
         if not self.has_friction:
             qdd = pin.aba(self._model, self._data, q, qd, tau).copy()
             return qdd, self._armature * qdd
+        assert self._implicit is not None  # built whenever has_friction; an invariant, not input
         friction = self.friction_torque(qd)
         implicit = self._armature + dt * self.friction_slope(qd)
         self._implicit.armature = implicit

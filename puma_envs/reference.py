@@ -336,9 +336,9 @@ class RandomPointToPointSpec:
             start=parse_joint_values(raw.get("start", 0.0), f"{field}.start", _ANGLE),
             target_fraction=fraction,
             move_duration=parse_value(
-                raw.get("move_duration", cls.move_duration.to_json()), f"{field}.move_duration", _MOVE
+                raw.get("move_duration", _DEFAULT_MOVE.to_json()), f"{field}.move_duration", _MOVE
             ),
-            dwell=parse_value(raw.get("dwell", cls.dwell.to_json()), f"{field}.dwell", _TIME),
+            dwell=parse_value(raw.get("dwell", _DEFAULT_DWELL.to_json()), f"{field}.dwell", _TIME),
             blend_fraction=parse_value(raw.get("blend_fraction", 0.25), f"{field}.blend_fraction", _BLEND),
             profile=profile,
         )
@@ -430,7 +430,7 @@ class MultiSineSpec:
 
 
 ReferenceSpec = PointToPointSpec | RandomPointToPointSpec | MultiSineSpec
-REFERENCE_KINDS: dict[str, type] = {c.kind: c for c in (PointToPointSpec, RandomPointToPointSpec, MultiSineSpec)}
+REFERENCE_KINDS: dict[str, Any] = {c.kind: c for c in (PointToPointSpec, RandomPointToPointSpec, MultiSineSpec)}
 """Reference spec classes by their JSON ``kind``."""
 
 
