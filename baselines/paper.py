@@ -80,7 +80,7 @@ def ctc_prediction_table(record: EpisodeRecord) -> str:
         for j in range(6)
     ]
     return markdown_table(
-        ["joint", "predicted peak (rad)", "measured peak (rad)", "max |measured − predicted| (rad)"], rows
+        ["joint", "predicted peak (rad)", "measured peak (rad)", "max abs(measured − predicted) (rad)"], rows
     )
 
 
