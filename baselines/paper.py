@@ -151,6 +151,15 @@ def realistic_arm_study(log: CsvLog) -> str:
     return summary_table(records)
 
 
+def _track_and_reject(
+    make: Callable[[gym.Env], ControllerPolicy], label: str, setting: str, log: CsvLog
+) -> tuple[EpisodeRecord, EpisodeRecord]:
+    """One policy on ``paper-tracking`` and ``paper-output-disturbance`` (ideal arm), logged as they finish."""
+    pairs = [("paper-tracking", 0), ("paper-output-disturbance", 0)]
+    tracking, step = evaluate(make, pairs, ENV_ID, SETTINGS["ideal"], label, lambda r: log.add_record(setting, r))
+    return tracking, step
+
+
 def smoothing_study(out: Path, log: CsvLog) -> str:
     """Sweep the PFC smoothing weight: design poles, tracking error and disturbance recovery."""
     rows, track, recover, torque = [], [], [], []
@@ -158,10 +167,7 @@ def smoothing_study(out: Path, log: CsvLog) -> str:
         gains = design_pfc(PFCDesign(smoothing=lam))
         radius = float(np.max(np.abs(gains.closed_loop_poles())))
         label = f"pfc λ={lam:g}"
-        tr = evaluate(_pfc_with(lam), [("paper-tracking", 0)], ENV_ID, SETTINGS["ideal"], label)[0]
-        od = evaluate(_pfc_with(lam), [("paper-output-disturbance", 0)], ENV_ID, SETTINGS["ideal"], label)[0]
-        for r in (tr, od):
-            log.add_record("pfc-smoothing", r)
+        tr, od = _track_and_reject(_pfc_with(lam), label, "pfc-smoothing", log)
         m_tr, m_od = episode_metrics(tr), episode_metrics(od)
         rec = float(np.max(m_od["recovery_time"]) * 1e3)
         peak = float(np.max(m_od["peak_torque"]))
@@ -189,12 +195,7 @@ def error_window_study(log: CsvLog) -> str:
     for window, degree in ((3, 2), (20, 2), (20, 0)):
         for lam in (0.0, PAPER_SMOOTHING):
             label = f"pfc W={window} deg={degree} λ={lam:g}"
-            tr = evaluate(_pfc_with(lam, window, degree), [("paper-tracking", 0)], ENV_ID, SETTINGS["ideal"], label)[0]
-            od = evaluate(
-                _pfc_with(lam, window, degree), [("paper-output-disturbance", 0)], ENV_ID, SETTINGS["ideal"], label
-            )[0]
-            for r in (tr, od):
-                log.add_record("pfc-error-fit", r)
+            tr, od = _track_and_reject(_pfc_with(lam, window, degree), label, "pfc-error-fit", log)
             m_tr, m_od = episode_metrics(tr), episode_metrics(od)
             diverged = ", ".join(r.scenario for r in (tr, od) if r.terminated) or "no"
             recovery = float(np.max(m_od["recovery_time"]) * 1e3)

@@ -18,6 +18,7 @@ import numpy as np
 import pinocchio as pin
 
 from puma_envs.constants import N_JOINTS, TABLE3_BASE_PARAMETERS, LinkInertial
+from puma_envs.model import inertia_matrix, spatial_inertia
 
 # Pinocchio's per-link dynamic-parameter order (about the joint frame origin):
 # m, mx, my, mz, Ixx, Ixy, Iyy, Ixz, Iyz, Izz.
@@ -42,9 +43,7 @@ def standard_parameters(links: Sequence[LinkInertial]) -> np.ndarray:
     """
     out = []
     for link in links:
-        ixx, iyy, izz, ixy, ixz, iyz = link.inertia
-        inertia = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
-        out.append(pin.Inertia(link.mass, np.array(link.com), inertia).toDynamicParameters())
+        out.append(spatial_inertia(link).toDynamicParameters())
     return np.concatenate(out)
 
 
@@ -136,7 +135,6 @@ def is_physically_consistent(link: LinkInertial) -> bool:
     Positive mass, positive principal moments and the triangle inequality
     (each principal moment at most the sum of the other two).
     """
-    ixx, iyy, izz, ixy, ixz, iyz = link.inertia
-    moments = np.linalg.eigvalsh(np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]]))
+    moments = np.linalg.eigvalsh(inertia_matrix(link))
     tol = 1e-12 * max(1.0, float(np.max(np.abs(moments))))
     return bool(link.mass > 0.0 and np.all(moments > 0.0) and np.all(moments.sum() - 2.0 * moments >= -tol))

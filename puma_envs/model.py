@@ -30,6 +30,17 @@ from puma_envs.constants import (
 from puma_envs.urdf import build_urdf
 
 
+def inertia_matrix(link: LinkInertial) -> np.ndarray:
+    """The link's rotational inertia about its centre of mass, (3, 3) in link-frame axes (kg m^2)."""
+    ixx, iyy, izz, ixy, ixz, iyz = link.inertia
+    return np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
+
+
+def spatial_inertia(link: LinkInertial) -> pin.Inertia:
+    """The link as a pinocchio spatial inertia (mass, centre of mass, inertia about it)."""
+    return pin.Inertia(link.mass, np.array(link.com), inertia_matrix(link))
+
+
 def add_point_mass(link: LinkInertial, mass: float, position: Sequence[float]) -> LinkInertial:
     """The inertial parameters of a link carrying a point mass.
 
@@ -43,9 +54,7 @@ def add_point_mass(link: LinkInertial, mass: float, position: Sequence[float]) -
     """
     if mass == 0.0:
         return link
-    ixx, iyy, izz, ixy, ixz, iyz = link.inertia
-    body = pin.Inertia(link.mass, np.array(link.com), np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]]))
-    total = body + pin.Inertia(mass, np.asarray(position, dtype=float), np.zeros((3, 3)))
+    total = spatial_inertia(link) + pin.Inertia(mass, np.asarray(position, dtype=float), np.zeros((3, 3)))
     inertia = total.inertia
     return LinkInertial(
         mass=float(total.mass),
@@ -213,19 +222,23 @@ class RigidBodyModel:
         upper = pin.crba(self._model, self._data, q)
         return np.triu(upper) + np.triu(upper, 1).T
 
+    def _friction(self, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Friction torque and its slope d/d(qd), sharing one tanh."""
+        coulomb = np.where(qd >= 0.0, self._coulomb_pos, self._coulomb_neg)
+        v0 = FRICTION_SMOOTHING_SPEED
+        t = np.tanh(qd / v0)
+        # 1 - tanh^2 = sech^2 without cosh's overflow at high speed.
+        return self._viscous * qd + coulomb * t, self._viscous + coulomb / v0 * (1.0 - t * t)
+
     def friction_torque(self, qd: np.ndarray) -> np.ndarray:
         """Friction torque opposing motion, B qd + Tc tanh(qd / v0) (N m), shape (6,)."""
         if not self.has_friction:
             return np.zeros(N_JOINTS)
-        coulomb = np.where(qd >= 0.0, self._coulomb_pos, self._coulomb_neg)
-        return self._viscous * qd + coulomb * np.tanh(qd / FRICTION_SMOOTHING_SPEED)
+        return self._friction(qd)[0]
 
     def friction_slope(self, qd: np.ndarray) -> np.ndarray:
         """d(friction_torque)/d(qd) per joint (N m s/rad), shape (6,)."""
-        coulomb = np.where(qd >= 0.0, self._coulomb_pos, self._coulomb_neg)
-        v0 = FRICTION_SMOOTHING_SPEED
-        # 1 - tanh^2 = sech^2 without cosh's overflow at high speed.
-        return self._viscous + coulomb / v0 * (1.0 - np.tanh(qd / v0) ** 2)
+        return self._friction(qd)[1]
 
     def bias_torque(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """Everything but A(q) qdd: Coriolis, centrifugal, gravity and friction H(q, qd) (N m), shape (6,)."""
@@ -274,8 +287,8 @@ class RigidBodyModel:
             qdd = pin.aba(self._model, self._data, q, qd, tau).copy()
             return qdd, self._armature * qdd
         assert self._implicit is not None  # built whenever has_friction; an invariant, not input
-        friction = self.friction_torque(qd)
-        implicit = self._armature + dt * self.friction_slope(qd)
+        friction, slope = self._friction(qd)
+        implicit = self._armature + dt * slope
         self._implicit.armature = implicit
         qdd = pin.aba(self._implicit, self._implicit_data, q, qd, tau - friction).copy()
         return qdd, friction + implicit * qdd

@@ -54,7 +54,7 @@ class BulletPlant:
         self._physics_dt = self.control_dt / self.substeps
         self._client = bullet_client.BulletClient(connection_mode=pybullet.GUI if gui else pybullet.DIRECT)
         self._client.setGravity(0.0, 0.0, -GRAVITY)
-        self._client.setPhysicsEngineParameter(fixedTimeStep=self.control_dt / self.substeps, numSubSteps=0)
+        self._client.setPhysicsEngineParameter(fixedTimeStep=self._physics_dt, numSubSteps=0)
         self._joints = list(range(N_JOINTS))
         self._body = -1
         self._q = np.zeros(N_JOINTS)
