@@ -79,6 +79,9 @@ class ComputedTorqueLaw:
     def reset(self, parts: dict[str, np.ndarray]) -> None:
         """Nothing to reset: the law has no memory."""
 
+    def applied(self, u: np.ndarray) -> None:
+        """Nothing to drive: the law has no internal model."""
+
     def acceleration(self, parts: dict[str, np.ndarray]) -> np.ndarray:
         """Outer-loop acceleration u (rad/s^2), shape (6,), from decoded observation parts."""
         q, qd, q_ref = parts["q"], parts["qd"], parts["q_ref"]

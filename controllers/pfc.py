@@ -309,6 +309,7 @@ class PFCLaw:
             columns.append(np.append(nxt, u))
         self._matrix = np.array(columns).T  # (n_state + 1, n_state + n_in)
         self._buffer = np.zeros((self._n_state + n_in, N_JOINTS))
+        self._driven = np.zeros(N_JOINTS)  # the u the model was last driven with
         self.reset_state()
 
     def reset_state(self, y: np.ndarray | None = None, yd: np.ndarray | None = None) -> None:
@@ -341,10 +342,23 @@ class PFCLaw:
         out = self._matrix @ buffer
         buffer[:n] = out[:n]
         u = out[n]
+        self._driven = u
         if self._achievable is not None:
-            applied = self._achievable(parts["q"], parts["qd"], u)
-            if applied is not u:
-                # Re-drive the model with the applied v (the state is linear in v).
-                buffer[:n] += np.outer(self._state_per_v, applied - u)
-                u = applied
+            achieved = self._achievable(parts["q"], parts["qd"], u)
+            if achieved is not u:
+                self.applied(achieved)
+                u = achieved
         return u
+
+    def applied(self, u: np.ndarray) -> None:
+        """Re-drive the internal model with the acceleration really applied this period.
+
+        The model state is linear in v = u + a0 y + a1 y', so the correction is
+        the state's sensitivity to v times (u - the u it was driven with). A
+        residual added on top of this law, or actuator saturation, then enters
+        the model as a known input instead of showing up as model error.
+        """
+        if u is self._driven:
+            return
+        self._buffer[: self._n_state] += np.outer(self._state_per_v, u - self._driven)
+        self._driven = u

@@ -10,6 +10,7 @@ loop would.
 from __future__ import annotations
 
 from collections.abc import Callable
+from functools import partial
 from typing import Any, Protocol
 
 import numpy as np
@@ -17,6 +18,8 @@ import numpy as np
 from controllers.ctc import ComputedTorqueGains, ComputedTorqueLaw
 from controllers.observation import ObservationLayout
 from controllers.pfc import PAPER_COINCIDENCE, PAPER_SMOOTHING, PFCDesign, PFCLaw, design_pfc
+from puma_envs.actuation import Actuator, applied_acceleration
+from puma_envs.constants import N_JOINTS
 from puma_envs.model import PAPER_ARM, ArmParameters, RigidBodyModel
 
 ACTION_MODES = ("torque", "outer_loop")
@@ -25,9 +28,17 @@ ACTION_MODES = ("torque", "outer_loop")
 class ControlLaw(Protocol):
     """An outer-loop law: joint accelerations from decoded observations."""
 
-    def reset(self, parts: dict[str, np.ndarray]) -> None: ...
+    def reset(self, parts: dict[str, np.ndarray]) -> None:
+        """Start an episode from the decoded first observation."""
+        ...
 
-    def acceleration(self, parts: dict[str, np.ndarray]) -> np.ndarray: ...
+    def acceleration(self, parts: dict[str, np.ndarray]) -> np.ndarray:
+        """The outer-loop acceleration u (rad/s^2), shape (6,), for this control period."""
+        ...
+
+    def applied(self, u: np.ndarray) -> None:
+        """Told the acceleration really applied this period (after residuals and saturation)."""
+        ...
 
 
 class Policy(Protocol):
@@ -45,10 +56,10 @@ class Policy(Protocol):
 class AchievableAcceleration:
     """The outer-loop acceleration the actuators can deliver, by the nominal model.
 
-    The env clips u to its action bounds, linearizes tau = A_hat u + H_hat and
-    saturates tau at its torque limits; this replays that with the controller's
-    own model: u_eff = A_hat^-1 (sat(A_hat clip(u) + H_hat) - H_hat). Returns the
-    input object itself when nothing saturates (cheap: one RNEA pass).
+    Replays the env's clip -> linearize -> saturate path
+    (:func:`puma_envs.actuation.applied_acceleration`) with the controller's own
+    model: u_eff = A_hat^-1 (sat(A_hat clip(u) + H_hat) - H_hat). Returns the
+    input object itself when nothing is limited.
 
     Args:
         model: The controller's nominal model.
@@ -60,18 +71,12 @@ class AchievableAcceleration:
         self, model: RigidBodyModel, torque_limits: np.ndarray | None, accel_limits: np.ndarray | None
     ) -> None:
         self._model = model
-        self._tau_max = None if torque_limits is None else np.asarray(torque_limits, dtype=float)
-        self._u_max = None if accel_limits is None else np.asarray(accel_limits, dtype=float)
+        bound = np.full(N_JOINTS, np.inf) if accel_limits is None else np.asarray(accel_limits, dtype=float)
+        limits = None if torque_limits is None else np.asarray(torque_limits, dtype=float)
+        self._actuator = Actuator(action_bound=bound, torque_limits=limits, linearize=True)
 
     def __call__(self, q: np.ndarray, qd: np.ndarray, u: np.ndarray) -> np.ndarray:
-        if self._u_max is not None and not (np.abs(u) <= self._u_max).all():
-            u = np.clip(u, -self._u_max, self._u_max)
-        if self._tau_max is None:
-            return u
-        tau = self._model.inverse_dynamics(q, qd, u)
-        if (np.abs(tau) <= self._tau_max).all():
-            return u
-        return self._model.forward_dynamics(q, qd, np.clip(tau, -self._tau_max, self._tau_max))
+        return applied_acceleration(self._actuator, u, q, qd, self._model)
 
 
 class ControllerPolicy:
@@ -128,6 +133,19 @@ class ControllerPolicy:
 
     def _act(self, index: int, obs: np.ndarray, episode_start: bool) -> np.ndarray:
         """One env's action."""
+        return self.law_action(obs, index, episode_start)[0]
+
+    def law_action(self, obs: np.ndarray, index: int = 0, episode_start: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """The law's action for one observation, and the outer-loop acceleration behind it.
+
+        Args:
+            obs: One observation, shape (obs_dim,).
+            index: Which env of a vector (each has its own law).
+            episode_start: Reset the law first (also done when the time is 0).
+
+        Returns:
+            (action in the env's units, u in rad/s^2), each shape (6,).
+        """
         while len(self._laws) <= index:
             self._laws.append(self._make_law())
         law = self._laws[index]
@@ -136,22 +154,28 @@ class ControllerPolicy:
             law.reset(parts)
         u = law.acceleration(parts)
         if self._model is not None:
-            u = self._model.inverse_dynamics(parts["q"], parts["qd"], u)
-        return u
+            return self._model.inverse_dynamics(parts["q"], parts["qd"], u), u
+        return u, u
+
+    def applied(self, u: np.ndarray, index: int = 0) -> None:
+        """Tell env ``index``'s law which acceleration was really applied (see :class:`ControlLaw`)."""
+        self._laws[index].applied(u)
 
 
 def ctc_paper_policy(
     layout: ObservationLayout, action_mode: str, nominal: ArmParameters = PAPER_ARM
 ) -> ControllerPolicy:
     """``ctc-paper``: eq. 18 with Table 4 gains, no feedforward."""
-    gains = ComputedTorqueGains.paper()
-    return ControllerPolicy(lambda: ComputedTorqueLaw(gains), layout, action_mode, nominal, name="ctc-paper")
+    return ControllerPolicy(
+        partial(ComputedTorqueLaw, ComputedTorqueGains.paper()), layout, action_mode, nominal, name="ctc-paper"
+    )
 
 
 def ctc_policy(layout: ObservationLayout, action_mode: str, nominal: ArmParameters = PAPER_ARM) -> ControllerPolicy:
     """``ctc``: textbook CTC with feedforward, critically damped."""
-    gains = ComputedTorqueGains.critically_damped()
-    return ControllerPolicy(lambda: ComputedTorqueLaw(gains), layout, action_mode, nominal, name="ctc")
+    return ControllerPolicy(
+        partial(ComputedTorqueLaw, ComputedTorqueGains.critically_damped()), layout, action_mode, nominal, name="ctc"
+    )
 
 
 def pfc_policy(
@@ -179,7 +203,7 @@ def pfc_policy(
         raise ValueError(f"PFC designed for Ts = {design.ts} s but the env steps every {layout.control_dt} s")
     gains = design_pfc(design)
     rows = layout.preview_rows(design.coincidence)
-    return ControllerPolicy(lambda: PFCLaw(gains, rows, achievable), layout, action_mode, nominal, name=name)
+    return ControllerPolicy(partial(PFCLaw, gains, rows, achievable), layout, action_mode, nominal, name=name)
 
 
 def pfc_robust_policy(env: Any) -> ControllerPolicy:

@@ -12,8 +12,10 @@ Sources:
     [AKB86] Armstrong, Khatib & Burdick, "The explicit dynamic model and
         inertial parameters of the PUMA 560 arm", ICRA 1986 (link masses).
     [CA94] Corke & Armstrong-Helouvry, "A search for consensus among model
-        parameters reported for the PUMA 560 robot", ICRA 1994 (joint limits;
-        the realistic-arm variant's gear ratios, rotor inertias and friction).
+        parameters reported for the PUMA 560 robot", ICRA 1994 (the
+        realistic-arm variant's gear ratios, rotor inertias and friction).
+    [RTB] Corke, Robotics Toolbox for Python 1.5.0, ``models.DH.Puma560``
+        (standard-DH geometry and joint limits ``qlim``).
 """
 
 from __future__ import annotations
@@ -162,8 +164,30 @@ TABLE3_BASE_PARAMETERS: dict[str, float] = {
 """[VM05] Table 3 grouped base parameters (kg m^2 and kg m), ZZG5 corrected.
 Every base parameter not listed is zero."""
 
-JOINT_LIMITS: tuple[float, ...] = tuple(math.radians(deg) for deg in (160.0, 110.0, 135.0, 266.0, 100.0, 266.0))
-"""Symmetric joint position limits |q_j| <= limit (rad), from [CA94] (degrees)."""
+JOINT_LIMITS_DEG: tuple[tuple[float, float], ...] = (
+    (-160.0, 160.0),
+    (-45.0, 225.0),
+    (-225.0, 45.0),
+    (-110.0, 170.0),
+    (-100.0, 100.0),
+    (-266.0, 266.0),
+)
+"""Joint position limits (lower, upper) in degrees, from [RTB] (``models.DH.Puma560``'s
+``qlim``). Our joint angles equal that model's (its forward kinematics is ours
+with the vertical axis negated, tests/test_model.py), so its limits apply as
+they stand. The symmetric +/-160, 110, 135, 266, 100, 266 deg often quoted
+after [CA94] do not: they put joints 2 and 3 past their stops."""
+
+JOINT_LIMITS: tuple[tuple[float, float], ...] = tuple(
+    (math.radians(low), math.radians(high)) for low, high in JOINT_LIMITS_DEG
+)
+"""Joint position limits (lower, upper) (rad); see :data:`JOINT_LIMITS_DEG`."""
+
+JOINT_LOWER: tuple[float, ...] = tuple(low for low, _ in JOINT_LIMITS)
+"""Lower joint limits (rad)."""
+
+JOINT_UPPER: tuple[float, ...] = tuple(high for _, high in JOINT_LIMITS)
+"""Upper joint limits (rad)."""
 
 PEAK_TORQUES: tuple[float, ...] = (97.6, 186.4, 89.4, 24.2, 20.1, 21.3)
 """Peak joint torques often quoted for the PUMA 560 (N m). An assumption, not a

@@ -13,13 +13,15 @@ import os
 import sys
 from collections.abc import Mapping, Sequence
 from itertools import pairwise
-from typing import Any, SupportsFloat
+from typing import Any, Protocol, SupportsFloat
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from puma_envs.constants import CONTROL_DT, JOINT_LIMITS, N_JOINTS, PEAK_TORQUES
+from puma_envs.actuation import Actuation, Actuator, actuate
+from puma_envs.constants import CONTROL_DT, JOINT_LOWER, JOINT_UPPER, N_JOINTS, PEAK_TORQUES
+from puma_envs.disturbance import OUTPUT_AMPLITUDE
 from puma_envs.model import RigidBodyModel
 from puma_envs.plant import BulletPlant
 from puma_envs.scenario import Episode, Scenario, resolve_scenario
@@ -43,7 +45,13 @@ DEFAULT_REWARD_WEIGHTS: dict[str, float] = {
 """Default weights of :data:`REWARD_TERMS` (see :meth:`PumaTrackingEnv.step`)."""
 
 DEFAULT_PREVIEW_STEPS = (10, 16, 32)
-"""Default reference preview (control steps ahead): the paper PFC's coincidence points."""
+"""Default reference preview (control periods ahead): the paper PFC's coincidence points."""
+
+OBSERVATION_EXTRAS = ("tracking_error", "error_integral", "previous_action")
+"""Opt-in observation blocks, appended after ``time`` in this order (see
+:class:`PumaTrackingEnv`): ``tracking_error`` (measured q - q_ref, qd - qd_ref and
+preview - q), ``error_integral`` (time integral of measured q - q_ref since
+reset) and ``previous_action`` (the last action given to ``step``)."""
 
 DEFAULT_ACCEL_LIMIT = 1e4
 """Default outer-loop action bound (rad/s^2, every joint). Wide enough for eq. 18's
@@ -52,10 +60,10 @@ Table 4 position gain, 18000 1/s^2, is 3600 rad/s^2)."""
 
 UNSATURATED_TORQUE_BOUND = 1e6
 """Torque action bound (N m) when ``torque_limits=None``: effectively no saturation,
-but a finite box as RL libraries require."""
+but a finite box as RL libraries require. It also caps the effort term."""
 
 DIVERGENCE_MARGIN = np.pi
-"""The episode terminates when a joint is this far (rad) beyond its limit in
+"""The episode terminates when a joint is this far (rad) beyond its limits in
 :data:`~puma_envs.constants.JOINT_LIMITS` ..."""
 
 DIVERGENCE_SPEED = 500.0
@@ -67,9 +75,33 @@ OBS_ACCEL_BOUND = 1e6
 OBS_TIME_BOUND = 1e6
 """Bound of the time entry of the observation space (s)."""
 
+OBS_INTEGRAL_BOUND = 1e6
+"""Bound of the ``error_integral`` entries of the observation space (rad s)."""
+
 _MAX_SUBSTEPS = 100
 _MAX_CONTROL_DT = 0.1
 _MAX_PREVIEW = 10_000
+_MAX_ACTION_REPEAT = 1000
+
+_TRACE_KEYS = ("error", "true_error", "torque", "disturbance_torque", "clipped", "saturated")
+
+
+class InnerLoop(Protocol):
+    """A law run by the env every control period, between the policy's actions.
+
+    With one attached (:meth:`PumaTrackingEnv.set_inner_loop`), each control
+    period applies ``command(observation, action)`` instead of the held action:
+    e.g. a classical controller plus a learned residual. The observation is the
+    one of the current control period.
+    """
+
+    def reset(self, observation: np.ndarray) -> None:
+        """Start an episode from its first observation."""
+        ...
+
+    def command(self, observation: np.ndarray, action: np.ndarray) -> np.ndarray:
+        """The action to apply this control period, shape (6,), in the env's action units."""
+        ...
 
 
 def _per_joint(name: str, value: float | Sequence[float]) -> np.ndarray:
@@ -95,26 +127,37 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
 
     Args:
         action_mode: One of :data:`ACTION_MODES`.
-        scenario: A registered scenario name (``puma_envs.list_scenarios()``) or a
-            :class:`~puma_envs.scenario.Scenario`.
+        scenario: A registered scenario name (``puma_envs.list_scenarios()``), a
+            path to a scenario ``.json`` file, or a :class:`~puma_envs.scenario.Scenario`.
         control_dt: Control period (s), in (0, ``_MAX_CONTROL_DT``]; default
-            :data:`~puma_envs.constants.CONTROL_DT`.
+            :data:`~puma_envs.constants.CONTROL_DT`. The inner loop (linearize,
+            saturate, disturb, simulate) runs once per control period.
         substeps: Physics steps per control period, 1 to ``_MAX_SUBSTEPS``.
+        action_repeat: Control periods per ``step`` (the policy period is
+            ``action_repeat * control_dt``), 1 to ``_MAX_ACTION_REPEAT``. The
+            action is held over them; an outer-loop action is re-linearized
+            from the measured state every control period.
         torque_limits: Actuator saturation (N m), a scalar or 6 values; default
             :data:`~puma_envs.constants.PEAK_TORQUES`; ``None`` disables
             saturation (the paper's ideal arm).
         accel_limits: Outer-loop action bound (rad/s^2), scalar or 6 values;
             default :data:`DEFAULT_ACCEL_LIMIT`.
-        preview_steps: Strictly increasing positive step offsets at which the
-            observation previews the reference position; default
-            :data:`DEFAULT_PREVIEW_STEPS`.
+        preview_steps: Strictly increasing positive offsets, in control periods,
+            at which the observation previews the reference position; default
+            :data:`DEFAULT_PREVIEW_STEPS`. They are times (k * control_dt
+            seconds ahead), independent of ``action_repeat``.
+        observation_extras: Opt-in observation blocks, a subset of
+            :data:`OBSERVATION_EXTRAS`.
         reward_weights: Non-negative weights for some of :data:`REWARD_TERMS`;
             missing terms keep :data:`DEFAULT_REWARD_WEIGHTS`.
         render_mode: One of :data:`RENDER_MODES`.
 
     Observation (float64, layout in ``obs_slices``): measured q (rad), measured qd
     (rad/s), reference q, qd, qdd now, reference q at each preview step (rad),
-    and time in episode (s).
+    time in episode (s), then the chosen extras: ``tracking_error`` (q - q_ref
+    (rad), qd - qd_ref (rad/s), preview - q (rad), all measured),
+    ``error_integral`` (integral of measured q - q_ref since reset, rad s) and
+    ``previous_action`` (the last action given to ``step``, action units).
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}  # noqa: RUF012 (gym.Env's own attribute)
@@ -125,9 +168,11 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
         scenario: str | Scenario = "paper-tracking",
         control_dt: float = CONTROL_DT,
         substeps: int = 1,
+        action_repeat: int = 1,
         torque_limits: float | Sequence[float] | None = PEAK_TORQUES,
         accel_limits: float | Sequence[float] = DEFAULT_ACCEL_LIMIT,
         preview_steps: Sequence[int] = DEFAULT_PREVIEW_STEPS,
+        observation_extras: Sequence[str] = (),
         reward_weights: Mapping[str, float] | None = None,
         render_mode: str | None = None,
     ) -> None:
@@ -144,10 +189,8 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
             raise ValueError(f"control_dt must be a number of seconds in (0, {_MAX_CONTROL_DT}], got {control_dt!r}")
         if not (np.isfinite(control_dt) and 0.0 < control_dt <= _MAX_CONTROL_DT):
             raise ValueError(f"control_dt must be in (0, {_MAX_CONTROL_DT}] s, got {control_dt!r}")
-        if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)):
-            raise ValueError(f"substeps must be an integer in [1, {_MAX_SUBSTEPS}], got {substeps!r}")
-        if not 1 <= substeps <= _MAX_SUBSTEPS:
-            raise ValueError(f"substeps must be an integer in [1, {_MAX_SUBSTEPS}], got {substeps!r}")
+        substeps = _count("substeps", substeps, _MAX_SUBSTEPS)
+        action_repeat = _count("action_repeat", action_repeat, _MAX_ACTION_REPEAT)
         valid_type = isinstance(preview_steps, Sequence) and not isinstance(preview_steps, (str, bytes))
         if valid_type and all(isinstance(k, (int, np.integer)) and not isinstance(k, bool) for k in preview_steps):
             preview = tuple(int(k) for k in preview_steps)
@@ -161,6 +204,17 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
             raise ValueError(
                 f"preview_steps must be strictly increasing integers in [1, {_MAX_PREVIEW}], got {preview_steps!r}"
             )
+        if (
+            isinstance(observation_extras, (str, bytes))
+            or not isinstance(observation_extras, Sequence)
+            or any(x not in OBSERVATION_EXTRAS for x in observation_extras)
+            or len(set(observation_extras)) != len(observation_extras)
+        ):
+            raise ValueError(
+                f"observation_extras must be a list of distinct names from {OBSERVATION_EXTRAS},"
+                f" got {observation_extras!r}"
+            )
+        extras = tuple(x for x in OBSERVATION_EXTRAS if x in observation_extras)
         weights = dict(DEFAULT_REWARD_WEIGHTS)
         if reward_weights is not None and not isinstance(reward_weights, Mapping):
             raise ValueError(f"reward_weights must be a mapping from {REWARD_TERMS} to weights, got {reward_weights!r}")
@@ -181,7 +235,9 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
         self.action_mode = action_mode
         self.render_mode = render_mode
         self.control_dt = float(control_dt)
+        self.action_repeat = action_repeat
         self.preview_steps = preview
+        self.observation_extras = extras
         self.reward_weights = weights
         self.torque_limits = limits
 
@@ -194,18 +250,25 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
         # action inside the box passes the float64 clip below unchanged.
         box_high = np.nextafter(bound.astype(np.float32), np.float32(0.0))
         self.action_space = spaces.Box(-box_high, box_high, dtype=np.float32)
-        self._action_low, self._action_high = -bound, bound
-        self.obs_slices = self._layout(len(preview))
-        self.observation_space = self._observation_box(self.obs_slices)
+        self.actuator = Actuator(action_bound=bound, torque_limits=limits, linearize=action_mode == "outer_loop")
+        self.obs_slices = self._layout(len(preview), extras)
+        self.observation_space = self._observation_box(self.obs_slices, bound)
         self._observation_box_low = self.observation_space.low
         self._observation_box_high = self.observation_space.high
 
-        self._plant = BulletPlant(control_dt=self.control_dt, substeps=int(substeps), gui=render_mode == "human")
+        self._plant = BulletPlant(control_dt=self.control_dt, substeps=substeps, gui=render_mode == "human")
         self._nominal = RigidBodyModel(self._plant.arm)
         self._effort_scale = 1.0 / np.asarray(PEAK_TORQUES) ** 2 / N_JOINTS
-        self._state_bound = np.concatenate(
-            [np.asarray(JOINT_LIMITS) + DIVERGENCE_MARGIN, np.full(N_JOINTS, DIVERGENCE_SPEED)]
-        )
+        lower, upper = np.asarray(JOINT_LOWER), np.asarray(JOINT_UPPER)
+        self._q_low, self._q_high = lower - DIVERGENCE_MARGIN, upper + DIVERGENCE_MARGIN
+        self._speed_bound = DIVERGENCE_SPEED
+        # Per-period bounds of the cost terms (see step): a state that has not
+        # diverged cannot cost more, which is what makes dying early never pay.
+        self._tracking_bound = float(np.linalg.norm(upper - lower + DIVERGENCE_MARGIN + OUTPUT_AMPLITUDE.high))
+        torque_bound = limits if limits is not None else np.full(N_JOINTS, UNSATURATED_TORQUE_BOUND)
+        self._effort_bound = float((torque_bound * torque_bound) @ self._effort_scale)
+        self._velocity_bound = 0.0
+        self._inner_loop: InnerLoop | None = None
         self._episode: Episode | None = None
         self._step = 0
         self._n_steps = 0
@@ -213,7 +276,7 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
 
     # -- layout ---------------------------------------------------------------------
     @staticmethod
-    def _layout(n_preview: int) -> dict[str, slice]:
+    def _layout(n_preview: int, extras: Sequence[str] = ()) -> dict[str, slice]:
         sizes = {
             "q": N_JOINTS,
             "qd": N_JOINTS,
@@ -223,6 +286,12 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
             "preview": N_JOINTS * n_preview,
             "time": 1,
         }
+        extra_sizes = {
+            "tracking_error": N_JOINTS * (2 + n_preview),
+            "error_integral": N_JOINTS,
+            "previous_action": N_JOINTS,
+        }
+        sizes.update({name: extra_sizes[name] for name in extras})
         out, start = {}, 0
         for name, size in sizes.items():
             out[name] = slice(start, start + size)
@@ -230,21 +299,24 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
         return out
 
     @staticmethod
-    def _observation_box(layout: dict[str, slice]) -> spaces.Box:
+    def _observation_box(layout: dict[str, slice], action_bound: np.ndarray) -> spaces.Box:
         """Finite bounds that hold any observation of a non-diverged episode."""
-        angle = np.asarray(JOINT_LIMITS) + 2.0 * DIVERGENCE_MARGIN
+        reach = np.maximum(np.abs(JOINT_LOWER), np.abs(JOINT_UPPER)) + 2.0 * DIVERGENCE_MARGIN
         n_preview = (layout["preview"].stop - layout["preview"].start) // N_JOINTS
-        high = np.concatenate(
-            [
-                angle,
-                np.full(N_JOINTS, 2.0 * DIVERGENCE_SPEED),
-                angle,
-                np.full(N_JOINTS, 2.0 * DIVERGENCE_SPEED),
-                np.full(N_JOINTS, OBS_ACCEL_BOUND),
-                np.tile(angle, n_preview),
-                [OBS_TIME_BOUND],
-            ]
-        )
+        speed = np.full(N_JOINTS, 2.0 * DIVERGENCE_SPEED)
+        blocks = {
+            "q": reach,
+            "qd": speed,
+            "q_ref": reach,
+            "qd_ref": speed,
+            "qdd_ref": np.full(N_JOINTS, OBS_ACCEL_BOUND),
+            "preview": np.tile(reach, n_preview),
+            "time": [OBS_TIME_BOUND],
+            "tracking_error": np.concatenate([2.0 * reach, 2.0 * speed, np.tile(2.0 * reach, n_preview)]),
+            "error_integral": np.full(N_JOINTS, OBS_INTEGRAL_BOUND),
+            "previous_action": action_bound,
+        }
+        high = np.concatenate([blocks[name] for name in layout])
         low = -high
         low[layout["time"]] = 0.0
         return spaces.Box(low, high, dtype=np.float64)
@@ -268,6 +340,16 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
     def nominal_model(self) -> RigidBodyModel:
         """The model the outer-loop linearizer uses."""
         return self._nominal
+
+    @property
+    def policy_dt(self) -> float:
+        """Time between two policy actions, ``action_repeat * control_dt`` (s)."""
+        return self.action_repeat * self.control_dt
+
+    def set_inner_loop(self, loop: InnerLoop | None) -> None:
+        """Run ``loop`` every control period from the next reset on (None: apply actions as given)."""
+        self._inner_loop = loop
+        self._done = True
 
     # -- episode ----------------------------------------------------------------------
     def reset(
@@ -309,6 +391,9 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
         self._precompute_disturbances(episode)
         self._step = 0
         self._done = False
+        self._error_integral = np.zeros(N_JOINTS)
+        self._previous_action = np.zeros(N_JOINTS)
+        self._returns = dict.fromkeys(REWARD_TERMS, 0.0)
         self._plant.reset(episode.q0, episode.qd0)
         self._measure()
         summary = episode.summary()
@@ -318,7 +403,10 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
             "episode_digest": summary["digest"],
             "episode": summary,
         }
-        return self._observation(), info
+        obs = self._observation()
+        if self._inner_loop is not None:
+            self._inner_loop.reset(obs)
+        return obs, info
 
     def _precompute_reference(self, episode: Episode) -> None:
         """Sample the reference for the whole episode once, with preview rows."""
@@ -331,6 +419,8 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
         self._ref_rows = np.hstack([q[steps], qd[steps], qdd[steps], *preview, t[steps, None]])
         self._ref_q = q[steps]
         self._ref_qd = qd[steps]
+        self._ref_preview = np.hstack(preview) if preview else np.zeros((len(steps), 0))
+        self._velocity_bound = float(np.linalg.norm(DIVERGENCE_SPEED + np.max(np.abs(qd[steps]), axis=0)))
 
     def _precompute_disturbances(self, episode: Episode) -> None:
         """Lay the schedule out for the hot path: one add per step, skipped when zero."""
@@ -368,16 +458,48 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
         self._qd_meas = self._measurement[N_JOINTS:]
 
     def _observation(self) -> np.ndarray:
-        return np.concatenate((self._measurement, self._ref_rows[self._step]))
+        k = self._step
+        parts = [self._measurement, self._ref_rows[k]]
+        if self.observation_extras:
+            extras = {
+                "tracking_error": lambda: np.concatenate(
+                    [
+                        self._q_meas - self._ref_q[k],
+                        self._qd_meas - self._ref_qd[k],
+                        self._ref_preview[k] - np.tile(self._q_meas, len(self.preview_steps)),
+                    ]
+                ),
+                "error_integral": lambda: self._error_integral,
+                "previous_action": lambda: self._previous_action,
+            }
+            parts.extend(extras[name]() for name in self.observation_extras)
+        return np.concatenate(parts)
 
     # -- the step -------------------------------------------------------------------------
     def step(self, action: np.ndarray) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
-        """Advance one control period.
+        """Hold one action for ``action_repeat`` control periods.
 
-        Reward terms (each weighted by ``reward_weights``): ``tracking`` =
-        -||y - q_ref|| (rad), ``velocity`` = -||qd - qd_ref|| (rad/s), ``effort`` =
-        -mean((tau / PEAK_TORQUES)^2), ``divergence`` = -(1 + steps left in the
-        episode) on the step that diverges (the other terms are then 0), else 0. The reward is their sum.
+        Each control period: command (the action, or the inner loop's command
+        from it) -> actuate (clip, linearize, saturate) -> disturb and simulate
+        -> measure -> cost. Each cost term c is a rate, weighted by
+        ``reward_weights`` and integrated over the period, r = -w c dt, so a
+        return is a time integral and compares across policy rates and control
+        periods:
+
+        - ``tracking``: c = ||y - q_ref|| (rad)
+        - ``velocity``: c = ||qd - qd_ref|| (rad/s)
+        - ``effort``: c = mean((tau / PEAK_TORQUES)^2)
+        - ``divergence``: on the period that diverges the other terms are 0 and
+          this one is -(periods left + 1) dt (C + w_divergence), where C bounds
+          the weighted cost of any non-diverged period (joint range + margin +
+          output offset; speed bound; saturation). Dying early therefore never
+          pays, for any state and any weights.
+
+        The reward is the sum of the terms, each in ``info["reward_terms"]``, in
+        flat keys ``info["reward_<term>"]`` and, summed since reset,
+        ``info["return_<term>"]``. Other info keys describe the last control
+        period; with ``action_repeat > 1``, ``info["trace"]`` holds them for
+        every period of the step (arrays with a leading axis of periods).
 
         Raises:
             ValueError: If the action has the wrong shape or is not finite.
@@ -385,76 +507,102 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
         """
         if self._done:
             raise RuntimeError("the episode is over (or never started): call reset() first")
-        if getattr(action, "dtype", None) is not None and action.dtype.kind not in "fiu":
-            raise ValueError(f"action must hold {N_JOINTS} real numbers, got dtype {action.dtype}")
-        try:
-            action = np.asarray(action, dtype=np.float64)
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f"action must hold {N_JOINTS} real numbers, got {action!r}") from exc
-        if action.shape != (N_JOINTS,):
-            raise ValueError(f"action must have shape ({N_JOINTS},), got {action.shape}")
-        if not np.isfinite(action).all():
-            raise ValueError(f"action must be finite, got {action}")
+        action = _checked_action(action)
+        terms = dict.fromkeys(REWARD_TERMS, 0.0)
+        trace: dict[str, list[Any]] | None = {k: [] for k in (*_TRACE_KEYS, "time")} if self.action_repeat > 1 else None
+        diverged = False
+        for _ in range(self.action_repeat):
+            command = action if self._inner_loop is None else self._inner_loop.command(self._observation(), action)
+            actuation = actuate(self.actuator, command, self._q_meas, self._qd_meas, self._nominal)
+            disturbance = self._simulate(actuation.torque)
+            period = self._period_info(actuation, disturbance)
+            diverged = not self._within_bounds()
+            self._add_costs(terms, period, actuation.torque, diverged)
+            if trace is not None:
+                for key in trace:
+                    trace[key].append(period[key])
+            if diverged:
+                break
+            self._error_integral = self._error_integral + (self._q_meas - self._ref_q[self._step]) * self.control_dt
+        self._previous_action = action
+        reward = sum(terms.values())
+        truncated = self._step >= self._n_steps and not diverged
+        self._done = diverged or truncated
+        info = self._step_info(period, terms, trace)
+        if diverged:
+            info["termination_reason"] = self._divergence_reason()
+            return self._safe_observation(), reward, True, False, info
+        return self._observation(), reward, False, truncated, info
 
-        command = np.minimum(np.maximum(action, self._action_low), self._action_high)
-        clipped = command != action
-        if self.action_mode == "outer_loop":
-            tau = self._nominal.inverse_dynamics(self._q_meas, self._qd_meas, command)
-        else:
-            tau = command
-        if self.torque_limits is not None:
-            saturated_tau = np.minimum(np.maximum(tau, -self.torque_limits), self.torque_limits)
-            saturated = saturated_tau != tau
-            tau = saturated_tau
-        else:
-            # A fresh array each step: callers keep infos, and shared objects bite.
-            saturated = np.zeros(N_JOINTS, dtype=bool)
+    def _simulate(self, tau: np.ndarray) -> np.ndarray:
+        """Add the scheduled input disturbance, pick up payloads, step the plant, measure."""
         disturbance = self._input_torque[self._step]
         if self._step == self._next_event:
             self._apply_payload_events()
         self._plant.step(tau + disturbance if self._has_input else tau)
         self._step += 1
         self._measure()
+        return disturbance
 
-        error = self._y - self._ref_q[self._step]
-        velocity_error = self._qd_true - self._ref_qd[self._step]
-        # Written so that NaN compares False and counts as diverged.
-        diverged = not (np.abs(self._state_true) <= self._state_bound).all()
-        w = self.reward_weights
-        if diverged:
-            # A diverged state has no meaningful error; charge this step and every
-            # step left as one unit each, so dying early never pays.
-            terms = {"tracking": 0.0, "velocity": 0.0, "effort": 0.0}
-            terms["divergence"] = -w["divergence"] * float(self._n_steps - self._step + 1)
-        else:
-            terms = {
-                "tracking": -w["tracking"] * float(np.sqrt(error @ error)),
-                "velocity": -w["velocity"] * float(np.sqrt(velocity_error @ velocity_error)),
-                "effort": -w["effort"] * float((tau * tau) @ self._effort_scale),
-                "divergence": 0.0,
-            }
-        reward = sum(terms.values())
-        truncated = self._step >= self._n_steps and not diverged
-        self._done = diverged or truncated
-        info: dict[str, Any] = {
-            "error": error,
+    def _within_bounds(self) -> bool:
+        """Not diverged. Written so that NaN compares False and counts as diverged."""
+        q, qd = self._q_true, self._qd_true
+        return bool((q >= self._q_low).all() and (q <= self._q_high).all() and (np.abs(qd) <= self._speed_bound).all())
+
+    def _period_info(self, actuation: Actuation, disturbance: np.ndarray) -> dict[str, Any]:
+        """What one control period did, as the info keys report it."""
+        return {
+            "error": self._y - self._ref_q[self._step],
             "true_error": self._q_true - self._ref_q[self._step],
-            "torque": tau,
+            "torque": actuation.torque,
             "disturbance_torque": disturbance,
-            "clipped": clipped,
-            "saturated": saturated,
-            "reward_terms": terms,
+            "clipped": actuation.clipped,
+            "saturated": actuation.saturated,
             "time": self._step * self.control_dt,
         }
+
+    def _add_costs(self, terms: dict[str, float], period: dict[str, Any], tau: np.ndarray, diverged: bool) -> None:
+        """Accumulate one control period's weighted, time-integrated cost terms."""
+        w, dt = self.reward_weights, self.control_dt
         if diverged:
-            info["termination_reason"] = self._divergence_reason()
-            return self._safe_observation(), reward, True, False, info
-        return self._observation(), reward, False, truncated, info
+            # A diverged state has no meaningful error: charge this period and
+            # every period left at the bound of any period's cost.
+            bound = (
+                w["tracking"] * self._tracking_bound
+                + w["velocity"] * self._velocity_bound
+                + w["effort"] * self._effort_bound
+                + w["divergence"]
+            )
+            terms["divergence"] -= float(self._n_steps - self._step + 1) * dt * bound
+            return
+        error = period["error"]
+        velocity_error = self._qd_true - self._ref_qd[self._step]
+        tracking = min(float(np.sqrt(error @ error)), self._tracking_bound)
+        velocity = min(float(np.sqrt(velocity_error @ velocity_error)), self._velocity_bound)
+        # Only an unsaturated outer loop can exceed the effort bound; the cap keeps the bound true.
+        effort = min(float((tau * tau) @ self._effort_scale), self._effort_bound)
+        terms["tracking"] -= w["tracking"] * tracking * dt
+        terms["velocity"] -= w["velocity"] * velocity * dt
+        terms["effort"] -= w["effort"] * effort * dt
+
+    def _step_info(
+        self, period: dict[str, Any], terms: dict[str, float], trace: dict[str, list[Any]] | None
+    ) -> dict[str, Any]:
+        """The step's info: the last period, the reward terms (nested and flat), the trace."""
+        info: dict[str, Any] = dict(period)
+        info["reward_terms"] = terms
+        for name, value in terms.items():
+            self._returns[name] += value
+            info[f"reward_{name}"] = value
+            info[f"return_{name}"] = self._returns[name]
+        if trace is not None:
+            info["trace"] = {key: np.asarray(values) for key, values in trace.items()}
+        return info
 
     def _divergence_reason(self) -> str:
         if not np.isfinite(self._state_true).all():
             return "non-finite joint state"
-        beyond = np.abs(self._q_true) > self._state_bound[:N_JOINTS]
+        beyond = (self._q_true < self._q_low) | (self._q_true > self._q_high)
         if beyond.any():
             joints = (np.flatnonzero(beyond) + 1).tolist()
             return f"joint(s) {joints} more than {DIVERGENCE_MARGIN:.3f} rad beyond their limits"
@@ -476,3 +624,25 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
     def close(self) -> None:
         """Shut the physics server down."""
         self._plant.close()
+
+
+def _count(name: str, value: int, maximum: int) -> int:
+    """A whole number in [1, maximum], or a ValueError naming the range."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not 1 <= value <= maximum:
+        raise ValueError(f"{name} must be an integer in [1, {maximum}], got {value!r}")
+    return int(value)
+
+
+def _checked_action(action: Any) -> np.ndarray:
+    """The action as float64 (6,), or a ValueError saying what is wrong with it."""
+    if getattr(action, "dtype", None) is not None and action.dtype.kind not in "fiu":
+        raise ValueError(f"action must hold {N_JOINTS} real numbers, got dtype {action.dtype}")
+    try:
+        checked = np.asarray(action, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"action must hold {N_JOINTS} real numbers, got {action!r}") from exc
+    if checked.shape != (N_JOINTS,):
+        raise ValueError(f"action must have shape ({N_JOINTS},), got {checked.shape}")
+    if not np.isfinite(checked).all():
+        raise ValueError(f"action must be finite, got {checked}")
+    return checked

@@ -12,7 +12,7 @@ from typing import Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
-from puma_envs.constants import JOINT_LIMITS, N_JOINTS
+from puma_envs.constants import JOINT_LOWER, JOINT_UPPER, N_JOINTS
 from puma_envs.spec import (
     Bounds,
     ScenarioError,
@@ -224,13 +224,13 @@ _FREQUENCY = Bounds(0.0, 20.0, "Hz", open_low=True)
 
 
 def _check_within_limits(field: str, centre: Sequence[Value], reach: Sequence[float]) -> None:
-    """Raise unless |centre| + reach stays inside the joint limits for every joint and draw."""
+    """Raise unless centre +/- reach stays inside the joint limits for every joint and draw."""
     for j, (c, r) in enumerate(zip(centre, reach, strict=True)):
-        worst = max(abs(value_low(c)), abs(value_high(c))) + r
-        if worst > JOINT_LIMITS[j] + 1e-12:
+        low, high = value_low(c) - r, value_high(c) + r
+        if low < JOINT_LOWER[j] - 1e-12 or high > JOINT_UPPER[j] + 1e-12:
             raise ScenarioError(
-                f"{field}[{j}]: the reference can reach {worst:.4g} rad, beyond joint {j + 1}'s limit"
-                f" +/-{JOINT_LIMITS[j]:.4g} rad"
+                f"{field}[{j}]: the reference can reach [{low:.4g}, {high:.4g}] rad, beyond joint {j + 1}'s"
+                f" limits [{JOINT_LOWER[j]:.4g}, {JOINT_UPPER[j]:.4g}] rad"
             )
 
 
@@ -302,12 +302,13 @@ class RandomPointToPointSpec:
     """Random moves between targets within the joint limits (``kind: random_point_to_point``).
 
     Moves follow each other until the episode ends: each goes to a target drawn
-    uniformly within +/- ``target_fraction`` of every joint's limit, takes
-    ``move_duration`` and then rests for ``dwell``.
+    uniformly from [f lower_j, f upper_j] with f = ``target_fraction`` (each
+    limit scaled towards the zero pose, which lies inside every joint's range),
+    takes ``move_duration`` and then rests for ``dwell``.
 
     Attributes:
         start: Start angles (rad).
-        target_fraction: Fraction of the joint limits the targets stay within, (0, 1].
+        target_fraction: Fraction of each joint limit, measured from the zero pose, the targets stay within, (0, 1].
         move_duration: Duration of each move (s), drawn per move.
         dwell: Rest after each move (s), drawn per move.
         blend_fraction: Blend time as a fraction of each move, in (0, 0.5].
@@ -358,10 +359,11 @@ class RandomPointToPointSpec:
 
     def draw(self, rng: np.random.Generator, duration: float) -> Waypoints:
         """Realize enough moves to cover ``duration`` seconds."""
-        limits = self.target_fraction * np.asarray(JOINT_LIMITS)
+        low = self.target_fraction * np.asarray(JOINT_LOWER)
+        high = self.target_fraction * np.asarray(JOINT_UPPER)
         here, t, segments = draw_joints(self.start, rng), 0.0, []
         while t < duration:
-            target = rng.uniform(-limits, limits)
+            target = rng.uniform(low, high)
             move = draw(self.move_duration, rng)
             blend = draw(self.blend_fraction, rng) * move
             segments.append(PointToPoint(tuple(here), tuple(target), t, move, blend, self.profile))

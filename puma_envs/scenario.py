@@ -303,6 +303,24 @@ PAPER_MODEL_ERROR_PAYLOAD = 1.0
 
 _PER_JOINT_TORQUE = (5.0, 5.0, 2.0, 0.05, 0.05, 0.02)  # N m: sized to each joint's inertia
 
+TRAIN_TARGET_FRACTION = 0.7
+"""``train``: targets within this fraction of each joint limit (measured from the zero
+pose). 0.7 is the smallest round fraction whose range holds the paper target:
+joint 3's upper limit is only 45 deg (0.785 rad) and the paper asks for 0.5 rad."""
+
+GENERALIZATION_OFFSETS = (
+    Uniform(-0.3, 0.3),
+    Uniform(-0.15, 0.45),
+    Uniform(-0.15, 0.15),
+    Uniform(-0.3, 0.3),
+    Uniform(-0.3, 0.3),
+    Uniform(-0.3, 0.3),
+)
+"""``generalization``: centres of the multi-sine motions (rad). A motion reaches
+offset +/- 0.6 rad. Joint 2's range starts at -45 deg (-0.785 rad) and joint 3's
+ends at +45 deg, so joint 2's centre stays above -0.185 rad and joint 3's below
++0.185 rad; joint 2 leans upwards, towards the paper's motion."""
+
 SCENARIOS: dict[str, Scenario] = {
     s.name: s
     for s in (
@@ -339,7 +357,7 @@ SCENARIOS: dict[str, Scenario] = {
         Scenario(
             name="train",
             reference=RandomPointToPointSpec(
-                target_fraction=0.5, move_duration=Uniform(1.0, 2.5), dwell=Uniform(0.0, 0.5)
+                target_fraction=TRAIN_TARGET_FRACTION, move_duration=Uniform(1.0, 2.5), dwell=Uniform(0.0, 0.5)
             ),
             duration=4.0,
             mismatch=(Payload(mass=Uniform(0.0, 3.0)), ScaleInertia(factor=(Uniform(0.8, 1.2),) * N_JOINTS)),
@@ -348,7 +366,10 @@ SCENARIOS: dict[str, Scenario] = {
                 TorqueNoise(amplitude=tuple(0.2 * a for a in _PER_JOINT_TORQUE), bandwidth=20.0),
                 SensorNoise(position_std=(1e-5,) * N_JOINTS, velocity_std=(1e-3,) * N_JOINTS),
             ),
-            description="Randomized training distribution: random moves, payload 0-3 kg, +/-20% inertia, disturbances.",
+            description=(
+                "Randomized training distribution: random moves within 70% of the joint limits, payload 0-3 kg,"
+                " +/-20% inertia, disturbances."
+            ),
         ),
         Scenario(
             name="robustness",
@@ -379,7 +400,7 @@ SCENARIOS: dict[str, Scenario] = {
         Scenario(
             name="generalization",
             reference=MultiSineSpec(
-                offset=(Uniform(-0.3, 0.3),) * N_JOINTS,
+                offset=GENERALIZATION_OFFSETS,
                 amplitude=(0.1,) * N_JOINTS,
                 frequencies=(Uniform(0.1, 0.5), Uniform(0.5, 1.5), Uniform(1.5, 3.0)),
                 ramp_duration=0.5,

@@ -83,7 +83,7 @@ def _link_visual(j: int) -> str:
 def build_urdf(
     links: Sequence[LinkInertial] = LINK_INERTIALS,
     geometry: Sequence[MDHJoint] = MDH_GEOMETRY,
-    joint_limits: Sequence[float] = JOINT_LIMITS,
+    joint_limits: Sequence[tuple[float, float]] = JOINT_LIMITS,
     effort_limits: Sequence[float] = PEAK_TORQUES,
 ) -> str:
     """Build the URDF text of a 6-joint arm in modified-DH form.
@@ -91,7 +91,7 @@ def build_urdf(
     Args:
         links: Inertial parameters of links 1..6 (6 entries).
         geometry: MDH rows of joints 1..6 (6 entries).
-        joint_limits: Symmetric position limits (rad), 6 entries.
+        joint_limits: Position limits (lower, upper) (rad), 6 entries.
         effort_limits: Torque limits written to the URDF (N m), 6 entries; the
             plant does not enforce them (the env saturates).
 
@@ -129,7 +129,7 @@ def build_urdf(
             f'    <child link="{LINK_NAMES[j + 1]}"/>\n'
             f'    <origin xyz="{_vec(xyz)}" rpy="{_vec(rpy)}"/>\n'
             '    <axis xyz="0 0 1"/>\n'
-            f'    <limit lower="{_num(-joint_limits[j])}" upper="{_num(joint_limits[j])}"'
+            f'    <limit lower="{_num(joint_limits[j][0])}" upper="{_num(joint_limits[j][1])}"'
             f' effort="{_num(effort_limits[j])}" velocity="10.0"/>\n'
             '    <dynamics damping="0" friction="0"/>\n'
             "  </joint>\n"

@@ -14,7 +14,7 @@ from gymnasium.utils.env_checker import check_env as gym_check_env
 from gymnasium.utils.passive_env_checker import env_render_passive_checker
 
 import puma_envs
-from puma_envs.constants import CONTROL_DT, JOINT_LIMITS, N_JOINTS, PAPER_EPISODE_DURATION, PEAK_TORQUES
+from puma_envs.constants import CONTROL_DT, JOINT_UPPER, N_JOINTS, PAPER_EPISODE_DURATION, PEAK_TORQUES
 from puma_envs.env import DEFAULT_PREVIEW_STEPS, PumaTrackingEnv
 from tests.conftest import ENV_IDS, make
 
@@ -242,11 +242,11 @@ def test_reward_is_the_sum_of_its_terms(env_id: str, rng: np.random.Generator) -
 
 
 def test_tracking_term_is_the_output_error_norm() -> None:
-    """reward_terms['tracking'] = -w ||y - q_ref||, with info['error'] = y - q_ref."""
+    """reward_terms['tracking'] = -w ||y - q_ref|| dt, with info['error'] = y - q_ref."""
     env = make(reward_weights={"tracking": 2.0})
     env.reset(seed=0)
     _, _, _, _, info = env.step(np.zeros(N_JOINTS))
-    assert info["reward_terms"]["tracking"] == pytest.approx(-2.0 * np.linalg.norm(info["error"]))
+    assert info["reward_terms"]["tracking"] == pytest.approx(-2.0 * np.linalg.norm(info["error"]) * CONTROL_DT)
     env.close()
 
 
@@ -338,7 +338,7 @@ def test_divergence_bound_is_beyond_the_joint_limits() -> None:
         if terminated or truncated:
             break
     assert terminated
-    assert q_max > JOINT_LIMITS[0] + 1.0
+    assert q_max > JOINT_UPPER[0] + 1.0
     assert "joint(s) [1]" in info["termination_reason"]
     env.close()
 

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import puma_envs
-from puma_envs.constants import JOINT_LIMITS, N_JOINTS
+from puma_envs.constants import JOINT_LOWER, JOINT_UPPER, N_JOINTS
 from puma_envs.env import PumaTrackingEnv
 from puma_envs.reference import MultiSineSpec, RandomPointToPointSpec
 from puma_envs.scenario import EVALUATION_SUITES, SCENARIOS, Scenario, evaluation_suite, resolve_scenario
@@ -90,7 +90,11 @@ def _mutate(path: str, value: object) -> dict:
         ("duration", "two", "duration: expected a number"),
         ("reference.kind", "spline", r"reference.kind: must be one of \['multisine', 'point_to_point'"),
         ("reference.target", [1.2, 0.7, 0.5], r"reference.target: expected one value or a list of 6"),
-        ("reference.target", [1.2, 2.5, 0.5, 0.3, 0.65, 0.35], r"reference.target\[1\]: .*beyond joint 2's limit"),
+        (
+            "reference.target",
+            [1.2, -1.0, 0.5, 0.3, 0.65, 0.35],
+            r"reference.target\[1\]: .*beyond joint 2's limits \[-0.7854, 3.927\] rad",
+        ),
         ("reference.move_duration", 0.0, r"reference.move_duration: 0 is outside the allowed range \[0.05, 600\] s"),
         ("reference.profile", "cubic", r"reference.profile: must be one of \('trapezoid', 'quintic'\)"),
         ("disturbances.0.amplitude", 5.0, r"disturbances\[0\].amplitude: 5 is outside the allowed range \[-1, 1\] rad"),
@@ -260,7 +264,8 @@ def test_random_point_to_point_targets_stay_within_the_joint_limits() -> None:
         for prev, nxt in pairwise(ref.segments):
             assert prev.target == nxt.start and nxt.t_start >= prev.t_start + prev.move_duration - 1e-12
         q, _, _ = ref.sample(np.linspace(0, 4.0, 4001))
-        assert np.all(np.abs(q) <= 0.6 * np.asarray(JOINT_LIMITS) + 1e-12)
+        assert np.all(q >= 0.6 * np.asarray(JOINT_LOWER) - 1e-12)
+        assert np.all(q <= 0.6 * np.asarray(JOINT_UPPER) + 1e-12)
 
 
 @pytest.mark.parametrize(
@@ -283,8 +288,8 @@ def test_random_references_have_consistent_derivatives_and_start_at_rest(spec: o
 
 def test_multisine_must_fit_the_joint_limits() -> None:
     """A multi-sine whose reach exceeds a joint limit is rejected, naming the joint."""
-    raw = {"kind": "multisine", "offset": 1.5, "amplitude": 0.1, "frequencies": [0.5, 1.0]}
-    with pytest.raises(ScenarioError, match=r"reference.offset\[4\]: the reference can reach 1.9 rad"):
+    raw = {"kind": "multisine", "offset": [0, 0, 0, 0, 1.5, 0], "amplitude": 0.1, "frequencies": [0.5, 1.0]}
+    with pytest.raises(ScenarioError, match=r"reference.offset\[4\]: the reference can reach \[1.1, 1.9\] rad"):
         Scenario.from_json({"name": "x", "duration": 1.0, "reference": raw})
 
 

@@ -49,7 +49,7 @@
     <child link="link2"/>
     <origin xyz="0.0 0.15005 9.187912610603016e-18" rpy="-1.5707963267948966 0.0 0.0"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-1.9198621771937625" upper="1.9198621771937625" effort="186.4" velocity="10.0"/>
+    <limit lower="-0.7853981633974483" upper="3.9269908169872414" effort="186.4" velocity="10.0"/>
     <dynamics damping="0" friction="0"/>
   </joint>
   <link name="link3">
@@ -69,7 +69,7 @@
     <child link="link3"/>
     <origin xyz="0.4318 -0.0 0.0" rpy="0.0 0.0 0.0"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-2.356194490192345" upper="2.356194490192345" effort="89.4" velocity="10.0"/>
+    <limit lower="-3.9269908169872414" upper="0.7853981633974483" effort="89.4" velocity="10.0"/>
     <dynamics damping="0" friction="0"/>
   </joint>
   <link name="link4">
@@ -89,7 +89,7 @@
     <child link="link4"/>
     <origin xyz="0.0203 0.4318 2.6440124393591356e-17" rpy="-1.5707963267948966 0.0 0.0"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-4.642575810304916" upper="4.642575810304916" effort="24.2" velocity="10.0"/>
+    <limit lower="-1.9198621771937625" upper="2.9670597283903604" effort="24.2" velocity="10.0"/>
     <dynamics damping="0" friction="0"/>
   </joint>
   <link name="link5">

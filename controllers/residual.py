@@ -1,0 +1,121 @@
+"""Residual control: a classical law every control period, plus a bounded learned correction.
+
+:class:`ResidualAction` wraps a ``PumaTrackingEnv``: the agent's action
+a in [-1, 1]^6 becomes a residual ``scale * a`` (env action units) that the env
+holds for its ``action_repeat`` control periods, while the classical law
+(``ctc-paper``, ``ctc``, ``pfc`` or ``pfc-robust``) runs at every period inside
+the env (:class:`ResidualInnerLoop`, the env's inner-loop hook). A law with an
+internal model (PFC) is driven with the acceleration really applied -- law
+plus residual, after clipping and saturation -- so it does not read the
+residual as model error and cancel it.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from controllers.policy import ControllerPolicy, make_policy
+from puma_envs.actuation import Actuator, applied_acceleration
+from puma_envs.constants import N_JOINTS, PEAK_TORQUES
+from puma_envs.model import RigidBodyModel
+
+RESIDUAL_BASES = ("ctc-paper", "ctc", "pfc", "pfc-robust")
+"""Classical laws a residual can be added to."""
+
+DEFAULT_RESIDUAL_FRACTION = 0.25
+"""Default residual bound as a fraction of :data:`~puma_envs.constants.PEAK_TORQUES`
+(torque mode) or of the acceleration that torque gives each joint alone at the
+zero pose (outer-loop mode). 0.25 covers the unmodelled gravity of a 5 kg payload
+on joint 5 (~4.9 N m against 20.1 N m peak)."""
+
+
+def residual_scale(env: gym.Env, fraction: float = DEFAULT_RESIDUAL_FRACTION) -> np.ndarray:
+    """The residual per unit of agent action, shape (6,), in the env's action units.
+
+    Torque mode: ``fraction * PEAK_TORQUES`` (N m). Outer-loop mode:
+    ``fraction * PEAK_TORQUES / diag(A_hat(0))`` (rad/s^2), capped at the action
+    bound, so a full residual asks each joint for about the same share of its
+    actuator in both modes.
+
+    Raises:
+        ValueError: If ``fraction`` is not in (0, 1].
+    """
+    if isinstance(fraction, bool) or not isinstance(fraction, (int, float)) or not 0.0 < fraction <= 1.0:
+        raise ValueError(f"residual fraction must be a number in (0, 1], got {fraction!r}")
+    base: Any = env.unwrapped
+    torque = fraction * np.asarray(PEAK_TORQUES)
+    if base.action_mode == "torque":
+        return torque
+    inertia = np.diag(base.nominal_model.mass_matrix(np.zeros(N_JOINTS)))
+    return np.minimum(torque / inertia, base.actuator.action_bound)
+
+
+class ResidualInnerLoop:
+    """The env-side half of a residual policy: law + held residual, every control period.
+
+    Args:
+        base: The classical policy (built for the env it runs in).
+        actuator: The env's actuator (``env.unwrapped.actuator``).
+        model: The env's nominal model, for the applied acceleration.
+    """
+
+    def __init__(self, base: ControllerPolicy, actuator: Actuator, model: RigidBodyModel) -> None:
+        self.base = base
+        self._actuator = actuator
+        self._model = model
+
+        self._episode_start = True
+
+    def reset(self, observation: np.ndarray) -> None:
+        """A new episode: the law is reset at its first control period."""
+        self._episode_start = True
+
+    def command(self, observation: np.ndarray, action: np.ndarray) -> np.ndarray:
+        """Law action + residual (env action units), shape (6,); drives the law with what is applied."""
+        law_action, _ = self.base.law_action(observation, episode_start=self._episode_start)
+        self._episode_start = False
+        total = law_action + action
+        layout = self.base.layout
+        q, qd = observation[layout.slices["q"]], observation[layout.slices["qd"]]
+        self.base.applied(applied_acceleration(self._actuator, total, q, qd, self._model))
+        return total
+
+
+class ResidualAction(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray]):
+    """Learn a bounded correction on top of a classical controller.
+
+    The wrapped env's action space becomes ``Box(-1, 1, (6,))``; an action a is
+    clipped to it and applied as the residual ``scale * a`` (see
+    :func:`residual_scale`) on top of the law, which runs every control period.
+
+    Args:
+        env: A ``PumaTrackingEnv`` (possibly wrapped); its inner-loop hook is taken.
+        base: One of :data:`RESIDUAL_BASES`.
+        fraction: Residual bound, see :data:`DEFAULT_RESIDUAL_FRACTION`.
+
+    Raises:
+        ValueError: If ``base`` or ``fraction`` is not allowed (the message lists what is).
+    """
+
+    def __init__(self, env: gym.Env, base: str = "pfc-robust", fraction: float = DEFAULT_RESIDUAL_FRACTION) -> None:
+        if base not in RESIDUAL_BASES:
+            raise ValueError(f"residual base must be one of {RESIDUAL_BASES}, got {base!r}")
+        super().__init__(env)
+        self.scale = residual_scale(env, fraction)
+        self.base_name = base
+        self.fraction = float(fraction)
+        inner: Any = env.unwrapped
+        self.inner_loop = ResidualInnerLoop(make_policy(base, env), inner.actuator, inner.nominal_model)
+        inner.set_inner_loop(self.inner_loop)
+        self.action_space = spaces.Box(-1.0, 1.0, (N_JOINTS,), dtype=np.float32)
+
+    def step(self, action: Any) -> tuple[np.ndarray, Any, bool, bool, dict[str, Any]]:
+        """Apply ``scale * clip(action, -1, 1)`` as the residual for one policy period."""
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (N_JOINTS,) or not np.isfinite(a).all():
+            raise ValueError(f"residual action must be {N_JOINTS} finite numbers in [-1, 1], got {action!r}")
+        return self.env.step(self.scale * np.clip(a, -1.0, 1.0))

@@ -1,0 +1,102 @@
+"""From a commanded action to the torque the actuators deliver: clip -> linearize -> saturate.
+
+One pure function, :func:`actuate`, so that the env and every controller that
+must know what was really applied (PFC's anti-windup, a residual policy's
+classical base) compute it the same way.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from puma_envs.model import RigidBodyModel
+
+
+@dataclass(frozen=True)
+class Actuator:
+    """What stands between an action and the joints.
+
+    Attributes:
+        action_bound: Symmetric action bound per joint (N m in torque mode,
+            rad/s^2 in outer-loop mode), shape (6,).
+        torque_limits: Actuator saturation (N m), shape (6,), or None (none).
+        linearize: True in outer-loop mode: the action is an acceleration u,
+            applied as tau = A_hat(q) u + H_hat(q, qd).
+    """
+
+    action_bound: np.ndarray
+    torque_limits: np.ndarray | None
+    linearize: bool
+
+
+@dataclass(frozen=True)
+class Actuation:
+    """The result of :func:`actuate`; arrays of shape (6,).
+
+    Attributes:
+        command: The action after clipping to the action bound.
+        torque: The actuator torque after saturation (N m).
+        clipped: Joints whose action was clipped.
+        saturated: Joints whose torque was saturated.
+    """
+
+    command: np.ndarray
+    torque: np.ndarray
+    clipped: np.ndarray
+    saturated: np.ndarray
+
+    @property
+    def limited(self) -> bool:
+        """Whether anything was clipped or saturated."""
+        return bool(self.clipped.any() or self.saturated.any())
+
+
+def actuate(actuator: Actuator, action: np.ndarray, q: np.ndarray, qd: np.ndarray, model: RigidBodyModel) -> Actuation:
+    """Clip the action, linearize it in outer-loop mode, saturate the torque.
+
+    Args:
+        actuator: The bounds and the action mode.
+        action: The commanded action, shape (6,), finite.
+        q: Measured joint angles (rad), shape (6,), used by the linearizer.
+        qd: Measured joint speeds (rad/s), shape (6,).
+        model: The nominal model of the linearizer.
+
+    Returns:
+        The clipped command, the saturated torque and which joints were limited.
+    """
+    bound = actuator.action_bound
+    command = np.minimum(np.maximum(action, -bound), bound)
+    clipped = command != action
+    tau = model.inverse_dynamics(q, qd, command) if actuator.linearize else command
+    limits = actuator.torque_limits
+    if limits is None:
+        # A fresh array each call: callers keep infos, and shared objects bite.
+        return Actuation(command, tau, clipped, np.zeros(tau.shape, dtype=bool))
+    saturated_tau = np.minimum(np.maximum(tau, -limits), limits)
+    return Actuation(command, saturated_tau, clipped, saturated_tau != tau)
+
+
+def applied_acceleration(
+    actuator: Actuator, action: np.ndarray, q: np.ndarray, qd: np.ndarray, model: RigidBodyModel
+) -> np.ndarray:
+    """The outer-loop acceleration the actuators really deliver, by the nominal model.
+
+    In outer-loop mode this is the action itself unless it was clipped or the
+    torque saturated, then A_hat^-1 (tau - H_hat); in torque mode it is always
+    A_hat^-1 (tau - H_hat). Controllers use it to drive internal models with
+    what was applied rather than what was asked.
+
+    Returns:
+        Acceleration (rad/s^2), shape (6,); the input object itself when an
+        outer-loop action passes unchanged.
+    """
+    if actuator.linearize and actuator.torque_limits is None:
+        # Nothing saturates: skip the linearization, only clipping can change u.
+        bound = actuator.action_bound
+        return action if (np.abs(action) <= bound).all() else np.minimum(np.maximum(action, -bound), bound)
+    actuation = actuate(actuator, action, q, qd, model)
+    if actuator.linearize and not actuation.limited:
+        return action
+    return model.forward_dynamics(q, qd, actuation.torque)
