@@ -33,11 +33,11 @@ class EpisodeRecord:
         torque: Actuator torque after saturation (N m), shape (T, 6).
         saturated: Torque saturation flags, shape (T, 6).
         clipped: Action clipping flags, shape (T, 6).
-        reward: Reward per step, shape (T,).
+        reward: Reward per policy step, shape (T / action_repeat,).
         terminated: Whether the episode diverged.
         termination_reason: Why, if it did.
         episode: The realized schedule (``info["episode"]`` at reset).
-        step_time: Mean time of the policy's ``predict`` call per step (s).
+        step_time: Mean time of the policy's ``predict`` call per policy step (s).
     """
 
     policy: str
@@ -79,7 +79,13 @@ def run_episode(
         The episode's record.
     """
     kwargs = dict(env_kwargs or {})
-    env = gym.make(env_id, scenario=scenario, **kwargs)
+    # A learned policy brings its own env (training-time kwargs, a residual's inner loop).
+    make_env = getattr(policy, "make_env", None)
+    if make_env is not None:
+        env = make_env(scenario)
+        kwargs = dict(getattr(policy, "env_kwargs", {}))
+    else:
+        env = gym.make(env_id, scenario=scenario, **kwargs)
     try:
         obs, info = env.reset(seed=seed)
         summary = info["episode"]
@@ -94,16 +100,23 @@ def run_episode(
             predict_time += time.perf_counter() - tic
             start = np.zeros(1, dtype=bool)
             obs, reward, terminated, truncated, step_info = env.step(action)
-            for key, values in rows.items():
-                values.append(np.asarray(step_info[key]))
-            times.append(step_info["time"])
+            # A policy acting every k control periods: record every period (info["trace"]).
+            trace = step_info.get("trace")
+            if trace is None:
+                for key, values in rows.items():
+                    values.append(np.asarray(step_info[key]))
+                times.append(step_info["time"])
+            else:
+                for key, values in rows.items():
+                    values.extend(np.asarray(trace[key]))
+                times.extend(np.asarray(trace["time"]).tolist())
             rewards.append(float(reward))
             if terminated or truncated:
                 reason = step_info.get("termination_reason", "")
                 break
     finally:
         env.close()
-    step_time = predict_time / len(times)
+    step_time = predict_time / len(rewards)
     return EpisodeRecord(
         policy=str(label or getattr(policy, "name", type(policy).__name__)),
         scenario=summary["scenario"],

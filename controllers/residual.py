@@ -67,7 +67,6 @@ class ResidualInnerLoop:
         self.base = base
         self._actuator = actuator
         self._model = model
-
         self._episode_start = True
 
     def reset(self, observation: np.ndarray) -> None:
@@ -76,13 +75,30 @@ class ResidualInnerLoop:
 
     def command(self, observation: np.ndarray, action: np.ndarray) -> np.ndarray:
         """Law action + residual (env action units), shape (6,); drives the law with what is applied."""
-        law_action, _ = self.base.law_action(observation, episode_start=self._episode_start)
+        law_action, u = self.base.law_action(observation, episode_start=self._episode_start)
         self._episode_start = False
         total = law_action + action
         layout = self.base.layout
         q, qd = observation[layout.slices["q"]], observation[layout.slices["qd"]]
-        self.base.applied(applied_acceleration(self._actuator, total, q, qd, self._model))
+        if action.any():
+            u = applied_acceleration(self._actuator, total, q, qd, self._model)
+        # A zero residual leaves the law exactly as it runs alone (its own anti-windup included).
+        self.base.applied(u)
         return total
+
+
+def attach_residual(env: gym.Env, base: str) -> ResidualInnerLoop:
+    """Run the classical law ``base`` inside ``env`` every control period; actions become residuals.
+
+    Raises:
+        ValueError: If ``base`` is not one of :data:`RESIDUAL_BASES`.
+    """
+    if base not in RESIDUAL_BASES:
+        raise ValueError(f"residual base must be one of {RESIDUAL_BASES}, got {base!r}")
+    inner: Any = env.unwrapped
+    loop = ResidualInnerLoop(make_policy(base, env), inner.actuator, inner.nominal_model)
+    inner.set_inner_loop(loop)
+    return loop
 
 
 class ResidualAction(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray]):
@@ -102,15 +118,12 @@ class ResidualAction(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
     """
 
     def __init__(self, env: gym.Env, base: str = "pfc-robust", fraction: float = DEFAULT_RESIDUAL_FRACTION) -> None:
-        if base not in RESIDUAL_BASES:
-            raise ValueError(f"residual base must be one of {RESIDUAL_BASES}, got {base!r}")
+        scale = residual_scale(env, fraction)
         super().__init__(env)
-        self.scale = residual_scale(env, fraction)
+        self.inner_loop = attach_residual(env, base)
+        self.scale = scale
         self.base_name = base
         self.fraction = float(fraction)
-        inner: Any = env.unwrapped
-        self.inner_loop = ResidualInnerLoop(make_policy(base, env), inner.actuator, inner.nominal_model)
-        inner.set_inner_loop(self.inner_loop)
         self.action_space = spaces.Box(-1.0, 1.0, (N_JOINTS,), dtype=np.float32)
 
     def step(self, action: Any) -> tuple[np.ndarray, Any, bool, bool, dict[str, Any]]:

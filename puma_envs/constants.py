@@ -173,10 +173,12 @@ JOINT_LIMITS_DEG: tuple[tuple[float, float], ...] = (
     (-266.0, 266.0),
 )
 """Joint position limits (lower, upper) in degrees, from [RTB] (``models.DH.Puma560``'s
-``qlim``). Our joint angles equal that model's (its forward kinematics is ours
-with the vertical axis negated, tests/test_model.py), so its limits apply as
-they stand. The symmetric +/-160, 110, 135, 266, 100, 266 deg often quoted
-after [CA94] do not: they put joints 2 and 3 past their stops."""
+``qlim``), in our convention. Our tool pose is Rx(pi) times that model's at
+(-q1, q2, ..., q6) (tests/test_model.py): the same arm mounted upside down,
+joint 1 counted the other way. Joints 2-6 share its angles, and joint 1's range
+is symmetric, so its limits apply as they stand. The symmetric +/-160, 110,
+135, 266, 100, 266 deg often quoted do not: they put joints 2 and 3 past their
+stops."""
 
 JOINT_LIMITS: tuple[tuple[float, float], ...] = tuple(
     (math.radians(low), math.radians(high)) for low, high in JOINT_LIMITS_DEG

@@ -433,6 +433,11 @@ def test_malformed_actions_raise_value_error(env_id: str, action: np.ndarray, me
         ({"preview_steps": (10.5, 16)}, "preview_steps must be strictly increasing integers"),
         ({"reward_weights": {"effort": -1.0}}, "must be a finite number >= 0"),
         ({"render_mode": "video"}, "render_mode must be one of"),
+        ({"action_repeat": 0}, r"action_repeat must be an integer in \[1, 1000\]"),
+        ({"action_repeat": 2.0}, r"action_repeat must be an integer in \[1, 1000\]"),
+        ({"observation_extras": ("memory",)}, r"observation_extras must be a list of distinct names from \('tracking"),
+        ({"observation_extras": "error_integral"}, "observation_extras must be a list of distinct names"),
+        ({"observation_extras": ("error_integral",) * 2}, "observation_extras must be a list of distinct names"),
     ],
 )
 def test_bad_constructor_arguments_raise_value_error_naming_the_allowed_values(

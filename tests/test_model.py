@@ -144,3 +144,53 @@ def test_gravity_on_joint_2_is_about_mxg2_g() -> None:
     """With the arm stretched horizontally, joint 2 holds ~ MXG2 g (the ~52 N m the README quotes)."""
     tau = RigidBodyModel().gravity_torque(np.zeros(N_JOINTS))
     assert abs(tau[1]) == pytest.approx(TABLE3_BASE_PARAMETERS["MXG2"] * GRAVITY, rel=0.01)
+
+
+# Corke's standard-DH PUMA 560 (Robotics Toolbox for Python 1.5.0, models.DH.Puma560):
+# (a, d, alpha) per joint, m and rad, and its qlim in degrees. Facts of that model,
+# restated here so the test can compare our arm with it.
+_RTB_DH = ((0.0, 0.0, np.pi / 2), (0.4318, 0.0, 0.0), (0.0203, 0.15005, -np.pi / 2), (0.0, 0.4318, np.pi / 2))
+_RTB_DH += ((0.0, 0.0, -np.pi / 2), (0.0, 0.0, 0.0))
+_RTB_QLIM_DEG = ((-160, 160), (-45, 225), (-225, 45), (-110, 170), (-100, 100), (-266, 266))
+
+
+def _rtb_pose(q: np.ndarray) -> np.ndarray:
+    """Tool pose (4x4) of Corke's standard-DH model: prod Rz(q) Tz(d) Tx(a) Rx(alpha)."""
+    pose = np.eye(4)
+    for (a, d, alpha), theta in zip(_RTB_DH, q, strict=True):
+        ct, st, ca, sa = np.cos(theta), np.sin(theta), np.cos(alpha), np.sin(alpha)
+        pose = pose @ np.array(
+            [[ct, -st * ca, st * sa, a * ct], [st, ct * ca, -ct * sa, a * st], [0, sa, ca, d], [0, 0, 0, 1]]
+        )
+    return pose
+
+
+def test_our_arm_is_corkes_puma_upside_down_with_joint_one_reversed(rng: np.random.Generator) -> None:
+    """Our tool pose equals Rx(pi) times Corke's at (-q1, q2..q6): the same arm hung from the ceiling."""
+    model = RigidBodyModel().pinocchio_model
+    data = model.createData()
+    flip = np.diag([1.0, -1.0, -1.0, 1.0])  # Rx(pi): the base turned upside down
+    for _ in range(50):
+        q = rng.uniform(-np.pi, np.pi, N_JOINTS)
+        pin.forwardKinematics(model, data, q)
+        ours = data.oMi[N_JOINTS].homogeneous
+        theirs = flip @ _rtb_pose(q * np.array([-1.0, 1, 1, 1, 1, 1]))
+        np.testing.assert_allclose(ours, theirs, atol=1e-12)
+    # Gravity (-z in our base) points up in Corke's base: at q = 0 our forearm hangs below the elbow.
+    pin.forwardKinematics(model, data, np.zeros(N_JOINTS))
+    elbow, wrist = data.oMi[3].translation, data.oMi[4].translation
+    assert wrist[2] < elbow[2] - 0.4
+
+
+def test_joint_limits_are_corkes_in_our_convention() -> None:
+    """JOINT_LIMITS are Corke's qlim: joints 2-6 share his angles and joint 1's reversed range is symmetric."""
+    from puma_envs.constants import JOINT_LIMITS, JOINT_LIMITS_DEG
+
+    for j, ((low, high), (rtb_low, rtb_high)) in enumerate(zip(JOINT_LIMITS_DEG, _RTB_QLIM_DEG, strict=True)):
+        if j == 0:  # q1 = -q1_rtb: the range maps to [-high, -low]
+            rtb_low, rtb_high = -rtb_high, -rtb_low
+        assert (low, high) == (rtb_low, rtb_high)
+    np.testing.assert_allclose(np.degrees(np.asarray(JOINT_LIMITS)), np.asarray(JOINT_LIMITS_DEG), rtol=1e-15)
+    # The paper's motion lies inside the limits (joint 3 with 0.29 rad to spare).
+    target = np.asarray(puma_envs.constants.PAPER_TARGET)
+    assert np.all(target > np.asarray(JOINT_LIMITS)[:, 0]) and np.all(target < np.asarray(JOINT_LIMITS)[:, 1])

@@ -1,0 +1,197 @@
+"""Learned policies behind SB3's ``predict``, on raw observations and raw actions.
+
+A model directory (``models/<name>/``) holds ``model.zip`` (SB3), ``manifest.json``
+(the :class:`~baselines.stack.PolicyStack`, the observation normalization, the
+command, seed, versions and the validation returns) and a training curve.
+SB3 zips contain pickled Python objects, and unpickling runs code: the manifest
+records the zip's SHA-256, and :func:`load_policy` refuses a zip whose bytes
+differ *before* anything is unpickled. The manifest itself is plain JSON.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from baselines.stack import PolicyStack, to_raw_action
+
+ALGORITHMS = ("sac", "td3", "ppo")
+"""SB3 algorithms ``puma-train`` trains and :func:`load_policy` loads."""
+
+MANIFEST = "manifest.json"
+MODEL_ZIP = "model.zip"
+
+
+def algorithm_class(name: str) -> Any:
+    """The SB3 class of an algorithm name in :data:`ALGORITHMS`."""
+    if name not in ALGORITHMS:
+        raise ValueError(f"unknown algorithm {name!r}; choose one of {ALGORITHMS}")
+    import stable_baselines3
+
+    return {"sac": stable_baselines3.SAC, "td3": stable_baselines3.TD3, "ppo": stable_baselines3.PPO}[name]
+
+
+def sha256_of(path: Path) -> str:
+    """SHA-256 hex digest of a file's bytes."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            digest.update(chunk)
+    return digest.hexdigest()
+
+
+@dataclass(frozen=True)
+class ObservationNormalizer:
+    """SB3 ``VecNormalize``'s observation transform, frozen: clip((obs - mean) / sqrt(var + eps), +-clip).
+
+    Attributes:
+        mean: Running mean per observation entry.
+        var: Running variance per entry.
+        clip: Clip bound of the normalized observation.
+        epsilon: Added to the variance.
+    """
+
+    mean: np.ndarray
+    var: np.ndarray
+    clip: float
+    epsilon: float
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        return np.clip((obs - self.mean) / np.sqrt(self.var + self.epsilon), -self.clip, self.clip)
+
+    def to_json(self) -> dict[str, Any]:
+        return {"mean": self.mean.tolist(), "var": self.var.tolist(), "clip": self.clip, "epsilon": self.epsilon}
+
+    @classmethod
+    def from_json(cls, raw: Mapping[str, Any]) -> ObservationNormalizer:
+        return cls(
+            np.asarray(raw["mean"], dtype=np.float64),
+            np.asarray(raw["var"], dtype=np.float64),
+            float(raw["clip"]),
+            float(raw["epsilon"]),
+        )
+
+    @classmethod
+    def from_vec_normalize(cls, venv: Any) -> ObservationNormalizer:
+        """A frozen copy of a ``VecNormalize``'s current observation statistics."""
+        rms = venv.obs_rms
+        return cls(
+            np.array(rms.mean, dtype=np.float64), np.array(rms.var, dtype=np.float64), venv.clip_obs, venv.epsilon
+        )
+
+
+class LearnedPolicy:
+    """An SB3 model with its stack: raw observation in, raw env action out.
+
+    Args:
+        model: The SB3 model (anything with ``predict``).
+        stack: How its env is built and how its actions map to env units.
+        normalizer: Observation normalization (None: the network sees raw observations).
+        name: Label for reports.
+    """
+
+    def __init__(
+        self, model: Any, stack: PolicyStack, normalizer: ObservationNormalizer | None, name: str = "learned"
+    ) -> None:
+        self.model = model
+        self.stack = stack
+        self.normalizer = normalizer
+        self.name = name
+        probe = stack.make_env()
+        try:
+            self._offset, self._scale = stack.action_map(probe)
+        finally:
+            probe.close()
+
+    @property
+    def env_id(self) -> str:
+        return self.stack.env_id
+
+    @property
+    def env_kwargs(self) -> dict[str, Any]:
+        """The env keyword arguments the policy was trained with (scenario excluded)."""
+        return {k: v for k, v in self.stack.env_kwargs.items() if k != "scenario"}
+
+    def make_env(self, scenario: str) -> gym.Env:
+        """The env this policy acts in (its training-time kwargs and inner loop) on another scenario."""
+        return self.stack.make_env(scenario)
+
+    def predict(
+        self,
+        observation: np.ndarray,
+        state: Any = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, Any]:
+        """Raw env action(s) for raw observation(s), shape (6,) or (n, 6)."""
+        obs = np.asarray(observation, dtype=np.float64)
+        net_obs = self.normalizer(obs) if self.normalizer is not None else obs
+        action, state = self.model.predict(
+            net_obs, state=state, episode_start=episode_start, deterministic=deterministic
+        )
+        return to_raw_action(action, self._offset, self._scale), state
+
+
+def read_manifest(directory: str | Path) -> dict[str, Any]:
+    """A model directory's manifest (JSON only).
+
+    Raises:
+        ValueError: If the directory has no readable manifest.
+    """
+    path = Path(directory) / MANIFEST
+    try:
+        manifest = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{path}: not a readable model manifest ({exc})") from exc
+    for key in ("algorithm", "stack", "sha256"):
+        if key not in manifest:
+            raise ValueError(f"{path}: manifest lacks {key!r}")
+    return manifest
+
+
+def verify_model(directory: str | Path) -> Path:
+    """The model zip's path, after checking its SHA-256 against the manifest.
+
+    Raises:
+        ValueError: If the zip is missing or its bytes differ (names the file and the expected hash).
+    """
+    directory = Path(directory)
+    manifest = read_manifest(directory)
+    path = directory / MODEL_ZIP
+    if not path.is_file():
+        raise ValueError(f"{path}: missing (the manifest expects sha256 {manifest['sha256']})")
+    actual = sha256_of(path)
+    if actual != manifest["sha256"]:
+        raise ValueError(
+            f"{path}: sha256 {actual} does not match the manifest's {manifest['sha256']}; refusing to unpickle it"
+        )
+    return path
+
+
+def load_policy(directory: str | Path, name: str | None = None) -> LearnedPolicy:
+    """Load a shipped or trained model as a raw-observation, raw-action policy.
+
+    The zip's hash is checked before SB3 unpickles anything.
+
+    Args:
+        directory: A model directory (``models/<name>/`` or ``puma-train --out``).
+        name: Label for reports (default: the directory's name).
+
+    Raises:
+        ValueError: If the manifest is unreadable, the algorithm unknown, or the zip's hash differs.
+    """
+    directory = Path(directory)
+    manifest = read_manifest(directory)
+    path = verify_model(directory)
+    cls = algorithm_class(manifest["algorithm"])
+    model = cls.load(path, device="cpu")
+    raw_norm = manifest.get("normalization")
+    normalizer = ObservationNormalizer.from_json(raw_norm) if raw_norm else None
+    return LearnedPolicy(model, PolicyStack.from_json(manifest["stack"]), normalizer, name or directory.name)

@@ -1,0 +1,124 @@
+"""The training-time stack of a learned policy, as data: env, wrappers, normalization.
+
+A :class:`PolicyStack` says how raw env observations become network inputs and
+how network outputs become raw env actions. ``puma-train`` builds its training
+envs from it and writes it into a model's manifest; :func:`baselines.learned.load_policy`
+rebuilds exactly the same stack from the manifest, so a loaded model acts on
+raw observations and returns raw actions like any classical controller.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+import puma_envs
+from controllers.residual import DEFAULT_RESIDUAL_FRACTION, RESIDUAL_BASES, attach_residual, residual_scale
+
+RESIDUAL_CHOICES = ("ctc", "ctc-paper", "pfc-robust")
+"""Classical laws ``puma-train --residual-on`` accepts (``pfc`` diverges under the training distribution)."""
+
+
+@dataclass(frozen=True)
+class PolicyStack:
+    """Everything between the env and the network.
+
+    Attributes:
+        env_id: Registered env id (its action mode).
+        env_kwargs: Keyword arguments for ``gym.make`` (the scenario may be overridden).
+        residual_on: A classical law from :data:`~controllers.residual.RESIDUAL_BASES`
+            the network's action is added to, or None.
+        residual_fraction: The residual bound (see :func:`~controllers.residual.residual_scale`).
+    """
+
+    env_id: str
+    env_kwargs: Mapping[str, Any] = field(default_factory=dict)
+    residual_on: str | None = None
+    residual_fraction: float = DEFAULT_RESIDUAL_FRACTION
+
+    def __post_init__(self) -> None:
+        if self.env_id not in puma_envs.ENV_IDS:
+            raise ValueError(f"unknown env id {self.env_id!r}; choose one of {sorted(puma_envs.ENV_IDS)}")
+        if self.residual_on is not None and self.residual_on not in RESIDUAL_BASES:
+            raise ValueError(f"residual_on must be one of {RESIDUAL_BASES} or None, got {self.residual_on!r}")
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "env_id": self.env_id,
+            "env_kwargs": _jsonable(dict(self.env_kwargs)),
+            "residual_on": self.residual_on,
+            "residual_fraction": self.residual_fraction,
+        }
+
+    @classmethod
+    def from_json(cls, raw: Mapping[str, Any]) -> PolicyStack:
+        """Parse a manifest's ``stack`` entry (plain JSON data; nothing is executed)."""
+        unknown = set(raw) - {"env_id", "env_kwargs", "residual_on", "residual_fraction"}
+        if unknown or "env_id" not in raw:
+            raise ValueError(f"a stack needs env_id and may have env_kwargs, residual_on, residual_fraction; got {raw}")
+        kwargs = dict(raw.get("env_kwargs", {}))
+        for key in ("preview_steps", "observation_extras"):
+            if key in kwargs:
+                kwargs[key] = tuple(kwargs[key])
+        return cls(
+            env_id=str(raw["env_id"]),
+            env_kwargs=kwargs,
+            residual_on=raw.get("residual_on"),
+            residual_fraction=float(raw.get("residual_fraction", DEFAULT_RESIDUAL_FRACTION)),
+        )
+
+    def make_env(self, scenario: str | None = None, **overrides: Any) -> gym.Env:
+        """The raw env of this stack (inner loop attached for a residual), optionally on another scenario."""
+        kwargs = {**self.env_kwargs, **overrides}
+        if scenario is not None:
+            kwargs["scenario"] = scenario
+        env = gym.make(self.env_id, **kwargs)
+        self.prepare_env(env)
+        return env
+
+    def prepare_env(self, env: gym.Env) -> None:
+        """Attach what must run inside the env every control period (a residual's classical law)."""
+        if self.residual_on is not None:
+            attach_residual(env, self.residual_on)
+
+    def action_map(self, env: gym.Env) -> tuple[np.ndarray, np.ndarray]:
+        """(offset, scale) with raw action = offset + scale * a for a network action a in [-1, 1]^6."""
+        if self.residual_on is not None:
+            scale = residual_scale(env, self.residual_fraction)
+            return np.zeros_like(scale), scale
+        space = env.action_space
+        low, high = np.asarray(space.low, dtype=np.float64), np.asarray(space.high, dtype=np.float64)
+        return (high + low) / 2.0, (high - low) / 2.0
+
+
+class NetworkActions(gym.ActionWrapper[np.ndarray, np.ndarray, np.ndarray]):
+    """The training-time view of a stack's env: actions in [-1, 1]^6, mapped by :meth:`PolicyStack.action_map`."""
+
+    def __init__(self, env: gym.Env, stack: PolicyStack) -> None:
+        super().__init__(env)
+        self._offset, self._scale = stack.action_map(env)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, self._offset.shape, dtype=np.float32)
+
+    def action(self, action: np.ndarray) -> np.ndarray:
+        return to_raw_action(action, self._offset, self._scale)
+
+
+def to_raw_action(action: np.ndarray, offset: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    """Clip a network action to [-1, 1] and map it to env units (the one place this is done)."""
+    return offset + scale * np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, Mapping):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, (np.floating, np.integer)):
+        return value.item()
+    return value

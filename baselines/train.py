@@ -1,0 +1,432 @@
+"""``puma-train``: train an SB3 agent on the ``train`` scenario, resumably, and write a model directory.
+
+    puma-train --algo sac --action-mode outer_loop --residual-on pfc-robust \\
+               --timesteps 300000 --seed 0 --out models/sac-residual-pfc-robust
+
+The output directory ends up holding what ``load_policy`` and the benchmark need:
+``model.zip`` (the checkpoint with the best validation return), ``manifest.json``
+(stack, normalization, command, seed, versions, sha256, validation returns) and
+``training_curve.png``; plus ``tb/`` (TensorBoard), ``monitor.csv`` and
+``checkpoint/`` (model, replay buffer, normalization statistics, progress).
+Rerunning the same command after an interruption resumes from ``checkpoint/``
+and stops at the requested total.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from baselines.evaluate import run_episode
+from baselines.learned import (
+    ALGORITHMS,
+    MANIFEST,
+    MODEL_ZIP,
+    LearnedPolicy,
+    ObservationNormalizer,
+    algorithm_class,
+    sha256_of,
+)
+from baselines.stack import RESIDUAL_CHOICES, NetworkActions, PolicyStack
+from puma_envs.env import OBSERVATION_EXTRAS
+
+TRAIN_SCENARIO = "train"
+VALIDATION_SEEDS = tuple(range(900, 920))
+"""Seeds of the ``train`` scenario held out for validation during training: disjoint
+from the training seeds (below 900) and from the evaluation suites (1000 and up)."""
+
+MAX_TRAIN_SEED = 899
+
+TRAIN_REWARD_WEIGHTS = {"tracking": 100.0, "velocity": 0.0, "effort": 0.1, "divergence": 100.0}
+"""The env's default weights x 100: with a 10 ms policy period a 0.05 rad error
+then costs ~0.05 per step, a scale SAC's entropy tuning and the critics handle
+well (the default weights give ~5e-4). Ratios between the terms are the default's."""
+
+ENV_IDS = {"outer_loop": "PumaTrackingOuterLoop-v0", "torque": "PumaTracking-v0"}
+CHECKPOINT = "checkpoint"
+BEST = "best"
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """One training run; equal configs resume each other.
+
+    Attributes: as the ``puma-train`` options of the same names.
+    """
+
+    algo: str
+    action_mode: str
+    residual_on: str | None
+    residual_fraction: float
+    timesteps: int
+    seed: int
+    action_repeat: int
+    net: tuple[int, ...]
+    eval_every: int
+    validation_episodes: int
+    checkpoint_every: int
+    buffer_size: int
+    learning_starts: int
+
+    def stack(self) -> PolicyStack:
+        kwargs: dict[str, Any] = {
+            "scenario": TRAIN_SCENARIO,
+            "action_repeat": self.action_repeat,
+            "observation_extras": OBSERVATION_EXTRAS,
+            "reward_weights": dict(TRAIN_REWARD_WEIGHTS),
+        }
+        return PolicyStack(ENV_IDS[self.action_mode], kwargs, self.residual_on, self.residual_fraction)
+
+    def to_json(self) -> dict[str, Any]:
+        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.__dict__.items()}
+
+    def validation_pairs(self) -> list[tuple[str, int]]:
+        return [(TRAIN_SCENARIO, s) for s in VALIDATION_SEEDS[: self.validation_episodes]]
+
+
+def parse_args(argv: Sequence[str] | None) -> tuple[TrainConfig, Path, bool]:
+    parser = argparse.ArgumentParser(
+        prog="puma-train", description="Train an SB3 agent on the puma-envs train scenario"
+    )
+    parser.add_argument("--algo", choices=ALGORITHMS, required=True)
+    parser.add_argument("--action-mode", choices=sorted(ENV_IDS), default="outer_loop")
+    parser.add_argument("--residual-on", choices=RESIDUAL_CHOICES, default=None, help="learn a residual on this law")
+    parser.add_argument("--residual-fraction", type=float, default=0.25, help="residual bound, fraction of peak torque")
+    parser.add_argument("--timesteps", type=int, required=True, help="total policy steps (env.step calls)")
+    parser.add_argument("--seed", type=int, default=0, help=f"training seed, 0-{MAX_TRAIN_SEED}")
+    parser.add_argument("--out", type=Path, required=True, help="output directory (rerun to resume)")
+    parser.add_argument("--action-repeat", type=int, default=10, help="control periods per action (1 ms each)")
+    parser.add_argument("--net", default="256,256", help="hidden layer sizes, comma-separated")
+    parser.add_argument("--eval-every", type=int, default=20_000, help="policy steps between validations")
+    parser.add_argument("--validation-episodes", type=int, default=5, help=f"1-{len(VALIDATION_SEEDS)}")
+    parser.add_argument("--checkpoint-every", type=int, default=25_000, help="policy steps between checkpoints")
+    parser.add_argument("--buffer-size", type=int, default=300_000, help="replay buffer (SAC, TD3)")
+    parser.add_argument("--learning-starts", type=int, default=5_000, help="random steps first (SAC, TD3)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    args = parser.parse_args(argv)
+    if args.timesteps < 1:
+        parser.error("--timesteps must be >= 1")
+    if not 0 <= args.seed <= MAX_TRAIN_SEED:
+        parser.error(f"--seed must be in [0, {MAX_TRAIN_SEED}] (higher seeds are validation and evaluation seeds)")
+    if not 0.0 < args.residual_fraction <= 1.0:
+        parser.error("--residual-fraction must be in (0, 1]")
+    if not 1 <= args.validation_episodes <= len(VALIDATION_SEEDS):
+        parser.error(f"--validation-episodes must be in [1, {len(VALIDATION_SEEDS)}]")
+    for name in ("action_repeat", "eval_every", "checkpoint_every", "buffer_size"):
+        if getattr(args, name) < 1:
+            parser.error(f"--{name.replace('_', '-')} must be >= 1")
+    try:
+        net = tuple(int(x) for x in args.net.split(","))
+    except ValueError:
+        parser.error(f"--net must be comma-separated positive integers, got {args.net!r}")
+    if not net or any(n < 1 for n in net):
+        parser.error(f"--net must be comma-separated positive integers, got {args.net!r}")
+    config = TrainConfig(
+        algo=args.algo,
+        action_mode=args.action_mode,
+        residual_on=args.residual_on,
+        residual_fraction=float(args.residual_fraction),
+        timesteps=args.timesteps,
+        seed=args.seed,
+        action_repeat=args.action_repeat,
+        net=net,
+        eval_every=args.eval_every,
+        validation_episodes=args.validation_episodes,
+        checkpoint_every=args.checkpoint_every,
+        buffer_size=args.buffer_size,
+        learning_starts=max(0, args.learning_starts),
+    )
+    return config, args.out, not args.no_progress
+
+
+def make_training_env(config: TrainConfig, out: Path) -> Any:
+    """The vectorized, observation-normalized training env (one env for off-policy, four for PPO)."""
+    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    stack = config.stack()
+    n_envs = 4 if config.algo == "ppo" else 1
+
+    def build(index: int) -> Any:
+        def thunk() -> Any:
+            env = NetworkActions(stack.make_env(), stack)
+            keywords = ("return_tracking", "return_effort", "return_divergence")
+            monitor = str(out / f"monitor_{index}") if index == 0 else None
+            return Monitor(env, monitor, info_keywords=keywords, override_existing=False)
+
+        return thunk
+
+    venv = DummyVecEnv([build(i) for i in range(n_envs)])
+    venv.seed(config.seed)
+    return venv
+
+
+def hyperparameters(config: TrainConfig) -> dict[str, Any]:
+    """The algorithm's keyword arguments (SB3 defaults where not named)."""
+    policy_kwargs: dict[str, Any] = {"net_arch": list(config.net)}
+    common = {"gamma": 0.98, "seed": config.seed, "device": "cpu", "verbose": 0, "policy_kwargs": policy_kwargs}
+    if config.algo == "sac":
+        return {
+            **common,
+            "buffer_size": config.buffer_size,
+            "learning_starts": config.learning_starts,
+            "ent_coef": "auto",
+        }
+    if config.algo == "td3":
+        return {**common, "buffer_size": config.buffer_size, "learning_starts": config.learning_starts}
+    return {**common, "n_steps": 512, "batch_size": 256, "gae_lambda": 0.95, "ent_coef": 0.0}
+
+
+def _versions() -> dict[str, str]:
+    out = {"python": platform.python_version()}
+    for dist in ("puma-envs", "numpy", "torch", "stable-baselines3", "gymnasium", "pybullet", "pin"):
+        try:
+            out[dist] = metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            out[dist] = "not installed"
+    try:
+        here = Path(__file__).resolve().parent
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=10)
+        out["git_commit"] = commit.stdout.strip() if commit.returncode == 0 else "unknown"
+    except (OSError, subprocess.SubprocessError):
+        out["git_commit"] = "unknown"
+    return out
+
+
+def _write_json(path: Path, data: Any) -> None:
+    """Write JSON atomically: a reader sees the old file or the new one, never half of one."""
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
+    os.replace(tmp, path)
+
+
+def validate(policy: LearnedPolicy, pairs: list[tuple[str, int]]) -> dict[str, Any]:
+    """Returns and RMS errors of a policy on the validation pairs (the loader's path, so reproducible)."""
+    returns, rms = [], []
+    for scenario, seed in pairs:
+        record = run_episode(policy, scenario, seed)
+        returns.append(float(np.sum(record.reward)))
+        rms.append(float(np.sqrt(np.mean(np.sum(record.error**2, axis=1)))))
+    return {"pairs": [list(p) for p in pairs], "returns": returns, "rms_error": rms}
+
+
+class Trainer:
+    """Runs one config into one output directory, resuming what is there."""
+
+    def __init__(self, config: TrainConfig, out: Path, progress: bool) -> None:
+        self.config = config
+        self.out = out
+        self.progress = progress
+        self.stack = config.stack()
+        self.state: dict[str, Any] = {"num_timesteps": 0, "history": [], "best": None}
+
+    # -- checkpoints -------------------------------------------------------------------
+    def _check_config(self) -> None:
+        path = self.out / "config.json"
+        mine = self.config.to_json()
+        if path.exists():
+            theirs = json.loads(path.read_text())
+            # --timesteps may grow: a finished run can be extended.
+            diff = sorted(k for k in set(mine) | set(theirs) if k != "timesteps" and mine.get(k) != theirs.get(k))
+            if diff:
+                raise SystemExit(
+                    f"puma-train: {self.out} holds a run with other settings ({', '.join(diff)});"
+                    " use another --out or the same options"
+                )
+            _write_json(path, mine)
+        else:
+            self.out.mkdir(parents=True, exist_ok=True)
+            _write_json(path, mine)
+
+    def _save_checkpoint(self, model: Any, venv: Any) -> None:
+        """Model, replay buffer, normalization and progress, swapped in as one directory."""
+        final = self.out / CHECKPOINT
+        tmp = self.out / (CHECKPOINT + ".tmp")
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir()
+        model.save(tmp / MODEL_ZIP)
+        if hasattr(model, "replay_buffer") and model.replay_buffer is not None:
+            model.save_replay_buffer(tmp / "replay_buffer.pkl")
+        venv.save(str(tmp / "vecnormalize.pkl"))
+        self.state["num_timesteps"] = int(model.num_timesteps)
+        _write_json(tmp / "state.json", self.state)
+        old = self.out / (CHECKPOINT + ".old")
+        shutil.rmtree(old, ignore_errors=True)
+        if final.exists():
+            os.replace(final, old)
+        os.replace(tmp, final)
+        shutil.rmtree(old, ignore_errors=True)
+
+    def _load_or_create(self) -> tuple[Any, Any]:
+        from stable_baselines3.common.vec_env import VecNormalize
+
+        cls = algorithm_class(self.config.algo)
+        venv = make_training_env(self.config, self.out)
+        checkpoint = self.out / CHECKPOINT
+        if (checkpoint / "state.json").exists():
+            self.state = json.loads((checkpoint / "state.json").read_text())
+            venv = VecNormalize.load(str(checkpoint / "vecnormalize.pkl"), venv)
+            venv.training = True
+            model = cls.load(checkpoint / MODEL_ZIP, env=venv, device="cpu")
+            if (checkpoint / "replay_buffer.pkl").exists():
+                model.load_replay_buffer(checkpoint / "replay_buffer.pkl")
+            print(f"puma-train: resuming {self.out} at {model.num_timesteps} of {self.config.timesteps} steps")
+            return model, venv
+        venv = VecNormalize(venv, norm_obs=True, norm_reward=False, clip_obs=10.0, gamma=0.98)
+        params = hyperparameters(self.config)
+        model = cls("MlpPolicy", venv, tensorboard_log=str(self.out / "tb"), **params)
+        return model, venv
+
+    # -- validation --------------------------------------------------------------------
+    def _validate(self, model: Any, venv: Any) -> None:
+        normalizer = ObservationNormalizer.from_vec_normalize(venv)
+        policy = LearnedPolicy(model, self.stack, normalizer, name="validation")
+        result = validate(policy, self.config.validation_pairs())
+        mean_return = float(np.mean(result["returns"]))
+        entry = {
+            "timesteps": int(model.num_timesteps),
+            "mean_return": mean_return,
+            "mean_rms_error": float(np.mean(result["rms_error"])),
+            "wall_time": time.time(),
+        }
+        self.state["history"].append(entry)
+        model.logger.record("validation/mean_return", mean_return)
+        model.logger.record("validation/mean_rms_error_rad", entry["mean_rms_error"])
+        best = self.state.get("best")
+        if best is None or mean_return > best["mean_return"]:
+            best_dir = self.out / BEST
+            best_dir.mkdir(exist_ok=True)
+            model.save(best_dir / MODEL_ZIP)
+            self.state["best"] = {**entry, "validation": result, "normalization": normalizer.to_json()}
+
+    def run(self) -> Path:
+        """Train (or resume) to the requested total, then write the model directory."""
+        import torch
+        from stable_baselines3.common.callbacks import BaseCallback
+
+        torch.set_num_threads(1)  # two runs share this machine's two cores
+        self._check_config()
+        model, venv = self._load_or_create()
+        trainer = self
+        config = self.config
+
+        class Hooks(BaseCallback):
+            def __init__(self) -> None:
+                super().__init__()
+                self._next_eval = trainer._next(config.eval_every)
+                self._next_checkpoint = trainer._next(config.checkpoint_every)
+
+            def _on_step(self) -> bool:
+                n = self.model.num_timesteps
+                if n >= self._next_eval:
+                    trainer._validate(self.model, venv)
+                    self._next_eval = trainer._next(config.eval_every, n)
+                if n >= self._next_checkpoint:
+                    trainer._save_checkpoint(self.model, venv)
+                    self._next_checkpoint = trainer._next(config.checkpoint_every, n)
+                return True
+
+        remaining = config.timesteps - model.num_timesteps
+        if remaining > 0:
+            model.learn(
+                total_timesteps=remaining,
+                callback=Hooks(),
+                reset_num_timesteps=False,
+                progress_bar=self.progress,
+                tb_log_name="run",
+            )
+        if not self.state["history"] or self.state["history"][-1]["timesteps"] < model.num_timesteps:
+            self._validate(model, venv)
+        self._save_checkpoint(model, venv)
+        venv.close()
+        return self._finish()
+
+    def _next(self, every: int, now: int | None = None) -> int:
+        now = self.state["num_timesteps"] if now is None else now
+        return (now // every + 1) * every
+
+    def _finish(self) -> Path:
+        """Copy the best model out and write its manifest and training curve."""
+        best = self.state["best"]
+        shutil.copyfile(self.out / BEST / MODEL_ZIP, self.out / MODEL_ZIP)
+        manifest = {
+            "format": 1,
+            "algorithm": self.config.algo,
+            "stack": self.stack.to_json(),
+            "normalization": best["normalization"],
+            "sha256": sha256_of(self.out / MODEL_ZIP),
+            "config": self.config.to_json(),
+            "hyperparameters": {k: v for k, v in hyperparameters(self.config).items() if k != "device"},
+            "command": " ".join(["puma-train", *sys.argv[1:]]) if sys.argv[0].endswith("puma-train") else None,
+            "seed": self.config.seed,
+            "versions": _versions(),
+            "selected_at_timesteps": best["timesteps"],
+            "total_timesteps": self.state["num_timesteps"],
+            "validation": best["validation"],
+            "history": self.state["history"],
+        }
+        if manifest["command"] is None:
+            manifest["command"] = "puma-train " + " ".join(sys.argv[1:])
+        _write_json(self.out / MANIFEST, manifest)
+        plot_training_curve(self.out)
+        return self.out
+
+
+def plot_training_curve(directory: Path) -> None:
+    """``training_curve.png``: episode returns (monitor) and validation return/RMS error against steps."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    manifest = json.loads((directory / MANIFEST).read_text())
+    history = manifest["history"]
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4))
+    monitor = directory / "monitor_0.monitor.csv"
+    if monitor.exists():
+        rows = np.genfromtxt(monitor, delimiter=",", skip_header=2, usecols=(0, 1), ndmin=2)
+        if rows.size:
+            steps = np.cumsum(rows[:, 1])
+            ax1.plot(steps, rows[:, 0], ".", ms=2, alpha=0.4, label="training episodes")
+    ax1.plot([h["timesteps"] for h in history], [h["mean_return"] for h in history], "o-", label="validation (mean)")
+    ax1.axvline(manifest["selected_at_timesteps"], color="k", ls=":", label="shipped checkpoint")
+    ax1.set_xlabel("policy steps")
+    ax1.set_ylabel("return (training reward weights)")
+    ax1.set_yscale("symlog", linthresh=1.0)
+    ax1.legend(fontsize=8)
+    ax2.semilogy([h["timesteps"] for h in history], [h["mean_rms_error"] for h in history], "o-")
+    ax2.set_xlabel("policy steps")
+    ax2.set_ylabel("validation RMS tracking error (rad)")
+    fig.suptitle(f"{directory.name}: {manifest['command']}", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(directory / "training_curve.png", dpi=110)
+    plt.close(fig)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    config, out, progress = parse_args(argv)
+    path = Trainer(config, out, progress).run()
+    manifest = json.loads((path / MANIFEST).read_text())
+    print(
+        f"puma-train: {path} done: {manifest['total_timesteps']} steps, shipped checkpoint at"
+        f" {manifest['selected_at_timesteps']} (validation mean return"
+        f" {np.mean(manifest['validation']['returns']):.4g})"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,156 @@
+"""Residual control and the one clip -> linearize -> saturate path."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from controllers.policy import ControllerPolicy, make_policy
+from controllers.residual import ResidualAction, residual_scale
+from puma_envs.actuation import actuate, applied_acceleration
+from puma_envs.constants import N_JOINTS, PEAK_TORQUES
+from tests.conftest import make
+
+OUTER = "PumaTrackingOuterLoop-v0"
+
+
+def _run(env: gym.Env, act: object, steps: int | None = None) -> list[np.ndarray]:
+    obs, _ = env.reset(seed=0)
+    errors, n = [], 0
+    while True:
+        obs, _, terminated, truncated, info = env.step(act(obs))
+        errors.append(info["error"])
+        n += 1
+        if terminated or truncated or (steps is not None and n >= steps):
+            return errors
+
+
+@pytest.mark.parametrize("env_id", ["PumaTracking-v0", OUTER])
+@pytest.mark.parametrize("base", ["ctc", "pfc-robust"])
+def test_zero_residual_is_the_classical_controller_bit_for_bit(env_id: str, base: str) -> None:
+    """A residual policy that outputs 0 tracks exactly as the bare classical law (at any policy rate)."""
+    env = make(env_id, scenario="paper-output-disturbance")
+    policy = make_policy(base, env)
+    bare = _run(env, lambda obs: policy.predict(obs)[0])
+    env.close()
+    wrapped = ResidualAction(make(env_id, scenario="paper-output-disturbance", action_repeat=10), base)
+    wrapped.reset(seed=0)
+    residual_errors = []
+    while True:
+        _, _, terminated, truncated, info = wrapped.step(np.zeros(N_JOINTS))
+        residual_errors.extend(info["trace"]["error"])
+        if terminated or truncated:
+            break
+    wrapped.close()
+    np.testing.assert_array_equal(np.array(residual_errors), np.array(bare))
+
+
+def test_pfc_internal_model_is_driven_by_the_applied_residual(monkeypatch: pytest.MonkeyPatch) -> None:
+    """With a constant residual, PFC's model follows the plant (mrad); not told of the residual, it is off by radians."""
+    model_errors = {}
+    for driven in (True, False):
+        env = ResidualAction(make(OUTER, scenario="paper-tracking", torque_limits=None), "pfc-robust")
+        loop = env.inner_loop
+        if not driven:
+            monkeypatch.setattr(loop.base, "applied", lambda u, index=0: None)
+        env.reset(seed=0)
+        law = loop.base._laws[0]
+        residual = np.full(N_JOINTS, 0.05)
+        worst = 0.0
+        for _ in range(300):
+            obs, *_ = env.step(residual)
+            y_model, _ = law.model_state
+            q = obs[env.unwrapped.obs_slices["q"]]
+            # The model state is one step ahead of the observation it was computed from.
+            worst = max(worst, float(np.max(np.abs(q - y_model))))
+        model_errors[driven] = worst
+        monkeypatch.undo()
+        env.close()
+    # Driven, what is left is the ZOH model against the semi-implicit Euler plant at up to 500 rad/s^2.
+    assert model_errors[True] < 5e-3
+    assert model_errors[False] > 1e3 * model_errors[True]
+
+
+def test_residual_changes_the_motion_within_its_bound() -> None:
+    """A full residual moves the arm away from the bare law's motion, and the agent's action is clipped to [-1, 1]."""
+    env = ResidualAction(make(scenario="paper-tracking"), "ctc")
+    np.testing.assert_allclose(env.scale, 0.25 * np.asarray(PEAK_TORQUES))
+    env.reset(seed=0)
+    _, _, _, _, info_full = env.step(np.array([3.0, 0, 0, 0, 0, 0]))  # clipped to 1
+    env.reset(seed=0)
+    _, _, _, _, info_one = env.step(np.array([1.0, 0, 0, 0, 0, 0]))
+    np.testing.assert_array_equal(info_full["torque"], info_one["torque"])
+    env.reset(seed=0)
+    _, _, _, _, info_zero = env.step(np.zeros(N_JOINTS))
+    assert info_one["torque"][0] - info_zero["torque"][0] == pytest.approx(0.25 * PEAK_TORQUES[0])
+    with pytest.raises(ValueError, match="residual base must be one of"):
+        ResidualAction(make(), "lqr")
+    with pytest.raises(ValueError, match=r"residual fraction must be a number in \(0, 1\]"):
+        ResidualAction(make(), "ctc", fraction=2.0)
+    with pytest.raises(ValueError, match="finite numbers"):
+        env.step(np.full(N_JOINTS, np.nan))
+    env.close()
+
+
+def test_outer_loop_residual_scale_is_a_share_of_each_joints_actuator() -> None:
+    """Outer-loop residual bound = fraction x peak torque / nominal inertia at q = 0, capped at the action bound."""
+    env = make(OUTER)
+    env.reset(seed=0)
+    scale = residual_scale(env, 0.25)
+    inertia = np.diag(env.unwrapped.nominal_model.mass_matrix(np.zeros(N_JOINTS)))
+    expected = np.minimum(0.25 * np.asarray(PEAK_TORQUES) / inertia, env.unwrapped.actuator.action_bound)
+    np.testing.assert_allclose(scale, expected)
+    assert scale[5] == env.unwrapped.actuator.action_bound[5]  # the 4e-5 kg m^2 wrist hits the cap
+    env.close()
+
+
+@pytest.mark.parametrize("env_id", ["PumaTracking-v0", OUTER])
+def test_env_torque_is_the_actuate_function(env_id: str, rng: np.random.Generator) -> None:
+    """The env's applied torque and flags equal actuate() on the measured state, clipping and saturation included."""
+    env = make(env_id, scenario="train")
+    obs, _ = env.reset(seed=2)
+    base = env.unwrapped
+    s = base.obs_slices
+    for _ in range(50):
+        action = rng.uniform(-1.5, 1.5, N_JOINTS) * base.actuator.action_bound * rng.choice([1e-3, 1e-2, 1.0])
+        expected = actuate(base.actuator, action, obs[s["q"]], obs[s["qd"]], base.nominal_model)
+        obs, _, terminated, _, info = env.step(action)
+        np.testing.assert_array_equal(info["torque"], expected.torque)
+        np.testing.assert_array_equal(info["clipped"], expected.clipped)
+        np.testing.assert_array_equal(info["saturated"], expected.saturated)
+        if terminated:
+            obs, _ = env.reset(seed=2)
+    env.close()
+
+
+def test_applied_acceleration_reproduces_the_saturated_torque(rng: np.random.Generator) -> None:
+    """applied_acceleration gives u back unless limited, else A_hat^-1 (sat(tau) - H_hat), whose torque is sat(tau)."""
+    env = make(OUTER)
+    env.reset(seed=0)
+    base = env.unwrapped
+    model = base.nominal_model
+    q, qd = rng.uniform(-1, 1, N_JOINTS), rng.uniform(-1, 1, N_JOINTS)
+    small = np.full(N_JOINTS, 0.5)
+    assert applied_acceleration(base.actuator, small, q, qd, model) is small
+    big = np.array([5000.0, -5000.0, 0, 0, 0, 0])
+    u_eff = applied_acceleration(base.actuator, big, q, qd, model)
+    limits = base.actuator.torque_limits
+    np.testing.assert_allclose(
+        model.inverse_dynamics(q, qd, u_eff), np.clip(model.inverse_dynamics(q, qd, big), -limits, limits), atol=1e-8
+    )
+    env.close()
+
+
+def test_controller_policy_law_action_matches_predict() -> None:
+    """law_action's action is what predict returns, and in torque mode it is A_hat u + H_hat of its u."""
+    env = make(scenario="paper-tracking")
+    obs, _ = env.reset(seed=0)
+    a = make_policy("ctc", env)
+    b = make_policy("ctc", env)
+    assert isinstance(a, ControllerPolicy)
+    action, u = a.law_action(obs)
+    np.testing.assert_array_equal(action, b.predict(obs)[0])
+    s = env.unwrapped.obs_slices
+    np.testing.assert_allclose(action, env.unwrapped.nominal_model.inverse_dynamics(obs[s["q"]], obs[s["qd"]], u))
+    env.close()
