@@ -18,6 +18,7 @@ import argparse
 import json
 import os
 import platform
+import shlex
 import shutil
 import subprocess
 import sys
@@ -49,6 +50,9 @@ VALIDATION_SEEDS = tuple(range(900, 920))
 from the training seeds (below 900) and from the evaluation suites (1000 and up)."""
 
 MAX_TRAIN_SEED = 899
+
+RESUME_SEED_STRIDE = 100_000
+"""Env seed offset per resume (see :func:`make_training_env`)."""
 
 TRAIN_REWARD_WEIGHTS = {"tracking": 100.0, "velocity": 0.0, "effort": 0.1, "divergence": 100.0}
 """The env's default weights x 100: with a 10 ms policy period a 0.05 rad error
@@ -152,8 +156,12 @@ def parse_args(argv: Sequence[str] | None) -> tuple[TrainConfig, Path, bool]:
     return config, args.out, not args.no_progress
 
 
-def make_training_env(config: TrainConfig, out: Path) -> Any:
-    """The vectorized, observation-normalized training env (one env for off-policy, four for PPO)."""
+def make_training_env(config: TrainConfig, out: Path, resumes: int = 0) -> Any:
+    """The vectorized training env (one env for off-policy, four for PPO), not yet normalized.
+
+    A resumed run seeds its envs with ``seed + RESUME_SEED_STRIDE * resumes``, so it
+    draws new episodes instead of replaying the first ones (never a validation seed).
+    """
     from stable_baselines3.common.monitor import Monitor
     from stable_baselines3.common.vec_env import DummyVecEnv
 
@@ -170,7 +178,7 @@ def make_training_env(config: TrainConfig, out: Path) -> Any:
         return thunk
 
     venv = DummyVecEnv([build(i) for i in range(n_envs)])
-    venv.seed(config.seed)
+    venv.seed(config.seed + RESUME_SEED_STRIDE * resumes)
     return venv
 
 
@@ -226,12 +234,13 @@ def validate(policy: LearnedPolicy, pairs: list[tuple[str, int]]) -> dict[str, A
 class Trainer:
     """Runs one config into one output directory, resuming what is there."""
 
-    def __init__(self, config: TrainConfig, out: Path, progress: bool) -> None:
+    def __init__(self, config: TrainConfig, out: Path, progress: bool, command: str = "") -> None:
         self.config = config
+        self.command = command
         self.out = out
         self.progress = progress
         self.stack = config.stack()
-        self.state: dict[str, Any] = {"num_timesteps": 0, "history": [], "best": None}
+        self.state: dict[str, Any] = {"num_timesteps": 0, "history": [], "best": None, "resumes": 0}
 
     # -- checkpoints -------------------------------------------------------------------
     def _check_config(self) -> None:
@@ -274,10 +283,11 @@ class Trainer:
         from stable_baselines3.common.vec_env import VecNormalize
 
         cls = algorithm_class(self.config.algo)
-        venv = make_training_env(self.config, self.out)
         checkpoint = self.out / CHECKPOINT
         if (checkpoint / "state.json").exists():
             self.state = json.loads((checkpoint / "state.json").read_text())
+            self.state["resumes"] = self.state.get("resumes", 0) + 1
+            venv = make_training_env(self.config, self.out, self.state["resumes"])
             venv = VecNormalize.load(str(checkpoint / "vecnormalize.pkl"), venv)
             venv.training = True
             model = cls.load(checkpoint / MODEL_ZIP, env=venv, device="cpu")
@@ -285,6 +295,7 @@ class Trainer:
                 model.load_replay_buffer(checkpoint / "replay_buffer.pkl")
             print(f"puma-train: resuming {self.out} at {model.num_timesteps} of {self.config.timesteps} steps")
             return model, venv
+        venv = make_training_env(self.config, self.out)
         venv = VecNormalize(venv, norm_obs=True, norm_reward=False, clip_obs=10.0, gamma=0.98)
         params = hyperparameters(self.config)
         model = cls("MlpPolicy", venv, tensorboard_log=str(self.out / "tb"), **params)
@@ -370,7 +381,7 @@ class Trainer:
             "sha256": sha256_of(self.out / MODEL_ZIP),
             "config": self.config.to_json(),
             "hyperparameters": {k: v for k, v in hyperparameters(self.config).items() if k != "device"},
-            "command": " ".join(["puma-train", *sys.argv[1:]]) if sys.argv[0].endswith("puma-train") else None,
+            "command": self.command,
             "seed": self.config.seed,
             "versions": _versions(),
             "selected_at_timesteps": best["timesteps"],
@@ -378,8 +389,6 @@ class Trainer:
             "validation": best["validation"],
             "history": self.state["history"],
         }
-        if manifest["command"] is None:
-            manifest["command"] = "puma-train " + " ".join(sys.argv[1:])
         _write_json(self.out / MANIFEST, manifest)
         plot_training_curve(self.out)
         return self.out
@@ -417,8 +426,9 @@ def plot_training_curve(directory: Path) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    config, out, progress = parse_args(argv)
-    path = Trainer(config, out, progress).run()
+    args = list(sys.argv[1:] if argv is None else argv)
+    config, out, progress = parse_args(args)
+    path = Trainer(config, out, progress, shlex.join(["puma-train", *args])).run()
     manifest = json.loads((path / MANIFEST).read_text())
     print(
         f"puma-train: {path} done: {manifest['total_timesteps']} steps, shipped checkpoint at"

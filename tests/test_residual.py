@@ -47,7 +47,7 @@ def test_zero_residual_is_the_classical_controller_bit_for_bit(env_id: str, base
 
 
 def test_pfc_internal_model_is_driven_by_the_applied_residual(monkeypatch: pytest.MonkeyPatch) -> None:
-    """With a constant residual, PFC's model follows the plant (mrad); not told of the residual, it is off by radians."""
+    """With a constant residual, PFC's model follows the plant (mrad); not told of it, the model is off by radians."""
     model_errors = {}
     for driven in (True, False):
         env = ResidualAction(make(OUTER, scenario="paper-tracking", torque_limits=None), "pfc-robust")

@@ -1,0 +1,134 @@
+"""Learning: puma-train for each algorithm, resume after a kill, load_policy, hashes, SB3 tools."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from baselines.evaluate import run_episode
+from baselines.learned import MODEL_ZIP, load_policy, read_manifest
+from baselines.train import main as train_main
+from controllers.policy import make_policy
+from puma_envs.constants import N_JOINTS
+
+TINY = ["--net", "16,16", "--validation-episodes", "1", "--learning-starts", "50", "--no-progress"]
+
+
+def _train(out: Path, algo: str, steps: int, *extra: str) -> dict:
+    assert train_main(["--algo", algo, "--timesteps", str(steps), "--out", str(out), *TINY, *extra]) == 0
+    return read_manifest(out)
+
+
+@pytest.mark.parametrize(
+    ("algo", "extra"),
+    [
+        ("sac", ("--residual-on", "pfc-robust")),
+        ("td3", ("--action-mode", "torque")),
+        ("ppo", ("--action-mode", "outer_loop", "--action-repeat", "20")),
+    ],
+)
+def test_each_algorithm_trains_and_its_model_reproduces_its_validation_return(
+    tmp_path: Path, algo: str, extra: tuple[str, ...]
+) -> None:
+    """A few hundred steps of SAC/TD3/PPO give a model whose loaded form reproduces its validation return exactly."""
+    manifest = _train(tmp_path, algo, 300, "--eval-every", "150", "--checkpoint-every", "200", *extra)
+    assert manifest["total_timesteps"] >= 300
+    assert (tmp_path / "training_curve.png").stat().st_size > 1000
+    assert manifest["versions"]["stable-baselines3"] != "not installed"
+    assert manifest["command"].startswith("puma-train --algo " + algo)
+    assert list((tmp_path / "tb").iterdir()), "no TensorBoard log"
+    policy = load_policy(tmp_path)
+    for (scenario, seed), expected in zip(
+        manifest["validation"]["pairs"], manifest["validation"]["returns"], strict=True
+    ):
+        record = run_episode(policy, scenario, seed)
+        assert float(np.sum(record.reward)) == expected
+        # Every control period is recorded, whatever the policy rate.
+        n = len(record.time)
+        np.testing.assert_allclose(record.time, np.arange(1, n + 1) * 1e-3)
+        assert record.error.shape == (n, N_JOINTS) and (record.terminated or n == round(4.0 / 1e-3))
+
+
+def test_loaded_policy_maps_to_raw_env_actions(tmp_path: Path) -> None:
+    """load_policy's actions are raw env units: a torque-mode model's actions lie within the torque box."""
+    _train(tmp_path, "td3", 120, "--action-mode", "torque", "--eval-every", "100", "--checkpoint-every", "100")
+    policy = load_policy(tmp_path)
+    env = policy.make_env("paper-tracking")
+    obs, _ = env.reset(seed=0)
+    action, _ = policy.predict(obs)
+    assert action.shape == (N_JOINTS,)
+    high = env.action_space.high
+    assert np.all(np.abs(action) <= high * (1 + 1e-6)) and np.max(np.abs(action) / high) > 0.01
+    env.close()
+
+
+def test_a_changed_model_zip_is_refused_before_unpickling(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A zip whose bytes differ from the manifest's sha256 is refused, naming the file and the expected hash."""
+    manifest = _train(tmp_path, "sac", 80, "--eval-every", "80", "--checkpoint-every", "80")
+    with open(tmp_path / MODEL_ZIP, "ab") as f:
+        f.write(b"\0")
+    import stable_baselines3
+
+    def forbidden(*args: object, **kwargs: object) -> None:
+        raise AssertionError("unpickled a tampered file")
+
+    monkeypatch.setattr(stable_baselines3.SAC, "load", forbidden)
+    with pytest.raises(
+        ValueError, match=rf"model.zip: sha256 [0-9a-f]{{64}} does not match the manifest's {manifest['sha256']}"
+    ):
+        load_policy(tmp_path)
+
+
+def test_rerun_extends_and_a_changed_option_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Rerunning with more --timesteps resumes to the new total; other changed options are refused."""
+    _train(tmp_path, "sac", 100, "--eval-every", "100", "--checkpoint-every", "100")
+    manifest = _train(tmp_path, "sac", 200, "--eval-every", "100", "--checkpoint-every", "100")
+    assert manifest["total_timesteps"] == 200
+    assert "resuming" in capsys.readouterr().out
+    with pytest.raises(SystemExit, match="other settings"):
+        _train(tmp_path, "sac", 200, "--eval-every", "100", "--checkpoint-every", "100", "--seed", "3")
+
+
+def test_killed_training_resumes_from_its_checkpoint_to_the_requested_total(tmp_path: Path) -> None:
+    """SIGKILL in the middle of puma-train, rerun the same command: it resumes and ends at the requested total."""
+    out = tmp_path / "run"
+    command = [sys.executable, "-m", "baselines.train", "--algo", "sac", "--timesteps", "1500", "--out", str(out)]
+    command += [*TINY, "--eval-every", "5000", "--checkpoint-every", "200"]
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+    first = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env)
+    deadline = time.monotonic() + 240
+    while not (out / "checkpoint" / "state.json").exists():
+        assert first.poll() is None, first.stdout.read().decode() if first.stdout else ""
+        assert time.monotonic() < deadline, "no checkpoint within 240 s"
+        time.sleep(0.2)
+    first.send_signal(signal.SIGKILL)
+    first.wait(timeout=30)
+    killed_at = json.loads((out / "checkpoint" / "state.json").read_text())["num_timesteps"]
+    assert 200 <= killed_at < 1500
+    second = subprocess.run(command, capture_output=True, text=True, env=env, timeout=600)
+    assert second.returncode == 0, second.stdout + second.stderr
+    assert f"resuming {out} at {killed_at}" in second.stdout
+    assert read_manifest(out)["total_timesteps"] == 1500
+    shutil.rmtree(out)
+
+
+def test_sb3_evaluate_policy_runs_the_classical_adapters() -> None:
+    """SB3's evaluate_policy accepts ctc and pfc-robust through their predict adapters."""
+    from stable_baselines3.common.evaluation import evaluate_policy
+    from stable_baselines3.common.monitor import Monitor
+
+    env = Monitor(gym.make("PumaTrackingOuterLoop-v0", action_repeat=1))
+    for name in ("ctc", "pfc-robust"):
+        mean, std = evaluate_policy(make_policy(name, env), env, n_eval_episodes=1)
+        assert -1e-2 < mean < 0 and std == 0.0
+    env.close()
