@@ -1,0 +1,43 @@
+"""rl-baselines3-zoo: the shipped hyperparameter files load and train."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import puma_envs
+from baselines.train import TRAIN_REWARD_WEIGHTS
+from puma_envs.env import OBSERVATION_EXTRAS
+
+yaml = pytest.importorskip("yaml")
+ROOT = Path(__file__).resolve().parents[1]
+FILES = sorted((ROOT / "hyperparams").glob("*.yml"))
+
+
+@pytest.mark.parametrize("path", FILES, ids=[p.stem for p in FILES])
+def test_zoo_files_name_registered_ids_and_puma_train_settings(path: Path) -> None:
+    """Every entry is a registered env id and its env_kwargs are puma-train's (one source for the numbers)."""
+    entries = yaml.safe_load(path.read_text())
+    assert entries
+    for env_id, params in entries.items():
+        assert env_id in puma_envs.ENV_IDS
+        kwargs = params["env_kwargs"]
+        assert kwargs["reward_weights"] == TRAIN_REWARD_WEIGHTS
+        assert tuple(kwargs["observation_extras"]) == OBSERVATION_EXTRAS
+        assert kwargs["action_repeat"] == 10
+
+
+def test_rl_zoo_trains_a_few_hundred_steps(tmp_path: Path) -> None:
+    """python -m rl_zoo3.train with the shipped SAC file trains 300 steps and saves a model."""
+    pytest.importorskip("rl_zoo3")
+    command = [sys.executable, "-m", "rl_zoo3.train", "--algo", "sac", "--env", "PumaTrackingOuterLoopTrain-v0"]
+    command += ["--gym-packages", "puma_envs", "--conf-file", str(ROOT / "hyperparams" / "sac.yml"), "-n", "300"]
+    command += ["--log-folder", str(tmp_path), "--eval-freq", "-1", "--seed", "0", "-params", "learning_starts:100"]
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    result = subprocess.run(command, capture_output=True, text=True, timeout=600, env=env, cwd=tmp_path)
+    assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
+    assert list(tmp_path.glob("sac/PumaTrackingOuterLoopTrain-v0_1/*.zip"))
