@@ -1,6 +1,7 @@
 """``puma-bench``: the project's command line.
 
-puma-bench paper --out results/paper   reproduce the paper (tables, figures)
+puma-bench paper --out results/paper       reproduce the paper (tables, figures)
+puma-bench compare --out results/compare   classical and learned policies on the same episodes
 """
 
 from __future__ import annotations
@@ -16,7 +17,32 @@ def main(argv: list[str] | None = None) -> int:
     paper = commands.add_parser("paper", help="CTC and PFC on the paper's tests: CSV, Markdown, PNG")
     paper.add_argument("--out", type=Path, default=Path("results/paper"), help="output directory")
     paper.add_argument("--robustness-seeds", type=int, default=20, help="episodes of the robustness suite (1-20)")
+    compare = commands.add_parser("compare", help="classical and shipped learned policies on paper + held-out suites")
+    compare.add_argument("--out", type=Path, default=Path("results/compare"), help="output directory (rerun resumes)")
+    compare.add_argument(
+        "--models",
+        type=Path,
+        nargs="*",
+        default=None,
+        help="model directories (default: every models/*/ with a manifest)",
+    )
+    compare.add_argument("--executor", choices=("serial", "process"), default="process")
+    compare.add_argument("--workers", type=int, default=2, help="worker processes (process executor)")
+    compare.add_argument("--suites", nargs="+", default=["paper", "robustness", "generalization"])
+    compare.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
+    if args.command == "compare":
+        from baselines.compare import run as run_compare
+        from baselines.compare import shipped_models
+
+        if args.workers < 1:
+            parser.error("--workers must be >= 1")
+        models = shipped_models() if args.models is None else args.models
+        try:
+            run_compare(args.out, models, args.executor, args.workers, args.suites, not args.no_progress)
+        except ValueError as exc:
+            parser.error(str(exc))
+        print(f"compare: wrote {args.out / 'compare.md'}")
     if args.command == "paper":
         if not 1 <= args.robustness_seeds <= 20:
             parser.error("--robustness-seeds must be in [1, 20]")

@@ -90,7 +90,7 @@ class PolicyStack:
         if self.residual_on is not None:
             scale = residual_scale(env, self.residual_fraction)
             return np.zeros_like(scale), scale
-        space = env.action_space
+        space: Any = env.action_space
         low, high = np.asarray(space.low, dtype=np.float64), np.asarray(space.high, dtype=np.float64)
         return (high + low) / 2.0, (high - low) / 2.0
 

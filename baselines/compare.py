@@ -1,0 +1,213 @@
+"""``puma-bench compare``: classical and learned policies on the same (scenario, seed) pairs.
+
+Three phases: list the jobs (:func:`comparison_jobs`), run them through an
+executor into a resumable results file (:func:`baselines.jobs.run_jobs`), then
+build every table and figure from the records with pure functions.
+
+Writes, into the output directory: ``records.jsonl`` (one line per episode),
+``compare.md`` (tables), ``compare.csv`` (one row per episode) and
+``tracking_error.png``, ``robustness_payload.png``.
+"""
+
+from __future__ import annotations
+
+import csv
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import puma_envs
+from baselines.jobs import CLASSICAL, Job, PolicySpec, ResultsFile, make_job, run_jobs
+from baselines.learned import MANIFEST
+from baselines.report import markdown_table
+
+SUITES = ("paper", "robustness", "generalization")
+CLASSICAL_ORDER = ("ctc-paper", "ctc", "pfc", "pfc-robust")
+ENV_ID = "PumaTrackingOuterLoop-v0"
+"""Classical controllers run in outer-loop mode at the env defaults (PUMA peak torques, 1 kHz)."""
+
+
+def shipped_models(root: Path = Path("models")) -> list[Path]:
+    """Model directories under ``root`` that hold a manifest, sorted by name."""
+    return sorted(p.parent for p in root.glob(f"*/{MANIFEST}"))
+
+
+def comparison_jobs(models: Sequence[Path], suites: Sequence[str] = SUITES) -> list[Job]:
+    """Every policy on every pair of every suite; paper episodes keep their traces."""
+    unknown = [s for s in suites if s not in puma_envs.EVALUATION_SUITES]
+    if unknown:
+        raise ValueError(f"unknown suites {unknown}; choose from {sorted(puma_envs.EVALUATION_SUITES)}")
+    policies = [PolicySpec.classical(name) for name in CLASSICAL_ORDER if name in CLASSICAL]
+    policies += [PolicySpec.model(m) for m in models]
+    return [
+        make_job(policy, scenario, seed, ENV_ID, keep_trace=suite == "paper")
+        for suite in suites
+        for scenario, seed in puma_envs.evaluation_suite(suite)
+        for policy in policies
+    ]
+
+
+def _suite_of(record: dict[str, Any]) -> str:
+    pair = (record["scenario"], record["seed"])
+    return next(s for s, pairs in puma_envs.EVALUATION_SUITES.items() if pair in pairs)
+
+
+def _policies(records: Sequence[dict[str, Any]]) -> list[str]:
+    seen = list(dict.fromkeys(r["policy"] for r in records))
+    return [p for p in CLASSICAL_ORDER if p in seen] + [p for p in seen if p not in CLASSICAL_ORDER]
+
+
+def suite_table(records: Sequence[dict[str, Any]], suite: str) -> str:
+    """Per policy on one suite: episodes, diverged, median/worst RMS and peak error, gap to the best classical."""
+    rows_by_policy = {p: [r for r in records if _suite_of(r) == suite and r["policy"] == p] for p in _policies(records)}
+    rows_by_policy = {p: rs for p, rs in rows_by_policy.items() if rs}
+    medians = {p: float(np.median([r["overall_rms_error"] for r in rs])) for p, rs in rows_by_policy.items()}
+    classical = [m for p, m in medians.items() if p in CLASSICAL_ORDER]
+    best = min(classical) if classical else float("nan")
+    rows = []
+    for policy, rs in rows_by_policy.items():
+        rms = [r["overall_rms_error"] for r in rs]
+        peak = [r["overall_max_error"] for r in rs]
+        rows.append(
+            [
+                policy,
+                len(rs),
+                sum(r["diverged"] for r in rs),
+                medians[policy],
+                max(rms),
+                float(np.median(peak)),
+                max(peak),
+                f"{100.0 * (medians[policy] / best - 1.0):+.0f} %",
+            ]
+        )
+    header = [
+        "policy",
+        "episodes",
+        "diverged",
+        "median RMS err (rad)",
+        "worst RMS err (rad)",
+        "median peak err (rad)",
+        "worst peak err (rad)",
+        "median RMS vs best classical",
+    ]
+    return markdown_table(header, rows)
+
+
+def paper_table(records: Sequence[dict[str, Any]]) -> str:
+    """Per paper scenario and policy: RMS and peak error, peak torque, divergence."""
+    rows = []
+    for scenario, seed in puma_envs.evaluation_suite("paper"):
+        for policy in _policies(records):
+            match = [r for r in records if r["policy"] == policy and r["scenario"] == scenario and r["seed"] == seed]
+            for r in match:
+                rows.append(
+                    [
+                        scenario,
+                        policy,
+                        r["overall_rms_error"],
+                        r["overall_max_error"],
+                        max(r["peak_torque"]),
+                        "yes" if r["diverged"] else "no",
+                    ]
+                )
+    return markdown_table(["scenario", "policy", "RMS err (rad)", "peak err (rad)", "peak τ (N m)", "diverged"], rows)
+
+
+def write_csv(records: Sequence[dict[str, Any]], path: Path) -> None:
+    """One row per episode: policy, scenario, seed, digest, overall and per-joint errors."""
+    fields = ["policy", "scenario", "seed", "episode_digest", "diverged", "overall_rms_error", "overall_max_error"]
+    fields += ["payload_kg", "inertia_scale", "termination_reason"]
+    with open(path, "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow([*fields, *[f"rms_error_{j + 1}" for j in range(6)]])
+        for r in sorted(records, key=lambda r: (r["scenario"], r["seed"], r["policy"])):
+            writer.writerow([r[k] for k in fields] + list(r["rms_error"]))
+
+
+def plot_tracking(records: Sequence[dict[str, Any]], path: Path) -> None:
+    """Max-over-joints |error| against time on the three paper scenarios, one line per policy."""
+    from baselines.report import _pyplot
+
+    plt = _pyplot()
+    scenarios = [s for s, _ in puma_envs.evaluation_suite("paper")]
+    fig, axes = plt.subplots(1, len(scenarios), figsize=(5 * len(scenarios), 3.8), sharey=True)
+    for ax, scenario in zip(np.atleast_1d(axes), scenarios, strict=True):
+        for policy in _policies(records):
+            for r in records:
+                if r["policy"] == policy and r["scenario"] == scenario and "trace_error" in r:
+                    err = np.max(np.abs(np.asarray(r["trace_error"], dtype=float)), axis=1)
+                    ax.semilogy(r["trace_time"], np.maximum(err, 1e-9), label=policy, lw=1)
+        ax.set_title(scenario)
+        ax.set_xlabel("time (s)")
+        ax.grid(True, which="both", alpha=0.3)
+    np.atleast_1d(axes)[0].set_ylabel("max joint |y - q_ref| (rad)")
+    np.atleast_1d(axes)[-1].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_payload(records: Sequence[dict[str, Any]], path: Path) -> None:
+    """RMS error against the drawn payload mass on the robustness suite, one series per policy."""
+    from baselines.report import _pyplot
+
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for policy in _policies(records):
+        rs = sorted(
+            (r for r in records if r["policy"] == policy and r["scenario"] == "robustness"),
+            key=lambda r: r["payload_kg"],
+        )
+        if rs:
+            ax.semilogy(
+                [r["payload_kg"] for r in rs], [r["overall_rms_error"] for r in rs], "o-", ms=3, lw=0.8, label=policy
+            )
+    ax.set_xlabel("payload drawn in the episode (kg)")
+    ax.set_ylabel("RMS tracking error (rad)")
+    ax.set_title("robustness suite (20 seeds): error against payload")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def report(records: Sequence[dict[str, Any]], out: Path) -> str:
+    """Write compare.md, compare.csv and the figures from the records; return the Markdown."""
+    parts = ["# Classical vs learned policies", ""]
+    parts += [
+        "Same (scenario, seed) pairs for every policy; PUMA peak torques; errors over every 1 ms control period.",
+        "",
+    ]
+    parts += ["## Paper scenarios", "", paper_table(records), ""]
+    for suite in ("robustness", "generalization"):
+        if any(_suite_of(r) == suite for r in records):
+            parts += [f"## {suite} suite", "", suite_table(records, suite), ""]
+    text = "\n".join(parts)
+    (out / "compare.md").write_text(text)
+    write_csv(records, out / "compare.csv")
+    plot_tracking(records, out / "tracking_error.png")
+    plot_payload(records, out / "robustness_payload.png")
+    return text
+
+
+def run(
+    out: Path,
+    models: Sequence[Path],
+    executor: str = "serial",
+    workers: int = 1,
+    suites: Sequence[str] = SUITES,
+    progress: bool = True,
+    log: Callable[[str], None] = print,
+) -> str:
+    """List, run (resuming ``out/records.jsonl``) and report the comparison."""
+    out.mkdir(parents=True, exist_ok=True)
+    jobs = comparison_jobs(models, suites)
+    results = ResultsFile(out / "records.jsonl")
+    done = sum(job.key in results for job in jobs)
+    log(f"compare: {len(jobs)} episodes, {done} already in {out / 'records.jsonl'}")
+    records = run_jobs(jobs, results, executor, workers, progress)
+    ordered = [records[job.key] for job in jobs]
+    return report(ordered, out)
