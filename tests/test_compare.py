@@ -1,0 +1,64 @@
+"""The comparison benchmark: jobs as data, identical records across executors, resumable results."""
+
+from __future__ import annotations
+
+import pickle
+from pathlib import Path
+
+import pytest
+
+from baselines.compare import comparison_jobs, report
+from baselines.jobs import PolicySpec, ResultsFile, make_job, run_jobs
+
+
+def _jobs() -> list:
+    return [
+        make_job(PolicySpec.classical(name), scenario, seed)
+        for name in ("ctc", "pfc-robust")
+        for scenario, seed in (("robustness", 1000), ("paper-output-disturbance", 0))
+    ]
+
+
+def test_jobs_pickle_and_their_key_is_their_content() -> None:
+    """A job survives pickling with the same key; changing any field changes the key."""
+    job = _jobs()[0]
+    assert pickle.loads(pickle.dumps(job)).key == job.key
+    other = make_job(PolicySpec.classical("ctc"), "robustness", 1001)
+    assert other.key != job.key
+    with pytest.raises(ValueError, match="choose one of"):
+        PolicySpec.classical("lqr")
+
+
+@pytest.mark.timeout(300)
+def test_serial_and_process_executors_give_identical_records(tmp_path: Path) -> None:
+    """The same jobs give bit-identical records in one process and in two spawned workers."""
+    serial = run_jobs(_jobs(), ResultsFile(tmp_path / "a.jsonl"), "serial", progress=False)
+    parallel = run_jobs(_jobs(), ResultsFile(tmp_path / "b.jsonl"), "process", workers=2, progress=False)
+    assert serial == parallel
+    assert all(r["episode_digest"] for r in serial.values())
+
+
+def test_rerun_skips_finished_jobs_and_a_cut_line_is_dropped(tmp_path: Path) -> None:
+    """Finished keys are not rerun; a half-written last line (a kill mid-write) is discarded and redone."""
+    path = tmp_path / "r.jsonl"
+    jobs = _jobs()
+    first = run_jobs(jobs[:2], ResultsFile(path), progress=False)
+    with open(path, "ab") as f:
+        f.write(b'{"key": "cut-off')
+    calls = []
+    results = ResultsFile(path)
+    assert set(results.records) == set(first)
+    final = run_jobs(jobs, results, progress=False, on_result=calls.append)
+    assert len(calls) == 2  # only the two unfinished jobs ran
+    assert [final[j.key] for j in jobs[:2]] == [first[j.key] for j in jobs[:2]]
+    assert path.read_bytes().endswith(b"\n") and len(ResultsFile(path).records) == 4
+
+
+def test_report_tables_come_from_the_records(tmp_path: Path) -> None:
+    """compare.md lists every policy of the records, with median RMS errors computed from them."""
+    jobs = [j for j in comparison_jobs([], ["paper"]) if j.policy.name in ("ctc", "ctc-paper")]
+    records = run_jobs(jobs, ResultsFile(tmp_path / "r.jsonl"), progress=False)
+    text = report([records[j.key] for j in jobs], tmp_path)
+    for r in records.values():
+        assert f"| {r['scenario']} | {r['policy']} | {r['overall_rms_error']:.3g} |" in text
+    assert (tmp_path / "tracking_error.png").exists() and (tmp_path / "compare.csv").exists()
