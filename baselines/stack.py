@@ -33,12 +33,18 @@ class PolicyStack:
         residual_on: A classical law from :data:`~controllers.residual.RESIDUAL_BASES`
             the network's action is added to, or None.
         residual_fraction: The residual bound (see :func:`~controllers.residual.residual_scale`).
+        torque_accel_scale: Torque mode without a residual: a network action of 1
+            is min(torque bound, A_hat_jj(0) * this) N m on joint j, i.e. about
+            this acceleration (rad/s^2) on each joint alone; None maps [-1, 1] to
+            the whole torque box. Without it the 4e-5 kg m^2 wrist sees
+            5e5 rad/s^2 per unit action and no exploring policy survives a step.
     """
 
     env_id: str
     env_kwargs: Mapping[str, Any] = field(default_factory=dict)
     residual_on: str | None = None
     residual_fraction: float = DEFAULT_RESIDUAL_FRACTION
+    torque_accel_scale: float | None = None
 
     def __post_init__(self) -> None:
         if self.env_id not in puma_envs.ENV_IDS:
@@ -52,12 +58,13 @@ class PolicyStack:
             "env_kwargs": _jsonable(dict(self.env_kwargs)),
             "residual_on": self.residual_on,
             "residual_fraction": self.residual_fraction,
+            "torque_accel_scale": self.torque_accel_scale,
         }
 
     @classmethod
     def from_json(cls, raw: Mapping[str, Any]) -> PolicyStack:
         """Parse a manifest's ``stack`` entry (plain JSON data; nothing is executed)."""
-        unknown = set(raw) - {"env_id", "env_kwargs", "residual_on", "residual_fraction"}
+        unknown = set(raw) - {"env_id", "env_kwargs", "residual_on", "residual_fraction", "torque_accel_scale"}
         if unknown or "env_id" not in raw:
             raise ValueError(f"a stack needs env_id and may have env_kwargs, residual_on, residual_fraction; got {raw}")
         kwargs = dict(raw.get("env_kwargs", {}))
@@ -69,6 +76,7 @@ class PolicyStack:
             env_kwargs=kwargs,
             residual_on=raw.get("residual_on"),
             residual_fraction=float(raw.get("residual_fraction", DEFAULT_RESIDUAL_FRACTION)),
+            torque_accel_scale=None if raw.get("torque_accel_scale") is None else float(raw["torque_accel_scale"]),
         )
 
     def make_env(self, scenario: str | None = None, **overrides: Any) -> gym.Env:
@@ -92,6 +100,10 @@ class PolicyStack:
             return np.zeros_like(scale), scale
         space: Any = env.action_space
         low, high = np.asarray(space.low, dtype=np.float64), np.asarray(space.high, dtype=np.float64)
+        base: Any = env.unwrapped
+        if self.torque_accel_scale is not None and base.action_mode == "torque":
+            inertia = np.diag(base.nominal_model.mass_matrix(np.zeros(len(high))))
+            return np.zeros_like(high), np.minimum(high, inertia * self.torque_accel_scale)
         return (high + low) / 2.0, (high - low) / 2.0
 
 

@@ -59,6 +59,11 @@ TRAIN_REWARD_WEIGHTS = {"tracking": 100.0, "velocity": 0.0, "effort": 0.1, "dive
 then costs ~0.05 per step, a scale SAC's entropy tuning and the critics handle
 well (the default weights give ~5e-4). Ratios between the terms are the default's."""
 
+TORQUE_ACCEL_SCALE = 4000.0
+"""Torque-mode networks: one unit of action is ~this acceleration per joint (rad/s^2;
+see :class:`~baselines.stack.PolicyStack`). 4000 lets joint 5 hold a 3 kg payload
+(2.9 N m) and keeps an exploring joint 6 near 0.16 N m."""
+
 ENV_IDS = {"outer_loop": "PumaTrackingOuterLoop-v0", "torque": "PumaTracking-v0"}
 CHECKPOINT = "checkpoint"
 BEST = "best"
@@ -92,7 +97,8 @@ class TrainConfig:
             "observation_extras": OBSERVATION_EXTRAS,
             "reward_weights": dict(TRAIN_REWARD_WEIGHTS),
         }
-        return PolicyStack(ENV_IDS[self.action_mode], kwargs, self.residual_on, self.residual_fraction)
+        torque_scale = TORQUE_ACCEL_SCALE if self.action_mode == "torque" and self.residual_on is None else None
+        return PolicyStack(ENV_IDS[self.action_mode], kwargs, self.residual_on, self.residual_fraction, torque_scale)
 
     def to_json(self) -> dict[str, Any]:
         return {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.__dict__.items()}
@@ -195,6 +201,8 @@ def hyperparameters(config: TrainConfig) -> dict[str, Any]:
         }
     if config.algo == "td3":
         return {**common, "buffer_size": config.buffer_size, "learning_starts": config.learning_starts}
+    # A smaller initial spread (std 0.37 instead of 1): wide Gaussians spin the wrist up within one step.
+    policy_kwargs["log_std_init"] = -1.0
     return {**common, "n_steps": 512, "batch_size": 256, "gae_lambda": 0.95, "ent_coef": 0.0}
 
 

@@ -21,6 +21,7 @@ from gymnasium import spaces
 from controllers.policy import ControllerPolicy, make_policy
 from puma_envs.actuation import Actuator, applied_acceleration
 from puma_envs.constants import N_JOINTS, PEAK_TORQUES
+from puma_envs.env import DEFAULT_ACCEL_LIMIT
 from puma_envs.model import RigidBodyModel
 
 RESIDUAL_BASES = ("ctc-paper", "ctc", "pfc", "pfc-robust")
@@ -36,10 +37,12 @@ on joint 5 (~4.9 N m against 20.1 N m peak)."""
 def residual_scale(env: gym.Env, fraction: float = DEFAULT_RESIDUAL_FRACTION) -> np.ndarray:
     """The residual per unit of agent action, shape (6,), in the env's action units.
 
-    Torque mode: ``fraction * PEAK_TORQUES`` (N m). Outer-loop mode:
-    ``fraction * PEAK_TORQUES / diag(A_hat(0))`` (rad/s^2), capped at the action
-    bound, so a full residual asks each joint for about the same share of its
-    actuator in both modes.
+    Outer-loop mode: ``fraction * PEAK_TORQUES / diag(A_hat(0))`` (rad/s^2),
+    capped at the action bound. Torque mode: the torque of that acceleration,
+    ``min(fraction * PEAK_TORQUES, diag(A_hat(0)) * action_bound_outer)`` (N m)
+    with the default outer-loop bound, so a full residual has the same
+    authority over each joint in both modes (the cap binds on the light wrist,
+    whose 4e-5 kg m^2 would otherwise see 1e5 rad/s^2).
 
     Raises:
         ValueError: If ``fraction`` is not in (0, 1].
@@ -48,9 +51,9 @@ def residual_scale(env: gym.Env, fraction: float = DEFAULT_RESIDUAL_FRACTION) ->
         raise ValueError(f"residual fraction must be a number in (0, 1], got {fraction!r}")
     base: Any = env.unwrapped
     torque = fraction * np.asarray(PEAK_TORQUES)
-    if base.action_mode == "torque":
-        return torque
     inertia = np.diag(base.nominal_model.mass_matrix(np.zeros(N_JOINTS)))
+    if base.action_mode == "torque":
+        return np.minimum(torque, inertia * DEFAULT_ACCEL_LIMIT)
     return np.minimum(torque / inertia, base.actuator.action_bound)
 
 

@@ -75,7 +75,9 @@ def test_pfc_internal_model_is_driven_by_the_applied_residual(monkeypatch: pytes
 def test_residual_changes_the_motion_within_its_bound() -> None:
     """A full residual moves the arm away from the bare law's motion, and the agent's action is clipped to [-1, 1]."""
     env = ResidualAction(make(scenario="paper-tracking"), "ctc")
-    np.testing.assert_allclose(env.scale, 0.25 * np.asarray(PEAK_TORQUES))
+    inertia = np.diag(env.unwrapped.nominal_model.mass_matrix(np.zeros(N_JOINTS)))
+    np.testing.assert_allclose(env.scale, np.minimum(0.25 * np.asarray(PEAK_TORQUES), inertia * 1e4))
+    assert env.scale[0] == 0.25 * PEAK_TORQUES[0] and env.scale[5] < 0.25 * PEAK_TORQUES[5] / 10
     env.reset(seed=0)
     _, _, _, _, info_full = env.step(np.array([3.0, 0, 0, 0, 0, 0]))  # clipped to 1
     env.reset(seed=0)
