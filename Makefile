@@ -18,6 +18,7 @@ $(STAMP): pyproject.toml Makefile
 
 bench: $(STAMP)
 	$(PY) -m baselines.cli paper --out results/paper
+	$(PY) -m baselines.cli compare --out results/compare --executor process --workers 2
 
 test: $(STAMP)
 	$(PY) -m ruff check .
