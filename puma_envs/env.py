@@ -252,6 +252,7 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
         self.action_space = spaces.Box(-box_high, box_high, dtype=np.float32)
         self.actuator = Actuator(action_bound=bound, torque_limits=limits, linearize=action_mode == "outer_loop")
         self.obs_slices = self._layout(len(preview), extras)
+        self._extra_blocks = [getattr(self, f"_{name}_block") for name in extras]
         self.observation_space = self._observation_box(self.obs_slices, bound)
         self._observation_box_low = self.observation_space.low
         self._observation_box_high = self.observation_space.high
@@ -458,22 +459,25 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
         self._qd_meas = self._measurement[N_JOINTS:]
 
     def _observation(self) -> np.ndarray:
-        k = self._step
-        parts = [self._measurement, self._ref_rows[k]]
-        if self.observation_extras:
-            extras = {
-                "tracking_error": lambda: np.concatenate(
-                    [
-                        self._q_meas - self._ref_q[k],
-                        self._qd_meas - self._ref_qd[k],
-                        self._ref_preview[k] - np.tile(self._q_meas, len(self.preview_steps)),
-                    ]
-                ),
-                "error_integral": lambda: self._error_integral,
-                "previous_action": lambda: self._previous_action,
-            }
-            parts.extend(extras[name]() for name in self.observation_extras)
+        parts = [self._measurement, self._ref_rows[self._step]]
+        parts.extend(build() for build in self._extra_blocks)
         return np.concatenate(parts)
+
+    def _tracking_error_block(self) -> np.ndarray:
+        k = self._step
+        return np.concatenate(
+            [
+                self._q_meas - self._ref_q[k],
+                self._qd_meas - self._ref_qd[k],
+                self._ref_preview[k] - np.tile(self._q_meas, len(self.preview_steps)),
+            ]
+        )
+
+    def _error_integral_block(self) -> np.ndarray:
+        return self._error_integral
+
+    def _previous_action_block(self) -> np.ndarray:
+        return self._previous_action
 
     # -- the step -------------------------------------------------------------------------
     def step(self, action: np.ndarray) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
