@@ -339,6 +339,10 @@ class Trainer:
         torch.set_num_threads(1)  # two runs share this machine's two cores
         self._check_config()
         model, venv = self._load_or_create()
+        # Every invocation and where it started: a resumed model's history is part of its provenance.
+        self.state.setdefault("invocations", []).append(
+            {"command": self.command, "at_timesteps": int(model.num_timesteps), "time": time.time()}
+        )
         trainer = self
         config = self.config
 
@@ -390,6 +394,8 @@ class Trainer:
             "config": self.config.to_json(),
             "hyperparameters": {k: v for k, v in hyperparameters(self.config).items() if k != "device"},
             "command": self.command,
+            "invocations": self.state["invocations"],
+            "resumes": self.state.get("resumes", 0),
             "seed": self.config.seed,
             "versions": _versions(),
             "selected_at_timesteps": best["timesteps"],
