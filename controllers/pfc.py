@@ -47,7 +47,7 @@ import numpy as np
 from puma_envs.constants import CONTROL_DT, N_JOINTS
 
 PAPER_COINCIDENCE = (10, 16, 32)
-"""Coincidence points h_j (samples); the paper uses three, these are DESIGN's."""
+"""Coincidence points h_j (samples); the paper uses three, these are the ones docs/pfc.md designs with."""
 
 PAPER_CLTR_STEPS = 32
 """Closed-loop response time CLTR in samples (32 Ts)."""

@@ -87,7 +87,7 @@ class LinkInertial:
 # The entries that [KD02]'s grouping ties to Table 3 (COMs from first moments,
 # grouped moments, products of inertia that must cancel) were solved to full
 # precision by scripts/derive_paper_arm.py, starting from the 10-digit set in
-# DESIGN.md; tests/test_model.py re-identifies the base parameters from
+# docs/model.md; tests/test_model.py re-identifies the base parameters from
 # pinocchio's regressor and checks them against Table 3.
 LINK_INERTIALS: tuple[LinkInertial, ...] = (
     LinkInertial(

@@ -1,6 +1,6 @@
 """Re-derive the derived entries of LINK_INERTIALS to full float precision.
 
-DESIGN.md gives a physically consistent link set that reproduces Table 3 to the
+docs/model.md gives a physically consistent link set that reproduces Table 3 to the
 10 digits it prints. The entries that the grouping equations tie to Table 3
 (COMs from first moments, inertias from grouped moments, products of inertia
 that must cancel) are solved here by Gauss-Newton so that the torques equal the
