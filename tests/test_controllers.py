@@ -47,7 +47,7 @@ def _run(name: str, scenario: str, env_id: str = OUTER, kwargs: dict | None = No
 
 
 def test_pfc_gains_match_the_analytic_design() -> None:
-    """lambda = 0, h = {10, 16, 32}, CLTR = 32 Ts: v, k0, Vx and the closed-loop poles equal docs/pfc.md's reference values."""
+    """lambda = 0, h = {10, 16, 32}, CLTR = 32 Ts: v, k0, Vx and closed-loop poles equal docs/pfc.md's values."""
     gains = design_pfc(PFCDesign(smoothing=0.0))
     np.testing.assert_allclose(gains.w, [68514.796, -21813.926, 722.1435], rtol=1e-6)
     assert gains.k0 == pytest.approx(25423.625, rel=1e-6)
