@@ -15,6 +15,7 @@ and stops at the requested total.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import platform
@@ -29,6 +30,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 
 from baselines.evaluate import run_episode
@@ -45,6 +47,7 @@ from baselines.stack import RESIDUAL_CHOICES, NetworkActions, PolicyStack
 from puma_envs.env import OBSERVATION_EXTRAS
 
 TRAIN_SCENARIO = "train"
+NOMINAL_SCENARIO = "train-nominal"
 VALIDATION_SEEDS = tuple(range(900, 920))
 """Seeds of the ``train`` scenario held out for validation during training: disjoint
 from the training seeds (below 900) and from the evaluation suites (1000 and up)."""
@@ -89,6 +92,7 @@ class TrainConfig:
     checkpoint_every: int
     buffer_size: int
     learning_starts: int
+    nominal_fraction: float = 0.0
 
     def stack(self) -> PolicyStack:
         kwargs: dict[str, Any] = {
@@ -103,8 +107,25 @@ class TrainConfig:
     def to_json(self) -> dict[str, Any]:
         return {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.__dict__.items()}
 
+    def command(self, out: Path) -> str:
+        """The ``puma-train`` command of this config, every option explicit."""
+        args = ["puma-train", "--algo", self.algo, "--action-mode", self.action_mode]
+        if self.residual_on is not None:
+            args += ["--residual-on", self.residual_on, "--residual-fraction", repr(self.residual_fraction)]
+        args += ["--timesteps", str(self.timesteps), "--seed", str(self.seed), "--out", str(out)]
+        args += ["--action-repeat", str(self.action_repeat), "--net", ",".join(map(str, self.net))]
+        args += ["--eval-every", str(self.eval_every), "--validation-episodes", str(self.validation_episodes)]
+        args += ["--checkpoint-every", str(self.checkpoint_every), "--buffer-size", str(self.buffer_size)]
+        args += ["--learning-starts", str(self.learning_starts), "--nominal-fraction", repr(self.nominal_fraction)]
+        return shlex.join(args)
+
     def validation_pairs(self) -> list[tuple[str, int]]:
-        return [(TRAIN_SCENARIO, s) for s in VALIDATION_SEEDS[: self.validation_episodes]]
+        """Validation episodes: ``train`` seeds, plus nominal ones in proportion when training mixes them in."""
+        pairs = [(TRAIN_SCENARIO, s) for s in VALIDATION_SEEDS[: self.validation_episodes]]
+        if self.nominal_fraction > 0:
+            n = max(1, round(self.validation_episodes * self.nominal_fraction))
+            pairs += [(NOMINAL_SCENARIO, s) for s in VALIDATION_SEEDS[:n]]
+        return pairs
 
 
 def parse_args(argv: Sequence[str] | None) -> tuple[TrainConfig, Path, bool]:
@@ -125,6 +146,12 @@ def parse_args(argv: Sequence[str] | None) -> tuple[TrainConfig, Path, bool]:
     parser.add_argument("--checkpoint-every", type=int, default=25_000, help="policy steps between checkpoints")
     parser.add_argument("--buffer-size", type=int, default=300_000, help="replay buffer (SAC, TD3)")
     parser.add_argument("--learning-starts", type=int, default=5_000, help="random steps first (SAC, TD3)")
+    parser.add_argument(
+        "--nominal-fraction",
+        type=float,
+        default=0.0,
+        help=f"share of training episodes drawn from {NOMINAL_SCENARIO} instead of {TRAIN_SCENARIO}, [0, 1)",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
     if args.timesteps < 1:
@@ -133,6 +160,8 @@ def parse_args(argv: Sequence[str] | None) -> tuple[TrainConfig, Path, bool]:
         parser.error(f"--seed must be in [0, {MAX_TRAIN_SEED}] (higher seeds are validation and evaluation seeds)")
     if not 0.0 < args.residual_fraction <= 1.0:
         parser.error("--residual-fraction must be in (0, 1]")
+    if not 0.0 <= args.nominal_fraction < 1.0:
+        parser.error("--nominal-fraction must be in [0, 1)")
     if not 1 <= args.validation_episodes <= len(VALIDATION_SEEDS):
         parser.error(f"--validation-episodes must be in [1, {len(VALIDATION_SEEDS)}]")
     for name in ("action_repeat", "eval_every", "checkpoint_every", "buffer_size"):
@@ -158,6 +187,7 @@ def parse_args(argv: Sequence[str] | None) -> tuple[TrainConfig, Path, bool]:
         checkpoint_every=args.checkpoint_every,
         buffer_size=args.buffer_size,
         learning_starts=max(0, args.learning_starts),
+        nominal_fraction=float(args.nominal_fraction),
     )
     return config, args.out, not args.no_progress
 
@@ -176,7 +206,10 @@ def make_training_env(config: TrainConfig, out: Path, resumes: int = 0) -> Any:
 
     def build(index: int) -> Any:
         def thunk() -> Any:
-            env = NetworkActions(stack.make_env(), stack)
+            env: Any = stack.make_env()
+            if config.nominal_fraction > 0:
+                env = ScenarioMix(env, (TRAIN_SCENARIO, NOMINAL_SCENARIO), config.nominal_fraction)
+            env = NetworkActions(env, stack)
             keywords = ("return_tracking", "return_effort", "return_divergence")
             monitor = str(out / f"monitor_{index}") if index == 0 else None
             return Monitor(env, monitor, info_keywords=keywords, override_existing=False)
@@ -186,6 +219,26 @@ def make_training_env(config: TrainConfig, out: Path, resumes: int = 0) -> Any:
     venv = DummyVecEnv([build(i) for i in range(n_envs)])
     venv.seed(config.seed + RESUME_SEED_STRIDE * resumes)
     return venv
+
+
+class ScenarioMix(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray]):
+    """Draw each episode from ``scenarios[1]`` with probability ``fraction``, else from ``scenarios[0]``.
+
+    The choice has its own generator, seeded by the first ``reset(seed=...)``, so a
+    seeded run makes the same choices every time; the env's RNG draws the episode.
+    """
+
+    def __init__(self, env: gym.Env, scenarios: tuple[str, str], fraction: float) -> None:
+        super().__init__(env)
+        self._scenarios = scenarios
+        self._fraction = fraction
+        self._choice = np.random.default_rng(0)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> Any:
+        if seed is not None:
+            self._choice = np.random.default_rng(seed)
+        name = self._scenarios[1] if self._choice.random() < self._fraction else self._scenarios[0]
+        return self.env.reset(seed=seed, options={**(options or {}), "scenario": name})
 
 
 def hyperparameters(config: TrainConfig) -> dict[str, Any]:
@@ -255,7 +308,11 @@ class Trainer:
         path = self.out / "config.json"
         mine = self.config.to_json()
         if path.exists():
-            theirs = json.loads(path.read_text())
+            # Options added after a run started keep their defaults for it.
+            defaults = {
+                f.name: f.default for f in dataclasses.fields(TrainConfig) if f.default is not dataclasses.MISSING
+            }
+            theirs = {**defaults, **json.loads(path.read_text())}
             # --timesteps may grow: a finished run can be extended.
             diff = sorted(k for k in set(mine) | set(theirs) if k != "timesteps" and mine.get(k) != theirs.get(k))
             if diff:
@@ -322,8 +379,9 @@ class Trainer:
             "wall_time": time.time(),
         }
         self.state["history"].append(entry)
-        model.logger.record("validation/mean_return", mean_return)
-        model.logger.record("validation/mean_rms_error_rad", entry["mean_rms_error"])
+        if hasattr(model, "_logger"):  # set up by learn(); absent when a finished run is only finalized
+            model.logger.record("validation/mean_return", mean_return)
+            model.logger.record("validation/mean_rms_error_rad", entry["mean_rms_error"])
         best = self.state.get("best")
         if best is None or mean_return > best["mean_return"]:
             best_dir = self.out / BEST
@@ -393,7 +451,8 @@ class Trainer:
             "sha256": sha256_of(self.out / MODEL_ZIP),
             "config": self.config.to_json(),
             "hyperparameters": {k: v for k, v in hyperparameters(self.config).items() if k != "device"},
-            "command": self.command,
+            # The configuration as one command; the literal invocations (with resumes) follow.
+            "command": self.config.command(self.out),
             "invocations": self.state["invocations"],
             "resumes": self.state.get("resumes", 0),
             "seed": self.config.seed,

@@ -372,6 +372,15 @@ SCENARIOS: dict[str, Scenario] = {
             ),
         ),
         Scenario(
+            name="train-nominal",
+            reference=RandomPointToPointSpec(
+                target_fraction=TRAIN_TARGET_FRACTION, move_duration=Uniform(1.0, 2.5), dwell=Uniform(0.0, 0.5)
+            ),
+            duration=4.0,
+            disturbances=(SensorNoise(position_std=(1e-5,) * N_JOINTS, velocity_std=(1e-3,) * N_JOINTS),),
+            description="The train motions on the exact model, with the train sensor noise only (nominal episodes).",
+        ),
+        Scenario(
             name="robustness",
             reference=PAPER_REFERENCE,
             duration=PAPER_EPISODE_DURATION,
