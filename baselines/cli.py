@@ -28,7 +28,12 @@ def main(argv: list[str] | None = None) -> int:
     )
     compare.add_argument("--executor", choices=("serial", "process"), default="process")
     compare.add_argument("--workers", type=int, default=2, help="worker processes (process executor)")
-    compare.add_argument("--suites", nargs="+", default=["paper", "robustness", "generalization"])
+    compare.add_argument(
+        "--suites",
+        nargs="+",
+        default=["paper", "robustness", "generalization", "sweep-payload", "sweep-inertia"],
+        help="evaluation suites (puma_envs.EVALUATION_SUITES)",
+    )
     compare.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
     if args.command == "compare":

@@ -6,7 +6,8 @@ build every table and figure from the records with pure functions.
 
 Writes, into the output directory: ``records.jsonl`` (one line per episode),
 ``compare.md`` (tables), ``compare.csv`` (one row per episode) and
-``tracking_error.png``, ``robustness_payload.png``.
+``tracking_error.png``, ``robustness_curves.png`` (RMS error against payload and
+link-inertia scale, from the fixed-grid sweep families).
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from baselines.jobs import CLASSICAL, Job, PolicySpec, ResultsFile, make_job, ru
 from baselines.learned import MANIFEST
 from baselines.report import markdown_table
 
-SUITES = ("paper", "robustness", "generalization")
+SUITES = ("paper", "robustness", "generalization", "sweep-payload", "sweep-inertia")
 CLASSICAL_ORDER = ("ctc-paper", "ctc", "pfc", "pfc-robust")
 ENV_ID = "PumaTrackingOuterLoop-v0"
 """Classical controllers run in outer-loop mode at the env defaults (PUMA peak torques, 1 kHz)."""
@@ -149,26 +150,52 @@ def plot_tracking(records: Sequence[dict[str, Any]], path: Path) -> None:
     plt.close(fig)
 
 
-def plot_payload(records: Sequence[dict[str, Any]], path: Path) -> None:
-    """RMS error against the drawn payload mass on the robustness suite, one series per policy."""
+def sweep_table(records: Sequence[dict[str, Any]], family: str) -> str:
+    """RMS error (rad) of every policy at each grid point of a sweep family ('-' where diverged)."""
+    points = puma_envs.SWEEPS[family]
+    header = ["policy", *[f"{v:g}" for v in points]]
+    rows = []
+    for policy in _policies(records):
+        by_name = {r["scenario"]: r for r in records if r["policy"] == policy}
+        if not any(s.name in by_name for s in points.values()):
+            continue
+        cells: list[Any] = [policy]
+        for s in points.values():
+            r = by_name.get(s.name)
+            cells.append("–" if r is None else ("diverged" if r["diverged"] else r["overall_rms_error"]))
+        rows.append(cells)
+    return markdown_table(header, rows)
+
+
+def plot_sweeps(records: Sequence[dict[str, Any]], path: Path) -> None:
+    """Robustness curves: RMS error against payload mass and against link-inertia scale, one line per policy."""
     from baselines.report import _pyplot
 
     plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for policy in _policies(records):
-        rs = sorted(
-            (r for r in records if r["policy"] == policy and r["scenario"] == "robustness"),
-            key=lambda r: r["payload_kg"],
-        )
-        if rs:
-            ax.semilogy(
-                [r["payload_kg"] for r in rs], [r["overall_rms_error"] for r in rs], "o-", ms=3, lw=0.8, label=policy
-            )
-    ax.set_xlabel("payload drawn in the episode (kg)")
-    ax.set_ylabel("RMS tracking error (rad)")
-    ax.set_title("robustness suite (20 seeds): error against payload")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7)
+    labels = {"sweep-payload": "payload at the tool (kg)", "sweep-inertia": "link mass and inertia scale"}
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
+    for ax, (family, xlabel) in zip(axes, labels.items(), strict=True):
+        for policy in _policies(records):
+            by_name = {r["scenario"]: r for r in records if r["policy"] == policy}
+            xs: list[float] = []
+            ys: list[float] = []
+            crossed: list[float] = []
+            for value, s in puma_envs.SWEEPS[family].items():
+                r = by_name.get(s.name)
+                if r is None:
+                    continue
+                (crossed if r["diverged"] else xs).append(value)
+                if not r["diverged"]:
+                    ys.append(r["overall_rms_error"])
+            if xs or crossed:
+                (line,) = ax.semilogy(xs, ys, "o-", ms=4, lw=1, label=policy)
+                for x in crossed:  # diverged points sit on the top edge
+                    ax.plot(x, 1.0, "x", color=line.get_color(), ms=8)
+        ax.set_xlabel(xlabel)
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].set_ylabel("RMS tracking error (rad); x = diverged")
+    axes[1].legend(fontsize=7)
+    fig.suptitle("Paper motion, PUMA peak torques, model not told of the change")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -185,11 +212,14 @@ def report(records: Sequence[dict[str, Any]], out: Path) -> str:
     for suite in ("robustness", "generalization"):
         if any(_suite_of(r) == suite for r in records):
             parts += [f"## {suite} suite", "", suite_table(records, suite), ""]
+    for family in puma_envs.SWEEPS:
+        if any(_suite_of(r) == family for r in records):
+            parts += [f"## {family}: RMS error (rad) per grid point", "", sweep_table(records, family), ""]
     text = "\n".join(parts)
     (out / "compare.md").write_text(text)
     write_csv(records, out / "compare.csv")
     plot_tracking(records, out / "tracking_error.png")
-    plot_payload(records, out / "robustness_payload.png")
+    plot_sweeps(records, out / "robustness_curves.png")
     return text
 
 

@@ -9,7 +9,7 @@ from gymnasium.envs.registration import register, registry
 
 from puma_envs.env import ACTION_MODES, PumaTrackingEnv
 from puma_envs.model import PAPER_ARM, ArmParameters, RigidBodyModel
-from puma_envs.scenario import EVALUATION_SUITES, SCENARIOS, Scenario, evaluation_suite, list_scenarios
+from puma_envs.scenario import EVALUATION_SUITES, SCENARIOS, SWEEPS, Scenario, evaluation_suite, list_scenarios
 from puma_envs.urdf import shipped_urdf_path
 
 __version__ = "0.1.0"
@@ -26,8 +26,10 @@ ENV_IDS: dict[str, dict[str, object]] = {
     "PumaTracking-v0": {"action_mode": "torque"},
     "PumaTrackingOuterLoop-v0": {"action_mode": "outer_loop"},
 }
+_SWEEP_NAMES = {s.name for family in SWEEPS.values() for s in family.values()}
 for _name in SCENARIOS:
-    if _name != "paper-tracking":  # the default ids above already use it
+    # The default ids above already use paper-tracking; sweep points resolve by name only.
+    if _name != "paper-tracking" and _name not in _SWEEP_NAMES:
         ENV_IDS[f"PumaTracking{_camel(_name)}-v0"] = {"action_mode": "torque", "scenario": _name}
         ENV_IDS[f"PumaTrackingOuterLoop{_camel(_name)}-v0"] = {"action_mode": "outer_loop", "scenario": _name}
 """Registered environment ids and the keyword arguments they fix: both action modes
@@ -43,6 +45,7 @@ __all__ = [
     "EVALUATION_SUITES",
     "PAPER_ARM",
     "PUMA560_URDF",
+    "SWEEPS",
     "ArmParameters",
     "PumaTrackingEnv",
     "RigidBodyModel",

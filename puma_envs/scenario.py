@@ -421,10 +421,42 @@ SCENARIOS: dict[str, Scenario] = {
 }
 """Registered scenarios by name."""
 
+SWEEP_PAYLOADS = (0.0, 1.0, 2.0, 3.0, 4.0, 5.0)
+"""``sweep-payload`` grid: payload at the tool (kg), the robustness suite's range."""
+
+SWEEP_INERTIA_SCALES = (0.7, 0.8, 0.9, 1.0, 1.1, 1.2, 1.3)
+"""``sweep-inertia`` grid: every link's mass and inertia x this factor, the robustness suite's range."""
+
+
+def _sweep(name: str, value: float, mismatch: Mismatch, what: str) -> Scenario:
+    return Scenario(
+        name=f"{name}-{value:g}",
+        reference=PAPER_REFERENCE,
+        duration=PAPER_EPISODE_DURATION,
+        mismatch=(mismatch,),
+        description=f"Paper motion on a plant with {what} (the model is not told); a fixed grid point.",
+    )
+
+
+SWEEPS: dict[str, dict[float, Scenario]] = {
+    "sweep-payload": {m: _sweep("sweep-payload", m, Payload(mass=m), f"a {m:g} kg payload") for m in SWEEP_PAYLOADS},
+    "sweep-inertia": {
+        f: _sweep("sweep-inertia", f, ScaleInertia(factor=(f,) * N_JOINTS), f"link inertia x {f:g}")
+        for f in SWEEP_INERTIA_SCALES
+    },
+}
+"""Scenario families at fixed grid points (parameter value -> scenario, named e.g.
+``sweep-payload-3``), for robustness curves. They resolve by name like the
+registry's scenarios but get no env ids of their own."""
+
+for _family in SWEEPS.values():
+    SCENARIOS.update({_s.name: _s for _s in _family.values()})
+
 EVALUATION_SUITES: dict[str, tuple[tuple[str, int], ...]] = {
     "paper": tuple((name, 0) for name in ("paper-tracking", "paper-output-disturbance", "paper-model-error")),
     "robustness": tuple(("robustness", seed) for seed in range(1000, 1020)),
     "generalization": tuple(("generalization", seed) for seed in range(2000, 2020)),
+    **{family: tuple((s.name, 0) for s in points.values()) for family, points in SWEEPS.items()},
 }
 """Fixed (scenario, seed) lists for evaluation. Training scripts should use the
 ``train`` scenario with seeds below 1000, so evaluation seeds stay held out."""
