@@ -32,7 +32,8 @@ class PolicyStack:
         env_kwargs: Keyword arguments for ``gym.make`` (the scenario may be overridden).
         residual_on: A classical law from :data:`~controllers.residual.RESIDUAL_BASES`
             the network's action is added to, or None.
-        residual_fraction: The residual bound (see :func:`~controllers.residual.residual_scale`).
+        residual_fraction: The residual bound, one value or one per joint (see
+            :func:`~controllers.residual.residual_scale`).
         torque_accel_scale: Torque mode without a residual: a network action of 1
             is min(torque bound, A_hat_jj(0) * this) N m on joint j, i.e. about
             this acceleration (rad/s^2) on each joint alone; None maps [-1, 1] to
@@ -43,7 +44,7 @@ class PolicyStack:
     env_id: str
     env_kwargs: Mapping[str, Any] = field(default_factory=dict)
     residual_on: str | None = None
-    residual_fraction: float = DEFAULT_RESIDUAL_FRACTION
+    residual_fraction: float | tuple[float, ...] = DEFAULT_RESIDUAL_FRACTION
     torque_accel_scale: float | None = None
 
     def __post_init__(self) -> None:
@@ -57,7 +58,7 @@ class PolicyStack:
             "env_id": self.env_id,
             "env_kwargs": _jsonable(dict(self.env_kwargs)),
             "residual_on": self.residual_on,
-            "residual_fraction": self.residual_fraction,
+            "residual_fraction": _jsonable(self.residual_fraction),
             "torque_accel_scale": self.torque_accel_scale,
         }
 
@@ -75,7 +76,7 @@ class PolicyStack:
             env_id=str(raw["env_id"]),
             env_kwargs=kwargs,
             residual_on=raw.get("residual_on"),
-            residual_fraction=float(raw.get("residual_fraction", DEFAULT_RESIDUAL_FRACTION)),
+            residual_fraction=_fraction(raw.get("residual_fraction", DEFAULT_RESIDUAL_FRACTION)),
             torque_accel_scale=None if raw.get("torque_accel_scale") is None else float(raw["torque_accel_scale"]),
         )
 
@@ -122,6 +123,13 @@ class NetworkActions(gym.ActionWrapper[np.ndarray, np.ndarray, np.ndarray]):
 def to_raw_action(action: np.ndarray, offset: np.ndarray, scale: np.ndarray) -> np.ndarray:
     """Clip a network action to [-1, 1] and map it to env units (the one place this is done)."""
     return offset + scale * np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+
+
+def _fraction(raw: Any) -> float | tuple[float, ...]:
+    """A residual fraction from JSON: one number or a list of per-joint numbers."""
+    if isinstance(raw, (list, tuple)):
+        return tuple(float(x) for x in raw)
+    return float(raw)
 
 
 def _jsonable(value: Any) -> Any:

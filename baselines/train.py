@@ -44,6 +44,7 @@ from baselines.learned import (
     sha256_of,
 )
 from baselines.stack import RESIDUAL_CHOICES, NetworkActions, PolicyStack
+from controllers.residual import residual_fractions
 from puma_envs.env import OBSERVATION_EXTRAS
 
 TRAIN_SCENARIO = "train"
@@ -82,7 +83,7 @@ class TrainConfig:
     algo: str
     action_mode: str
     residual_on: str | None
-    residual_fraction: float
+    residual_fraction: float | tuple[float, ...]
     timesteps: int
     seed: int
     action_repeat: int
@@ -107,11 +108,19 @@ class TrainConfig:
     def to_json(self) -> dict[str, Any]:
         return {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.__dict__.items()}
 
+    @classmethod
+    def from_json(cls, raw: dict[str, Any]) -> TrainConfig:
+        """Back from :meth:`to_json` (lists become tuples again)."""
+        values: dict[str, Any] = {k: (tuple(v) if isinstance(v, list) else v) for k, v in raw.items()}
+        return cls(**values)
+
     def command(self, out: Path) -> str:
         """The ``puma-train`` command of this config, every option explicit."""
         args = ["puma-train", "--algo", self.algo, "--action-mode", self.action_mode]
         if self.residual_on is not None:
-            args += ["--residual-on", self.residual_on, "--residual-fraction", repr(self.residual_fraction)]
+            fraction = self.residual_fraction
+            text = ",".join(map(repr, fraction)) if isinstance(fraction, tuple) else repr(fraction)
+            args += ["--residual-on", self.residual_on, "--residual-fraction", text]
         args += ["--timesteps", str(self.timesteps), "--seed", str(self.seed), "--out", str(out)]
         args += ["--action-repeat", str(self.action_repeat), "--net", ",".join(map(str, self.net))]
         args += ["--eval-every", str(self.eval_every), "--validation-episodes", str(self.validation_episodes)]
@@ -135,7 +144,11 @@ def parse_args(argv: Sequence[str] | None) -> tuple[TrainConfig, Path, bool]:
     parser.add_argument("--algo", choices=ALGORITHMS, required=True)
     parser.add_argument("--action-mode", choices=sorted(ENV_IDS), default="outer_loop")
     parser.add_argument("--residual-on", choices=RESIDUAL_CHOICES, default=None, help="learn a residual on this law")
-    parser.add_argument("--residual-fraction", type=float, default=0.25, help="residual bound, fraction of peak torque")
+    parser.add_argument(
+        "--residual-fraction",
+        default="0.25",
+        help="residual bound as a fraction of peak torque: one number, or 6 comma-separated (one per joint)",
+    )
     parser.add_argument("--timesteps", type=int, required=True, help="total policy steps (env.step calls)")
     parser.add_argument("--seed", type=int, default=0, help=f"training seed, 0-{MAX_TRAIN_SEED}")
     parser.add_argument("--out", type=Path, required=True, help="output directory (rerun to resume)")
@@ -158,8 +171,12 @@ def parse_args(argv: Sequence[str] | None) -> tuple[TrainConfig, Path, bool]:
         parser.error("--timesteps must be >= 1")
     if not 0 <= args.seed <= MAX_TRAIN_SEED:
         parser.error(f"--seed must be in [0, {MAX_TRAIN_SEED}] (higher seeds are validation and evaluation seeds)")
-    if not 0.0 < args.residual_fraction <= 1.0:
-        parser.error("--residual-fraction must be in (0, 1]")
+    try:
+        parts = [float(x) for x in args.residual_fraction.split(",")]
+        fraction: float | tuple[float, ...] = parts[0] if len(parts) == 1 else tuple(parts)
+        residual_fractions(fraction)
+    except ValueError as exc:
+        parser.error(f"--residual-fraction: {exc}")
     if not 0.0 <= args.nominal_fraction < 1.0:
         parser.error("--nominal-fraction must be in [0, 1)")
     if not 1 <= args.validation_episodes <= len(VALIDATION_SEEDS):
@@ -177,7 +194,7 @@ def parse_args(argv: Sequence[str] | None) -> tuple[TrainConfig, Path, bool]:
         algo=args.algo,
         action_mode=args.action_mode,
         residual_on=args.residual_on,
-        residual_fraction=float(args.residual_fraction),
+        residual_fraction=fraction,
         timesteps=args.timesteps,
         seed=args.seed,
         action_repeat=args.action_repeat,

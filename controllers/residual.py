@@ -12,6 +12,7 @@ residual as model error and cancel it.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import gymnasium as gym
@@ -34,7 +35,31 @@ zero pose (outer-loop mode). 0.25 covers the unmodelled gravity of a 5 kg payloa
 on joint 5 (~4.9 N m against 20.1 N m peak)."""
 
 
-def residual_scale(env: gym.Env, fraction: float = DEFAULT_RESIDUAL_FRACTION) -> np.ndarray:
+def residual_fractions(fraction: float | Sequence[float]) -> np.ndarray:
+    """Per-joint residual fractions from one number in (0, 1] or 6 numbers in [0, 1], not all 0.
+
+    Raises:
+        ValueError: If the value is not allowed (the message says what is).
+    """
+    message = (
+        f"residual fraction must be a number in (0, 1] or {N_JOINTS} numbers in [0, 1], not all 0; got {fraction!r}"
+    )
+    if isinstance(fraction, (bool, str, bytes)):
+        raise ValueError(message)
+    try:
+        values = np.array(fraction, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(message) from exc
+    if values.ndim == 0:
+        if not 0.0 < float(values) <= 1.0:
+            raise ValueError(message)
+        return np.full(N_JOINTS, float(values))
+    if values.shape != (N_JOINTS,) or not np.all((values >= 0.0) & (values <= 1.0)) or not values.any():
+        raise ValueError(message)
+    return values
+
+
+def residual_scale(env: gym.Env, fraction: float | Sequence[float] = DEFAULT_RESIDUAL_FRACTION) -> np.ndarray:
     """The residual per unit of agent action, shape (6,), in the env's action units.
 
     Outer-loop mode: ``fraction * PEAK_TORQUES / diag(A_hat(0))`` (rad/s^2),
@@ -45,12 +70,10 @@ def residual_scale(env: gym.Env, fraction: float = DEFAULT_RESIDUAL_FRACTION) ->
     whose 4e-5 kg m^2 would otherwise see 1e5 rad/s^2).
 
     Raises:
-        ValueError: If ``fraction`` is not in (0, 1].
+        ValueError: If ``fraction`` is not allowed (see :func:`residual_fractions`).
     """
-    if isinstance(fraction, bool) or not isinstance(fraction, (int, float)) or not 0.0 < fraction <= 1.0:
-        raise ValueError(f"residual fraction must be a number in (0, 1], got {fraction!r}")
     base: Any = env.unwrapped
-    torque = fraction * np.asarray(PEAK_TORQUES)
+    torque = residual_fractions(fraction) * np.asarray(PEAK_TORQUES)
     inertia = np.diag(base.nominal_model.mass_matrix(np.zeros(N_JOINTS)))
     if base.action_mode == "torque":
         return np.minimum(torque, inertia * DEFAULT_ACCEL_LIMIT)
@@ -114,19 +137,22 @@ class ResidualAction(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
     Args:
         env: A ``PumaTrackingEnv`` (possibly wrapped); its inner-loop hook is taken.
         base: One of :data:`RESIDUAL_BASES`.
-        fraction: Residual bound, see :data:`DEFAULT_RESIDUAL_FRACTION`.
+        fraction: Residual bound, one value or one per joint (see :func:`residual_fractions`);
+            default :data:`DEFAULT_RESIDUAL_FRACTION`.
 
     Raises:
         ValueError: If ``base`` or ``fraction`` is not allowed (the message lists what is).
     """
 
-    def __init__(self, env: gym.Env, base: str = "pfc-robust", fraction: float = DEFAULT_RESIDUAL_FRACTION) -> None:
+    def __init__(
+        self, env: gym.Env, base: str = "pfc-robust", fraction: float | Sequence[float] = DEFAULT_RESIDUAL_FRACTION
+    ) -> None:
         scale = residual_scale(env, fraction)
         super().__init__(env)
         self.inner_loop = attach_residual(env, base)
         self.scale = scale
         self.base_name = base
-        self.fraction = float(fraction)
+        self.fractions = residual_fractions(fraction)
         self.action_space = spaces.Box(-1.0, 1.0, (N_JOINTS,), dtype=np.float32)
 
     def step(self, action: Any) -> tuple[np.ndarray, Any, bool, bool, dict[str, Any]]:
