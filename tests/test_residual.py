@@ -156,3 +156,23 @@ def test_controller_policy_law_action_matches_predict() -> None:
     s = env.unwrapped.obs_slices
     np.testing.assert_allclose(action, env.unwrapped.nominal_model.inverse_dynamics(obs[s["q"]], obs[s["qd"]], u))
     env.close()
+
+
+def test_per_joint_residual_fractions_bound_each_joint_and_zero_switches_one_off() -> None:
+    """A per-joint fraction scales each joint's bound; a 0 leaves that joint exactly as the bare law drives it."""
+    fractions = (0.25, 0.25, 0.1, 0.25, 0.25, 0.0)
+    env = ResidualAction(make(OUTER, scenario="paper-tracking"), "pfc-robust", fraction=fractions)
+    full = residual_scale(env, 0.25)
+    np.testing.assert_allclose(env.scale[[0, 1, 3, 4]], full[[0, 1, 3, 4]])
+    assert env.scale[5] == 0.0 and env.scale[2] == pytest.approx(0.4 * full[2])
+    obs, _ = env.reset(seed=0)
+    total = env.inner_loop.command(obs, env.scale * np.ones(N_JOINTS))
+    bare = make(OUTER, scenario="paper-tracking")
+    alone = make_policy("pfc-robust", bare).predict(bare.reset(seed=0)[0])[0]
+    assert total[5] == alone[5]  # bit for bit: joint 6 gets no residual
+    np.testing.assert_allclose(total[:5] - alone[:5], env.scale[:5], rtol=1e-12)
+    for bad in (0.0, 1.5, (0.1,) * 5, (0.0,) * 6, (0.5, 0.5, 0.5, 0.5, 0.5, -0.1), "0.25"):
+        with pytest.raises(ValueError, match="residual fraction must be a number in"):
+            residual_scale(env, bad)
+    env.close()
+    bare.close()
