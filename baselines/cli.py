@@ -26,7 +26,12 @@ def main(argv: list[str] | None = None) -> int:
         default=None,
         help="model directories (default: every models/*/ with a manifest)",
     )
-    compare.add_argument("--executor", choices=("serial", "process"), default="process")
+    compare.add_argument(
+        "--executor",
+        choices=("serial", "process", "ray"),
+        default="process",
+        help="ray: a local cluster, or the one RAY_ADDRESS names",
+    )
     compare.add_argument("--workers", type=int, default=2, help="worker processes (process executor)")
     compare.add_argument(
         "--suites",

@@ -31,7 +31,7 @@ from controllers.policy import POLICIES, make_policy
 CLASSICAL = (*sorted(POLICIES), "pfc-robust")
 """Names a classical :class:`PolicySpec` accepts."""
 
-EXECUTORS = ("serial", "process")
+EXECUTORS = ("serial", "process", "ray")
 """Executors :func:`run_jobs` knows."""
 
 TRACE_DECIMATION = 5
@@ -235,6 +235,28 @@ def _iter_process(jobs: list[Job], workers: int) -> Iterator[dict[str, Any]]:
             yield future.result()
 
 
+def _iter_ray(jobs: list[Job], workers: int) -> Iterator[dict[str, Any]]:
+    """Jobs as Ray tasks: on the cluster named by RAY_ADDRESS if set (or already connected), else a local one."""
+    import ray
+
+    started = False
+    if not ray.is_initialized():
+        if os.environ.get("RAY_ADDRESS"):
+            ray.init()
+        else:
+            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+        started = True
+    try:
+        task = ray.remote(num_cpus=1)(run_job)
+        pending = [task.remote(job) for job in jobs]
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            yield ray.get(done[0])
+    finally:
+        if started:
+            ray.shutdown()
+
+
 def run_jobs(
     jobs: Iterable[Job],
     results: ResultsFile,
@@ -249,7 +271,8 @@ def run_jobs(
         jobs: The jobs (duplicates run once).
         results: Where finished records live.
         executor: One of :data:`EXECUTORS`.
-        workers: Worker processes for ``process``.
+        workers: Worker processes for ``process``; CPUs of the local cluster ``ray`` starts
+            (ignored when RAY_ADDRESS names an existing cluster).
         progress: Show a progress bar (episodes done, rate, ETA).
         on_result: Called with each new record.
 
@@ -265,7 +288,12 @@ def run_jobs(
         raise ValueError(f"workers must be a positive integer, got {workers!r}")
     unique = {job.key: job for job in jobs}
     todo = [job for key, job in unique.items() if key not in results]
-    stream = _iter_serial(todo) if executor == "serial" else _iter_process(todo, workers)
+    if executor == "serial":
+        stream = _iter_serial(todo)
+    elif executor == "process":
+        stream = _iter_process(todo, workers)
+    else:
+        stream = _iter_ray(todo, workers)
     bar = None
     if progress and todo:
         from tqdm import tqdm

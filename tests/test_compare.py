@@ -62,3 +62,16 @@ def test_report_tables_come_from_the_records(tmp_path: Path) -> None:
     for r in records.values():
         assert f"| {r['scenario']} | {r['policy']} | {r['overall_rms_error']:.3g} |" in text
     assert (tmp_path / "tracking_error.png").exists() and (tmp_path / "compare.csv").exists()
+
+
+@pytest.mark.timeout(300)
+def test_ray_executor_gives_the_same_records_as_serial(tmp_path: Path) -> None:
+    """On a local Ray instance (ray.init(num_cpus=2), started by the test) the records equal the serial ones."""
+    ray = pytest.importorskip("ray")
+    serial = run_jobs(_jobs(), ResultsFile(tmp_path / "a.jsonl"), "serial", progress=False)
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        on_ray = run_jobs(_jobs(), ResultsFile(tmp_path / "b.jsonl"), "ray", workers=2, progress=False)
+    finally:
+        ray.shutdown()
+    assert on_ray == serial
