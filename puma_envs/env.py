@@ -18,6 +18,7 @@ from typing import Any, Protocol, SupportsFloat
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from gymnasium.utils import EzPickle
 
 from puma_envs.actuation import Actuation, Actuator, actuate
 from puma_envs.constants import CONTROL_DT, JOINT_LOWER, JOINT_UPPER, N_JOINTS, PEAK_TORQUES
@@ -122,7 +123,7 @@ def _per_joint(name: str, value: float | Sequence[float]) -> np.ndarray:
     return arr
 
 
-class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
+class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
     """Joint-space trajectory tracking with a PyBullet PUMA 560.
 
     Args:
@@ -158,6 +159,10 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
     (rad), qd - qd_ref (rad/s), preview - q (rad), all measured),
     ``error_integral`` (integral of measured q - q_ref since reset, rad s) and
     ``previous_action`` (the last action given to ``step``, action units).
+
+    Pickling an env (e.g. to send it to a worker) pickles its constructor
+    arguments; the copy is a fresh env built from them (Gymnasium's ``EzPickle``),
+    without the original's episode state or inner loop.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}  # noqa: RUF012 (gym.Env's own attribute)
@@ -176,6 +181,20 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
         reward_weights: Mapping[str, float] | None = None,
         render_mode: str | None = None,
     ) -> None:
+        EzPickle.__init__(
+            self,
+            action_mode=action_mode,
+            scenario=scenario,
+            control_dt=control_dt,
+            substeps=substeps,
+            action_repeat=action_repeat,
+            torque_limits=torque_limits,
+            accel_limits=accel_limits,
+            preview_steps=preview_steps,
+            observation_extras=observation_extras,
+            reward_weights=reward_weights,
+            render_mode=render_mode,
+        )
         # Validate everything before building anything, so a bad call leaves no
         # half-made physics server behind.
         if action_mode not in ACTION_MODES:

@@ -464,3 +464,20 @@ def test_reset_option_switches_scenario() -> None:
     with pytest.raises(ValueError, match="give a registered name"):
         env.reset(options={"scenario": "nope"})
     env.close()
+
+
+def test_a_pickled_env_rebuilds_itself_from_its_arguments() -> None:
+    """pickle gives a fresh, working env with the same arguments: same first observation for the same seed."""
+    import pickle
+
+    env = PumaTrackingEnv(action_mode="outer_loop", scenario="robustness", action_repeat=5)
+    obs, _ = env.reset(seed=1003)
+    env.step(np.zeros(N_JOINTS))
+    copy = pickle.loads(pickle.dumps(env))
+    assert copy.action_repeat == 5 and copy.action_mode == "outer_loop" and copy.scenario.name == "robustness"
+    with pytest.raises(RuntimeError, match="reset"):
+        copy.step(np.zeros(N_JOINTS))  # no episode state travels
+    copy_obs, _ = copy.reset(seed=1003)
+    np.testing.assert_array_equal(copy_obs, obs)
+    env.close()
+    copy.close()
