@@ -2,7 +2,12 @@
 
 from __future__ import annotations
 
+import os
 import pickle
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -75,3 +80,32 @@ def test_ray_executor_gives_the_same_records_as_serial(tmp_path: Path) -> None:
     finally:
         ray.shutdown()
     assert on_ray == serial
+
+
+@pytest.mark.timeout(600)
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL], ids=["SIGINT", "SIGKILL"])
+def test_killed_compare_resumes_to_the_uninterrupted_tables(tmp_path: Path, sig: signal.Signals) -> None:
+    """Kill puma-bench compare mid-run, rerun it: whole records only, finished ones kept, same final tables."""
+    root = Path(__file__).resolve().parents[1]
+    env = {**os.environ, "PYTHONPATH": str(root)}
+
+    def command(out: Path) -> list[str]:
+        options = ["--suites", "paper", "sweep-inertia", "--executor", "serial", "--no-progress"]
+        return [sys.executable, "-m", "baselines.cli", "compare", "--out", str(out), "--models", *options]
+
+    reference = tmp_path / "reference"
+    subprocess.run(command(reference), check=True, env=env, capture_output=True, timeout=300)
+    out = tmp_path / "interrupted"
+    run = subprocess.Popen(command(out), env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    records = out / "records.jsonl"
+    deadline = time.monotonic() + 240
+    while not (records.exists() and records.read_bytes().count(b"\n") >= 5):
+        assert run.poll() is None and time.monotonic() < deadline
+        time.sleep(0.05)
+    run.send_signal(sig)
+    run.wait(timeout=60)
+    kept = ResultsFile(records).records  # parses: no half-written line survives
+    assert 5 <= len(kept) < 40
+    subprocess.run(command(out), check=True, env=env, capture_output=True, timeout=300)
+    assert (out / "compare.md").read_text() == (reference / "compare.md").read_text()
+    assert (out / "compare.csv").read_text() == (reference / "compare.csv").read_text()
