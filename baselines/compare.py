@@ -116,6 +116,44 @@ def paper_table(records: Sequence[dict[str, Any]]) -> str:
     return markdown_table(["scenario", "policy", "RMS err (rad)", "peak err (rad)", "peak τ (N m)", "diverged"], rows)
 
 
+TARGET_GAIN = 0.30
+"""The learning target: the best learned policy's median RMS error on the robustness
+suite at least this much below the best classical controller's, with no divergence."""
+
+
+def target_check(records: Sequence[dict[str, Any]]) -> str:
+    """Whether the best learned policy meets the learning target, computed from the records."""
+    robust = [r for r in records if _suite_of(r) == "robustness"]
+    medians = {
+        p: float(np.median([r["overall_rms_error"] for r in robust if r["policy"] == p])) for p in _policies(robust)
+    }
+    classical = {p: m for p, m in medians.items() if p in CLASSICAL_ORDER}
+    learned = {p: m for p, m in medians.items() if p not in CLASSICAL_ORDER}
+    if not classical or not learned:
+        return "No learned policy was evaluated on the robustness suite."
+    best_c = min(classical, key=classical.__getitem__)
+    best_l = min(learned, key=learned.__getitem__)
+    gain = 1.0 - learned[best_l] / classical[best_c]
+    diverged = sum(r["diverged"] for r in robust if r["policy"] == best_l)
+    n = sum(r["policy"] == best_l for r in robust)
+
+    def peak(policy: str) -> float:
+        match = [r for r in records if r["policy"] == policy and r["scenario"] == "paper-tracking"]
+        return float(match[0]["overall_max_error"]) if match else float("nan")
+
+    robust_ok = gain >= TARGET_GAIN and diverged == 0
+    tracking_ok = peak(best_l) <= peak("ctc-paper")
+    lines = [
+        f"- Best classical on the robustness suite: `{best_c}`, median RMS error {classical[best_c]:.3g} rad.",
+        f"- Best learned: `{best_l}`, median RMS error {learned[best_l]:.3g} rad: {100 * gain:.0f} % lower"
+        f" (target ≥ {100 * TARGET_GAIN:.0f} %), {diverged} of {n} episodes diverged (target 0):"
+        f" **{'met' if robust_ok else 'not met'}**.",
+        f"- `{best_l}` on `paper-tracking`: peak error {peak(best_l):.3g} rad against `ctc-paper`'s"
+        f" {peak('ctc-paper'):.3g} rad (target: at or below): **{'met' if tracking_ok else 'not met'}**.",
+    ]
+    return "\n".join(lines)
+
+
 def write_csv(records: Sequence[dict[str, Any]], path: Path) -> None:
     """One row per episode: policy, scenario, seed, digest, overall and per-joint errors."""
     fields = ["policy", "scenario", "seed", "episode_digest", "diverged", "overall_rms_error", "overall_max_error"]
@@ -208,6 +246,7 @@ def report(records: Sequence[dict[str, Any]], out: Path) -> str:
         "Same (scenario, seed) pairs for every policy; PUMA peak torques; errors over every 1 ms control period.",
         "",
     ]
+    parts += ["## Learning target", "", target_check(records), ""]
     parts += ["## Paper scenarios", "", paper_table(records), ""]
     for suite in ("robustness", "generalization"):
         if any(_suite_of(r) == suite for r in records):
