@@ -232,7 +232,8 @@ def plot_sweeps(records: Sequence[dict[str, Any]], path: Path) -> None:
         ax.set_xlabel(xlabel)
         ax.grid(True, which="both", alpha=0.3)
     axes[0].set_ylabel("RMS tracking error (rad); x = diverged")
-    axes[1].legend(fontsize=7)
+    if axes[1].get_legend_handles_labels()[0]:
+        axes[1].legend(fontsize=7)
     fig.suptitle("Paper motion, PUMA peak torques, model not told of the change")
     fig.tight_layout()
     fig.savefig(path, dpi=110)

@@ -495,7 +495,7 @@ def plot_training_curve(directory: Path) -> None:
     history = manifest["history"]
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4))
     monitor = directory / "monitor_0.monitor.csv"
-    if monitor.exists():
+    if monitor.exists() and monitor.read_text().count("\n") > 2:  # two header lines, then episodes
         rows = np.genfromtxt(monitor, delimiter=",", skip_header=2, usecols=(0, 1), ndmin=2)
         if rows.size:
             steps = np.cumsum(rows[:, 1])

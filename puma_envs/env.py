@@ -272,6 +272,7 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         self.actuator = Actuator(action_bound=bound, torque_limits=limits, linearize=action_mode == "outer_loop")
         self.obs_slices = self._layout(len(preview), extras)
         self._extra_blocks = [getattr(self, f"_{name}_block") for name in extras]
+        self._integrate_error = "error_integral" in extras
         self.observation_space = self._observation_box(self.obs_slices, bound)
         self._observation_box_low = self.observation_space.low
         self._observation_box_high = self.observation_space.high
@@ -546,7 +547,8 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
                     trace[key].append(period[key])
             if diverged:
                 break
-            self._error_integral = self._error_integral + (self._q_meas - self._ref_q[self._step]) * self.control_dt
+            if self._integrate_error:
+                self._error_integral = self._error_integral + (self._q_meas - self._ref_q[self._step]) * self.control_dt
         self._previous_action = action
         reward = sum(terms.values())
         truncated = self._step >= self._n_steps and not diverged
