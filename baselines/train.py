@@ -209,6 +209,11 @@ def parse_args(argv: Sequence[str] | None) -> tuple[TrainConfig, Path, bool]:
     return config, args.out, not args.no_progress
 
 
+def n_training_envs(algo: str) -> int:
+    """Envs stepped side by side in training: four for PPO (on-policy batches), one otherwise."""
+    return 4 if algo == "ppo" else 1
+
+
 def make_training_env(config: TrainConfig, out: Path, resumes: int = 0) -> Any:
     """The vectorized training env (one env for off-policy, four for PPO), not yet normalized.
 
@@ -219,7 +224,7 @@ def make_training_env(config: TrainConfig, out: Path, resumes: int = 0) -> Any:
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     stack = config.stack()
-    n_envs = 4 if config.algo == "ppo" else 1
+    n_envs = n_training_envs(config.algo)
 
     def build(index: int) -> Any:
         def thunk() -> Any:
@@ -486,30 +491,37 @@ class Trainer:
 
 def plot_training_curve(directory: Path) -> None:
     """``training_curve.png``: episode returns (monitor) and validation return/RMS error against steps."""
+    import textwrap
+
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import FuncFormatter
 
     manifest = json.loads((directory / MANIFEST).read_text())
     history = manifest["history"]
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4))
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.4))
     monitor = directory / "monitor_0.monitor.csv"
     if monitor.exists() and monitor.read_text().count("\n") > 2:  # two header lines, then episodes
         rows = np.genfromtxt(monitor, delimiter=",", skip_header=2, usecols=(0, 1), ndmin=2)
         if rows.size:
-            steps = np.cumsum(rows[:, 1])
-            ax1.plot(steps, rows[:, 0], ".", ms=2, alpha=0.4, label="training episodes")
+            # Only env 0 of the vector is monitored; the others step alongside it.
+            steps = np.cumsum(rows[:, 1]) * n_training_envs(manifest["algorithm"])
+            ax1.plot(steps, rows[:, 0], ".", ms=2, alpha=0.4, label="training episodes (env 0)")
     ax1.plot([h["timesteps"] for h in history], [h["mean_return"] for h in history], "o-", label="validation (mean)")
     ax1.axvline(manifest["selected_at_timesteps"], color="k", ls=":", label="shipped checkpoint")
-    ax1.set_xlabel("policy steps")
     ax1.set_ylabel("return (training reward weights)")
     ax1.set_yscale("symlog", linthresh=1.0)
     ax1.legend(fontsize=8)
     ax2.semilogy([h["timesteps"] for h in history], [h["mean_rms_error"] for h in history], "o-")
-    ax2.set_xlabel("policy steps")
     ax2.set_ylabel("validation RMS tracking error (rad)")
-    fig.suptitle(f"{directory.name}: {manifest['command']}", fontsize=8)
+    thousands = FuncFormatter(lambda x, _: f"{x / 1000:g}k")
+    for ax in (ax1, ax2):
+        ax.set_xlabel("policy steps")
+        ax.xaxis.set_major_formatter(thousands)
+        ax.grid(True, which="both", alpha=0.3)
+    fig.suptitle("\n".join(textwrap.wrap(manifest["command"], 150)), fontsize=7)
     fig.tight_layout()
     fig.savefig(directory / "training_curve.png", dpi=110)
     plt.close(fig)
