@@ -24,6 +24,7 @@ from puma_envs.actuation import Actuator, applied_acceleration
 from puma_envs.constants import N_JOINTS, PEAK_TORQUES
 from puma_envs.env import DEFAULT_ACCEL_LIMIT
 from puma_envs.model import RigidBodyModel
+from puma_envs.spec import per_joint_array
 
 RESIDUAL_BASES = ("ctc-paper", "ctc", "pfc", "pfc-robust")
 """Classical laws a residual can be added to."""
@@ -44,17 +45,11 @@ def residual_fractions(fraction: float | Sequence[float]) -> np.ndarray:
     message = (
         f"residual fraction must be a number in (0, 1] or {N_JOINTS} numbers in [0, 1], not all 0; got {fraction!r}"
     )
-    if isinstance(fraction, (bool, str, bytes)):
+    scalar = isinstance(fraction, (int, float)) and not isinstance(fraction, bool)
+    values = per_joint_array(fraction, message)
+    if scalar and not values[0] > 0.0:
         raise ValueError(message)
-    try:
-        values = np.array(fraction, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(message) from exc
-    if values.ndim == 0:
-        if not 0.0 < float(values) <= 1.0:
-            raise ValueError(message)
-        return np.full(N_JOINTS, float(values))
-    if values.shape != (N_JOINTS,) or not np.all((values >= 0.0) & (values <= 1.0)) or not values.any():
+    if not np.all((values >= 0.0) & (values <= 1.0)) or not values.any():
         raise ValueError(message)
     return values
 

@@ -26,6 +26,7 @@ from puma_envs.disturbance import OUTPUT_AMPLITUDE
 from puma_envs.model import RigidBodyModel
 from puma_envs.plant import BulletPlant
 from puma_envs.scenario import Episode, Scenario, resolve_scenario
+from puma_envs.spec import per_joint_array
 
 ACTION_MODES = ("torque", "outer_loop")
 """``torque``: joint torques (N m). ``outer_loop``: joint accelerations u (rad/s^2),
@@ -108,17 +109,8 @@ class InnerLoop(Protocol):
 def _per_joint(name: str, value: float | Sequence[float]) -> np.ndarray:
     """A positive finite bound per joint from a scalar or 6 numbers."""
     message = f"{name} must be a positive finite number or {N_JOINTS} of them, got {value!r}"
-    if isinstance(value, (bool, str, bytes)) or (
-        isinstance(value, Sequence) and any(isinstance(v, bool) for v in value)
-    ):
-        raise ValueError(message)
-    try:
-        arr = np.array(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(message) from exc
-    if arr.ndim == 0:
-        arr = np.full(N_JOINTS, float(arr))
-    if arr.shape != (N_JOINTS,) or not np.all(np.isfinite(arr)) or not np.all(arr > 0.0):
+    arr = per_joint_array(value, message)
+    if not np.all(arr > 0.0):
         raise ValueError(message)
     return arr
 

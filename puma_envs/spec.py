@@ -152,3 +152,24 @@ def require_keys(raw: Any, field: str, required: set[str], optional: set[str]) -
     if unknown:
         raise ScenarioError(f"{field}: unknown keys {sorted(unknown)}; allowed: {sorted(required | optional)}")
     return raw
+
+
+def per_joint_array(value: Any, message: str) -> np.ndarray:
+    """One number or one per joint, as a float array of shape (6,); anything else raises ValueError(message).
+
+    Booleans and strings are refused (numpy would turn them into numbers). The
+    caller checks the range it allows.
+    """
+    if isinstance(value, (bool, str, bytes)) or (
+        isinstance(value, Sequence) and any(isinstance(v, (bool, str, bytes)) for v in value)
+    ):
+        raise ValueError(message)
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(message) from exc
+    if arr.ndim == 0:
+        arr = np.full(N_JOINTS, float(arr))
+    if arr.shape != (N_JOINTS,) or not np.all(np.isfinite(arr)):
+        raise ValueError(message)
+    return arr

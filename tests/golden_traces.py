@@ -1,6 +1,6 @@
 """Golden traces: fixed (scenario, seed, actions) runs whose every bit a speed-up must preserve.
 
-    python -m tests.golden_traces   # rewrite tests/golden/traces.npz (only for a deliberate physics change)
+python -m tests.golden_traces   # rewrite tests/golden/traces.npz (only for a deliberate physics change)
 """
 
 from __future__ import annotations
