@@ -42,6 +42,10 @@ def comparison_jobs(models: Sequence[Path], suites: Sequence[str] = SUITES) -> l
         raise ValueError(f"unknown suites {unknown}; choose from {sorted(puma_envs.EVALUATION_SUITES)}")
     policies = [PolicySpec.classical(name) for name in CLASSICAL_ORDER if name in CLASSICAL]
     policies += [PolicySpec.model(m) for m in models]
+    labels = [p.label for p in policies]
+    doubles = sorted({label for label in labels if labels.count(label) > 1})
+    if doubles:
+        raise ValueError(f"policy labels {doubles} appear twice; model directories need distinct names")
     return [
         make_job(policy, scenario, seed, ENV_ID, keep_trace=suite == "paper")
         for suite in suites
@@ -60,13 +64,32 @@ def _policies(records: Sequence[dict[str, Any]]) -> list[str]:
     return [p for p in CLASSICAL_ORDER if p in seen] + [p for p in seen if p not in CLASSICAL_ORDER]
 
 
+def _by_policy(records: Sequence[dict[str, Any]], suite: str) -> dict[str, list[dict[str, Any]]]:
+    """Each policy's records on one suite (policies without any left out)."""
+    rows = {p: [r for r in records if _suite_of(r) == suite and r["policy"] == p] for p in _policies(records)}
+    return {p: rs for p, rs in rows.items() if rs}
+
+
+def _best(rows_by_policy: dict[str, list[dict[str, Any]]], policies: Sequence[str]) -> str | None:
+    """The policy with the lowest median RMS error among those that never diverged (else among all)."""
+    candidates = [p for p in policies if p in rows_by_policy]
+    stable = [p for p in candidates if not any(r["diverged"] for r in rows_by_policy[p])]
+    pool = stable or candidates
+    if not pool:
+        return None
+    return min(pool, key=lambda p: float(np.median([r["overall_rms_error"] for r in rows_by_policy[p]])))
+
+
 def suite_table(records: Sequence[dict[str, Any]], suite: str) -> str:
-    """Per policy on one suite: episodes, diverged, median/worst RMS and peak error, gap to the best classical."""
-    rows_by_policy = {p: [r for r in records if _suite_of(r) == suite and r["policy"] == p] for p in _policies(records)}
-    rows_by_policy = {p: rs for p, rs in rows_by_policy.items() if rs}
+    """Per policy on one suite: episodes, diverged, median/worst RMS and peak error, gap to the best classical.
+
+    A diverged episode's RMS error covers only the periods before it diverged, so
+    the best classical controller is chosen among those that never diverge.
+    """
+    rows_by_policy = _by_policy(records, suite)
     medians = {p: float(np.median([r["overall_rms_error"] for r in rs])) for p, rs in rows_by_policy.items()}
-    classical = [m for p, m in medians.items() if p in CLASSICAL_ORDER]
-    best = min(classical) if classical else float("nan")
+    best_name = _best(rows_by_policy, CLASSICAL_ORDER)
+    best = medians[best_name] if best_name is not None else float("nan")
     rows = []
     for policy, rs in rows_by_policy.items():
         rms = [r["overall_rms_error"] for r in rs]
@@ -91,7 +114,7 @@ def suite_table(records: Sequence[dict[str, Any]], suite: str) -> str:
         "worst RMS err (rad)",
         "median peak err (rad)",
         "worst peak err (rad)",
-        "median RMS vs best classical",
+        f"median RMS vs {best_name or 'best classical'}",
     ]
     return markdown_table(header, rows)
 
@@ -123,19 +146,16 @@ suite at least this much below the best classical controller's, with no divergen
 
 def target_check(records: Sequence[dict[str, Any]]) -> str:
     """Whether the best learned policy meets the learning target, computed from the records."""
-    robust = [r for r in records if _suite_of(r) == "robustness"]
-    medians = {
-        p: float(np.median([r["overall_rms_error"] for r in robust if r["policy"] == p])) for p in _policies(robust)
-    }
-    classical = {p: m for p, m in medians.items() if p in CLASSICAL_ORDER}
-    learned = {p: m for p, m in medians.items() if p not in CLASSICAL_ORDER}
-    if not classical or not learned:
+    rows_by_policy = _by_policy(records, "robustness")
+    learned_names = [p for p in rows_by_policy if p not in CLASSICAL_ORDER]
+    best_c, best_l = _best(rows_by_policy, CLASSICAL_ORDER), _best(rows_by_policy, learned_names)
+    if best_c is None or best_l is None:
         return "No learned policy was evaluated on the robustness suite."
-    best_c = min(classical, key=classical.__getitem__)
-    best_l = min(learned, key=learned.__getitem__)
+    classical = {best_c: float(np.median([r["overall_rms_error"] for r in rows_by_policy[best_c]]))}
+    learned = {best_l: float(np.median([r["overall_rms_error"] for r in rows_by_policy[best_l]]))}
     gain = 1.0 - learned[best_l] / classical[best_c]
-    diverged = sum(r["diverged"] for r in robust if r["policy"] == best_l)
-    n = sum(r["policy"] == best_l for r in robust)
+    diverged = sum(r["diverged"] for r in rows_by_policy[best_l])
+    n = len(rows_by_policy[best_l])
 
     def peak(policy: str) -> float:
         match = [r for r in records if r["policy"] == policy and r["scenario"] == "paper-tracking"]
@@ -144,6 +164,8 @@ def target_check(records: Sequence[dict[str, Any]]) -> str:
     robust_ok = gain >= TARGET_GAIN and diverged == 0
     tracking_ok = peak(best_l) <= peak("ctc-paper")
     lines = [
+        "Best = lowest median RMS error among the policies that never diverge on the suite (RMS over all joints).",
+        "",
         f"- Best classical on the robustness suite: `{best_c}`, median RMS error {classical[best_c]:.3g} rad.",
         f"- Best learned: `{best_l}`, median RMS error {learned[best_l]:.3g} rad: {100 * gain:.0f} % lower"
         f" (target ≥ {100 * TARGET_GAIN:.0f} %), {diverged} of {n} episodes diverged (target 0):"

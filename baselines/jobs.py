@@ -23,6 +23,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+import puma_envs
 from baselines.evaluate import EpisodeRecord, run_episode
 from baselines.learned import load_policy, read_manifest
 from baselines.metrics import episode_metrics
@@ -72,7 +73,8 @@ class PolicySpec:
     def model(cls, directory: str | Path) -> PolicySpec:
         """A trained model directory (its manifest is read, nothing unpickled)."""
         manifest = read_manifest(directory)
-        return cls(name=str(directory), label=Path(directory).name, model_sha256=manifest["sha256"])
+        path = Path(directory).resolve()
+        return cls(name=str(path), label=path.name, model_sha256=manifest["sha256"])
 
     @property
     def is_model(self) -> bool:
@@ -100,9 +102,13 @@ class Job:
     keep_trace: bool = False
 
     def to_json(self) -> dict[str, Any]:
+        # The scenario's content hash and the package version are part of the key: a
+        # changed scenario or a new release never reuses an old result.
         return {
             "policy": {"name": self.policy.name, "label": self.policy.label, "sha256": self.policy.model_sha256},
             "scenario": self.scenario,
+            "scenario_hash": puma_envs.SCENARIOS[self.scenario].hash,
+            "version": puma_envs.__version__,
             "seed": self.seed,
             "env_id": self.env_id,
             "env_kwargs": dict(self.env_kwargs),
@@ -171,8 +177,10 @@ def summarize(job: Job, record: EpisodeRecord) -> dict[str, Any]:
         **{k: clean(v) for k, v in metrics.items() if k != "step_time_us"},
     }
     if job.keep_trace:
+        errors = record.error[TRACE_DECIMATION - 1 :: TRACE_DECIMATION]
         result["trace_time"] = record.time[TRACE_DECIMATION - 1 :: TRACE_DECIMATION].tolist()
-        result["trace_error"] = record.error[TRACE_DECIMATION - 1 :: TRACE_DECIMATION].tolist()
+        # A diverged episode may end in NaN, which JSON cannot hold: None marks it.
+        result["trace_error"] = [[float(v) if np.isfinite(v) else None for v in row] for row in errors]
     return result
 
 
@@ -201,10 +209,13 @@ class ResultsFile:
     def _load(self) -> None:
         data = self.path.read_bytes()
         good = data.rfind(b"\n") + 1  # everything after the last newline is a cut-off write
-        for line in data[:good].splitlines():
+        for number, line in enumerate(data[:good].splitlines(), start=1):
             if line.strip():
-                record = json.loads(line)
-                self.records[record["key"]] = record
+                try:
+                    record = json.loads(line)
+                    self.records[record["key"]] = record
+                except (json.JSONDecodeError, KeyError, TypeError) as exc:
+                    raise ValueError(f"{self.path}:{number}: not a result record ({exc}); move the file aside") from exc
         if good < len(data):
             with open(self.path, "r+b") as f:
                 f.truncate(good)

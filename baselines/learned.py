@@ -11,6 +11,7 @@ differ *before* anything is unpickled. The manifest itself is plain JSON.
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -156,8 +157,11 @@ def read_manifest(directory: str | Path) -> dict[str, Any]:
     return manifest
 
 
-def verify_model(directory: str | Path) -> Path:
-    """The model zip's path, after checking its SHA-256 against the manifest.
+def verified_model_bytes(directory: str | Path) -> bytes:
+    """The model zip's bytes, after checking their SHA-256 against the manifest.
+
+    The bytes are read once and the same bytes are then loaded, so the file
+    cannot be swapped between the check and the unpickling.
 
     Raises:
         ValueError: If the zip is missing or its bytes differ (names the file and the expected hash).
@@ -165,14 +169,16 @@ def verify_model(directory: str | Path) -> Path:
     directory = Path(directory)
     manifest = read_manifest(directory)
     path = directory / MODEL_ZIP
-    if not path.is_file():
-        raise ValueError(f"{path}: missing (the manifest expects sha256 {manifest['sha256']})")
-    actual = sha256_of(path)
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise ValueError(f"{path}: cannot be read ({exc}); the manifest expects sha256 {manifest['sha256']}") from exc
+    actual = hashlib.sha256(data).hexdigest()
     if actual != manifest["sha256"]:
         raise ValueError(
             f"{path}: sha256 {actual} does not match the manifest's {manifest['sha256']}; refusing to unpickle it"
         )
-    return path
+    return data
 
 
 def load_policy(directory: str | Path, name: str | None = None) -> LearnedPolicy:
@@ -189,9 +195,9 @@ def load_policy(directory: str | Path, name: str | None = None) -> LearnedPolicy
     """
     directory = Path(directory)
     manifest = read_manifest(directory)
-    path = verify_model(directory)
+    data = verified_model_bytes(directory)
     cls = algorithm_class(manifest["algorithm"])
-    model = cls.load(path, device="cpu")
+    model = cls.load(io.BytesIO(data), device="cpu")
     raw_norm = manifest.get("normalization")
     normalizer = ObservationNormalizer.from_json(raw_norm) if raw_norm else None
     return LearnedPolicy(model, PolicyStack.from_json(manifest["stack"]), normalizer, name or directory.name)

@@ -17,7 +17,13 @@ import gymnasium as gym
 import numpy as np
 
 import puma_envs
-from controllers.residual import DEFAULT_RESIDUAL_FRACTION, RESIDUAL_BASES, attach_residual, residual_scale
+from controllers.residual import (
+    DEFAULT_RESIDUAL_FRACTION,
+    RESIDUAL_BASES,
+    attach_residual,
+    home_inertia,
+    residual_scale,
+)
 
 RESIDUAL_CHOICES = ("ctc", "ctc-paper", "pfc-robust")
 """Classical laws ``puma-train --residual-on`` accepts (``pfc`` diverges under the training distribution)."""
@@ -67,7 +73,10 @@ class PolicyStack:
         """Parse a manifest's ``stack`` entry (plain JSON data; nothing is executed)."""
         unknown = set(raw) - {"env_id", "env_kwargs", "residual_on", "residual_fraction", "torque_accel_scale"}
         if unknown or "env_id" not in raw:
-            raise ValueError(f"a stack needs env_id and may have env_kwargs, residual_on, residual_fraction; got {raw}")
+            raise ValueError(
+                "a stack needs env_id and may have env_kwargs, residual_on, residual_fraction, torque_accel_scale;"
+                f" got {raw}"
+            )
         kwargs = dict(raw.get("env_kwargs", {}))
         for key in ("preview_steps", "observation_extras"):
             if key in kwargs:
@@ -103,8 +112,7 @@ class PolicyStack:
         low, high = np.asarray(space.low, dtype=np.float64), np.asarray(space.high, dtype=np.float64)
         base: Any = env.unwrapped
         if self.torque_accel_scale is not None and base.action_mode == "torque":
-            inertia = np.diag(base.nominal_model.mass_matrix(np.zeros(len(high))))
-            return np.zeros_like(high), np.minimum(high, inertia * self.torque_accel_scale)
+            return np.zeros_like(high), np.minimum(high, home_inertia(env) * self.torque_accel_scale)
         return (high + low) / 2.0, (high - low) / 2.0
 
 

@@ -33,6 +33,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+import puma_envs
 from baselines.evaluate import run_episode
 from baselines.learned import (
     ALGORITHMS,
@@ -45,7 +46,8 @@ from baselines.learned import (
 )
 from baselines.stack import RESIDUAL_CHOICES, NetworkActions, PolicyStack
 from controllers.residual import residual_fractions
-from puma_envs.env import OBSERVATION_EXTRAS
+from puma_envs.env import _MAX_ACTION_REPEAT as MAX_ACTION_REPEAT
+from puma_envs.env import ACTION_MODES, OBSERVATION_EXTRAS
 
 TRAIN_SCENARIO = "train"
 NOMINAL_SCENARIO = "train-nominal"
@@ -68,9 +70,14 @@ TORQUE_ACCEL_SCALE = 4000.0
 see :class:`~baselines.stack.PolicyStack`). 4000 lets joint 5 hold a 3 kg payload
 (2.9 N m) and keeps an exploring joint 6 near 0.16 N m."""
 
-ENV_IDS = {"outer_loop": "PumaTrackingOuterLoop-v0", "torque": "PumaTracking-v0"}
+ENV_IDS = {
+    mode: next(env_id for env_id, kwargs in puma_envs.ENV_IDS.items() if kwargs == {"action_mode": mode})
+    for mode in ACTION_MODES
+}
+"""The base env id of each action mode (the scenario is passed as a keyword)."""
 CHECKPOINT = "checkpoint"
 BEST = "best"
+BEST_JSON = "best.json"
 
 
 @dataclass(frozen=True)
@@ -146,8 +153,9 @@ def parse_args(argv: Sequence[str] | None) -> tuple[TrainConfig, Path, bool]:
     parser.add_argument("--residual-on", choices=RESIDUAL_CHOICES, default=None, help="learn a residual on this law")
     parser.add_argument(
         "--residual-fraction",
-        default="0.25",
-        help="residual bound as a fraction of peak torque: one number, or 6 comma-separated (one per joint)",
+        default=None,
+        help="residual bound as a fraction of peak torque: one number, or 6 comma-separated (one per joint);"
+        " default 0.25",
     )
     parser.add_argument("--timesteps", type=int, required=True, help="total policy steps (env.step calls)")
     parser.add_argument("--seed", type=int, default=0, help=f"training seed, 0-{MAX_TRAIN_SEED}")
@@ -169,10 +177,16 @@ def parse_args(argv: Sequence[str] | None) -> tuple[TrainConfig, Path, bool]:
     args = parser.parse_args(argv)
     if args.timesteps < 1:
         parser.error("--timesteps must be >= 1")
-    if not 0 <= args.seed <= MAX_TRAIN_SEED:
-        parser.error(f"--seed must be in [0, {MAX_TRAIN_SEED}] (higher seeds are validation and evaluation seeds)")
+    # Env i of a vector is seeded seed + i: every one must stay below the validation seeds.
+    max_seed = MAX_TRAIN_SEED - (n_training_envs(args.algo) - 1)
+    if not 0 <= args.seed <= max_seed:
+        parser.error(
+            f"--seed must be in [0, {max_seed}] for {args.algo} (seeds from 900 are validation and evaluation)"
+        )
+    if args.residual_fraction is not None and args.residual_on is None:
+        parser.error("--residual-fraction needs --residual-on")
     try:
-        parts = [float(x) for x in args.residual_fraction.split(",")]
+        parts = [float(x) for x in (args.residual_fraction or "0.25").split(",")]
         fraction: float | tuple[float, ...] = parts[0] if len(parts) == 1 else tuple(parts)
         residual_fractions(fraction)
     except ValueError as exc:
@@ -184,6 +198,10 @@ def parse_args(argv: Sequence[str] | None) -> tuple[TrainConfig, Path, bool]:
     for name in ("action_repeat", "eval_every", "checkpoint_every", "buffer_size"):
         if getattr(args, name) < 1:
             parser.error(f"--{name.replace('_', '-')} must be >= 1")
+    if args.action_repeat > MAX_ACTION_REPEAT:
+        parser.error(f"--action-repeat must be in [1, {MAX_ACTION_REPEAT}]")
+    if args.learning_starts < 0:
+        parser.error("--learning-starts must be >= 0")
     try:
         net = tuple(int(x) for x in args.net.split(","))
     except ValueError:
@@ -203,7 +221,7 @@ def parse_args(argv: Sequence[str] | None) -> tuple[TrainConfig, Path, bool]:
         validation_episodes=args.validation_episodes,
         checkpoint_every=args.checkpoint_every,
         buffer_size=args.buffer_size,
-        learning_starts=max(0, args.learning_starts),
+        learning_starts=args.learning_starts,
         nominal_fraction=float(args.nominal_fraction),
     )
     return config, args.out, not args.no_progress
@@ -258,7 +276,8 @@ class ScenarioMix(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray]):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> Any:
         if seed is not None:
-            self._choice = np.random.default_rng(seed)
+            # Not default_rng(seed): that is the env's own stream, and the choice would echo its first draw.
+            self._choice = np.random.default_rng([seed, 1])
         name = self._scenarios[1] if self._choice.random() < self._fraction else self._scenarios[0]
         return self.env.reset(seed=seed, options={**(options or {}), "scenario": name})
 
@@ -305,7 +324,11 @@ def _write_json(path: Path, data: Any) -> None:
 
 
 def validate(policy: LearnedPolicy, pairs: list[tuple[str, int]]) -> dict[str, Any]:
-    """Returns and RMS errors of a policy on the validation pairs (the loader's path, so reproducible)."""
+    """Returns and RMS errors of a policy on the validation pairs (the loader's path, so reproducible).
+
+    ``rms_error`` is the RMS over time of the error norm, sqrt(mean_t ||e(t)||^2) (rad),
+    sqrt(6) times the per-joint RMS the comparison tables report.
+    """
     returns, rms = [], []
     for scenario, seed in pairs:
         record = run_episode(policy, scenario, seed)
@@ -347,40 +370,55 @@ class Trainer:
             self.out.mkdir(parents=True, exist_ok=True)
             _write_json(path, mine)
 
-    def _save_checkpoint(self, model: Any, venv: Any) -> None:
-        """Model, replay buffer, normalization and progress, swapped in as one directory."""
-        final = self.out / CHECKPOINT
-        tmp = self.out / (CHECKPOINT + ".tmp")
+    def _swap_in(self, name: str, write: Any) -> None:
+        """Fill ``out/<name>`` through ``write(tmp_dir)`` and swap it in whole (a reader sees old or new)."""
+        final, tmp, old = (self.out / (name + suffix) for suffix in ("", ".tmp", ".old"))
         shutil.rmtree(tmp, ignore_errors=True)
         tmp.mkdir()
-        model.save(tmp / MODEL_ZIP)
-        if hasattr(model, "replay_buffer") and model.replay_buffer is not None:
-            model.save_replay_buffer(tmp / "replay_buffer.pkl")
-        venv.save(str(tmp / "vecnormalize.pkl"))
-        self.state["num_timesteps"] = int(model.num_timesteps)
-        _write_json(tmp / "state.json", self.state)
-        old = self.out / (CHECKPOINT + ".old")
+        write(tmp)
         shutil.rmtree(old, ignore_errors=True)
         if final.exists():
             os.replace(final, old)
         os.replace(tmp, final)
         shutil.rmtree(old, ignore_errors=True)
 
+    def _save_checkpoint(self, model: Any, venv: Any) -> None:
+        """Model, replay buffer, normalization and progress, swapped in as one directory."""
+        self.state["num_timesteps"] = int(model.num_timesteps)
+
+        def write(tmp: Path) -> None:
+            model.save(tmp / MODEL_ZIP)
+            if hasattr(model, "replay_buffer") and model.replay_buffer is not None:
+                model.save_replay_buffer(tmp / "replay_buffer.pkl")
+            venv.save(str(tmp / "vecnormalize.pkl"))
+            _write_json(tmp / "state.json", self.state)
+
+        self._swap_in(CHECKPOINT, write)
+
     def _load_or_create(self) -> tuple[Any, Any]:
         from stable_baselines3.common.vec_env import VecNormalize
 
         cls = algorithm_class(self.config.algo)
         checkpoint = self.out / CHECKPOINT
+        old = self.out / (CHECKPOINT + ".old")
+        if not (checkpoint / "state.json").exists() and (old / "state.json").exists():
+            checkpoint = old  # killed between the two renames of a checkpoint swap
         if (checkpoint / "state.json").exists():
             self.state = json.loads((checkpoint / "state.json").read_text())
             self.state["resumes"] = self.state.get("resumes", 0) + 1
+            if (self.out / BEST / BEST_JSON).exists():  # what best/model.zip really is
+                self.state["best"] = json.loads((self.out / BEST / BEST_JSON).read_text())
             venv = make_training_env(self.config, self.out, self.state["resumes"])
             venv = VecNormalize.load(str(checkpoint / "vecnormalize.pkl"), venv)
             venv.training = True
-            model = cls.load(checkpoint / MODEL_ZIP, env=venv, device="cpu")
+            # load() re-seeds the env and the generators with the model's seed: give it the resumed one.
+            seed = self.config.seed + RESUME_SEED_STRIDE * self.state["resumes"]
+            model = cls.load(checkpoint / MODEL_ZIP, env=venv, device="cpu", seed=seed)
             if (checkpoint / "replay_buffer.pkl").exists():
                 model.load_replay_buffer(checkpoint / "replay_buffer.pkl")
             print(f"puma-train: resuming {self.out} at {model.num_timesteps} of {self.config.timesteps} steps")
+            if model.num_timesteps >= self.config.timesteps:
+                print(f"puma-train: already at {model.num_timesteps} >= --timesteps; finishing there")
             return model, venv
         venv = make_training_env(self.config, self.out)
         venv = VecNormalize(venv, norm_obs=True, norm_reward=False, clip_obs=10.0, gamma=0.98)
@@ -403,13 +441,17 @@ class Trainer:
         self.state["history"].append(entry)
         if hasattr(model, "_logger"):  # set up by learn(); absent when a finished run is only finalized
             model.logger.record("validation/mean_return", mean_return)
-            model.logger.record("validation/mean_rms_error_rad", entry["mean_rms_error"])
+            model.logger.record("validation/mean_rms_error_norm_rad", entry["mean_rms_error"])
         best = self.state.get("best")
         if best is None or mean_return > best["mean_return"]:
-            best_dir = self.out / BEST
-            best_dir.mkdir(exist_ok=True)
-            model.save(best_dir / MODEL_ZIP)
             self.state["best"] = {**entry, "validation": result, "normalization": normalizer.to_json()}
+
+            def write(tmp: Path) -> None:
+                # The zip and the statistics it needs travel together, whatever is killed when.
+                model.save(tmp / MODEL_ZIP)
+                _write_json(tmp / BEST_JSON, self.state["best"])
+
+            self._swap_in(BEST, write)
 
     def run(self) -> Path:
         """Train (or resume) to the requested total, then write the model directory."""
@@ -463,7 +505,8 @@ class Trainer:
 
     def _finish(self) -> Path:
         """Copy the best model out and write its manifest and training curve."""
-        best = self.state["best"]
+        best_json = self.out / BEST / BEST_JSON
+        best = json.loads(best_json.read_text()) if best_json.exists() else self.state["best"]
         shutil.copyfile(self.out / BEST / MODEL_ZIP, self.out / MODEL_ZIP)
         manifest = {
             "format": 1,
@@ -515,7 +558,7 @@ def plot_training_curve(directory: Path) -> None:
     ax1.set_yscale("symlog", linthresh=1.0)
     ax1.legend(fontsize=8)
     ax2.semilogy([h["timesteps"] for h in history], [h["mean_rms_error"] for h in history], "o-")
-    ax2.set_ylabel("validation RMS tracking error (rad)")
+    ax2.set_ylabel("validation: RMS over time of ||y - q_ref|| (rad)")
     thousands = FuncFormatter(lambda x, _: f"{x / 1000:g}k")
     for ax in (ax1, ax2):
         ax.set_xlabel("policy steps")

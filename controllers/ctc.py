@@ -71,6 +71,9 @@ class ComputedTorqueGains:
 class ComputedTorqueLaw:
     """Stateless outer-loop law; see :class:`ComputedTorqueGains`."""
 
+    USES_APPLIED = False
+    """No internal model: :meth:`applied` does nothing, so callers may skip computing it."""
+
     def __init__(self, gains: ComputedTorqueGains) -> None:
         self.gains = gains
         self._kp = np.asarray(gains.kp)

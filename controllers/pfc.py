@@ -281,6 +281,9 @@ class PFCLaw:
             asked, so it does not run away from a saturated plant.
     """
 
+    USES_APPLIED = True
+    """The internal model must be driven with the acceleration really applied (:meth:`applied`)."""
+
     def __init__(
         self,
         gains: PFCGains,

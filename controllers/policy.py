@@ -20,9 +20,8 @@ from controllers.observation import ObservationLayout
 from controllers.pfc import PAPER_COINCIDENCE, PAPER_SMOOTHING, PFCDesign, PFCLaw, design_pfc
 from puma_envs.actuation import Actuator, applied_acceleration
 from puma_envs.constants import N_JOINTS
+from puma_envs.env import ACTION_MODES
 from puma_envs.model import PAPER_ARM, ArmParameters, RigidBodyModel
-
-ACTION_MODES = ("torque", "outer_loop")
 
 
 class ControlLaw(Protocol):
@@ -156,6 +155,11 @@ class ControllerPolicy:
         if self._model is not None:
             return self._model.inverse_dynamics(parts["q"], parts["qd"], u), u
         return u, u
+
+    @property
+    def uses_applied(self) -> bool:
+        """Whether the law has an internal model to drive with the applied acceleration (PFC yes, CTC no)."""
+        return bool(getattr(self._laws[0], "USES_APPLIED", True))
 
     def applied(self, u: np.ndarray, index: int = 0) -> None:
         """Tell env ``index``'s law which acceleration was really applied (see :class:`ControlLaw`)."""

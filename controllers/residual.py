@@ -54,6 +54,12 @@ def residual_fractions(fraction: float | Sequence[float]) -> np.ndarray:
     return values
 
 
+def home_inertia(env: gym.Env) -> np.ndarray:
+    """Each joint's nominal inertia at the zero pose, diag(A_hat(0)) (kg m^2), shape (6,): what action scales use."""
+    base: Any = env.unwrapped
+    return np.diag(base.nominal_model.mass_matrix(np.zeros(N_JOINTS)))
+
+
 def residual_scale(env: gym.Env, fraction: float | Sequence[float] = DEFAULT_RESIDUAL_FRACTION) -> np.ndarray:
     """The residual per unit of agent action, shape (6,), in the env's action units.
 
@@ -69,7 +75,7 @@ def residual_scale(env: gym.Env, fraction: float | Sequence[float] = DEFAULT_RES
     """
     base: Any = env.unwrapped
     torque = residual_fractions(fraction) * np.asarray(PEAK_TORQUES)
-    inertia = np.diag(base.nominal_model.mass_matrix(np.zeros(N_JOINTS)))
+    inertia = home_inertia(env)
     if base.action_mode == "torque":
         return np.minimum(torque, inertia * DEFAULT_ACCEL_LIMIT)
     return np.minimum(torque / inertia, base.actuator.action_bound)
@@ -101,7 +107,7 @@ class ResidualInnerLoop:
         total = law_action + action
         layout = self.base.layout
         q, qd = observation[layout.slices["q"]], observation[layout.slices["qd"]]
-        if action.any():
+        if action.any() and self.base.uses_applied:
             u = applied_acceleration(self._actuator, total, q, qd, self._model)
         # A zero residual leaves the law exactly as it runs alone (its own anti-windup included).
         self.base.applied(u)

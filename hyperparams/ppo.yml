@@ -2,6 +2,9 @@
 #   python -m rl_zoo3.train --algo ppo --env PumaTrackingTrain-v0 \
 #       --gym-packages puma_envs --conf-file hyperparams/ppo.yml
 # env_kwargs mirror baselines/train.py; tests/test_zoo.py checks they agree.
+# Torque-mode entries rescale over the whole torque box (RescaleAction); puma-train
+# maps a unit action to ~4000 rad/s^2 per joint instead (TORQUE_ACCEL_SCALE), which
+# has no zoo wrapper: expect an exploring torque-mode agent to spin the wrist up.
 PumaTrackingTrain-v0: &puma
   n_timesteps: !!float 2e6
   policy: 'MlpPolicy'
@@ -20,7 +23,7 @@ PumaTrackingTrain-v0: &puma
   batch_size: 256
   gae_lambda: 0.95
   ent_coef: 0.0
-  policy_kwargs: "dict(net_arch=[256, 256])"
+  policy_kwargs: "dict(net_arch=[256, 256], log_std_init=-1.0)"
 
 PumaTrackingOuterLoopTrain-v0:
   <<: *puma

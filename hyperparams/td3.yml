@@ -3,8 +3,11 @@
 #       --gym-packages puma_envs --conf-file hyperparams/td3.yml
 # env_kwargs mirror baselines/train.py (TRAIN_REWARD_WEIGHTS, a 10 ms policy
 # period, every observation extra); tests/test_zoo.py checks they agree.
+# Torque-mode entries rescale over the whole torque box (RescaleAction); puma-train
+# maps a unit action to ~4000 rad/s^2 per joint instead (TORQUE_ACCEL_SCALE), which
+# has no zoo wrapper: expect an exploring torque-mode agent to spin the wrist up.
 PumaTrackingOuterLoopTrain-v0: &puma
-  n_timesteps: !!float 3e5
+  n_timesteps: !!float 2.5e5
   policy: 'MlpPolicy'
   env_kwargs:
     action_repeat: 10

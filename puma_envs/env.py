@@ -4,7 +4,8 @@ One step reads as a sentence: act -> (linearize) -> saturate -> disturb ->
 simulate -> measure -> reward. The env is composed of a plant
 (:class:`~puma_envs.plant.BulletPlant`), a nominal model
 (:class:`~puma_envs.model.RigidBodyModel`) and a scenario
-(:class:`~puma_envs.scenario.Scenario`); it inherits nothing but ``gym.Env``.
+(:class:`~puma_envs.scenario.Scenario`); it inherits only ``gym.Env`` and
+Gymnasium's ``EzPickle`` (pickling by constructor arguments).
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import os
 import sys
 from collections.abc import Mapping, Sequence
 from itertools import pairwise
+from numbers import Real
 from typing import Any, Protocol, SupportsFloat
 
 import gymnasium as gym
@@ -196,7 +198,7 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         if render_mode == "human" and sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
             # PyBullet's GUI calls exit() when it finds no X server; fail politely instead.
             raise ValueError("render_mode='human' needs a display (DISPLAY is not set); use 'rgb_array' or None")
-        if isinstance(control_dt, bool) or not isinstance(control_dt, (int, float)):
+        if isinstance(control_dt, bool) or not isinstance(control_dt, Real):
             raise ValueError(f"control_dt must be a number of seconds in (0, {_MAX_CONTROL_DT}], got {control_dt!r}")
         if not (np.isfinite(control_dt) and 0.0 < control_dt <= _MAX_CONTROL_DT):
             raise ValueError(f"control_dt must be in (0, {_MAX_CONTROL_DT}] s, got {control_dt!r}")
@@ -232,11 +234,7 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         for key, value in (reward_weights or {}).items():
             if key not in REWARD_TERMS:
                 raise ValueError(f"unknown reward term {key!r}; allowed terms: {REWARD_TERMS}")
-            if (
-                isinstance(value, bool)
-                or not isinstance(value, (int, float))
-                or not (np.isfinite(value) and value >= 0)
-            ):
+            if isinstance(value, bool) or not isinstance(value, Real) or not (np.isfinite(value) and value >= 0):
                 raise ValueError(f"reward weight {key!r} must be a finite number >= 0, got {value!r}")
             weights[key] = float(value)
         limits = None if torque_limits is None else _per_joint("torque_limits", torque_limits)
@@ -358,6 +356,15 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
     def policy_dt(self) -> float:
         """Time between two policy actions, ``action_repeat * control_dt`` (s)."""
         return self.action_repeat * self.control_dt
+
+    def __getstate__(self) -> dict[str, Any]:
+        if self._inner_loop is not None:
+            # A copy would silently run without its classical law, taking residuals as whole actions.
+            raise TypeError(
+                "a PumaTrackingEnv with an inner loop (e.g. a residual policy's law) cannot be pickled;"
+                " pickle the bare env, or rebuild the stack in the worker (PolicyStack.make_env, ResidualAction)"
+            )
+        return EzPickle.__getstate__(self)
 
     def set_inner_loop(self, loop: InnerLoop | None) -> None:
         """Run ``loop`` every control period from the next reset on (None: apply actions as given)."""
@@ -515,7 +522,9 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         flat keys ``info["reward_<term>"]`` and, summed since reset,
         ``info["return_<term>"]``. Other info keys describe the last control
         period; with ``action_repeat > 1``, ``info["trace"]`` holds them for
-        every period of the step (arrays with a leading axis of periods).
+        every period of the step (arrays with a leading axis of periods). When
+        the episode's length is not a multiple of ``action_repeat``, its last
+        step holds fewer periods.
 
         Raises:
             ValueError: If the action has the wrong shape or is not finite.
@@ -541,6 +550,8 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
                 break
             if self._integrate_error:
                 self._error_integral = self._error_integral + (self._q_meas - self._ref_q[self._step]) * self.control_dt
+            if self._step >= self._n_steps:
+                break  # the episode ends inside this policy period: the last step is shorter
         self._previous_action = action
         reward = sum(terms.values())
         truncated = self._step >= self._n_steps and not diverged

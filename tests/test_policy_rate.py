@@ -190,3 +190,30 @@ def test_observation_extras_hold_error_integral_and_previous_action(rng: np.rand
         np.testing.assert_allclose(obs[s["error_integral"]], integral, rtol=1e-12, atol=1e-15)
     assert np.all(np.abs(integral) > 1e-3)  # the step left a visible mark
     env.close()
+
+
+def test_a_policy_period_that_does_not_divide_the_episode_ends_with_a_short_step() -> None:
+    """With action_repeat=7 on a 2000-period episode the last step holds 5 periods and truncates at 2 s."""
+    env = make(action_repeat=7)
+    env.reset(seed=0)
+    hold = _gravity_hold(env)
+    steps, truncated = 0, False
+    while not truncated:
+        _, _, terminated, truncated, info = env.step(hold)
+        steps += 1
+        assert not terminated
+    assert steps == 286 and len(info["trace"]["time"]) == 2000 - 7 * 285
+    assert info["time"] == pytest.approx(2.0)
+    env.close()
+
+
+def test_an_env_with_an_inner_loop_refuses_to_pickle() -> None:
+    """Pickling a residual env would drop its classical law silently, so it raises a TypeError saying what to do."""
+    import pickle
+
+    from controllers.residual import ResidualAction
+
+    env = ResidualAction(make(), "ctc")
+    with pytest.raises(TypeError, match="cannot be pickled"):
+        pickle.dumps(env.unwrapped)
+    env.close()
