@@ -14,7 +14,6 @@ import os
 import sys
 from collections.abc import Mapping, Sequence
 from itertools import pairwise
-from numbers import Real
 from typing import Any, Protocol, SupportsFloat
 
 import gymnasium as gym
@@ -198,7 +197,7 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         if render_mode == "human" and sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
             # PyBullet's GUI calls exit() when it finds no X server; fail politely instead.
             raise ValueError("render_mode='human' needs a display (DISPLAY is not set); use 'rgb_array' or None")
-        if isinstance(control_dt, bool) or not isinstance(control_dt, Real):
+        if isinstance(control_dt, bool) or not isinstance(control_dt, (int, float, np.integer, np.floating)):
             raise ValueError(f"control_dt must be a number of seconds in (0, {_MAX_CONTROL_DT}], got {control_dt!r}")
         if not (np.isfinite(control_dt) and 0.0 < control_dt <= _MAX_CONTROL_DT):
             raise ValueError(f"control_dt must be in (0, {_MAX_CONTROL_DT}] s, got {control_dt!r}")
