@@ -233,7 +233,11 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         for key, value in (reward_weights or {}).items():
             if key not in REWARD_TERMS:
                 raise ValueError(f"unknown reward term {key!r}; allowed terms: {REWARD_TERMS}")
-            if isinstance(value, bool) or not isinstance(value, Real) or not (np.isfinite(value) and value >= 0):
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, (int, float, np.integer, np.floating))
+                or not (np.isfinite(value) and value >= 0)
+            ):
                 raise ValueError(f"reward weight {key!r} must be a finite number >= 0, got {value!r}")
             weights[key] = float(value)
         limits = None if torque_limits is None else _per_joint("torque_limits", torque_limits)
