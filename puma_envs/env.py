@@ -54,7 +54,7 @@ OBSERVATION_EXTRAS = ("tracking_error", "error_integral", "previous_action")
 """Opt-in observation blocks, appended after ``time`` in this order (see
 :class:`PumaTrackingEnv`): ``tracking_error`` (measured q - q_ref, qd - qd_ref and
 preview - q), ``error_integral`` (time integral of measured q - q_ref since
-reset) and ``previous_action`` (the last action given to ``step``)."""
+reset) and ``previous_action`` (the last action given to ``step``, clipped to the box)."""
 
 DEFAULT_ACCEL_LIMIT = 1e4
 """Default outer-loop action bound (rad/s^2, every joint). Wide enough for eq. 18's
@@ -151,7 +151,8 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
     time in episode (s), then the chosen extras: ``tracking_error`` (q - q_ref
     (rad), qd - qd_ref (rad/s), preview - q (rad), all measured),
     ``error_integral`` (integral of measured q - q_ref since reset, rad s) and
-    ``previous_action`` (the last action given to ``step``, action units).
+    ``previous_action`` (the last action given to ``step``, clipped to the
+    action box, action units).
 
     Pickling an env (e.g. to send it to a worker) pickles its constructor
     arguments; the copy is a fresh env built from them (Gymnasium's ``EzPickle``),
@@ -555,7 +556,10 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
                 self._error_integral = self._error_integral + (self._q_meas - self._ref_q[self._step]) * self.control_dt
             if self._step >= self._n_steps:
                 break  # the episode ends inside this policy period: the last step is shorter
-        self._previous_action = action
+        # Clipped to the action box, as the observation space promises (an inner loop's own
+        # action, e.g. a residual, is already inside it).
+        bound = self.actuator.action_bound
+        self._previous_action = np.minimum(np.maximum(action, -bound), bound)
         reward = sum(terms.values())
         truncated = self._step >= self._n_steps and not diverged
         self._done = diverged or truncated
