@@ -10,6 +10,7 @@ Gymnasium's ``EzPickle`` (pickling by constructor arguments).
 
 from __future__ import annotations
 
+import math
 import os
 import sys
 from collections.abc import Mapping, Sequence
@@ -85,6 +86,8 @@ _MAX_SUBSTEPS = 100
 _MAX_CONTROL_DT = 0.1
 _MAX_PREVIEW = 10_000
 _MAX_ACTION_REPEAT = 1000
+
+_FLAT_REWARD_KEYS = tuple((name, f"reward_{name}", f"return_{name}") for name in REWARD_TERMS)
 
 _TRACE_KEYS = ("error", "true_error", "torque", "disturbance_torque", "clipped", "saturated")
 
@@ -276,7 +279,9 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         self._effort_scale = 1.0 / np.asarray(PEAK_TORQUES) ** 2 / N_JOINTS
         lower, upper = np.asarray(JOINT_LOWER), np.asarray(JOINT_UPPER)
         self._q_low, self._q_high = lower - DIVERGENCE_MARGIN, upper + DIVERGENCE_MARGIN
-        self._speed_bound = DIVERGENCE_SPEED
+        speed = np.full(N_JOINTS, DIVERGENCE_SPEED)
+        self._state_low = np.concatenate([self._q_low, -speed])
+        self._state_high = np.concatenate([self._q_high, speed])
         # Per-period bounds of the cost terms (see step): a state that has not
         # diverged cannot cost more, which is what makes dying early never pay.
         self._tracking_bound = float(np.linalg.norm(upper - lower + DIVERGENCE_MARGIN + OUTPUT_AMPLITUDE.high))
@@ -580,9 +585,9 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         return disturbance
 
     def _within_bounds(self) -> bool:
-        """Not diverged. Written so that NaN compares False and counts as diverged."""
-        q, qd = self._q_true, self._qd_true
-        return bool((q >= self._q_low).all() and (q <= self._q_high).all() and (np.abs(qd) <= self._speed_bound).all())
+        """Not diverged: angles within the limits' margin, speeds within the bound. NaN compares False."""
+        state = self._state_true
+        return bool(((state >= self._state_low) & (state <= self._state_high)).all())
 
     def _period_info(self, actuation: Actuation, disturbance: np.ndarray) -> dict[str, Any]:
         """What one control period did, as the info keys report it."""
@@ -612,8 +617,8 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
             return
         error = period["error"]
         velocity_error = self._qd_true - self._ref_qd[self._step]
-        tracking = min(float(np.sqrt(error @ error)), self._tracking_bound)
-        velocity = min(float(np.sqrt(velocity_error @ velocity_error)), self._velocity_bound)
+        tracking = min(math.sqrt(error @ error), self._tracking_bound)
+        velocity = min(math.sqrt(velocity_error @ velocity_error), self._velocity_bound)
         # Only an unsaturated outer loop can exceed the effort bound; the cap keeps the bound true.
         effort = min(float((tau * tau) @ self._effort_scale), self._effort_bound)
         terms["tracking"] -= w["tracking"] * tracking * dt
@@ -626,10 +631,12 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         """The step's info: the last period, the reward terms (nested and flat), the trace."""
         info: dict[str, Any] = dict(period)
         info["reward_terms"] = terms
-        for name, value in terms.items():
-            self._returns[name] += value
-            info[f"reward_{name}"] = value
-            info[f"return_{name}"] = self._returns[name]
+        returns = self._returns
+        for name, reward_key, return_key in _FLAT_REWARD_KEYS:
+            value = terms[name]
+            returns[name] += value
+            info[reward_key] = value
+            info[return_key] = returns[name]
         if trace is not None:
             info["trace"] = {key: np.asarray(values) for key, values in trace.items()}
         return info
