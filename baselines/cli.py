@@ -2,6 +2,7 @@
 
 puma-bench paper --out results/paper       reproduce the paper (tables, figures)
 puma-bench compare --out results/compare   classical and learned policies on the same episodes
+puma-bench throughput                      episodes/s at 1 and 2 worker processes
 """
 
 from __future__ import annotations
@@ -40,7 +41,20 @@ def main(argv: list[str] | None = None) -> int:
         help="evaluation suites (puma_envs.EVALUATION_SUITES)",
     )
     compare.add_argument("--no-progress", action="store_true")
+    throughput = commands.add_parser("throughput", help="episodes/s of the comparison jobs at 1 and N workers")
+    throughput.add_argument("--out", type=Path, default=Path("results/throughput"))
+    throughput.add_argument("--suite", default="robustness")
+    throughput.add_argument("--workers", type=int, nargs="+", default=[1, 2])
     args = parser.parse_args(argv)
+    if args.command == "throughput":
+        from baselines.throughput import run as run_throughput
+
+        if any(n < 1 for n in args.workers):
+            parser.error("--workers must be positive")
+        try:
+            print(run_throughput(args.out, args.suite, args.workers))
+        except ValueError as exc:
+            parser.error(str(exc))
     if args.command == "compare":
         from baselines.compare import run as run_compare
         from baselines.compare import shipped_models

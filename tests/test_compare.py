@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import pickle
 import signal
@@ -109,3 +110,15 @@ def test_killed_compare_resumes_to_the_uninterrupted_tables(tmp_path: Path, sig:
     subprocess.run(command(out), check=True, env=env, capture_output=True, timeout=300)
     assert (out / "compare.md").read_text() == (reference / "compare.md").read_text()
     assert (out / "compare.csv").read_text() == (reference / "compare.csv").read_text()
+
+
+def test_throughput_reports_rates_and_ratios_from_its_own_timing(tmp_path: Path) -> None:
+    """puma-bench throughput times the suite's jobs per worker count and writes the ratio to the first count."""
+    from baselines.throughput import run as run_throughput
+
+    table = run_throughput(tmp_path, "paper", [1])
+    data = json.loads((tmp_path / "throughput.json").read_text())
+    (row,) = data["rows"]
+    assert row["episodes"] == 12 and row["ratio_to_first"] == 1.0
+    assert row["episodes_per_s"] == pytest.approx(row["episodes"] / row["wall_s"])
+    assert "| 1 | 12 |" in table
