@@ -230,14 +230,27 @@ def test_observation_layout_decodes_state_reference_and_preview() -> None:
 
 @pytest.mark.parametrize("env_id", ENV_IDS)
 def test_reward_is_the_sum_of_its_terms(env_id: str, rng: np.random.Generator) -> None:
-    """Every step's reward equals the sum of info['reward_terms'] (all weights non-zero)."""
+    """Each term is weight x rate x dt, recomputed from the true state and info; together they are the reward."""
     weights = {"tracking": 1.0, "velocity": 0.1, "effort": 0.01, "divergence": 1.0}
     env = make(env_id, reward_weights=weights)
-    env.reset(seed=0)
+    obs, _ = env.reset(seed=0)
+    s = env.unwrapped.obs_slices
     for a in _random_actions(env, rng, 200):
-        _, reward, _, _, info = env.step(a)
-        assert set(info["reward_terms"]) == set(weights)
-        assert reward == sum(info["reward_terms"].values())
+        obs, reward, terminated, _, info = env.step(a)
+        terms = info["reward_terms"]
+        assert set(terms) == set(weights)
+        if terminated:
+            assert terms["divergence"] < 0 and reward == terms["divergence"]
+            break
+        # Costs use the true state and the controlled output, never the noisy measurement.
+        _, qd_true = env.unwrapped.plant.joint_state()
+        velocity_error = qd_true - obs[s["qd_ref"]]
+        effort = np.mean((info["torque"] / np.asarray(PEAK_TORQUES)) ** 2)
+        assert terms["tracking"] == pytest.approx(-1.0 * np.linalg.norm(info["error"]) * CONTROL_DT)
+        assert terms["velocity"] == pytest.approx(-0.1 * np.linalg.norm(velocity_error) * CONTROL_DT)
+        assert terms["effort"] == pytest.approx(-0.01 * effort * CONTROL_DT)
+        assert terms["divergence"] == 0.0
+        assert reward == pytest.approx(terms["tracking"] + terms["velocity"] + terms["effort"], rel=1e-12)
     env.close()
 
 
@@ -457,10 +470,17 @@ def test_unknown_reset_option_raises_value_error() -> None:
 
 
 def test_reset_option_switches_scenario() -> None:
-    """reset(options={'scenario': name}) switches the scenario and reports it in info."""
+    """reset(options={'scenario': name}) switches away from the default: new name, hash, draws and plant."""
     env = make()
-    _, info = env.reset(seed=0, options={"scenario": "paper-tracking"})
-    assert info["scenario"] == "paper-tracking"
+    _, default = env.reset(seed=1003)
+    assert default["scenario"] == "paper-tracking"
+    _, info = env.reset(seed=1003, options={"scenario": "robustness"})
+    assert info["scenario"] == "robustness" and env.unwrapped.scenario.name == "robustness"
+    assert info["scenario_hash"] != default["scenario_hash"]
+    assert info["episode"]["mismatch"] and not default["episode"]["mismatch"]
+    assert env.unwrapped.plant.arm != env.unwrapped.nominal_model.arm  # the payload and friction are in the plant
+    _, again = env.reset(seed=1003)  # the switch persists for later resets
+    assert again["episode_digest"] == info["episode_digest"]
     with pytest.raises(ValueError, match="give a registered name"):
         env.reset(options={"scenario": "nope"})
     env.close()
