@@ -121,3 +121,16 @@ def test_paper_command_writes_tables_and_figures(tmp_path: Path) -> None:
         assert (tmp_path / name).stat().st_size > 0, name
     report = (tmp_path / "paper.md").read_text()
     assert "## Summary, ideal" in report and "pfc-robust" in report
+    # The tables hold the metrics of the episodes: rerun one independently and find its row.
+    from baselines.evaluate import evaluate
+    from baselines.metrics import episode_metrics
+    from baselines.paper import ENV_ID, SETTINGS
+    from controllers.policy import make_policy
+
+    record = evaluate(lambda env: make_policy("pfc", env), [("paper-tracking", 0)], ENV_ID, SETTINGS["ideal"])[0]
+    m = episode_metrics(record)
+    row = f"| paper-tracking | pfc | {m['overall_rms_error']:.3g} | {m['overall_max_error']:.3g} |"
+    assert row in report.split("## Summary, peak-torques")[0]
+    for name in ("fig5_6_tracking_error.png", "robustness.png"):
+        assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert (tmp_path / name).stat().st_size > 10_000, name  # a drawn figure, not an empty canvas

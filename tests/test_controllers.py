@@ -226,11 +226,17 @@ def test_ctc_paper_output_step_ringing_is_shifted_by_the_disturbed_linearization
     record = _run("ctc-paper", "paper-output-disturbance")
     gains = ComputedTorqueGains.paper()
     after = record.time > PAPER_OUTPUT_STEP_TIME + 1e-9
+    shifts = []
     for j in range(N_JOINTS):
         e = record.error[after, j] - np.mean(record.error[after, j][-300:])
         frequency, _ = _ringing(record.time[after], e)
         implied_f, _ = _discrete_mode(gains.kp[j], gains.kv[j])
         assert frequency == pytest.approx(implied_f, rel=0.10), j
+        shifts.append(frequency / implied_f - 1.0)
+    # The shift is there: an impulse (linearizer at the true q) rings within 1 % of the gains,
+    # the output step moves at least one joint by more than 3 % (joint 5 the most, downwards).
+    assert max(abs(x) for x in shifts) > 0.03
+    assert int(np.argmax(np.abs(shifts))) == 4 and shifts[4] < 0
 
 
 def test_pfc_tracks_100x_better_than_ctc_paper_and_recovers_faster() -> None:
