@@ -258,7 +258,9 @@ def test_random_point_to_point_targets_stay_within_the_joint_limits() -> None:
     spec = RandomPointToPointSpec(target_fraction=0.6)
     for seed in range(10):
         ref = spec.draw(np.random.default_rng(seed), 4.0)
-        assert ref.segments[-1].t_start + ref.segments[-1].move_duration >= 0.0
+        # Covered from the start: the first move leaves at t = 0, and moves of at most 2.5 s
+        # (move + dwell) need at least two to reach 4 s.
+        assert ref.segments[0].t_start == 0.0 and len(ref.segments) >= 2
         t_end = ref.segments[-1].t_start
         assert t_end < 4.0
         for prev, nxt in pairwise(ref.segments):
