@@ -268,3 +268,20 @@ def test_realistic_arm_has_gear_reflected_rotor_inertia_and_friction(rng: np.ran
     env.plant.step(tau)
     np.testing.assert_allclose((env.plant.joint_state()[1] - qd0) / DT, expected, rtol=1e-8, atol=1e-8)
     assert env.nominal_model.arm == PAPER_ARM
+
+
+def test_reset_after_a_payload_pickup_starts_unloaded_and_picks_it_up_again() -> None:
+    """After an episode with a pickup, reset restores the unloaded plant, and the pickup repeats at its time."""
+    env = _env(_scenario(disturbances=(PayloadPickup(mass=2.0, start=0.1),)))
+    q_probe, zero = np.array([0.3, -0.5, 0.8, 0.2, 0.6, -0.1]), np.zeros(N_JOINTS)
+    unloaded = env.plant.rigid_inverse_dynamics(q_probe, zero, zero)
+    hold = env.nominal_model.gravity_torque(np.zeros(N_JOINTS))
+    for _ in range(150):
+        env.step(hold)
+    loaded = env.plant.rigid_inverse_dynamics(q_probe, zero, zero)
+    assert not np.allclose(loaded, unloaded)
+    env.reset(seed=0)
+    np.testing.assert_array_equal(env.plant.rigid_inverse_dynamics(q_probe, zero, zero), unloaded)
+    for _ in range(101):
+        env.step(hold)
+    np.testing.assert_allclose(env.plant.rigid_inverse_dynamics(q_probe, zero, zero), loaded, atol=1e-12)

@@ -501,3 +501,39 @@ def test_a_pickled_env_rebuilds_itself_from_its_arguments() -> None:
     np.testing.assert_array_equal(copy_obs, obs)
     env.close()
     copy.close()
+
+
+def test_substeps_and_a_longer_control_period_integrate_the_same_motion() -> None:
+    """substeps=4 and control_dt=2 ms follow the 1 ms trajectory of a held torque to O(dt); time is in seconds."""
+    finals = {}
+    for control_dt, substeps in ((1e-3, 1), (1e-3, 4), (2e-3, 1), (2e-3, 8)):
+        env = make(control_dt=control_dt, substeps=substeps)
+        env.reset(seed=0)
+        torque = env.unwrapped.nominal_model.gravity_torque(np.zeros(N_JOINTS)) + np.array([2.0, 2.0, 1.0, 0, 0, 0])
+        steps = round(0.2 / control_dt)
+        for _ in range(steps):
+            _, _, terminated, _, info = env.step(torque)
+            assert not terminated
+        assert info["time"] == pytest.approx(0.2)
+        finals[(control_dt, substeps)] = env.unwrapped.plant.joint_state()[0]
+        env.close()
+    ref = finals[(1e-3, 1)]
+    assert np.max(np.abs(ref)) > 0.01  # it moved
+    for key, q in finals.items():
+        # Semi-implicit Euler at 1/4 ms vs 1 ms: O(dt) apart, and not identical (the substeps are real).
+        assert np.max(np.abs(q - ref)) < 5e-3 * np.max(np.abs(ref)) + 1e-6, key
+        if key != (1e-3, 1):
+            assert not np.array_equal(q, ref), key
+
+
+def test_a_joint_spun_past_the_speed_bound_terminates_with_that_reason() -> None:
+    """Full torque on the 4e-5 kg m^2 wrist passes 500 rad/s within a step: terminated, reason names the speed."""
+    env = make()
+    env.reset(seed=0)
+    action = np.zeros(N_JOINTS)
+    action[5] = env.action_space.high[5]
+    _, reward, terminated, truncated, info = env.step(action)
+    assert terminated and not truncated
+    assert info["termination_reason"] == "joint(s) [6] faster than 500.0 rad/s"
+    assert reward == info["reward_terms"]["divergence"] < 0
+    env.close()
