@@ -103,7 +103,7 @@ def suite_table(records: Sequence[dict[str, Any]], suite: str) -> str:
                 max(rms),
                 float(np.median(peak)),
                 max(peak),
-                f"{100.0 * (medians[policy] / best - 1.0):+.0f} %",
+                medians[policy] / best,
             ]
         )
     header = [
@@ -114,7 +114,7 @@ def suite_table(records: Sequence[dict[str, Any]], suite: str) -> str:
         "worst RMS err (rad)",
         "median peak err (rad)",
         "worst peak err (rad)",
-        f"median RMS vs {best_name or 'best classical'}",
+        f"median RMS ÷ {best_name or 'best classical'}'s",
     ]
     return markdown_table(header, rows)
 
