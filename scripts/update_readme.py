@@ -7,6 +7,7 @@ The README's comparison section is then exactly what the command produced
 
 from __future__ import annotations
 
+import json
 import sys
 from pathlib import Path
 
@@ -20,13 +21,31 @@ def generated_block(root: Path = ROOT) -> str:
     lines = text.splitlines()[1:]  # drop "# Classical vs learned policies"
     body = "\n".join(("#" + line) if line.startswith("## ") else line for line in lines).strip()
     curves = sorted((root / "models").glob("*/training_curve.png"))
+    models = ["### Shipped models", "", models_table(root), ""]
     figures = [
         "![robustness curves](docs/compare/robustness_curves.png)",
         "",
         "![tracking error](docs/compare/tracking_error.png)",
     ]
     training = ["### Training curves", ""] + [f"![{p.parent.name}]({p.relative_to(root).as_posix()})" for p in curves]
-    return "\n".join([body, "", *figures, "", *training])
+    return "\n".join([body, "", *figures, "", *models, *training])
+
+
+def models_table(root: Path = ROOT) -> str:
+    """One row per shipped model, read from its manifest."""
+    rows = [
+        "| model | algorithm | env | residual on | trained steps | shipped checkpoint | validation mean return |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for path in sorted((root / "models").glob("*/manifest.json")):
+        m = json.loads(path.read_text())
+        stack = m["stack"]
+        mean = sum(m["validation"]["returns"]) / len(m["validation"]["returns"])
+        rows.append(
+            f"| `{path.parent.name}` | {m['algorithm'].upper()} | `{stack['env_id']}` | {stack['residual_on'] or '–'}"
+            f" | {m['total_timesteps']:,} | {m['selected_at_timesteps']:,} | {mean:.4g} |"
+        )
+    return "\n".join(rows)
 
 
 def main() -> int:
