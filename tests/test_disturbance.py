@@ -274,14 +274,21 @@ def test_reset_after_a_payload_pickup_starts_unloaded_and_picks_it_up_again() ->
     """After an episode with a pickup, reset restores the unloaded plant, and the pickup repeats at its time."""
     env = _env(_scenario(disturbances=(PayloadPickup(mass=2.0, start=0.1),)))
     q_probe, zero = np.array([0.3, -0.5, 0.8, 0.2, 0.6, -0.1]), np.zeros(N_JOINTS)
+    unloaded_arm = env.plant.arm
     unloaded = env.plant.rigid_inverse_dynamics(q_probe, zero, zero)
     hold = env.nominal_model.gravity_torque(np.zeros(N_JOINTS))
     for _ in range(150):
         env.step(hold)
+    loaded_arm = env.plant.arm
     loaded = env.plant.rigid_inverse_dynamics(q_probe, zero, zero)
+    assert loaded_arm == unloaded_arm.with_payload(2.0, PAYLOAD_OFFSET)
     assert not np.allclose(loaded, unloaded)
     env.reset(seed=0)
+    assert env.plant.arm == unloaded_arm
     np.testing.assert_array_equal(env.plant.rigid_inverse_dynamics(q_probe, zero, zero), unloaded)
-    for _ in range(101):
+    for _ in range(100):  # intervals 0..99: before the pickup
         env.step(hold)
+    assert env.plant.arm == unloaded_arm
+    env.step(hold)  # interval 100 starts at 0.1 s
+    assert env.plant.arm == loaded_arm
     np.testing.assert_allclose(env.plant.rigid_inverse_dynamics(q_probe, zero, zero), loaded, atol=1e-12)
