@@ -32,6 +32,18 @@ from puma_envs.urdf import shipped_urdf_path
 _MAX_JOINT_VELOCITY = 1e6
 
 
+def _load_body(client: bullet_client.BulletClient, arm: ArmParameters) -> int:
+    """Load ``arm`` into ``client`` with the URDF's own inertia; returns the body id."""
+    flags = pybullet.URDF_USE_INERTIA_FROM_FILE
+    if arm.links == PAPER_ARM.links:
+        return int(client.loadURDF(str(shipped_urdf_path()), useFixedBase=True, flags=flags))
+    # loadURDF reads files only; the generated text lives just long enough.
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "arm.urdf"
+        path.write_text(arm.urdf())
+        return int(client.loadURDF(str(path), useFixedBase=True, flags=flags))
+
+
 class BulletPlant:
     """PyBullet simulation of the arm, stepped one control period at a time.
 
@@ -59,6 +71,8 @@ class BulletPlant:
         self._body = -1
         self._q = np.zeros(N_JOINTS)
         self._qd = np.zeros(N_JOINTS)
+        self._diagnostics: bullet_client.BulletClient | None = None
+        self._diagnostic_bodies: dict[ArmParameters, int] = {}
         self.load_arm(arm)
 
     # -- set-up ------------------------------------------------------------------
@@ -67,15 +81,7 @@ class BulletPlant:
         client = self._client
         if self._body >= 0:
             client.removeBody(self._body)
-        flags = pybullet.URDF_USE_INERTIA_FROM_FILE
-        if arm.links == PAPER_ARM.links:
-            body = client.loadURDF(str(shipped_urdf_path()), useFixedBase=True, flags=flags)
-        else:
-            # loadURDF reads files only; the generated text lives just long enough.
-            with tempfile.TemporaryDirectory() as tmp:
-                path = Path(tmp) / "arm.urdf"
-                path.write_text(arm.urdf())
-                body = client.loadURDF(str(path), useFixedBase=True, flags=flags)
+        body = _load_body(client, arm)
         client.changeDynamics(body, -1, linearDamping=0.0, angularDamping=0.0)
         for joint in self._joints:
             # PyBullet enforces URDF joint limits even under torque control (a
@@ -151,15 +157,31 @@ class BulletPlant:
         A diagnostic straight from the simulator: rigid links only, without the
         rotor inertia and friction the plant adds on top.
         """
+        client, body = self._diagnostic_body()
         return np.array(
-            self._client.calculateInverseDynamics(
-                self._body, list(map(float, q)), list(map(float, qd)), list(map(float, qdd))
-            )
+            client.calculateInverseDynamics(body, list(map(float, q)), list(map(float, qd)), list(map(float, qdd)))
         )
 
     def rigid_mass_matrix(self, q: np.ndarray) -> np.ndarray:
         """PyBullet's mass matrix of the loaded links (kg m^2), shape (6, 6); no rotor inertia."""
-        return np.array(self._client.calculateMassMatrix(self._body, list(map(float, q))))
+        client, body = self._diagnostic_body()
+        return np.array(client.calculateMassMatrix(body, list(map(float, q))))
+
+    def _diagnostic_body(self) -> tuple[bullet_client.BulletClient, int]:
+        """The current arm in a second, never-stepped client whose body ids are never reused.
+
+        PyBullet caches its inverse-dynamics model per body id, and after
+        ``removeBody`` a reloaded arm that gets the old id is sometimes served
+        the removed body's model (measured on 3.2.7: about 4 reloads in 10; the
+        simulation itself integrates the new body correctly). Here no body is
+        ever removed, so every id is fresh.
+        """
+        if self._diagnostics is None:
+            self._diagnostics = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
+            self._diagnostics.setGravity(0.0, 0.0, -GRAVITY)
+        if self.arm not in self._diagnostic_bodies:
+            self._diagnostic_bodies[self.arm] = _load_body(self._diagnostics, self.arm)
+        return self._diagnostics, self._diagnostic_bodies[self.arm]
 
     @property
     def model(self) -> RigidBodyModel:
@@ -181,7 +203,9 @@ class BulletPlant:
 
     def close(self) -> None:
         """Disconnect from the physics server (idempotent)."""
-        if self._client is not None:
-            with contextlib.suppress(pybullet.error):
-                self._client.disconnect()
-            self._client = None
+        for client in (self._client, self._diagnostics):
+            if client is not None:
+                with contextlib.suppress(pybullet.error):
+                    client.disconnect()
+        self._client = None
+        self._diagnostics = None

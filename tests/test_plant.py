@@ -115,3 +115,20 @@ def test_reloaded_arm_follows_the_new_parameters(plant: BulletPlant, rng: np.ran
     nominal = RigidBodyModel(PAPER_ARM).forward_dynamics(q0, qd0, tau)
     np.testing.assert_allclose(measured, expected, rtol=ACCEL_RTOL, atol=ACCEL_RTOL * np.max(np.abs(expected)))
     assert np.max(np.abs(measured - nominal)) > 1e-3 * np.max(np.abs(nominal))
+
+
+def test_pybullet_diagnostics_follow_every_reload_of_the_arm() -> None:
+    """Reloading paper <-> payload arms 20 times: PyBullet's rigid g(q) always matches the arm loaded now.
+
+    PyBullet alone serves a removed body's cached inverse dynamics to a reloaded
+    body with the same id about 4 times in 10; the plant's diagnostics must not.
+    """
+    q, zero = np.array([0.3, -0.5, 0.8, 0.2, 0.6, -0.1]), np.zeros(N_JOINTS)
+    arms = (PAPER_ARM, PAPER_ARM.with_payload(2.0))
+    expected = [RigidBodyModel(a).gravity_torque(q) for a in arms]
+    plant = BulletPlant()
+    for i in range(20):
+        plant.load_arm(arms[i % 2])
+        np.testing.assert_allclose(plant.rigid_inverse_dynamics(q, zero, zero), expected[i % 2], atol=1e-9)
+    plant.close()
+    plant.close()
