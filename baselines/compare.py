@@ -70,6 +70,11 @@ def _by_policy(records: Sequence[dict[str, Any]], suite: str) -> dict[str, list[
     return {p: rs for p, rs in rows.items() if rs}
 
 
+def _median_rms(rows: Sequence[dict[str, Any]]) -> float:
+    """Median over episodes of the overall RMS error (rad)."""
+    return float(np.median([r["overall_rms_error"] for r in rows]))
+
+
 def _best(rows_by_policy: dict[str, list[dict[str, Any]]], policies: Sequence[str]) -> str | None:
     """The policy with the lowest median RMS error among those that never diverged (else among all)."""
     candidates = [p for p in policies if p in rows_by_policy]
@@ -77,7 +82,7 @@ def _best(rows_by_policy: dict[str, list[dict[str, Any]]], policies: Sequence[st
     pool = stable or candidates
     if not pool:
         return None
-    return min(pool, key=lambda p: float(np.median([r["overall_rms_error"] for r in rows_by_policy[p]])))
+    return min(pool, key=lambda p: _median_rms(rows_by_policy[p]))
 
 
 def suite_table(records: Sequence[dict[str, Any]], suite: str) -> str:
@@ -87,7 +92,7 @@ def suite_table(records: Sequence[dict[str, Any]], suite: str) -> str:
     the best classical controller is chosen among those that never diverge.
     """
     rows_by_policy = _by_policy(records, suite)
-    medians = {p: float(np.median([r["overall_rms_error"] for r in rs])) for p, rs in rows_by_policy.items()}
+    medians = {p: _median_rms(rs) for p, rs in rows_by_policy.items()}
     best_name = _best(rows_by_policy, CLASSICAL_ORDER)
     best = medians[best_name] if best_name is not None else float("nan")
     rows = []
@@ -151,9 +156,8 @@ def target_check(records: Sequence[dict[str, Any]]) -> str:
     best_c, best_l = _best(rows_by_policy, CLASSICAL_ORDER), _best(rows_by_policy, learned_names)
     if best_c is None or best_l is None:
         return "No learned policy was evaluated on the robustness suite."
-    classical = {best_c: float(np.median([r["overall_rms_error"] for r in rows_by_policy[best_c]]))}
-    learned = {best_l: float(np.median([r["overall_rms_error"] for r in rows_by_policy[best_l]]))}
-    gain = 1.0 - learned[best_l] / classical[best_c]
+    classical, learned = _median_rms(rows_by_policy[best_c]), _median_rms(rows_by_policy[best_l])
+    gain = 1.0 - learned / classical
     diverged = sum(r["diverged"] for r in rows_by_policy[best_l])
     n = len(rows_by_policy[best_l])
 
@@ -166,8 +170,8 @@ def target_check(records: Sequence[dict[str, Any]]) -> str:
     lines = [
         "Best = lowest median RMS error among the policies that never diverge on the suite (RMS over all joints).",
         "",
-        f"- Best classical on the robustness suite: `{best_c}`, median RMS error {classical[best_c]:.3g} rad.",
-        f"- Best learned: `{best_l}`, median RMS error {learned[best_l]:.3g} rad: {100 * gain:.0f} % lower"
+        f"- Best classical on the robustness suite: `{best_c}`, median RMS error {classical:.3g} rad.",
+        f"- Best learned: `{best_l}`, median RMS error {learned:.3g} rad: {100 * gain:.0f} % lower"
         f" (target ≥ {100 * TARGET_GAIN:.0f} %), {diverged} of {n} episodes diverged (target 0):"
         f" **{'met' if robust_ok else 'not met'}**.",
         f"- `{best_l}` on `paper-tracking`: peak error {peak(best_l):.3g} rad against `ctc-paper`'s"

@@ -46,8 +46,7 @@ from baselines.learned import (
 )
 from baselines.stack import RESIDUAL_CHOICES, NetworkActions, PolicyStack
 from controllers.residual import residual_fractions
-from puma_envs.env import _MAX_ACTION_REPEAT as MAX_ACTION_REPEAT
-from puma_envs.env import ACTION_MODES, OBSERVATION_EXTRAS
+from puma_envs.env import ACTION_MODES, MAX_ACTION_REPEAT, OBSERVATION_EXTRAS
 
 TRAIN_SCENARIO = "train"
 NOMINAL_SCENARIO = "train-nominal"

@@ -85,7 +85,8 @@ OBS_INTEGRAL_BOUND = 1e6
 _MAX_SUBSTEPS = 100
 _MAX_CONTROL_DT = 0.1
 _MAX_PREVIEW = 10_000
-_MAX_ACTION_REPEAT = 1000
+MAX_ACTION_REPEAT = 1000
+"""Largest ``action_repeat`` (control periods per policy action)."""
 
 _FLAT_REWARD_KEYS = tuple((name, f"reward_{name}", f"return_{name}") for name in REWARD_TERMS)
 
@@ -131,7 +132,7 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
             saturate, disturb, simulate) runs once per control period.
         substeps: Physics steps per control period, 1 to ``_MAX_SUBSTEPS``.
         action_repeat: Control periods per ``step`` (the policy period is
-            ``action_repeat * control_dt``), 1 to ``_MAX_ACTION_REPEAT``. The
+            ``action_repeat * control_dt``), 1 to ``MAX_ACTION_REPEAT``. The
             action is held over them; an outer-loop action is re-linearized
             from the measured state every control period.
         torque_limits: Actuator saturation (N m), a scalar or 6 values; default
@@ -206,7 +207,7 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         if not (np.isfinite(control_dt) and 0.0 < control_dt <= _MAX_CONTROL_DT):
             raise ValueError(f"control_dt must be in (0, {_MAX_CONTROL_DT}] s, got {control_dt!r}")
         substeps = _count("substeps", substeps, _MAX_SUBSTEPS)
-        action_repeat = _count("action_repeat", action_repeat, _MAX_ACTION_REPEAT)
+        action_repeat = _count("action_repeat", action_repeat, MAX_ACTION_REPEAT)
         valid_type = isinstance(preview_steps, Sequence) and not isinstance(preview_steps, (str, bytes))
         if valid_type and all(isinstance(k, (int, np.integer)) and not isinstance(k, bool) for k in preview_steps):
             preview = tuple(int(k) for k in preview_steps)
@@ -551,7 +552,7 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
             disturbance = self._simulate(actuation.torque)
             period = self._period_info(actuation, disturbance)
             diverged = not self._within_bounds()
-            self._add_costs(terms, period, actuation.torque, diverged)
+            self._add_costs(terms, period, diverged)
             if trace is not None:
                 for key in trace:
                     trace[key].append(period[key])
@@ -601,7 +602,7 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
             "time": self._step * self.control_dt,
         }
 
-    def _add_costs(self, terms: dict[str, float], period: dict[str, Any], tau: np.ndarray, diverged: bool) -> None:
+    def _add_costs(self, terms: dict[str, float], period: dict[str, Any], diverged: bool) -> None:
         """Accumulate one control period's weighted, time-integrated cost terms."""
         w, dt = self.reward_weights, self.control_dt
         if diverged:
@@ -620,6 +621,7 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         tracking = min(math.sqrt(error @ error), self._tracking_bound)
         velocity = min(math.sqrt(velocity_error @ velocity_error), self._velocity_bound)
         # Only an unsaturated outer loop can exceed the effort bound; the cap keeps the bound true.
+        tau = period["torque"]
         effort = min(float((tau * tau) @ self._effort_scale), self._effort_bound)
         terms["tracking"] -= w["tracking"] * tracking * dt
         terms["velocity"] -= w["velocity"] * velocity * dt
