@@ -3,6 +3,7 @@
 puma-bench paper --out results/paper       reproduce the paper (tables, figures)
 puma-bench compare --out results/compare   classical and learned policies on the same episodes
 puma-bench throughput                      episodes/s at 1 and 2 worker processes
+puma-bench perf --out results/perf         step, reset and controller cost against a bare PyBullet loop
 """
 
 from __future__ import annotations
@@ -45,7 +46,22 @@ def main(argv: list[str] | None = None) -> int:
     throughput.add_argument("--out", type=Path, default=Path("results/throughput"))
     throughput.add_argument("--suite", default="robustness")
     throughput.add_argument("--workers", type=int, nargs="+", default=[1, 2])
+    perf = commands.add_parser("perf", help="step rates vs a bare PyBullet loop, reset and controller cost, memory")
+    perf.add_argument("--out", type=Path, default=Path("results/perf"))
+    perf.add_argument("--repeats", type=int, default=5, help="interleaved repetitions of every step-rate loop")
+    perf.add_argument("--steps", type=int, default=5000, help="control periods per step-rate loop")
+    perf.add_argument("--resets", type=int, default=30, help="resets per scenario")
+    perf.add_argument("--rss-cycles", type=int, default=1000, help="make/reset/close cycles for the memory check")
     args = parser.parse_args(argv)
+    if args.command == "perf":
+        from baselines.perf import run as run_perf
+
+        for name in ("repeats", "steps", "resets"):
+            if getattr(args, name) < 1:
+                parser.error(f"--{name} must be >= 1")
+        if args.rss_cycles < 10:
+            parser.error("--rss-cycles must be >= 10 (memory is compared with the 10th cycle)")
+        print(run_perf(args.out, args.repeats, args.steps, args.resets, args.rss_cycles))
     if args.command == "throughput":
         from baselines.throughput import run as run_throughput
 

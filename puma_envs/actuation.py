@@ -7,10 +7,12 @@ classical base) compute it the same way.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
+from puma_envs.constants import N_JOINTS
 from puma_envs.model import RigidBodyModel
 
 
@@ -24,15 +26,29 @@ class Actuator:
         torque_limits: Actuator saturation (N m), shape (6,), or None (none).
         linearize: True in outer-loop mode: the action is an acceleration u,
             applied as tau = A_hat(q) u + H_hat(q, qd).
+        cannot_saturate: Derived: a torque action inside ``action_bound`` is
+            always inside ``torque_limits``, so no torque ever saturates.
     """
 
     action_bound: np.ndarray
     torque_limits: np.ndarray | None
     linearize: bool
+    cannot_saturate: bool = field(init=False, repr=False, compare=False)
+    _action_low: np.ndarray = field(init=False, repr=False, compare=False)
+    _torque_low: np.ndarray | None = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        # The negated bounds once, not on every call.
+        object.__setattr__(self, "_action_low", -self.action_bound)
+        object.__setattr__(self, "_torque_low", None if self.torque_limits is None else -self.torque_limits)
+        # A clipped torque action that the limits cannot saturate (torque mode's usual case) skips
+        # the second clip: min(max(c, -l), l) = c whenever |c| <= l, so the result is the same.
+        limits = self.torque_limits
+        within = not self.linearize and (limits is None or bool(np.all(self.action_bound <= limits)))
+        object.__setattr__(self, "cannot_saturate", within)
 
 
-@dataclass(frozen=True)
-class Actuation:
+class Actuation(NamedTuple):
     """The result of :func:`actuate`; arrays of shape (6,).
 
     Attributes:
@@ -66,15 +82,17 @@ def actuate(actuator: Actuator, action: np.ndarray, q: np.ndarray, qd: np.ndarra
     Returns:
         The clipped command, the saturated torque and which joints were limited.
     """
-    bound = actuator.action_bound
-    command = np.minimum(np.maximum(action, -bound), bound)
+    command = np.minimum(np.maximum(action, actuator._action_low), actuator.action_bound)
     clipped = command != action
+    if actuator.cannot_saturate:
+        return Actuation(command, command, clipped, np.zeros(N_JOINTS, dtype=bool))
     tau = model.inverse_dynamics(q, qd, command) if actuator.linearize else command
     limits = actuator.torque_limits
     if limits is None:
         # A fresh array each call: callers keep infos, and shared objects bite.
         return Actuation(command, tau, clipped, np.zeros(tau.shape, dtype=bool))
-    saturated_tau = np.minimum(np.maximum(tau, -limits), limits)
+    low = actuator._torque_low if actuator._torque_low is not None else -limits
+    saturated_tau = np.minimum(np.maximum(tau, low), limits)
     return Actuation(command, saturated_tau, clipped, saturated_tau != tau)
 
 

@@ -251,6 +251,28 @@ class TorqueSine:
         }
 
 
+def _unit_ar1(white: np.ndarray, a: float) -> np.ndarray:
+    """Unit-variance AR(1) noise x_k = a x_{k-1} + sqrt(1 - a^2) w_k from white w, shape (n, 6).
+
+    It starts stationary (x_0 = w_0). The recursion runs on Python floats, one
+    joint at a time: a third of the cost of stepping (6,) arrays, with the same
+    operations in the same order, so the same bits. The products
+    sqrt(1 - a^2) w_k are taken vectorized.
+    """
+    n = len(white)
+    if n == 0:
+        return np.empty((0, N_JOINTS))
+    driven = math.sqrt(1.0 - a * a) * white
+    driven[0] = white[0]
+    columns = driven.T.tolist()
+    for column in columns:
+        x = column[0]
+        for k in range(1, n):
+            x = a * x + column[k]
+            column[k] = x
+    return np.array(columns).T
+
+
 @dataclass(frozen=True)
 class TorqueNoise:
     """Band-limited Gaussian torque noise: white noise through a first-order low-pass.
@@ -285,14 +307,7 @@ class TorqueNoise:
         n = window.stop - window.start
         white = rng.standard_normal((n, N_JOINTS))
         a = math.exp(-2.0 * math.pi * bandwidth * schedule.control_dt)
-        gain = math.sqrt(1.0 - a * a)
-        noise = np.empty((n, N_JOINTS))
-        x = white[0] if n else np.zeros(N_JOINTS)
-        for k in range(n):
-            # AR(1): x_{k+1} = a x_k + sqrt(1 - a^2) w_k keeps unit variance.
-            x = x if k == 0 else a * x + gain * white[k]
-            noise[k] = x
-        schedule.input_torque[window] += noise * std
+        schedule.input_torque[window] += _unit_ar1(white, a) * std
         return {
             "kind": self.kind,
             "start": start,

@@ -11,6 +11,7 @@ Gymnasium's ``EzPickle`` (pickling by constructor arguments).
 from __future__ import annotations
 
 import math
+import operator
 import os
 import sys
 from collections.abc import Mapping, Sequence
@@ -90,7 +91,7 @@ MAX_ACTION_REPEAT = 1000
 
 _FLAT_REWARD_KEYS = tuple((name, f"reward_{name}", f"return_{name}") for name in REWARD_TERMS)
 
-_TRACE_KEYS = ("error", "true_error", "torque", "disturbance_torque", "clipped", "saturated")
+_TRACE_KEYS = ("error", "true_error", "torque", "disturbance_torque", "clipped", "saturated", "time")
 
 
 class InnerLoop(Protocol):
@@ -270,12 +271,18 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         self.actuator = Actuator(action_bound=bound, torque_limits=limits, linearize=action_mode == "outer_loop")
         self.obs_slices = self._layout(len(preview), extras)
         self._extra_blocks = [getattr(self, f"_{name}_block") for name in extras]
-        self._integrate_error = "error_integral" in extras
+        self._error_integral_observed = "error_integral" in extras
+        self._previous_action_observed = "previous_action" in extras
         self.observation_space = self._observation_box(self.obs_slices, bound)
         self._observation_box_low = self.observation_space.low
         self._observation_box_high = self.observation_space.high
 
-        self._plant = BulletPlant(control_dt=self.control_dt, substeps=substeps, gui=render_mode == "human")
+        self._plant = BulletPlant(
+            control_dt=self.control_dt,
+            substeps=substeps,
+            gui=render_mode == "human",
+            visuals=render_mode is not None,
+        )
         self._nominal = RigidBodyModel(self._plant.arm)
         self._effort_scale = 1.0 / np.asarray(PEAK_TORQUES) ** 2 / N_JOINTS
         lower, upper = np.asarray(JOINT_LOWER), np.asarray(JOINT_UPPER)
@@ -283,6 +290,8 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         speed = np.full(N_JOINTS, DIVERGENCE_SPEED)
         self._state_low = np.concatenate([self._q_low, -speed])
         self._state_high = np.concatenate([self._q_high, speed])
+        self._state_low_list = self._state_low.tolist()
+        self._state_high_list = self._state_high.tolist()
         # Per-period bounds of the cost terms (see step): a state that has not
         # diverged cannot cost more, which is what makes dying early never pay.
         self._tracking_bound = float(np.linalg.norm(upper - lower + DIVERGENCE_MARGIN + OUTPUT_AMPLITUDE.high))
@@ -488,9 +497,9 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         self._qd_meas = self._measurement[N_JOINTS:]
 
     def _observation(self) -> np.ndarray:
-        parts = [self._measurement, self._ref_rows[self._step]]
-        parts.extend(build() for build in self._extra_blocks)
-        return np.concatenate(parts)
+        if not self._extra_blocks:
+            return np.concatenate((self._measurement, self._ref_rows[self._step]))
+        return np.concatenate([self._measurement, self._ref_rows[self._step], *(b() for b in self._extra_blocks)])
 
     def _tracking_error_block(self) -> np.ndarray:
         k = self._step
@@ -544,36 +553,34 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
             raise RuntimeError("the episode is over (or never started): call reset() first")
         action = _checked_action(action)
         terms = dict.fromkeys(REWARD_TERMS, 0.0)
-        trace: dict[str, list[Any]] | None = {k: [] for k in (*_TRACE_KEYS, "time")} if self.action_repeat > 1 else None
-        diverged = False
+        trace: dict[str, list[Any]] | None = {k: [] for k in _TRACE_KEYS} if self.action_repeat > 1 else None
         for _ in range(self.action_repeat):
-            command = action if self._inner_loop is None else self._inner_loop.command(self._observation(), action)
-            actuation = actuate(self.actuator, command, self._q_meas, self._qd_meas, self._nominal)
+            actuation = self._actuate(action)
             disturbance = self._simulate(actuation.torque)
-            period = self._period_info(actuation, disturbance)
             diverged = not self._within_bounds()
-            self._add_costs(terms, period, diverged)
+            error = self._charge(terms, actuation.torque, diverged)
             if trace is not None:
-                for key in trace:
-                    trace[key].append(period[key])
+                self._record(trace, actuation, disturbance, error)
             if diverged:
                 break
-            if self._integrate_error:
-                self._error_integral = self._error_integral + (self._q_meas - self._ref_q[self._step]) * self.control_dt
+            self._integrate_error()
             if self._step >= self._n_steps:
-                break  # the episode ends inside this policy period: the last step is shorter
-        # Clipped to the action box, as the observation space promises (an inner loop's own
-        # action, e.g. a residual, is already inside it).
-        bound = self.actuator.action_bound
-        self._previous_action = np.minimum(np.maximum(action, -bound), bound)
-        reward = sum(terms.values())
+                break  # an episode that ends inside a policy period makes its last step shorter
+        self._remember(action)
         truncated = self._step >= self._n_steps and not diverged
         self._done = diverged or truncated
-        info = self._step_info(period, terms, trace)
+        info = self._step_info(actuation, disturbance, error, terms, trace)
+        reward = sum(terms.values())
         if diverged:
             info["termination_reason"] = self._divergence_reason()
             return self._safe_observation(), reward, True, False, info
         return self._observation(), reward, False, truncated, info
+
+    def _actuate(self, action: np.ndarray) -> Actuation:
+        """This period's command (the action, or the inner loop's command from it), clipped, linearized, saturated."""
+        if self._inner_loop is not None:
+            action = self._inner_loop.command(self._observation(), action)
+        return actuate(self.actuator, action, self._q_meas, self._qd_meas, self._nominal)
 
     def _simulate(self, tau: np.ndarray) -> np.ndarray:
         """Add the scheduled input disturbance, pick up payloads, step the plant, measure."""
@@ -587,23 +594,15 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
 
     def _within_bounds(self) -> bool:
         """Not diverged: angles within the limits' margin, speeds within the bound. NaN compares False."""
-        state = self._state_true
-        return bool(((state >= self._state_low) & (state <= self._state_high)).all())
+        # On 12 Python floats rather than numpy arrays: the same comparisons at half the cost.
+        state = self._state_true.tolist()
+        low, high = self._state_low_list, self._state_high_list
+        return all(map(operator.le, low, state)) and all(map(operator.le, state, high))
 
-    def _period_info(self, actuation: Actuation, disturbance: np.ndarray) -> dict[str, Any]:
-        """What one control period did, as the info keys report it."""
-        return {
-            "error": self._y - self._ref_q[self._step],
-            "true_error": self._q_true - self._ref_q[self._step],
-            "torque": actuation.torque,
-            "disturbance_torque": disturbance,
-            "clipped": actuation.clipped,
-            "saturated": actuation.saturated,
-            "time": self._step * self.control_dt,
-        }
-
-    def _add_costs(self, terms: dict[str, float], period: dict[str, Any], diverged: bool) -> None:
-        """Accumulate one control period's weighted, time-integrated cost terms."""
+    def _charge(self, terms: dict[str, float], tau: np.ndarray, diverged: bool) -> np.ndarray:
+        """Accumulate one control period's weighted, time-integrated cost terms; returns the error y - q_ref."""
+        k = self._step
+        error = self._y - self._ref_q[k]
         w, dt = self.reward_weights, self.control_dt
         if diverged:
             # A diverged state has no meaningful error: charge this period and
@@ -614,24 +613,61 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
                 + w["effort"] * self._effort_bound
                 + w["divergence"]
             )
-            terms["divergence"] -= float(self._n_steps - self._step + 1) * dt * bound
-            return
-        error = period["error"]
-        velocity_error = self._qd_true - self._ref_qd[self._step]
-        tracking = min(math.sqrt(error @ error), self._tracking_bound)
-        velocity = min(math.sqrt(velocity_error @ velocity_error), self._velocity_bound)
-        # Only an unsaturated outer loop can exceed the effort bound; the cap keeps the bound true.
-        tau = period["torque"]
-        effort = min(float((tau * tau) @ self._effort_scale), self._effort_bound)
+            terms["divergence"] -= float(self._n_steps - k + 1) * dt * bound
+            return error
+        tracking = min(math.sqrt(error.dot(error)), self._tracking_bound)
         terms["tracking"] -= w["tracking"] * tracking * dt
-        terms["velocity"] -= w["velocity"] * velocity * dt
+        if w["velocity"]:
+            # Skipped at weight 0: 0.0 - 0 * v * dt leaves the term at exactly 0.0 anyway.
+            velocity_error = self._qd_true - self._ref_qd[k]
+            velocity = min(math.sqrt(velocity_error.dot(velocity_error)), self._velocity_bound)
+            terms["velocity"] -= w["velocity"] * velocity * dt
+        # Only an unsaturated outer loop can exceed the effort bound; the cap keeps the bound true.
+        effort = min(float((tau * tau).dot(self._effort_scale)), self._effort_bound)
         terms["effort"] -= w["effort"] * effort * dt
+        return error
+
+    def _integrate_error(self) -> None:
+        """Advance the ``error_integral`` observation block by one period (when it is observed)."""
+        if self._error_integral_observed:
+            self._error_integral = self._error_integral + (self._q_meas - self._ref_q[self._step]) * self.control_dt
+
+    def _remember(self, action: np.ndarray) -> None:
+        """Keep the action for the ``previous_action`` block, clipped to the box the observation space promises."""
+        if self._previous_action_observed:
+            # An inner loop's own action, e.g. a residual, is already inside the box.
+            bound = self.actuator.action_bound
+            self._previous_action = np.minimum(np.maximum(action, -bound), bound)
+
+    def _period_info(self, actuation: Actuation, disturbance: np.ndarray, error: np.ndarray) -> dict[str, Any]:
+        """What one control period did, as the info keys report it."""
+        return {
+            "error": error,
+            "true_error": self._q_true - self._ref_q[self._step],
+            "torque": actuation.torque,
+            "disturbance_torque": disturbance,
+            "clipped": actuation.clipped,
+            "saturated": actuation.saturated,
+            "time": self._step * self.control_dt,
+        }
+
+    def _record(
+        self, trace: dict[str, list[Any]], actuation: Actuation, disturbance: np.ndarray, error: np.ndarray
+    ) -> None:
+        """Append one period's info to the step's trace."""
+        for key, value in self._period_info(actuation, disturbance, error).items():
+            trace[key].append(value)
 
     def _step_info(
-        self, period: dict[str, Any], terms: dict[str, float], trace: dict[str, list[Any]] | None
+        self,
+        actuation: Actuation,
+        disturbance: np.ndarray,
+        error: np.ndarray,
+        terms: dict[str, float],
+        trace: dict[str, list[Any]] | None,
     ) -> dict[str, Any]:
         """The step's info: the last period, the reward terms (nested and flat), the trace."""
-        info: dict[str, Any] = dict(period)
+        info = self._period_info(actuation, disturbance, error)
         info["reward_terms"] = terms
         returns = self._returns
         for name, reward_key, return_key in _FLAT_REWARD_KEYS:
@@ -687,6 +723,7 @@ def _checked_action(action: Any) -> np.ndarray:
         raise ValueError(f"action must hold {N_JOINTS} real numbers, got {action!r}") from exc
     if checked.shape != (N_JOINTS,):
         raise ValueError(f"action must have shape ({N_JOINTS},), got {checked.shape}")
-    if not np.isfinite(checked).all():
+    # On 6 Python floats: a quarter of the cost of np.isfinite(x).all().
+    if not all(map(math.isfinite, checked.tolist())):
         raise ValueError(f"action must be finite, got {checked}")
     return checked

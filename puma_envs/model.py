@@ -114,9 +114,9 @@ class ArmParameters:
         negative = self.coulomb_friction_negative or ()
         return any(v > 0.0 for v in (*self.viscous_friction, *self.coulomb_friction, *negative))
 
-    def urdf(self) -> str:
+    def urdf(self, visuals: bool = True) -> str:
         """The URDF text of this arm (rotor inertia and friction are not part of it)."""
-        return build_urdf(self.links)
+        return build_urdf(self.links, visuals=visuals)
 
     def with_payload(self, mass: float, offset: float = PAYLOAD_OFFSET) -> ArmParameters:
         """This arm holding a point mass (kg) at ``offset`` (m) along z6 from the wrist centre."""
@@ -190,7 +190,8 @@ class RigidBodyModel:
 
     def __init__(self, arm: ArmParameters = PAPER_ARM, gravity: float = GRAVITY) -> None:
         self.arm = arm
-        self._model = pin.buildModelFromXML(arm.urdf())
+        # Visual shapes mean nothing to the dynamics and a third more text to parse.
+        self._model = pin.buildModelFromXML(arm.urdf(visuals=False))
         self._model.gravity.linear = np.array([0.0, 0.0, -gravity])
         # pinocchio adds armature to the diagonal in crba, rnea and aba.
         self._model.armature = np.asarray(arm.rotor_inertia, dtype=float)
@@ -211,6 +212,11 @@ class RigidBodyModel:
     def pinocchio_model(self) -> pin.Model:
         """The underlying pinocchio model (armature set to the rotor inertia)."""
         return self._model
+
+    @property
+    def pinocchio_data(self) -> pin.Data:
+        """The pinocchio workspace the methods compute in (shared: results it holds are overwritten)."""
+        return self._data
 
     @property
     def rotor_inertia(self) -> np.ndarray:

@@ -16,31 +16,44 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import os
 import tempfile
 from pathlib import Path
 
 import numpy as np
+import pinocchio
 import pybullet
 from pybullet_utils import bullet_client
 
 from puma_envs.constants import CONTROL_DT, GRAVITY, N_JOINTS
 from puma_envs.model import PAPER_ARM, ArmParameters, RigidBodyModel
-from puma_envs.urdf import shipped_urdf_path
+from puma_envs.urdf import build_urdf
 
 # PyBullet clamps joint speed at 100 rad/s by default; a diverging controller
 # must be seen diverging, so the clamp is lifted far above anything physical.
 _MAX_JOINT_VELOCITY = 1e6
 
 
-def _load_body(client: bullet_client.BulletClient, arm: ArmParameters) -> int:
-    """Load ``arm`` into ``client`` with the URDF's own inertia; returns the body id."""
-    flags = pybullet.URDF_USE_INERTIA_FROM_FILE
-    if arm.links == PAPER_ARM.links:
-        return int(client.loadURDF(str(shipped_urdf_path()), useFixedBase=True, flags=flags))
-    # loadURDF reads files only; the generated text lives just long enough.
+def _load_body(client: bullet_client.BulletClient, arm: ArmParameters, visuals: bool = False) -> int:
+    """Load ``arm``'s rigid links into ``client`` (continuous joints, no hard stops); returns the body id.
+
+    PyBullet's ``loadURDF`` reads files only. On Linux the text goes to an
+    anonymous in-memory file (``memfd``), so a reset writes nothing to disk and
+    leaves nothing behind; elsewhere it lives in a temporary directory just long
+    enough to be read.
+    """
+    text = build_urdf(arm.links, hard_stops=False, visuals=visuals)
+    flags = pybullet.URDF_USE_INERTIA_FROM_FILE | (0 if visuals else pybullet.URDF_IGNORE_VISUAL_SHAPES)
+    if hasattr(os, "memfd_create"):
+        fd = os.memfd_create("puma560.urdf")
+        try:
+            os.write(fd, text.encode())
+            return int(client.loadURDF(f"/proc/self/fd/{fd}", useFixedBase=True, flags=flags))
+        finally:
+            os.close(fd)
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "arm.urdf"
-        path.write_text(arm.urdf())
+        path.write_text(text)
         return int(client.loadURDF(str(path), useFixedBase=True, flags=flags))
 
 
@@ -52,6 +65,7 @@ class BulletPlant:
         control_dt: Control period (s); torques are held over it (zero-order hold).
         substeps: Physics steps per control period (>= 1).
         gui: Open the PyBullet GUI instead of the headless DIRECT server.
+        visuals: Load the visual shapes (needed by :meth:`render_rgb`; implied by ``gui``).
     """
 
     def __init__(
@@ -60,13 +74,18 @@ class BulletPlant:
         control_dt: float = CONTROL_DT,
         substeps: int = 1,
         gui: bool = False,
+        visuals: bool = False,
     ) -> None:
         self.control_dt = float(control_dt)
         self.substeps = int(substeps)
+        self._visuals = bool(visuals or gui)
         self._physics_dt = self.control_dt / self.substeps
         self._client = bullet_client.BulletClient(connection_mode=pybullet.GUI if gui else pybullet.DIRECT)
         self._client.setGravity(0.0, 0.0, -GRAVITY)
-        self._client.setPhysicsEngineParameter(fixedTimeStep=self._physics_dt, numSubSteps=0)
+        # PyBullet caches loaded files by path, and every in-memory URDF has the
+        # same kind of path (/proc/self/fd/N): without this a new arm would get
+        # an earlier arm's links (measured).
+        self._client.setPhysicsEngineParameter(fixedTimeStep=self._physics_dt, numSubSteps=0, enableFileCaching=0)
         self._joints = list(range(N_JOINTS))
         self._body = -1
         self._q = np.zeros(N_JOINTS)
@@ -81,13 +100,13 @@ class BulletPlant:
         client = self._client
         if self._body >= 0:
             client.removeBody(self._body)
-        body = _load_body(client, arm)
+        body = _load_body(client, arm, visuals=self._visuals)
         client.changeDynamics(body, -1, linearDamping=0.0, angularDamping=0.0)
         for joint in self._joints:
             # PyBullet enforces URDF joint limits even under torque control (a
             # stiff constraint; measured: accelerations off by 100% beyond a
-            # limit). The arm is simulated without hard stops; the env watches
-            # the limits instead. jointLimitForce=0 switches the constraint off.
+            # limit). The arm is simulated without hard stops, so its body has
+            # continuous joints (see _load_body); the env watches the limits.
             client.changeDynamics(
                 body,
                 joint,
@@ -96,9 +115,6 @@ class BulletPlant:
                 jointDamping=0.0,
                 maxJointVelocity=_MAX_JOINT_VELOCITY,
             )
-            # Must be its own call: passed together with the arguments above,
-            # PyBullet 3.2.7 silently ignores it (measured).
-            client.changeDynamics(body, joint, jointLimitForce=0.0)
         # The default velocity motors would otherwise brake every joint.
         client.setJointMotorControlArray(body, self._joints, pybullet.VELOCITY_CONTROL, forces=[0.0] * N_JOINTS)
         self._body = body
@@ -111,7 +127,9 @@ class BulletPlant:
         self._get_joint_states = functools.partial(client.getJointStates, body, self._joints)
         self.arm = arm
         self._mirror = RigidBodyModel(arm)
-        self._needs_correction = bool(np.any(self._mirror.rotor_inertia > 0.0)) or self._mirror.has_friction
+        self._rotor_inertia = self._mirror.rotor_inertia
+        self._has_rotor_inertia = bool(np.any(self._rotor_inertia > 0.0))
+        self._aba = functools.partial(pinocchio.aba, self._mirror.pinocchio_model, self._mirror.pinocchio_data)
         self.reset(self._q, self._qd)
 
     def reset(self, q: np.ndarray, qd: np.ndarray) -> None:
@@ -124,19 +142,26 @@ class BulletPlant:
     def step(self, tau: np.ndarray) -> None:
         """Apply joint torques tau (N m, shape (6,)) for one control period."""
         for _ in range(self.substeps):
-            if self._needs_correction:
-                _, taken = self._mirror.step_acceleration(self._q, self._qd, tau, self._physics_dt)
-                applied = (tau - taken).tolist()
-            else:
-                applied = tau.tolist()
-            self._set_torques(forces=applied)
+            self._set_torques(forces=self._rigid_torque(tau))
             self._step_simulation()
             self._read_state()
 
+    def _rigid_torque(self, tau: np.ndarray) -> list[float]:
+        """What PyBullet's rigid links must receive for the full arm's acceleration (see the module doc)."""
+        mirror = self._mirror
+        if mirror.has_friction:
+            _, taken = mirror.step_acceleration(self._q, self._qd, tau, self._physics_dt)
+            return (tau - taken).tolist()
+        if self._has_rotor_inertia:
+            # step_acceleration without friction, inlined: the hot path's largest cost after PyBullet.
+            qdd = self._aba(self._q, self._qd, tau)
+            return (tau - self._rotor_inertia * qdd).tolist()
+        return tau.tolist()
+
     def _read_state(self) -> None:
-        states = self._get_joint_states()
+        positions, speeds, _, _ = zip(*self._get_joint_states(), strict=True)
         # One fresh (12,) array per read; q and qd are views into it.
-        self._state = np.array([s[0] for s in states] + [s[1] for s in states])
+        self._state = np.array(positions + speeds)
         self._q = self._state[:N_JOINTS]
         self._qd = self._state[N_JOINTS:]
 
@@ -179,6 +204,7 @@ class BulletPlant:
         if self._diagnostics is None:
             self._diagnostics = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
             self._diagnostics.setGravity(0.0, 0.0, -GRAVITY)
+            self._diagnostics.setPhysicsEngineParameter(enableFileCaching=0)  # see __init__
         if self.arm not in self._diagnostic_bodies:
             self._diagnostic_bodies[self.arm] = _load_body(self._diagnostics, self.arm)
         return self._diagnostics, self._diagnostic_bodies[self.arm]

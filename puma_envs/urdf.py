@@ -10,6 +10,7 @@ Rotor inertia is not part of URDF: the plant and the model add it separately.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from importlib import resources
@@ -85,6 +86,8 @@ def build_urdf(
     geometry: Sequence[MDHJoint] = MDH_GEOMETRY,
     joint_limits: Sequence[tuple[float, float]] = JOINT_LIMITS,
     effort_limits: Sequence[float] = PEAK_TORQUES,
+    hard_stops: bool = True,
+    visuals: bool = True,
 ) -> str:
     """Build the URDF text of a 6-joint arm in modified-DH form.
 
@@ -94,6 +97,13 @@ def build_urdf(
         joint_limits: Position limits (lower, upper) (rad), 6 entries.
         effort_limits: Torque limits written to the URDF (N m), 6 entries; the
             plant does not enforce them (the env saturates).
+        hard_stops: Write revolute joints with ``joint_limits``. ``False`` writes
+            continuous joints, without position limits: the plant's PyBullet body,
+            which must not stop at the limits. PyBullet keeps a limit constraint
+            for every revolute joint, and even switched off it costs about 5 us
+            per step whenever a joint is beyond its limit (measured on 3.2.7).
+        visuals: Write the visual shapes. PyBullet takes about 3 ms to load them,
+            ten times the rest of the arm, so the plant skips them unless it renders.
 
     Returns:
         The URDF document as a string. Link j's frame is MDH frame j.
@@ -109,33 +119,66 @@ def build_urdf(
     ):
         if len(seq) != len(JOINT_NAMES):
             raise ValueError(f"{name} must have {len(JOINT_NAMES)} entries, got {len(seq)}")
-    parts = [f'<?xml version="1.0"?>\n<robot name="{ROBOT_NAME}">\n']
+    frame = _frame(
+        tuple(geometry),
+        tuple((float(lo), float(hi)) for lo, hi in joint_limits),
+        tuple(float(e) for e in effort_limits),
+        hard_stops,
+        visuals,
+    )
+    # Only the inertials vary from arm to arm; they go between the frame's fixed pieces.
+    parts = [frame[0]]
+    for link, piece in zip(links, frame[1:], strict=True):
+        parts += [_inertial(link), piece]
+    return "".join(parts)
+
+
+@functools.lru_cache(maxsize=16)
+def _frame(
+    geometry: tuple[MDHJoint, ...],
+    joint_limits: tuple[tuple[float, float], ...],
+    effort_limits: tuple[float, ...],
+    hard_stops: bool,
+    visuals: bool,
+) -> tuple[str, ...]:
+    """The URDF around the six link inertials: 7 pieces, link j's inertial goes after piece j - 1.
+
+    Cached: a randomized reset rebuilds the text of a new arm, and formatting
+    these fixed pieces every time was most of that cost.
+    """
+    head = [f'<?xml version="1.0"?>\n<robot name="{ROBOT_NAME}">\n']
     # The base carries a visual pedestal; it is fixed to the world, so its
     # (nominal) inertial has no dynamic effect and only silences PyBullet.
-    parts.append(
+    head.append(
         '  <link name="base">\n'
         + _inertial(LinkInertial(mass=1.0, com=(0.0, 0.0, 0.0), inertia=(1e-3, 1e-3, 1e-3, 0.0, 0.0, 0.0)))
-        + _cylinder((0, 0, -_PEDESTAL_HEIGHT / 2), (0, 0, 0), _PEDESTAL_HEIGHT, "0.3 0.3 0.3 1")
+        + (_cylinder((0, 0, -_PEDESTAL_HEIGHT / 2), (0, 0, 0), _PEDESTAL_HEIGHT, "0.3 0.3 0.3 1") if visuals else "")
         + "  </link>\n"
     )
+    pieces = []
+    opening = f'  <link name="{LINK_NAMES[1]}">\n'
     for j in range(len(JOINT_NAMES)):
-        parts.append(
-            f'  <link name="{LINK_NAMES[j + 1]}">\n' + _inertial(links[j]) + _link_visual(j + 1) + "  </link>\n"
-        )
         xyz, rpy = _joint_origin(geometry[j])
-        parts.append(
-            f'  <joint name="{JOINT_NAMES[j]}" type="revolute">\n'
+        after = (
+            (_link_visual(j + 1) if visuals else "")
+            + "  </link>\n"
+            + f'  <joint name="{JOINT_NAMES[j]}" type="{"revolute" if hard_stops else "continuous"}">\n'
             f'    <parent link="{LINK_NAMES[j]}"/>\n'
             f'    <child link="{LINK_NAMES[j + 1]}"/>\n'
             f'    <origin xyz="{_vec(xyz)}" rpy="{_vec(rpy)}"/>\n'
             '    <axis xyz="0 0 1"/>\n'
-            f'    <limit lower="{_num(joint_limits[j][0])}" upper="{_num(joint_limits[j][1])}"'
-            f' effort="{_num(effort_limits[j])}" velocity="10.0"/>\n'
+            + (
+                f'    <limit lower="{_num(joint_limits[j][0])}" upper="{_num(joint_limits[j][1])}"'
+                if hard_stops
+                else "    <limit"
+            )
+            + f' effort="{_num(effort_limits[j])}" velocity="10.0"/>\n'
             '    <dynamics damping="0" friction="0"/>\n'
             "  </joint>\n"
         )
-    parts.append("</robot>\n")
-    return "".join(parts)
+        following = f'  <link name="{LINK_NAMES[j + 2]}">\n' if j + 1 < len(JOINT_NAMES) else "</robot>\n"
+        pieces.append(after + following)
+    return ("".join(head) + opening, *pieces)
 
 
 def shipped_urdf_path() -> Path:

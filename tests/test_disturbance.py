@@ -292,3 +292,19 @@ def test_reset_after_a_payload_pickup_starts_unloaded_and_picks_it_up_again() ->
     env.step(hold)  # interval 100 starts at 0.1 s
     assert env.plant.arm == loaded_arm
     np.testing.assert_allclose(env.plant.rigid_inverse_dynamics(q_probe, zero, zero), loaded, atol=1e-12)
+
+
+def test_band_limited_noise_recursion_matches_the_array_recursion_bit_for_bit(rng: np.random.Generator) -> None:
+    """The per-joint float recursion of the torque noise gives exactly the (6,)-array AR(1) recursion."""
+    from puma_envs.disturbance import _unit_ar1
+
+    white = rng.standard_normal((500, 6))
+    a = 0.88
+    gain = np.sqrt(1.0 - a * a)
+    expected = np.empty_like(white)
+    x = white[0]
+    for k in range(len(white)):
+        x = x if k == 0 else a * x + gain * white[k]
+        expected[k] = x
+    assert np.array_equal(_unit_ar1(white, a), expected)
+    assert _unit_ar1(white[:0], a).shape == (0, 6)

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import dataclasses
+import os
+import tempfile
 
 import numpy as np
 import pytest
@@ -132,3 +134,50 @@ def test_pybullet_diagnostics_follow_every_reload_of_the_arm() -> None:
         np.testing.assert_allclose(plant.rigid_inverse_dynamics(q, zero, zero), expected[i % 2], atol=1e-9)
     plant.close()
     plant.close()
+
+
+def test_each_loaded_arm_is_simulated_with_its_own_links() -> None:
+    """Arms loaded one after another (all through the same in-memory file path) each get their own link masses."""
+    plant = BulletPlant(PAPER_ARM, control_dt=DT)
+    try:
+        client = plant._client
+        for mass in (0.5, 2.0, 0.0, 3.5):
+            arm = PAPER_ARM.with_payload(mass)
+            plant.load_arm(arm)
+            masses = [client.getDynamicsInfo(plant._body, j)[0] for j in range(N_JOINTS)]
+            assert masses == [link.mass for link in arm.links]
+    finally:
+        plant.close()
+
+
+def test_the_plant_body_has_no_joint_limits_or_visuals_unless_rendering() -> None:
+    """PyBullet sees continuous joints (no limit constraint to solve) and loads visual shapes only for rendering."""
+    for visuals in (False, True):
+        plant = BulletPlant(PAPER_ARM, control_dt=DT, visuals=visuals)
+        try:
+            client = plant._client
+            for j in range(N_JOINTS):
+                lower, upper = client.getJointInfo(plant._body, j)[8:10]
+                assert lower > upper  # PyBullet's mark of a joint without limits
+            assert bool(client.getVisualShapeData(plant._body)) == visuals
+        finally:
+            plant.close()
+
+
+def test_a_randomized_reset_writes_no_file(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Loading a new arm goes through an in-memory file: no temporary directory is ever made (Linux)."""
+    if not hasattr(os, "memfd_create"):
+        pytest.skip("in-memory files need os.memfd_create (Linux)")
+
+    def refuse(*args: object, **kwargs: object) -> None:
+        raise AssertionError("a temporary directory was created")
+
+    monkeypatch.setattr(tempfile, "TemporaryDirectory", refuse)
+    monkeypatch.setattr(tempfile, "NamedTemporaryFile", refuse)
+    monkeypatch.setattr(tempfile, "mkstemp", refuse)
+    plant = BulletPlant(PAPER_ARM, control_dt=DT)
+    try:
+        plant.load_arm(PAPER_ARM.with_payload(1.0))
+        assert plant.arm == PAPER_ARM.with_payload(1.0)
+    finally:
+        plant.close()

@@ -1,0 +1,63 @@
+"""puma-bench perf: every figure is computed from its own samples, and the fast paths change nothing."""
+
+from __future__ import annotations
+
+import json
+import statistics
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from puma_envs.actuation import Actuator, actuate
+from puma_envs.constants import N_JOINTS, PEAK_TORQUES
+from puma_envs.model import RigidBodyModel
+
+
+def test_perf_writes_medians_and_ratios_of_its_own_samples(tmp_path: Path) -> None:
+    """perf.json holds the raw samples; each median, min, max and ratio is computed from them."""
+    from baselines.perf import RESET_SCENARIOS, STEP_CASES, run
+
+    text = run(tmp_path, repeats=2, steps=300, resets=3, rss_cycles=10)
+    data = json.loads((tmp_path / "perf.json").read_text())
+    rates = data["step_rates"]
+    assert set(rates) >= {"bare PyBullet loop", *(label for label, *_ in STEP_CASES)}
+    for row in rates.values():
+        assert len(row["samples"]) == 2
+        assert row["median"] == statistics.median(row["samples"])
+        assert row["min"] == min(row["samples"]) and row["max"] == max(row["samples"])
+    bare = rates["bare PyBullet loop"]["samples"]
+    torque = rates["torque, nominal"]
+    assert torque["ratio_to_bare"]["median"] == pytest.approx(
+        statistics.median([t / b for t, b in zip(torque["samples"], bare, strict=True)])
+    )
+    assert list(data["reset_ms"]) == list(RESET_SCENARIOS)
+    assert data["reset_ms"]["paper-tracking"]["ratio_to_nominal"] == 1.0
+    assert set(data["controller_us"]) == {"ctc-paper", "ctc", "pfc", "pfc-robust"}
+    assert all(c["median_us"] > 0 for c in data["controller_us"].values())
+    assert len(data["paper_episode_s"]) == 6
+    assert set(data["rss_mb"]) == {"10"}
+    assert "| torque, nominal |" in text and (tmp_path / "perf.md").read_text().endswith(text + "\n")
+
+
+@pytest.mark.parametrize("limits", [None, np.asarray(PEAK_TORQUES)])
+def test_torque_actions_inside_the_limits_skip_saturation_with_the_same_result(
+    limits: np.ndarray | None, rng: np.random.Generator
+) -> None:
+    """The torque-mode shortcut (action bound within the limits) gives the full clip-then-saturate result."""
+    bound = np.asarray(PEAK_TORQUES) if limits is not None else np.full(N_JOINTS, 1e6)
+    fast = Actuator(action_bound=bound, torque_limits=limits, linearize=False)
+    assert fast.cannot_saturate
+    # Twice the bound as limits: the same numbers through the general path.
+    general = Actuator(action_bound=bound, torque_limits=None if limits is None else 2 * limits, linearize=False)
+    model = RigidBodyModel()
+    q = qd = np.zeros(N_JOINTS)
+    for _ in range(50):
+        action = rng.uniform(-2.0, 2.0, N_JOINTS) * bound
+        a, b = actuate(fast, action, q, qd, model), actuate(general, action, q, qd, model)
+        assert np.array_equal(a.torque, np.minimum(np.maximum(action, -bound), bound))
+        assert np.array_equal(a.torque, b.torque) and np.array_equal(a.clipped, b.clipped)
+        assert not a.saturated.any() and not b.saturated.any()
+    tight = Actuator(action_bound=bound, torque_limits=bound / 2, linearize=False)
+    assert not tight.cannot_saturate
+    assert actuate(tight, bound * 0.9, q, qd, model).saturated.all()
