@@ -45,6 +45,9 @@ STEP_CASES: tuple[tuple[str, str, str, int], ...] = (
 )
 """(label, env id, scenario, action_repeat) of each ``gym.make`` step-rate row."""
 
+BARE = "bare PyBullet loop, arm held"
+BARE_FALLING = "bare PyBullet loop, zero torque (arm on its stops)"
+
 RESET_SCENARIOS = ("paper-tracking", "robustness", "train")
 """Reset-time rows: the nominal scenario first (the ratios' base), then the randomized ones."""
 
@@ -56,8 +59,14 @@ def _start_pose() -> np.ndarray:
     return np.asarray(obs[:N_JOINTS])
 
 
-def bare_loop_rate(steps: int, q0: np.ndarray) -> float:
-    """Steps/s of getJointStates + setJointMotorControlArray(TORQUE) + stepSimulation on the shipped URDF."""
+def bare_loop_rate(steps: int, q0: np.ndarray, hold: bool = True) -> float:
+    """Steps/s of getJointStates + setJointMotorControlArray(TORQUE) + stepSimulation on the shipped URDF.
+
+    ``hold``: apply the links' gravity torque at q0, so the arm stays put (the
+    same motion as the env loops). Otherwise zero torque: the arm falls onto its
+    URDF joint limits and PyBullet also solves their constraints (the reference
+    of the old ``make speed``).
+    """
     client = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
     body = client.loadURDF(puma_envs.PUMA560_URDF, useFixedBase=True, flags=pybullet.URDF_USE_INERTIA_FROM_FILE)
     joints = list(range(N_JOINTS))
@@ -67,7 +76,8 @@ def bare_loop_rate(steps: int, q0: np.ndarray) -> float:
     for j in joints:
         client.resetJointState(body, j, float(q0[j]), 0.0)
     # The rigid links' gravity torque: what holds this body still (it has no rotor inertia).
-    torque = list(client.calculateInverseDynamics(body, q0.tolist(), [0.0] * N_JOINTS, [0.0] * N_JOINTS))
+    zeros = [0.0] * N_JOINTS
+    torque = list(client.calculateInverseDynamics(body, q0.tolist(), zeros, zeros)) if hold else zeros
     get, set_, step = client.getJointStates, client.setJointMotorControlArray, client.stepSimulation
     tic = time.perf_counter()
     for _ in range(steps):
@@ -209,12 +219,15 @@ def measure(
         label: gym.make(env_id, scenario=scenario, action_repeat=repeat)
         for label, env_id, scenario, repeat in STEP_CASES
     }
-    rates: dict[str, list[float]] = {"bare PyBullet loop": [], **{label: [] for label in envs}, "Reacher-v5": []}
-    ratios: dict[str, list[float]] = {label: [] for label in rates if label != "bare PyBullet loop"}
+    rates: dict[str, list[float]] = {BARE: [], BARE_FALLING: [], **{label: [] for label in envs}, "Reacher-v5": []}
+    ratios: dict[str, list[float]] = {label: [] for label in rates if label != BARE}
     for r in range(repeats):
         log(f"perf: step rates, repetition {r + 1}/{repeats}")
         bare = bare_loop_rate(steps, q0)
-        rates["bare PyBullet loop"].append(bare)
+        rates[BARE].append(bare)
+        falling = bare_loop_rate(steps, q0, hold=False)
+        rates[BARE_FALLING].append(falling)
+        ratios[BARE_FALLING].append(falling / bare)
         for label, env in envs.items():
             repeat = _puma(env).action_repeat
             rate = env_step_rate(env, max(1, steps // repeat))
@@ -272,7 +285,8 @@ def report(results: dict[str, Any]) -> str:
                 "1" if ratio is None else f"{ratio['median']:.2f} ({ratio['min']:.2f}–{ratio['max']:.2f})",
             ]
         )
-    step_table = markdown_table(["loop", "steps/s (median)", "min–max", "× bare loop (control periods)"], rows)
+    header = ["loop", "steps/s (median)", "min–max", "× bare loop, arm held (control periods)"]
+    step_table = markdown_table(header, rows)
     reset_rows = [
         [s, r["median"], f"{r['min']:.2f}–{r['max']:.2f}", r["ratio_to_nominal"]]
         for s, r in results["reset_ms"].items()

@@ -303,6 +303,22 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         self._step = 0
         self._n_steps = 0
         self._done = True
+        # The episode's tables, laid out by reset() for the hot path (row k = control period k).
+        empty = np.zeros((1, N_JOINTS))
+        self._ref_rows = np.zeros((1, self.obs_slices["time"].stop - 2 * N_JOINTS))
+        self._ref_q, self._ref_qd, self._ref_preview = empty, empty, np.zeros((1, N_JOINTS * len(preview)))
+        self._input_torque, self._output_offset = empty, empty
+        self._measurement_offset = np.zeros((1, 2 * N_JOINTS))
+        self._has_input = self._has_output = self._has_measurement_offset = False
+        self._payload_events: list[tuple[int, float, float]] = []
+        self._next_event = -1
+        # What the last control period measured (see _measure).
+        self._state_true = self._measurement = np.zeros(2 * N_JOINTS)
+        self._q_true = self._qd_true = self._y = self._q_meas = self._qd_meas = np.zeros(N_JOINTS)
+        # Running sums of the episode.
+        self._error_integral = np.zeros(N_JOINTS)
+        self._previous_action = np.zeros(N_JOINTS)
+        self._returns = dict.fromkeys(REWARD_TERMS, 0.0)
 
     # -- layout ---------------------------------------------------------------------
     @staticmethod

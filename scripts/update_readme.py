@@ -1,7 +1,10 @@
-"""Copy the generated comparison (docs/compare/compare.md) into README.md between its markers.
+"""Copy generated results into README.md between their markers.
 
-Run after ``puma-bench compare --out docs/compare``:  python scripts/update_readme.py
-The README's comparison section is then exactly what the command produced
+- the comparison, ``docs/compare/compare.md`` (``puma-bench compare --out docs/compare``);
+- the speed tables, ``docs/perf/perf.md`` (``puma-bench perf --out docs/perf``).
+
+Run after either command:  python scripts/update_readme.py
+The README's sections are then exactly what the commands produced
 (tests/test_readme.py checks that they agree).
 """
 
@@ -13,6 +16,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 BEGIN, END = "<!-- compare:begin (scripts/update_readme.py) -->", "<!-- compare:end -->"
+PERF_BEGIN, PERF_END = "<!-- perf:begin (scripts/update_readme.py) -->", "<!-- perf:end -->"
 
 
 def generated_block(root: Path = ROOT) -> str:
@@ -29,6 +33,12 @@ def generated_block(root: Path = ROOT) -> str:
     ]
     training = ["### Training curves", ""] + [f"![{p.parent.name}]({p.relative_to(root).as_posix()})" for p in curves]
     return "\n".join([body, "", *figures, "", *models, *training])
+
+
+def perf_block(root: Path = ROOT) -> str:
+    """The README block: perf.md without its title."""
+    lines = (root / "docs" / "perf" / "perf.md").read_text().splitlines()[1:]
+    return "\n".join(lines).strip()
 
 
 def models_table(root: Path = ROOT) -> str:
@@ -48,15 +58,21 @@ def models_table(root: Path = ROOT) -> str:
     return "\n".join(rows)
 
 
+def _replace(text: str, begin: str, end: str, block: str) -> str:
+    head, rest = text.split(begin, 1)
+    _, tail = rest.split(end, 1)
+    return f"{head}{begin}\n{block}\n{end}{tail}"
+
+
 def main() -> int:
     readme = ROOT / "README.md"
     text = readme.read_text()
-    if BEGIN not in text or END not in text:
-        print(f"README.md lacks the markers {BEGIN} ... {END}", file=sys.stderr)
-        return 1
-    head, rest = text.split(BEGIN, 1)
-    _, tail = rest.split(END, 1)
-    readme.write_text(f"{head}{BEGIN}\n{generated_block()}\n{END}{tail}")
+    for begin, end in ((BEGIN, END), (PERF_BEGIN, PERF_END)):
+        if begin not in text or end not in text:
+            print(f"README.md lacks the markers {begin} ... {end}", file=sys.stderr)
+            return 1
+    text = _replace(text, BEGIN, END, generated_block())
+    readme.write_text(_replace(text, PERF_BEGIN, PERF_END, perf_block()))
     return 0
 
 

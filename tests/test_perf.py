@@ -16,17 +16,17 @@ from puma_envs.model import RigidBodyModel
 
 def test_perf_writes_medians_and_ratios_of_its_own_samples(tmp_path: Path) -> None:
     """perf.json holds the raw samples; each median, min, max and ratio is computed from them."""
-    from baselines.perf import RESET_SCENARIOS, STEP_CASES, run
+    from baselines.perf import BARE, BARE_FALLING, RESET_SCENARIOS, STEP_CASES, run
 
     text = run(tmp_path, repeats=2, steps=300, resets=3, rss_cycles=10)
     data = json.loads((tmp_path / "perf.json").read_text())
     rates = data["step_rates"]
-    assert set(rates) >= {"bare PyBullet loop", *(label for label, *_ in STEP_CASES)}
+    assert set(rates) >= {BARE, BARE_FALLING, *(label for label, *_ in STEP_CASES)}
     for row in rates.values():
         assert len(row["samples"]) == 2
         assert row["median"] == statistics.median(row["samples"])
         assert row["min"] == min(row["samples"]) and row["max"] == max(row["samples"])
-    bare = rates["bare PyBullet loop"]["samples"]
+    bare = rates[BARE]["samples"]
     torque = rates["torque, nominal"]
     assert torque["ratio_to_bare"]["median"] == pytest.approx(
         statistics.median([t / b for t, b in zip(torque["samples"], bare, strict=True)])

@@ -1,19 +1,33 @@
-"""The README's comparison section is the one `puma-bench compare` generated."""
+"""The README's results sections are the ones the project's commands generated."""
 
 from __future__ import annotations
 
 import importlib.util
 from pathlib import Path
+from types import ModuleType
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def test_readme_comparison_is_the_generated_one() -> None:
-    """README.md between the compare markers equals scripts/update_readme.py's block from docs/compare."""
+def _update_readme() -> ModuleType:
     spec = importlib.util.spec_from_file_location("update_readme", ROOT / "scripts" / "update_readme.py")
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
-    text = (ROOT / "README.md").read_text()
-    inside = text.split(module.BEGIN, 1)[1].split(module.END, 1)[0]
-    assert inside.strip() == module.generated_block(ROOT).strip()
+    return module
+
+
+def _between(begin: str, end: str) -> str:
+    return (ROOT / "README.md").read_text().split(begin, 1)[1].split(end, 1)[0].strip()
+
+
+def test_readme_comparison_is_the_generated_one() -> None:
+    """README.md between the compare markers equals scripts/update_readme.py's block from docs/compare."""
+    module = _update_readme()
+    assert _between(module.BEGIN, module.END) == module.generated_block(ROOT).strip()
+
+
+def test_readme_speed_tables_are_the_generated_ones() -> None:
+    """README.md between the perf markers equals docs/perf/perf.md, the output of puma-bench perf."""
+    module = _update_readme()
+    assert _between(module.PERF_BEGIN, module.PERF_END) == module.perf_block(ROOT).strip()
