@@ -46,6 +46,7 @@ def main(argv: list[str] | None = None) -> int:
     throughput.add_argument("--out", type=Path, default=Path("results/throughput"))
     throughput.add_argument("--suite", default="robustness")
     throughput.add_argument("--workers", type=int, nargs="+", default=[1, 2])
+    throughput.add_argument("--rounds", type=int, default=3, help="interleaved rounds of every worker count")
     perf = commands.add_parser("perf", help="step rates vs a bare PyBullet loop, reset and controller cost, memory")
     perf.add_argument("--out", type=Path, default=Path("results/perf"))
     perf.add_argument("--repeats", type=int, default=5, help="interleaved repetitions of every step-rate loop")
@@ -67,8 +68,10 @@ def main(argv: list[str] | None = None) -> int:
 
         if any(n < 1 for n in args.workers):
             parser.error("--workers must be positive")
+        if args.rounds < 1:
+            parser.error("--rounds must be >= 1")
         try:
-            print(run_throughput(args.out, args.suite, args.workers))
+            print(run_throughput(args.out, args.suite, args.workers, args.rounds))
         except ValueError as exc:
             parser.error(str(exc))
     if args.command == "compare":

@@ -27,13 +27,18 @@ import puma_envs
 from baselines.evaluate import EpisodeRecord, run_episode
 from baselines.learned import load_policy, read_manifest
 from baselines.metrics import episode_metrics
-from controllers.policy import POLICIES, make_policy
+from controllers.observation import ObservationLayout
+from controllers.pfc import PAPER_SMOOTHING, PFCDesign
+from controllers.policy import POLICIES, make_policy, pfc_policy
 
 CLASSICAL = (*sorted(POLICIES), "pfc-robust")
 """Names a classical :class:`PolicySpec` accepts."""
 
 EXECUTORS = ("serial", "process", "ray")
 """Executors :func:`run_jobs` knows."""
+
+PFC_OPTIONS = ("smoothing", "error_window", "error_degree")
+"""PFC design fields a job may change (:meth:`PolicySpec.classical`)."""
 
 TRACE_DECIMATION = 5
 """Traces kept in a record hold every this many control periods."""
@@ -57,17 +62,33 @@ class PolicySpec:
     name: str
     label: str = ""
     model_sha256: str = ""
+    options: tuple[tuple[str, float], ...] = ()
 
     @classmethod
-    def classical(cls, name: str) -> PolicySpec:
-        """A classical controller by name.
+    def classical(cls, name: str, options: Mapping[str, float] | None = None, label: str = "") -> PolicySpec:
+        """A classical controller by name, optionally ``pfc`` with a changed design.
+
+        Args:
+            name: One of :data:`CLASSICAL`.
+            options: For ``pfc`` only: fields of :class:`~controllers.pfc.PFCDesign`
+                among :data:`PFC_OPTIONS` (the rest keep the paper's design).
+            label: Name in tables (default: ``name``).
 
         Raises:
-            ValueError: If the name is unknown (lists the controllers).
+            ValueError: If the name or an option is not allowed (the message lists what is).
         """
         if name not in CLASSICAL:
             raise ValueError(f"unknown controller {name!r}; choose one of {list(CLASSICAL)}")
-        return cls(name=name, label=name)
+        options = dict(options or {})
+        if options and name != "pfc":
+            raise ValueError(f"design options apply to 'pfc' only, got {sorted(options)} for {name!r}")
+        unknown = sorted(set(options) - set(PFC_OPTIONS))
+        if unknown:
+            raise ValueError(f"unknown pfc design options {unknown}; allowed: {list(PFC_OPTIONS)}")
+        for key, value in options.items():
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
+                raise ValueError(f"pfc design option {key!r} must be a finite number, got {value!r}")
+        return cls(name=name, label=label or name, options=tuple(sorted(options.items())))
 
     @classmethod
     def model(cls, directory: str | Path) -> PolicySpec:
@@ -105,7 +126,13 @@ class Job:
         # The scenario's content hash and the package version are part of the key: a
         # changed scenario or a new release never reuses an old result.
         return {
-            "policy": {"name": self.policy.name, "label": self.policy.label, "sha256": self.policy.model_sha256},
+            "policy": {
+                "name": self.policy.name,
+                "label": self.policy.label,
+                "sha256": self.policy.model_sha256,
+                # Only when set, so the keys of plain controllers' jobs stay what they were.
+                **({"options": dict(self.policy.options)} if self.policy.options else {}),
+            },
             "scenario": self.scenario,
             "scenario_hash": puma_envs.SCENARIOS[self.scenario].hash,
             "version": puma_envs.__version__,
@@ -139,6 +166,16 @@ def build_policy(job: Job) -> Any:
         return load_policy(job.policy.name, name=job.policy.label)
     probe = gym.make(job.env_id, **dict(job.env_kwargs))
     try:
+        if job.policy.options:
+            layout = ObservationLayout.from_env(probe)
+            options = dict(job.policy.options)
+            design = PFCDesign(
+                ts=layout.control_dt,
+                smoothing=float(options.get("smoothing", PAPER_SMOOTHING)),
+                error_window=int(options.get("error_window", PFCDesign.error_window)),
+                error_degree=int(options.get("error_degree", PFCDesign.error_degree)),
+            )
+            return pfc_policy(layout, getattr(probe.unwrapped, "action_mode", "outer_loop"), design=design)
         return make_policy(job.policy.name, probe)
     finally:
         probe.close()
@@ -184,11 +221,15 @@ def summarize(job: Job, record: EpisodeRecord) -> dict[str, Any]:
     return result
 
 
-def run_job(job: Job) -> dict[str, Any]:
-    """Build the env and a fresh policy, run the episode, summarize it (what every executor calls)."""
+def run_job_record(job: Job) -> EpisodeRecord:
+    """Build the env and a fresh policy and run the episode: its full record."""
     policy = build_policy(job)
-    record = run_episode(policy, job.scenario, job.seed, job.env_id, dict(job.env_kwargs), job.policy.label or None)
-    return summarize(job, record)
+    return run_episode(policy, job.scenario, job.seed, job.env_id, dict(job.env_kwargs), job.policy.label or None)
+
+
+def run_job(job: Job) -> dict[str, Any]:
+    """Run the episode and summarize it (what every executor calls for :func:`run_jobs`)."""
+    return summarize(job, run_job_record(job))
 
 
 class ResultsFile:
@@ -232,21 +273,21 @@ class ResultsFile:
         self.records[record["key"]] = record
 
 
-def _iter_serial(jobs: list[Job]) -> Iterator[dict[str, Any]]:
+def _iter_serial(work: Callable[[Job], Any], jobs: list[Job]) -> Iterator[tuple[Job, Any]]:
     for job in jobs:
-        yield run_job(job)
+        yield job, work(job)
 
 
-def _iter_process(jobs: list[Job], workers: int) -> Iterator[dict[str, Any]]:
+def _iter_process(work: Callable[[Job], Any], jobs: list[Job], workers: int) -> Iterator[tuple[Job, Any]]:
     # spawn: a forked child would inherit torch's running threads (unsafe) and PyBullet clients.
     context = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
-        futures = [pool.submit(run_job, job) for job in jobs]
+        futures = {pool.submit(work, job): job for job in jobs}
         for future in as_completed(futures):
-            yield future.result()
+            yield futures[future], future.result()
 
 
-def _iter_ray(jobs: list[Job], workers: int) -> Iterator[dict[str, Any]]:
+def _iter_ray(work: Callable[[Job], Any], jobs: list[Job], workers: int) -> Iterator[tuple[Job, Any]]:
     """Jobs as Ray tasks: on the cluster named by RAY_ADDRESS if set (or already connected), else a local one."""
     import ray
 
@@ -258,14 +299,35 @@ def _iter_ray(jobs: list[Job], workers: int) -> Iterator[dict[str, Any]]:
             ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
         started = True
     try:
-        task = ray.remote(num_cpus=1)(run_job)
-        pending = [task.remote(job) for job in jobs]
+        task = ray.remote(num_cpus=1)(work)
+        pending = {task.remote(job): job for job in jobs}
         while pending:
-            done, pending = ray.wait(pending, num_returns=1)
-            yield ray.get(done[0])
+            done, _ = ray.wait(list(pending), num_returns=1)
+            yield pending.pop(done[0]), ray.get(done[0])
     finally:
         if started:
             ray.shutdown()
+
+
+def execute(
+    work: Callable[[Job], Any], jobs: list[Job], executor: str = "serial", workers: int = 1
+) -> Iterator[tuple[Job, Any]]:
+    """``(job, work(job))`` for every job, in completion order, on the chosen executor.
+
+    ``work`` must be a module-level function (it is pickled to the workers).
+
+    Raises:
+        ValueError: If the executor or worker count is not allowed.
+    """
+    if executor not in EXECUTORS:
+        raise ValueError(f"executor must be one of {EXECUTORS}, got {executor!r}")
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers must be a positive integer, got {workers!r}")
+    if executor == "serial":
+        return _iter_serial(work, jobs)
+    if executor == "process":
+        return _iter_process(work, jobs, workers)
+    return _iter_ray(work, jobs, workers)
 
 
 def run_jobs(
@@ -293,24 +355,15 @@ def run_jobs(
     Raises:
         ValueError: If the executor or worker count is not allowed.
     """
-    if executor not in EXECUTORS:
-        raise ValueError(f"executor must be one of {EXECUTORS}, got {executor!r}")
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise ValueError(f"workers must be a positive integer, got {workers!r}")
     unique = {job.key: job for job in jobs}
     todo = [job for key, job in unique.items() if key not in results]
-    if executor == "serial":
-        stream = _iter_serial(todo)
-    elif executor == "process":
-        stream = _iter_process(todo, workers)
-    else:
-        stream = _iter_ray(todo, workers)
+    stream = execute(run_job, todo, executor, workers)
     bar = None
     if progress and todo:
         from tqdm import tqdm
 
         bar = tqdm(total=len(todo), unit="episode", desc=f"{executor} x{workers}")
-    for record in stream:
+    for _, record in stream:
         results.add(record)
         if on_result is not None:
             on_result(record)

@@ -1,13 +1,18 @@
 """``puma-bench throughput``: episodes per second of the comparison's jobs at 1 and N worker processes.
 
 Runs the classical controllers on an evaluation suite through the same job
-executor as ``puma-bench compare``, into throw-away results files, and reports
-each worker count's rate and its ratio to one worker (JSON and a Markdown table).
+executor as ``puma-bench compare``, into throw-away results files. The worker
+counts are measured in interleaved rounds (1, N, 1, N, ...): this machine's
+speed drifts by tens of percent from minute to minute, and a ratio of two runs
+made back to back is what stays meaningful. Each round's ratio is reported, and
+their median (JSON and a Markdown table).
 """
 
 from __future__ import annotations
 
 import json
+import multiprocessing
+import statistics
 import tempfile
 import time
 from collections.abc import Sequence
@@ -16,40 +21,112 @@ from typing import Any
 
 import puma_envs
 from baselines.compare import CLASSICAL_ORDER, ENV_ID
-from baselines.jobs import PolicySpec, ResultsFile, make_job, run_jobs
+from baselines.jobs import Job, PolicySpec, ResultsFile, make_job, run_job, run_jobs
 from baselines.report import markdown_table
 
 
-def measure(suite: str, workers: Sequence[int], executor: str = "process") -> list[dict[str, Any]]:
-    """Wall time and episodes/s of the suite's classical jobs for each worker count (fresh results each time)."""
-    jobs = [
+def suite_jobs(suite: str) -> list[Job]:
+    """Every classical controller on every episode of the suite."""
+    return [
         make_job(PolicySpec.classical(name), scenario, seed, ENV_ID)
         for scenario, seed in puma_envs.evaluation_suite(suite)
         for name in CLASSICAL_ORDER
     ]
+
+
+def wall_time(jobs: list[Job], workers: int, executor: str = "process") -> float:
+    """Seconds to run the jobs from scratch (pool start-up included) into a throw-away results file."""
+    with tempfile.TemporaryDirectory() as tmp:
+        tic = time.perf_counter()
+        run_jobs(jobs, ResultsFile(Path(tmp) / "r.jsonl"), executor, workers, progress=False)
+        return time.perf_counter() - tic
+
+
+def _run_serially(jobs: list[Job]) -> None:
+    for job in jobs:
+        run_job(job)
+
+
+def split_wall_time(jobs: list[Job], processes: int) -> float:
+    """Seconds for ``processes`` independent spawned processes to run every ``processes``-th job each.
+
+    No pool, no results: the machine's own parallel speed-up for this work, the
+    reference the executor's ratio is to be read against.
+    """
+    context = multiprocessing.get_context("spawn")
+    tic = time.perf_counter()
+    children = [context.Process(target=_run_serially, args=(jobs[i::processes],)) for i in range(processes)]
+    for child in children:
+        child.start()
+    for child in children:
+        child.join()
+        if child.exitcode != 0:
+            raise RuntimeError(f"a split-run process exited with code {child.exitcode}")
+    return time.perf_counter() - tic
+
+
+def measure(suite: str, workers: Sequence[int], rounds: int = 3, executor: str = "process") -> list[dict[str, Any]]:
+    """Wall times of the suite's classical jobs per worker count over interleaved rounds.
+
+    Returns:
+        One row per worker count: every round's wall time, the median, episodes/s
+        at the median, and each round's ratio of throughput to the first count's
+        (same round) with their median, min and max.
+    """
+    if len(set(workers)) != len(workers):
+        raise ValueError(f"worker counts must be distinct, got {list(workers)}")
+    jobs = suite_jobs(suite)
+    walls: dict[str, list[float]] = {f"{n}": [] for n in workers}
+    split = f"{max(workers)} split"
+    walls[split] = []
+    for _ in range(rounds):
+        for n in workers:
+            walls[f"{n}"].append(wall_time(jobs, n, executor))
+        walls[split].append(split_wall_time(jobs, max(workers)))
+    base = walls[f"{workers[0]}"]
     rows = []
-    for n in workers:
-        with tempfile.TemporaryDirectory() as tmp:
-            tic = time.perf_counter()
-            run_jobs(jobs, ResultsFile(Path(tmp) / "r.jsonl"), executor, n, progress=False)
-            wall = time.perf_counter() - tic
-        rows.append({"workers": n, "episodes": len(jobs), "wall_s": wall, "episodes_per_s": len(jobs) / wall})
-    base = rows[0]["episodes_per_s"]
-    for row in rows:
-        row["ratio_to_first"] = row["episodes_per_s"] / base
+    for name, times in walls.items():
+        ratios = [b / w for b, w in zip(base, times, strict=True)]
+        median = statistics.median(times)
+        rows.append(
+            {
+                "workers": name,
+                "episodes": len(jobs),
+                "wall_s": times,
+                "median_wall_s": median,
+                "episodes_per_s": len(jobs) / median,
+                "ratio_to_first": statistics.median(ratios),
+                "ratio_min": min(ratios),
+                "ratio_max": max(ratios),
+                "ratios": ratios,
+            }
+        )
     return rows
 
 
-def run(out: Path, suite: str = "robustness", workers: Sequence[int] = (1, 2)) -> str:
-    """Measure, write ``throughput.json`` and ``throughput.md``; return the Markdown."""
+def run(out: Path, suite: str = "robustness", workers: Sequence[int] = (1, 2), rounds: int = 3) -> str:
+    """Measure, write ``throughput.json`` and ``throughput.md``; return the Markdown table."""
     out.mkdir(parents=True, exist_ok=True)
-    rows = measure(suite, workers)
-    (out / "throughput.json").write_text(json.dumps({"suite": suite, "rows": rows}, indent=2) + "\n")
+    rows = measure(suite, workers, rounds)
+    (out / "throughput.json").write_text(json.dumps({"suite": suite, "rounds": rounds, "rows": rows}, indent=2) + "\n")
     table = markdown_table(
-        ["workers", "episodes", "wall time (s)", "episodes/s", f"× {workers[0]} worker(s)"],
-        [[r["workers"], r["episodes"], r["wall_s"], r["episodes_per_s"], r["ratio_to_first"]] for r in rows],
+        ["workers", "episodes", "median wall time (s)", "episodes/s", f"× {workers[0]} worker(s), median", "min–max"],
+        [
+            [
+                r["workers"],
+                r["episodes"],
+                r["median_wall_s"],
+                r["episodes_per_s"],
+                r["ratio_to_first"],
+                f"{r['ratio_min']:.2f}–{r['ratio_max']:.2f}",
+            ]
+            for r in rows
+        ],
     )
     (out / "throughput.md").write_text(
-        f"Suite `{suite}`, classical controllers, process executor (spawn).\n\n{table}\n"
+        f"Suite `{suite}`, classical controllers, process executor (spawn), {rounds} interleaved rounds;"
+        f" made by `puma-bench throughput --out {out} --rounds {rounds}`. The row `{max(workers)} split` is"
+        f" {max(workers)} independent processes running every {max(workers)}th job each, without the pool:"
+        f" what the machine itself gives for this work.\n\n{table}\n"
     )
     return table

@@ -116,9 +116,15 @@ def test_throughput_reports_rates_and_ratios_from_its_own_timing(tmp_path: Path)
     """puma-bench throughput times the suite's jobs per worker count and writes the ratio to the first count."""
     from baselines.throughput import run as run_throughput
 
-    table = run_throughput(tmp_path, "paper", [1])
+    table = run_throughput(tmp_path, "paper", [1, 2], rounds=2)
     data = json.loads((tmp_path / "throughput.json").read_text())
-    (row,) = data["rows"]
-    assert row["episodes"] == 12 and row["ratio_to_first"] == 1.0
-    assert row["episodes_per_s"] == pytest.approx(row["episodes"] / row["wall_s"])
+    first, second, split = data["rows"]
+    assert len(split["wall_s"]) == 2 and split["episodes"] == 12
+    assert [r["workers"] for r in data["rows"]] == ["1", "2", "2 split"]
+    assert first["episodes"] == 12 and first["ratio_to_first"] == 1.0
+    assert len(first["wall_s"]) == 2 and first["median_wall_s"] == pytest.approx(sum(first["wall_s"]) / 2)
+    assert first["episodes_per_s"] == pytest.approx(12 / first["median_wall_s"])
+    expected = [a / b for a, b in zip(first["wall_s"], second["wall_s"], strict=True)]
+    assert second["ratios"] == pytest.approx(expected)
+    assert second["ratio_to_first"] == pytest.approx(sum(expected) / 2)
     assert "| 1 | 12 |" in table
