@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml Makefile
 	touch $(STAMP)
 
 bench: $(STAMP)
-	$(PY) -m baselines.cli paper --out results/paper
+	$(PY) -m baselines.cli paper --out results/paper --executor process --workers 2
 	$(PY) -m baselines.cli compare --out results/compare --executor process --workers 2
 
 test: $(STAMP)

@@ -19,6 +19,8 @@ def main(argv: list[str] | None = None) -> int:
     paper = commands.add_parser("paper", help="CTC and PFC on the paper's tests: CSV, Markdown, PNG")
     paper.add_argument("--out", type=Path, default=Path("results/paper"), help="output directory")
     paper.add_argument("--robustness-seeds", type=int, default=20, help="episodes of the robustness suite (1-20)")
+    paper.add_argument("--executor", choices=("serial", "process", "ray"), default="serial")
+    paper.add_argument("--workers", type=int, default=1, help="worker processes (process executor)")
     compare = commands.add_parser("compare", help="classical and shipped learned policies on paper + held-out suites")
     compare.add_argument("--out", type=Path, default=Path("results/compare"), help="output directory (rerun resumes)")
     compare.add_argument(
@@ -89,9 +91,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "paper":
         if not 1 <= args.robustness_seeds <= 20:
             parser.error("--robustness-seeds must be in [1, 20]")
+        if args.workers < 1:
+            parser.error("--workers must be >= 1")
         from baselines.paper import run
 
-        run(args.out, args.robustness_seeds, progress=lambda line: print(line, flush=True))
+        run(args.out, args.robustness_seeds, lambda line: print(line, flush=True), args.executor, args.workers)
     return 0
 
 

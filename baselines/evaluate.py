@@ -38,6 +38,7 @@ class EpisodeRecord:
         termination_reason: Why, if it did.
         episode: The realized schedule (``info["episode"]`` at reset).
         step_time: Mean time of the policy's ``predict`` call per policy step (s).
+        step_time_median: Median time of that call (s): robust to the odd slow step.
     """
 
     policy: str
@@ -55,6 +56,7 @@ class EpisodeRecord:
     termination_reason: str
     episode: dict[str, Any] = field(repr=False)
     step_time: float = float("nan")
+    step_time_median: float = float("nan")
 
 
 def run_episode(
@@ -92,12 +94,12 @@ def run_episode(
         rows: dict[str, list[np.ndarray]] = {k: [] for k in ("error", "true_error", "torque", "saturated", "clipped")}
         times, rewards = [], []
         state, start = None, np.ones(1, dtype=bool)
-        reason, predict_time = "", 0.0
+        reason, predict_times = "", []
         while True:
             # Every policy is timed the same way: the predict call, nothing else.
             tic = time.perf_counter()
             action, state = policy.predict(obs, state=state, episode_start=start, deterministic=True)
-            predict_time += time.perf_counter() - tic
+            predict_times.append(time.perf_counter() - tic)
             start = np.zeros(1, dtype=bool)
             obs, reward, terminated, truncated, step_info = env.step(action)
             # A policy acting every k control periods: record every period (info["trace"]).
@@ -116,7 +118,7 @@ def run_episode(
                 break
     finally:
         env.close()
-    step_time = predict_time / len(rewards)
+    step_time = sum(predict_times) / len(rewards)
     return EpisodeRecord(
         policy=str(label or getattr(policy, "name", type(policy).__name__)),
         scenario=summary["scenario"],
@@ -128,6 +130,7 @@ def run_episode(
         termination_reason=reason,
         episode=summary,
         step_time=step_time,
+        step_time_median=float(np.median(predict_times)),
         **{k: np.array(v) for k, v in rows.items()},
     )
 

@@ -1,5 +1,10 @@
 """The paper reproduction: CTC and PFC on the paper's three tests, ideal and torque-limited.
 
+Three phases: :func:`paper_jobs` lists every episode as a :class:`~baselines.jobs.Job`
+(data), :func:`run_paper_jobs` runs them on an executor (serial, worker
+processes or Ray, the same records on each), and :func:`write_report` builds
+every table and figure from the records alone.
+
 Writes, into the output directory:
     paper.csv                per-joint metrics of every episode (rows appear as episodes finish)
     paper.md                 the tables below, in Markdown
@@ -10,15 +15,14 @@ Writes, into the output directory:
 from __future__ import annotations
 
 import json
-import time
-from collections.abc import Callable
+from collections.abc import Callable, Hashable, Mapping
 from pathlib import Path
 
-import gymnasium as gym
 import numpy as np
 
 import puma_envs
-from baselines.evaluate import EpisodeRecord, evaluate
+from baselines.evaluate import EpisodeRecord
+from baselines.jobs import Job, PolicySpec, execute, make_job, run_job_record
 from baselines.metrics import episode_metrics
 from baselines.report import (
     CsvLog,
@@ -30,9 +34,7 @@ from baselines.report import (
     summary_table,
 )
 from controllers.ctc import ComputedTorqueGains
-from controllers.observation import ObservationLayout
 from controllers.pfc import PAPER_SMOOTHING, PFCDesign, design_pfc
-from controllers.policy import ControllerPolicy, make_policy, pfc_policy
 from puma_envs.constants import PAPER_OUTPUT_STEP_TIME
 
 PAPER_SCENARIOS = ("paper-tracking", "paper-output-disturbance", "paper-model-error")
@@ -46,20 +48,15 @@ SETTINGS: dict[str, dict[str, object]] = {
     "peak-torques": {},  # the env default: PUMA peak torques
 }
 SMOOTHING_SWEEP = (0.0, 0.1, 0.35, 1.0, 3.0, 10.0)
+ERROR_FITS = ((3, 2), (20, 2), (20, 0))
+"""(window, degree) of the PFC error-extrapolation study, each at smoothing 0 and the paper's."""
+TRACK_AND_REJECT = ("paper-tracking", "paper-output-disturbance")
+"""The two episodes of every PFC design study (ideal arm)."""
 ENV_ID = "PumaTrackingOuterLoop-v0"
+COMPUTE_ENV_IDS = {"outer_loop": "PumaTrackingOuterLoop-v0", "torque": "PumaTracking-v0"}
 
-
-def _named(name: str) -> Callable[[gym.Env], ControllerPolicy]:
-    return lambda env: make_policy(name, env)
-
-
-def _pfc_with(smoothing: float, window: int = 20, degree: int = 2) -> Callable[[gym.Env], ControllerPolicy]:
-    def build(env: gym.Env) -> ControllerPolicy:
-        layout = ObservationLayout.from_env(env)
-        design = PFCDesign(ts=layout.control_dt, smoothing=smoothing, error_window=window, error_degree=degree)
-        return pfc_policy(layout, getattr(env.unwrapped, "action_mode", "outer_loop"), design=design)
-
-    return build
+JobName = tuple[Hashable, ...]
+"""A job's place in the reproduction, e.g. ``("main", "ideal", "paper-tracking", "pfc")``."""
 
 
 def ctc_prediction_table(record: EpisodeRecord) -> str:
@@ -106,68 +103,32 @@ def ringing_table(record: EpisodeRecord, onset: float) -> str:
     return markdown_table(["joint", "measured f (Hz)", "implied f (Hz)", "measured ζ", "implied ζ"], rows)
 
 
-def compute_time_table() -> str:
-    """predict() time per step of each controller over a live, saturating episode, in both action modes.
+def compute_time_table(records: Mapping[JobName, EpisodeRecord]) -> str:
+    """predict() time per policy step of each controller, measured live in its episode, in both action modes.
 
     The episode is ``paper-output-disturbance`` with the PUMA peak torques, so the
     anti-windup path of ``pfc-robust`` (and every law's reset at t = 0) is included.
     """
     rows = []
-    for env_id, mode in (("PumaTrackingOuterLoop-v0", "outer_loop"), ("PumaTracking-v0", "torque")):
+    for mode in COMPUTE_ENV_IDS:
         for name in CONTROLLERS:
-            env = gym.make(env_id, scenario="paper-output-disturbance")
-            policy = make_policy(name, env)
-            obs, _ = env.reset(seed=0)
-            times, probe = [], obs
-            while True:
-                tic = time.perf_counter()
-                action, _ = policy.predict(obs)
-                times.append(time.perf_counter() - tic)
-                obs, _, terminated, truncated, _ = env.step(action)
-                if len(times) == 250:
-                    probe = obs  # mid-move, before the disturbance (the paper's PFC may diverge after it)
-                if terminated or truncated:
-                    break
-            env.close()
-            # The same call in a tight loop: the cost without the env evicting caches.
-            n = 20_000
-            tic = time.perf_counter()
-            for _ in range(n):
-                policy.predict(probe)
-            hot = (time.perf_counter() - tic) / n * 1e6
-            t = np.array(times) * 1e6
-            rows.append([name, mode, len(t), float(np.mean(t)), float(np.percentile(t, 99)), hot])
-    header = ["controller", "action mode", "live steps", "live mean µs", "live 99th pct µs", "tight-loop mean µs"]
-    return markdown_table(header, rows)
+            record = records[("compute", mode, name)]
+            rows.append([name, mode, len(record.reward), record.step_time_median * 1e6, record.step_time * 1e6])
+    return markdown_table(["controller", "action mode", "live steps", "live median µs", "live mean µs"], rows)
 
 
-def realistic_arm_study(log: CsvLog) -> str:
+def realistic_arm_study(records: Mapping[JobName, EpisodeRecord]) -> str:
     """Every controller, designed on the paper's model, driving the realistic arm (gear-reflected inertia, friction)."""
-    records = []
-    for name in CONTROLLERS:
-        record = evaluate(_named(name), [("realistic-arm", 0)], ENV_ID, SETTINGS["peak-torques"], name)[0]
-        log.add_record("realistic-arm", record)
-        records.append(record)
-    return summary_table(records)
+    return summary_table([records[("realistic", name)] for name in CONTROLLERS])
 
 
-def _track_and_reject(
-    make: Callable[[gym.Env], ControllerPolicy], label: str, setting: str, log: CsvLog
-) -> tuple[EpisodeRecord, EpisodeRecord]:
-    """One policy on ``paper-tracking`` and ``paper-output-disturbance`` (ideal arm), logged as they finish."""
-    pairs = [("paper-tracking", 0), ("paper-output-disturbance", 0)]
-    tracking, step = evaluate(make, pairs, ENV_ID, SETTINGS["ideal"], label, lambda r: log.add_record(setting, r))
-    return tracking, step
-
-
-def smoothing_study(out: Path, log: CsvLog) -> str:
+def smoothing_study(records: Mapping[JobName, EpisodeRecord], out: Path) -> str:
     """Sweep the PFC smoothing weight: design poles, tracking error and disturbance recovery."""
     rows, track, recover, torque = [], [], [], []
     for lam in SMOOTHING_SWEEP:
         gains = design_pfc(PFCDesign(smoothing=lam))
         radius = float(np.max(np.abs(gains.closed_loop_poles())))
-        label = f"pfc λ={lam:g}"
-        tr, od = _track_and_reject(_pfc_with(lam), label, "pfc-smoothing", log)
+        tr, od = (records[("smoothing", lam, scenario)] for scenario in TRACK_AND_REJECT)
         m_tr, m_od = episode_metrics(tr), episode_metrics(od)
         rec = float(np.max(m_od["recovery_time"]) * 1e3)
         peak = float(np.max(m_od["peak_torque"]))
@@ -189,13 +150,12 @@ def smoothing_study(out: Path, log: CsvLog) -> str:
     return markdown_table([*header, "recovery (ms)", "peak τ after step (N m)"], rows)
 
 
-def error_window_study(log: CsvLog) -> str:
+def error_window_study(records: Mapping[JobName, EpisodeRecord]) -> str:
     """PFC error extrapolation: window and degree, on tracking and on the output step."""
     rows = []
-    for window, degree in ((3, 2), (20, 2), (20, 0)):
+    for window, degree in ERROR_FITS:
         for lam in (0.0, PAPER_SMOOTHING):
-            label = f"pfc W={window} deg={degree} λ={lam:g}"
-            tr, od = _track_and_reject(_pfc_with(lam, window, degree), label, "pfc-error-fit", log)
+            tr, od = (records[("error-fit", window, degree, lam, scenario)] for scenario in TRACK_AND_REJECT)
             m_tr, m_od = episode_metrics(tr), episode_metrics(od)
             diverged = ", ".join(r.scenario for r in (tr, od) if r.terminated) or "no"
             recovery = float(np.max(m_od["recovery_time"]) * 1e3)
@@ -204,23 +164,22 @@ def error_window_study(log: CsvLog) -> str:
     return markdown_table(header, rows)
 
 
-def robustness_study(out: Path, log: CsvLog, n_seeds: int) -> str:
+def robustness_study(records: Mapping[JobName, EpisodeRecord], out: Path) -> str:
     """Every controller on the held-out robustness suite, PUMA peak torques."""
-    pairs = list(puma_envs.evaluation_suite("robustness"))[:n_seeds]
     rms, rows = {}, []
+    n_seeds = 0
     for name in CONTROLLERS:
-        records = evaluate(
-            _named(name), pairs, ENV_ID, SETTINGS["peak-torques"], name, lambda r: log.add_record("robustness", r)
-        )
-        metrics = [episode_metrics(r) for r in records]
-        failures = [r for r in records if r.terminated]
+        chosen = [r for key, r in records.items() if key[:2] == ("robustness", name)]
+        n_seeds = len(chosen)
+        metrics = [episode_metrics(r) for r in chosen]
+        failures = [r for r in chosen if r.terminated]
         overall = np.array([m["overall_rms_error"] for m in metrics])
         worst_joint = np.array([int(np.argmax(m["rms_error"])) + 1 for m in metrics])
         rms[name] = overall
         rows.append(
             [
                 name,
-                len(records),
+                len(chosen),
                 int(sum(m["diverged"] for m in metrics)),
                 float(np.median(overall)),
                 float(np.max(overall)),
@@ -229,9 +188,7 @@ def robustness_study(out: Path, log: CsvLog, n_seeds: int) -> str:
                 _failure_summary(failures),
             ]
         )
-    plot_robustness(
-        rms, out / "robustness.png", f"robustness suite ({len(pairs)} seeds, peak torques)", "RMS error (rad)"
-    )
+    plot_robustness(rms, out / "robustness.png", f"robustness suite ({n_seeds} seeds, peak torques)", "RMS error (rad)")
     header = [
         "controller",
         "episodes",
@@ -253,22 +210,88 @@ def _failure_summary(failures: list[EpisodeRecord]) -> str:
     return f"{reasons.count(common)}× {common}; at {np.min(ends):.2f}–{np.max(ends):.2f} s"
 
 
-def run(out: Path, robustness_seeds: int = 20, progress: Callable[[str], None] = print) -> Path:
-    """Run the whole reproduction and write its files; returns the Markdown report's path."""
-    out.mkdir(parents=True, exist_ok=True)
-    log = CsvLog(out / "paper.csv")
-    records: dict[tuple[str, str, str], EpisodeRecord] = {}
+# -- phase 1: the jobs -------------------------------------------------------------------
+def paper_jobs(robustness_seeds: int = 20) -> dict[JobName, Job]:
+    """Every episode of the reproduction, named by its place in the report.
+
+    Raises:
+        ValueError: If ``robustness_seeds`` is not in 1..20 (the suite's size).
+    """
+    suite = puma_envs.evaluation_suite("robustness")
+    if isinstance(robustness_seeds, bool) or not 1 <= robustness_seeds <= len(suite):
+        raise ValueError(f"robustness_seeds must be in [1, {len(suite)}], got {robustness_seeds!r}")
+    jobs: dict[JobName, Job] = {}
     for setting, kwargs in SETTINGS.items():
         for scenario in PAPER_SCENARIOS:
             for name in CONTROLLERS:
-                record = evaluate(_named(name), [(scenario, 0)], ENV_ID, kwargs, name)[0]
-                log.add_record(setting, record)
-                records[(setting, scenario, name)] = record
-                m = episode_metrics(record)
-                progress(f"[{setting}] {scenario:25s} {name:9s} peak err {m['overall_max_error']:.3e} rad")
+                jobs[("main", setting, scenario, name)] = make_job(
+                    PolicySpec.classical(name), scenario, 0, ENV_ID, kwargs
+                )
+    for name in CONTROLLERS:
+        jobs[("realistic", name)] = make_job(
+            PolicySpec.classical(name), "realistic-arm", 0, ENV_ID, SETTINGS["peak-torques"]
+        )
+    for lam in SMOOTHING_SWEEP:
+        spec = PolicySpec.classical("pfc", {"smoothing": lam}, f"pfc λ={lam:g}")
+        for scenario in TRACK_AND_REJECT:
+            jobs[("smoothing", lam, scenario)] = make_job(spec, scenario, 0, ENV_ID, SETTINGS["ideal"])
+    for window, degree in ERROR_FITS:
+        for lam in (0.0, PAPER_SMOOTHING):
+            options = {"smoothing": lam, "error_window": window, "error_degree": degree}
+            spec = PolicySpec.classical("pfc", options, f"pfc W={window} deg={degree} λ={lam:g}")
+            for scenario in TRACK_AND_REJECT:
+                jobs[("error-fit", window, degree, lam, scenario)] = make_job(
+                    spec, scenario, 0, ENV_ID, SETTINGS["ideal"]
+                )
+    for name in CONTROLLERS:
+        for scenario, seed in suite[:robustness_seeds]:
+            jobs[("robustness", name, seed)] = make_job(
+                PolicySpec.classical(name), scenario, seed, ENV_ID, SETTINGS["peak-torques"]
+            )
+    for mode, env_id in COMPUTE_ENV_IDS.items():
+        for name in CONTROLLERS:
+            jobs[("compute", mode, name)] = make_job(PolicySpec.classical(name), "paper-output-disturbance", 0, env_id)
+    return jobs
+
+
+# -- phase 2: run them ------------------------------------------------------------------------
+def run_paper_jobs(
+    jobs: Mapping[JobName, Job],
+    executor: str = "serial",
+    workers: int = 1,
+    progress: Callable[[str], None] = print,
+) -> dict[JobName, EpisodeRecord]:
+    """Run every distinct job once on the executor; the full record of each, by name."""
+    unique = list({job.key: job for job in jobs.values()}.values())
+    done: dict[str, EpisodeRecord] = {}
+    for count, (job, record) in enumerate(execute(run_job_record, unique, executor, workers), start=1):
+        done[job.key] = record
+        peak = episode_metrics(record)["overall_max_error"]
+        progress(f"[{count}/{len(unique)}] {job.scenario:25s} {record.policy:22s} peak err {peak:.3e} rad")
+    return {name: done[job.key] for name, job in jobs.items()}
+
+
+# -- phase 3: the report, from the records alone -------------------------------------------------
+CSV_SETTINGS = {"realistic": "realistic-arm", "smoothing": "pfc-smoothing", "error-fit": "pfc-error-fit"}
+"""paper.csv's ``setting`` column for each study (the main runs use their setting's name)."""
+
+
+def write_csv(records: Mapping[JobName, EpisodeRecord], path: Path) -> None:
+    """paper.csv: per-joint metrics of every episode, one row per joint, in the jobs' order."""
+    log = CsvLog(path)
+    for name, record in records.items():
+        study = str(name[0])
+        if study == "compute":
+            continue  # the compute-time runs repeat main ones; they are not results
+        setting = str(name[1]) if study == "main" else CSV_SETTINGS.get(study, study)
+        log.add_record(setting, record)
+
+
+def write_figures(records: Mapping[JobName, EpisodeRecord], out: Path) -> None:
+    """The paper's figures and the extra ones, from the main records."""
 
     def pick(setting: str, scenario: str, names: tuple[str, ...] = ("ctc-paper", "pfc")) -> list[EpisodeRecord]:
-        return [records[(setting, scenario, n)] for n in names]
+        return [records[("main", setting, scenario, n)] for n in names]
 
     plot_joints(
         pick("ideal", "paper-tracking"),
@@ -306,35 +329,62 @@ def run(out: Path, robustness_seeds: int = 20, progress: Callable[[str], None] =
         "+0.2 rad output step with PUMA peak torques",
         "y − q_ref (rad)",
     )
-    progress("figures written")
+
+
+def report_markdown(records: Mapping[JobName, EpisodeRecord], out: Path) -> str:
+    """paper.md's text (the studies that plot write their figures into ``out``)."""
+
+    def main(setting: str) -> list[EpisodeRecord]:
+        return [records[("main", setting, s, n)] for s in PAPER_SCENARIOS for n in CONTROLLERS]
 
     sections = ["# Paper reproduction (generated by `puma-bench paper`)\n"]
     for setting in SETTINGS:
-        chosen = [records[(setting, s, n)] for s in PAPER_SCENARIOS for n in CONTROLLERS]
-        sections += [f"## Summary, {setting}\n", summary_table(chosen)]
+        sections += [f"## Summary, {setting}\n", summary_table(main(setting))]
     sections += [
         "## CTC-paper vs the closed form of eq. 18 (exact model)\n",
-        ctc_prediction_table(records[("ideal", "paper-tracking", "ctc-paper")]),
-    ]
-    onset = float(PAPER_OUTPUT_STEP_TIME)
-    sections += [
+        ctc_prediction_table(records[("main", "ideal", "paper-tracking", "ctc-paper")]),
         "## CTC-paper ringing after the output step\n",
-        ringing_table(records[("ideal", "paper-output-disturbance", "ctc-paper")], onset),
+        ringing_table(
+            records[("main", "ideal", "paper-output-disturbance", "ctc-paper")], float(PAPER_OUTPUT_STEP_TIME)
+        ),
+        "## Paper model vs realistic arm (peak torques)\n",
+        realistic_arm_study(records),
+        "## PFC smoothing sensitivity (ideal arm)\n",
+        smoothing_study(records, out),
+        "## PFC error extrapolation (ideal arm)\n",
+        error_window_study(records),
+        "## Robustness suite (peak torques)\n",
+        robustness_study(records, out),
+        "## Compute time per control step\n",
+        compute_time_table(records),
     ]
-    progress("running the PFC smoothing and error-fit studies")
-    progress("running the realistic-arm comparison")
-    sections += ["## Paper model vs realistic arm (peak torques)\n", realistic_arm_study(log)]
-    sections += ["## PFC smoothing sensitivity (ideal arm)\n", smoothing_study(out, log)]
-    sections += ["## PFC error extrapolation (ideal arm)\n", error_window_study(log)]
-    progress(f"running the robustness suite ({robustness_seeds} seeds x {len(CONTROLLERS)} controllers)")
-    sections += ["## Robustness suite (peak torques)\n", robustness_study(out, log, robustness_seeds)]
-    sections += ["## Compute time per control step\n", compute_time_table()]
     for setting in SETTINGS:
-        chosen = [records[(setting, s, n)] for s in PAPER_SCENARIOS for n in CONTROLLERS]
-        sections += [f"## Per joint, {setting}\n", per_joint_table(chosen)]
+        sections += [f"## Per joint, {setting}\n", per_joint_table(main(setting))]
     hashes = {s: puma_envs.SCENARIOS[s].hash for s in (*PAPER_SCENARIOS, "robustness")}
     sections += ["## Scenarios\n", "```json\n" + json.dumps(hashes, indent=2) + "\n```\n"]
+    return "\n".join(sections)
+
+
+def write_report(records: Mapping[JobName, EpisodeRecord], out: Path) -> Path:
+    """Write paper.csv, every figure and paper.md from the records; returns paper.md's path."""
+    out.mkdir(parents=True, exist_ok=True)
+    write_csv(records, out / "paper.csv")
+    write_figures(records, out)
     report = out / "paper.md"
-    report.write_text("\n".join(sections))
+    report.write_text(report_markdown(records, out))
+    return report
+
+
+def run(
+    out: Path,
+    robustness_seeds: int = 20,
+    progress: Callable[[str], None] = print,
+    executor: str = "serial",
+    workers: int = 1,
+) -> Path:
+    """The whole reproduction: list the jobs, run them, write the report; returns paper.md's path."""
+    jobs = paper_jobs(robustness_seeds)
+    records = run_paper_jobs(jobs, executor, workers, progress)
+    report = write_report(records, out)
     progress(f"wrote {report}")
     return report

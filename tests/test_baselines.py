@@ -134,3 +134,29 @@ def test_paper_command_writes_tables_and_figures(tmp_path: Path) -> None:
     for name in ("fig5_6_tracking_error.png", "robustness.png"):
         assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
         assert (tmp_path / name).stat().st_size > 10_000, name  # a drawn figure, not an empty canvas
+
+
+def test_paper_report_is_a_pure_function_of_the_records(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The paper's phases: jobs are data with distinct names, and the report reruns nothing and repeats itself."""
+    import baselines.evaluate
+    import baselines.jobs
+    from baselines.paper import paper_jobs, run_paper_jobs, write_report
+
+    jobs = paper_jobs(robustness_seeds=1)
+    assert len(jobs) == 2 * 3 * 4 + 4 + 6 * 2 + 3 * 2 * 2 + 4 + 2 * 4
+    # The compute-time runs in outer-loop mode are the main peak-torque runs: run once, used twice.
+    assert (
+        jobs[("compute", "outer_loop", "pfc")].key
+        == jobs[("main", "peak-torques", "paper-output-disturbance", "pfc")].key
+    )
+    records = run_paper_jobs(jobs, progress=lambda line: None)
+
+    def no_episodes(*args: object, **kwargs: object) -> None:
+        raise AssertionError("the report ran an episode")
+
+    monkeypatch.setattr(baselines.evaluate, "run_episode", no_episodes)
+    monkeypatch.setattr(baselines.jobs, "run_episode", no_episodes)
+    first = write_report(records, tmp_path / "a").read_text()
+    second = write_report(records, tmp_path / "b").read_text()
+    assert first == second
+    assert (tmp_path / "a" / "paper.csv").read_bytes() == (tmp_path / "b" / "paper.csv").read_bytes()
