@@ -148,9 +148,11 @@ def read_manifest(directory: str | Path) -> dict[str, Any]:
     """
     path = Path(directory) / MANIFEST
     try:
-        manifest = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise ValueError(f"{path}: not a readable model manifest ({exc})") from exc
+        manifest = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{path}: not a readable model manifest (a UTF-8 JSON file; {exc})") from exc
+    if not isinstance(manifest, dict):
+        raise ValueError(f"{path}: a model manifest is a JSON object, got {type(manifest).__name__}")
     for key in ("algorithm", "stack", "sha256"):
         if key not in manifest:
             raise ValueError(f"{path}: manifest lacks {key!r}")

@@ -9,6 +9,7 @@ raw observations and returns raw actions like any classical controller.
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -24,9 +25,14 @@ from controllers.residual import (
     home_inertia,
     residual_scale,
 )
+from puma_envs.env import PumaTrackingEnv
 
 RESIDUAL_CHOICES = ("ctc", "ctc-paper", "pfc-robust")
 """Classical laws ``puma-train --residual-on`` accepts (``pfc`` diverges under the training distribution)."""
+
+
+ENV_ARGUMENTS = tuple(name for name in inspect.signature(PumaTrackingEnv.__init__).parameters if name != "self")
+"""Keyword arguments a stack may pass to the env (those of :class:`~puma_envs.env.PumaTrackingEnv`)."""
 
 
 @dataclass(frozen=True)
@@ -58,6 +64,10 @@ class PolicyStack:
             raise ValueError(f"unknown env id {self.env_id!r}; choose one of {sorted(puma_envs.ENV_IDS)}")
         if self.residual_on is not None and self.residual_on not in RESIDUAL_BASES:
             raise ValueError(f"residual_on must be one of {RESIDUAL_BASES} or None, got {self.residual_on!r}")
+        # A manifest is untrusted data: only the env's own arguments may reach gym.make.
+        unknown = sorted(set(self.env_kwargs) - set(ENV_ARGUMENTS))
+        if unknown:
+            raise ValueError(f"unknown env_kwargs {unknown}; the env takes {list(ENV_ARGUMENTS)}")
 
     def to_json(self) -> dict[str, Any]:
         return {

@@ -171,9 +171,9 @@ class Scenario:
         """Load a scenario from a JSON file (errors name the file and the field)."""
         path = Path(path)
         try:
-            raw = json.loads(path.read_text())
-        except (OSError, json.JSONDecodeError) as exc:
-            raise ScenarioError(f"{path}: cannot read a scenario: {exc}") from exc
+            raw = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise ScenarioError(f"{path}: cannot read a scenario (a UTF-8 JSON file): {exc}") from exc
         try:
             return cls.from_json(raw)
         except ScenarioError as exc:

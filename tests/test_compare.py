@@ -17,6 +17,10 @@ from baselines.compare import comparison_jobs, report
 from baselines.jobs import PolicySpec, ResultsFile, make_job, run_jobs
 
 
+def _default_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _jobs() -> list:
     return [
         make_job(PolicySpec.classical(name), scenario, seed)
@@ -97,7 +101,16 @@ def test_killed_compare_resumes_to_the_uninterrupted_tables(tmp_path: Path, sig:
     reference = tmp_path / "reference"
     subprocess.run(command(reference), check=True, env=env, capture_output=True, timeout=300)
     out = tmp_path / "interrupted"
-    run = subprocess.Popen(command(out), env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    # A shell starts background jobs with SIGINT ignored, and a Python started that way never
+    # raises KeyboardInterrupt: the child gets the default disposition, as a foreground run has
+    # (found by running the suite in the background: the "interrupted" run finished all 40 jobs).
+    run = subprocess.Popen(
+        command(out),
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        preexec_fn=_default_sigint,
+    )
     records = out / "records.jsonl"
     deadline = time.monotonic() + 240
     while not (records.exists() and records.read_bytes().count(b"\n") >= 5):
