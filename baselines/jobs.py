@@ -273,6 +273,16 @@ class ResultsFile:
         self.records[record["key"]] = record
 
 
+def _one_thread_per_worker() -> None:
+    """Worker start: torch (imported later, for a learned policy) takes one thread, not one per core.
+
+    N workers with N threads each would oversubscribe the cores (Ray does the
+    same for its tasks).
+    """
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    os.environ.setdefault("MKL_NUM_THREADS", "1")
+
+
 def _iter_serial(work: Callable[[Job], Any], jobs: list[Job]) -> Iterator[tuple[Job, Any]]:
     for job in jobs:
         yield job, work(job)
@@ -281,7 +291,7 @@ def _iter_serial(work: Callable[[Job], Any], jobs: list[Job]) -> Iterator[tuple[
 def _iter_process(work: Callable[[Job], Any], jobs: list[Job], workers: int) -> Iterator[tuple[Job, Any]]:
     # spawn: a forked child would inherit torch's running threads (unsafe) and PyBullet clients.
     context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+    with ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_one_thread_per_worker) as pool:
         futures = {pool.submit(work, job): job for job in jobs}
         for future in as_completed(futures):
             yield futures[future], future.result()

@@ -141,3 +141,18 @@ def test_throughput_reports_rates_and_ratios_from_its_own_timing(tmp_path: Path)
     assert second["ratios"] == pytest.approx(expected)
     assert second["ratio_to_first"] == pytest.approx(sum(expected) / 2)
     assert "| 1 | 12 |" in table
+
+
+def _torch_threads(job: object) -> int:
+    import torch
+
+    return int(torch.get_num_threads())
+
+
+@pytest.mark.timeout(300)
+def test_process_workers_give_torch_one_thread_each() -> None:
+    """Two process workers on two cores must not each start a thread per core for a learned policy."""
+    from baselines.jobs import execute
+
+    results = [threads for _, threads in execute(_torch_threads, _jobs()[:2], "process", 2)]
+    assert results == [1, 1]

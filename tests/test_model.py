@@ -22,7 +22,7 @@ from puma_envs.identification import (
     is_physically_consistent,
     table3_standard_parameters,
 )
-from puma_envs.model import PAPER_ARM, RigidBodyModel
+from puma_envs.model import PAPER_ARM, ArmParameters, RigidBodyModel
 from puma_envs.urdf import build_urdf
 
 
@@ -194,3 +194,96 @@ def test_joint_limits_are_corkes_in_our_convention() -> None:
     # The paper's motion lies inside the limits (joint 3 with 0.29 rad to spare).
     target = np.asarray(puma_envs.constants.PAPER_TARGET)
     assert np.all(target > np.asarray(JOINT_LIMITS)[:, 0]) and np.all(target < np.asarray(JOINT_LIMITS)[:, 1])
+
+
+@pytest.mark.parametrize("mass", [0.5, 1.0, 3.0])
+def test_a_point_mass_adds_by_the_parallel_axis_theorem(mass: float, rng: np.random.Generator) -> None:
+    """add_point_mass gives the combined mass, centre of mass and inertia about it (Steiner), for any position."""
+    from puma_envs.model import add_point_mass, inertia_matrix
+
+    link = LINK_INERTIALS[2]
+    p = rng.uniform(-0.3, 0.3, 3)
+    out = add_point_mass(link, mass, tuple(p))
+    m0, c0 = link.mass, np.array(link.com)
+    total = m0 + mass
+    com = (m0 * c0 + mass * p) / total
+    assert out.mass == pytest.approx(total, rel=1e-14)
+    assert np.allclose(out.com, com, rtol=0, atol=1e-15)
+
+    def steiner(m: float, d: np.ndarray) -> np.ndarray:
+        return m * (d @ d * np.eye(3) - np.outer(d, d))
+
+    expected = inertia_matrix(link) + steiner(m0, c0 - com) + steiner(mass, p - com)
+    assert np.allclose(inertia_matrix(out), expected, rtol=0, atol=1e-14)
+    # Integer positions are positions too.
+    assert add_point_mass(link, mass, (0, 0, 1)).com == add_point_mass(link, mass, (0.0, 0.0, 1.0)).com
+    assert add_point_mass(link, 0.0, tuple(p)) == link
+
+
+@pytest.mark.parametrize(
+    "field", ["rotor_inertia", "viscous_friction", "coulomb_friction", "coulomb_friction_negative"]
+)
+@pytest.mark.parametrize("bad", [(1.0,) * 5, (1.0, 1.0, 1.0, 1.0, 1.0, -1.0), (1.0, 1.0, 1.0, 1.0, 1.0, float("nan"))])
+def test_arm_parameters_refuse_bad_per_joint_values_naming_the_field(field: str, bad: tuple[float, ...]) -> None:
+    """Six finite values >= 0 per drive-train field, or a ValueError naming the field."""
+    import dataclasses
+
+    with pytest.raises(ValueError, match=f"^{field} needs 6 finite values >= 0"):
+        dataclasses.replace(PAPER_ARM, **{field: bad})
+
+
+def test_scaling_links_needs_one_factor_per_link_and_scales_mass_and_inertia_only() -> None:
+    """with_scaled_links scales each mass and inertia by its factor, keeps the centres of mass, needs 6 factors."""
+    factors = (0.8, 0.9, 1.0, 1.1, 1.2, 1.3)
+    scaled = PAPER_ARM.with_scaled_links(factors)
+    for link, new, f in zip(PAPER_ARM.links, scaled.links, factors, strict=True):
+        assert new.mass == link.mass * f and new.com == link.com
+        assert new.inertia == tuple(i * f for i in link.inertia)
+    with pytest.raises(ValueError):
+        PAPER_ARM.with_scaled_links(factors[:5])
+
+
+def test_arm_description_lists_every_parameter() -> None:
+    """to_dict (episode summaries, hashes) holds every link's mass, com and inertia and the drive train, by name."""
+    arm = PAPER_ARM.with_payload(1.5)
+    d = arm.to_dict()
+    assert d["links"] == [{"mass": k.mass, "com": list(k.com), "inertia": list(k.inertia)} for k in arm.links]
+    assert d["rotor_inertia"] == list(arm.rotor_inertia)
+    assert d["viscous_friction"] == list(arm.viscous_friction)
+    assert d["coulomb_friction"] == list(arm.coulomb_friction)
+    assert d["coulomb_friction_negative"] is None
+
+
+def test_realistic_arm_keeps_the_links_it_is_given() -> None:
+    """realistic_arm(links) puts Corke's drive train on the given links, not on the paper's."""
+    from puma_envs.model import realistic_arm
+
+    links = PAPER_ARM.with_payload(2.0).links
+    assert realistic_arm(links).links == links
+    assert realistic_arm().links == PAPER_ARM.links
+
+
+def test_friction_enters_inverse_dynamics_and_bias_as_specified(rng: np.random.Generator) -> None:
+    """With friction, tau = A qdd + h + B qd + Tc tanh(qd / v0), in inverse_dynamics and in bias_torque alike."""
+    from puma_envs.constants import FRICTION_SMOOTHING_SPEED
+    from puma_envs.model import realistic_arm
+
+    arm = realistic_arm()
+    model, rigid = RigidBodyModel(arm), RigidBodyModel(_without_friction(arm))
+    b = np.asarray(arm.viscous_friction)
+    pos, neg = np.asarray(arm.coulomb_friction), np.asarray(arm.coulomb_friction_negative)
+    for q, qd, qdd in _random_states(rng, 5):
+        coulomb = np.where(qd >= 0.0, pos, neg)
+        friction = b * qd + coulomb * np.tanh(qd / FRICTION_SMOOTHING_SPEED)
+        assert np.allclose(model.bias_torque(q, qd), rigid.bias_torque(q, qd) + friction, rtol=1e-12, atol=1e-12)
+        expected = rigid.inverse_dynamics(q, qd, qdd) + friction
+        assert np.allclose(model.inverse_dynamics(q, qd, qdd), expected, rtol=1e-12, atol=1e-12)
+        assert np.allclose(model.forward_dynamics(q, qd, expected), qdd, rtol=1e-9, atol=1e-9)
+
+
+def _without_friction(arm: ArmParameters) -> ArmParameters:
+    """The same arm without friction (rotor inertia kept)."""
+    import dataclasses
+
+    zero = (0.0,) * N_JOINTS
+    return dataclasses.replace(arm, viscous_friction=zero, coulomb_friction=zero, coulomb_friction_negative=None)
