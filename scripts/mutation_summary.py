@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import collections
+import json
 import re
 import subprocess
 import sys
@@ -71,9 +72,26 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("results/mutation/summary.md"))
     parser.add_argument("--title", default="Mutation testing")
+    parser.add_argument(
+        "--base",
+        type=Path,
+        default=None,
+        help="statuses JSON of an earlier full run: mutants this run did not check keep their status there",
+    )
     args = parser.parse_args()
-    text = f"# {args.title}\n\nMade by `mutmut run` and `python scripts/mutation_summary.py --out {args.out}`.\n\n"
-    text += summary(results()) + "\n"
+    statuses = results()
+    note = ""
+    if args.base is not None:
+        base = json.loads(args.base.read_text())
+        kept = {m: s for m, s in base.items() if statuses.get(m, "not checked") == "not checked"}
+        statuses.update(kept)
+        note = f" Mutants this run did not check keep their status from `{args.base}` ({len(kept)}: killed there).\n\n"
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.with_suffix(".json").write_text(json.dumps(statuses, indent=1, sort_keys=True) + "\n")
+    text = (
+        f"# {args.title}\n\nMade by `mutmut run` and `python scripts/mutation_summary.py --out {args.out}`.{note}\n\n"
+    )
+    text += summary(statuses) + "\n"
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(text)
     print(f"wrote {args.out}")

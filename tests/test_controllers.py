@@ -341,3 +341,214 @@ def test_controllers_import_neither_sb3_nor_torch() -> None:
     )
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert result.returncode == 0, result.stdout + result.stderr
+
+
+# -- found by mutation testing: configuration and reset paths no test pinned down ---------------------
+def _rollout_actions(policy: object, env: gym.Env, steps: int = 600) -> np.ndarray:
+    obs, _ = env.reset(seed=0)
+    actions = []
+    for _ in range(steps):
+        action, _ = policy.predict(obs)
+        actions.append(action)
+        obs, _, terminated, truncated, _ = env.step(action)
+        if terminated or truncated:
+            break
+    return np.array(actions)
+
+
+@pytest.mark.parametrize(
+    ("env_id", "kwargs"), [("PumaTracking-v0", {}), ("PumaTrackingOuterLoop-v0", {"accel_limits": 300.0})]
+)
+def test_pfc_robust_is_pfc_with_a_degree_one_fit_and_the_envs_own_actuator_limits(env_id: str, kwargs: dict) -> None:
+    """pfc-robust acts exactly as PFC(error_degree=1) with anti-windup from the env's torque and action bounds."""
+    from controllers.pfc import PAPER_SMOOTHING
+
+    env = gym.make(env_id, scenario="paper-output-disturbance", **kwargs)
+    base = env.unwrapped
+    layout = ObservationLayout.from_env(env)
+    design = PFCDesign(ts=layout.control_dt, smoothing=PAPER_SMOOTHING, error_degree=1)
+    accel = None if base.action_mode == "torque" else np.asarray(base.action_space.high, dtype=float)
+    limits = AchievableAcceleration(RigidBodyModel(base.nominal_model.arm), base.torque_limits, accel)
+    expected = pfc_policy(layout, base.action_mode, base.nominal_model.arm, design=design, achievable=limits)
+    robust = make_policy("pfc-robust", env)
+    assert robust.name == "pfc-robust"
+    actions = _rollout_actions(robust, env)
+    np.testing.assert_array_equal(actions, _rollout_actions(expected, env))
+    # Sensitive to both parts: without the anti-windup, or with the paper's degree-2 fit, it acts differently.
+    plain = pfc_policy(layout, base.action_mode, base.nominal_model.arm, design=design)
+    assert not np.array_equal(actions, _rollout_actions(plain, env)[: len(actions)])
+    env.close()
+
+
+@pytest.mark.parametrize("omega", [30.0, (10.0, 20.0, 30.0, 40.0, 50.0, 60.0)])
+def test_critically_damped_gains_are_omega_squared_and_two_omega(omega: float | tuple[float, ...]) -> None:
+    """ctc: Kp = w^2, Kv = 2 w per joint (damping ratio 1), with feedforward; w <= 0 or non-finite is refused."""
+    gains = ComputedTorqueGains.critically_damped(omega)
+    w = np.broadcast_to(np.asarray(omega, dtype=float), (N_JOINTS,))
+    assert gains.kp == tuple((w**2).tolist()) and gains.kv == tuple((2.0 * w).tolist())
+    assert gains.feedforward is True
+    np.testing.assert_allclose(gains.damping_ratio(), 1.0, rtol=1e-12)
+    for bad in (0.0, -1.0, float("nan"), (30.0,) * 5 + (0.0,)):
+        with pytest.raises(ValueError):
+            ComputedTorqueGains.critically_damped(bad)
+    assert ComputedTorqueGains.paper().feedforward is False  # eq. 18 has no feedforward
+
+
+@pytest.mark.parametrize("name", ["ctc-paper", "ctc", "pfc", "pfc-robust"])
+def test_every_baseline_is_labelled_with_its_name(name: str) -> None:
+    """make_policy(name).name is the name tables and records use."""
+    env = gym.make("PumaTrackingOuterLoop-v0")
+    assert make_policy(name, env).name == name
+    env.close()
+
+
+def test_a_pfc_reset_starts_its_model_at_the_measurement_so_a_held_arm_gets_no_kick(rng: np.random.Generator) -> None:
+    """After reset the internal model is (q, qd) measured, and an arm at rest on a constant reference gets u = 0."""
+    design = PFCDesign()
+    law = PFCLaw(design_pfc(design), list(range(len(design.coincidence))))
+    q = rng.uniform(-1.0, 1.0, N_JOINTS)
+    parts = {"q": q, "qd": np.zeros(N_JOINTS), "q_ref": q, "preview": np.tile(q, (len(design.coincidence), 1))}
+    law.reset(parts)
+    y, yd = law.model_state
+    np.testing.assert_array_equal(y, q)
+    np.testing.assert_array_equal(yd, np.zeros(N_JOINTS))
+    np.testing.assert_allclose(law.acceleration(parts), 0.0, atol=1e-9)
+
+
+@pytest.mark.parametrize("ts", [1e-3, 0.5, 5.0])
+def test_zero_order_hold_of_a_double_integrator_is_exact_at_any_period(ts: float) -> None:
+    """With a0 = a1 = 0 the ZOH model is [[1, T], [0, 1]], B = [T^2 / 2, T], also at periods that need squaring."""
+    from controllers.pfc import _zoh
+
+    a, b = _zoh(0.0, 0.0, ts)
+    np.testing.assert_allclose(a, [[1.0, ts], [0.0, 1.0]], rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(b, [ts**2 / 2.0, ts], rtol=1e-12, atol=1e-15)
+
+
+def test_zero_order_hold_of_a_damped_oscillator_matches_its_closed_form() -> None:
+    """For y'' = v - 2 y' - y (double pole at -1), A_d = e^{-T} [[1 + T, T], [-T, 1 - T]] at T = 2 s."""
+    from controllers.pfc import _zoh
+
+    t = 2.0
+    a, b = _zoh(1.0, 2.0, t)
+    e = np.exp(-t)
+    np.testing.assert_allclose(a, e * np.array([[1 + t, t], [-t, 1 - t]]), rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(b, [1 - e * (1 + t), t * e], rtol=1e-12, atol=1e-14)
+
+
+@pytest.mark.parametrize("degree", [0, 1, 2])
+def test_the_error_fit_of_degree_d_extrapolates_degree_d_polynomials_exactly(degree: int) -> None:
+    """Degree 0 predicts a constant error, degree 1 a line, degree 2 a parabola: exact on such histories."""
+    horizons = np.array([10, 16, 32])
+    window = 20
+    i = np.arange(-(window - 1), 1, dtype=float)
+    coefficients = [0.3, -0.02, 0.004][: degree + 1]
+    history = sum(c * i**m for m, c in enumerate(coefficients))
+    future = sum(c * horizons.astype(float) ** m for m, c in enumerate(coefficients))
+    predicted = history[-1] + _error_map(window, degree, horizons) @ (history - history[-1])
+    np.testing.assert_allclose(predicted, future, rtol=1e-10, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"coincidence": ()},
+        {"coincidence": (0, 5)},
+        {"coincidence": (5, 5)},
+        {"coincidence": (2.5, 5)},
+        {"n_base": 0},
+        {"n_base": 4},
+        {"ts": 0.0},
+        {"ts": float("inf")},
+        {"cltr_steps": 0.0},
+        {"smoothing": -0.1},
+        {"smoothing": float("nan")},
+        {"error_degree": -1},
+        {"error_degree": 4},
+        {"error_window": 2, "error_degree": 2},
+    ],
+    ids=str,
+)
+def test_a_pfc_design_outside_its_domain_is_refused(kwargs: dict) -> None:
+    """PFCDesign refuses each invalid parameter with a ValueError."""
+    with pytest.raises(ValueError):
+        PFCDesign(**kwargs)
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"coincidence": (1,), "n_base": 1},
+        {"ts": 1e-6, "cltr_steps": 1e-3},
+        {"smoothing": 0.0},
+        {"error_degree": 0, "error_window": 1},
+        {"error_degree": 3, "error_window": 4},
+    ],
+    ids=str,
+)
+def test_a_pfc_design_at_the_edge_of_its_domain_is_accepted(kwargs: dict) -> None:
+    """The boundary values of PFCDesign's domain are valid designs."""
+    assert PFCDesign(**kwargs)
+
+
+def test_ctc_gains_need_six_finite_non_negative_values_each() -> None:
+    """ComputedTorqueGains refuses 5 gains, a negative or non-finite one, naming kp or kv; zero gains are allowed."""
+    good = (1.0,) * N_JOINTS
+    assert ComputedTorqueGains((0.0,) * N_JOINTS, good, feedforward=True)
+    for bad in ((1.0,) * 5, (1.0,) * 5 + (-1.0,), (1.0,) * 5 + (float("inf"),)):
+        with pytest.raises(ValueError, match=r"^kp needs 6"):
+            ComputedTorqueGains(bad, good, feedforward=True)
+        with pytest.raises(ValueError, match=r"^kv needs 6"):
+            ComputedTorqueGains(good, bad, feedforward=True)
+
+
+@pytest.mark.parametrize("name", ["ctc-paper", "ctc", "pfc"])
+def test_torque_mode_baselines_linearize_with_the_envs_nominal_model(name: str) -> None:
+    """In torque mode a baseline's torque is A_hat u + H_hat of the env's published nominal arm, not the paper's."""
+    from puma_envs.model import PAPER_ARM
+
+    env = gym.make("PumaTracking-v0", scenario="paper-tracking")
+    arm = PAPER_ARM.with_payload(2.0)
+    env.unwrapped._nominal = RigidBodyModel(arm)  # as a scenario whose model knows the payload would
+    policy = make_policy(name, env)
+    obs, _ = env.reset(seed=0)
+    env.unwrapped._nominal = RigidBodyModel(arm)
+    layout = ObservationLayout.from_env(env)
+    parts = layout.split(obs)
+    action, u = policy.law_action(obs, episode_start=True)
+    np.testing.assert_allclose(action, RigidBodyModel(arm).inverse_dynamics(parts["q"], parts["qd"], u), rtol=1e-12)
+    assert not np.allclose(action, RigidBodyModel(PAPER_ARM).inverse_dynamics(parts["q"], parts["qd"], u))
+    env.close()
+
+
+def test_pfc_policy_designs_with_the_given_smoothing() -> None:
+    """pfc_policy(smoothing=s) acts as the PFC designed with that smoothing (and differs from another smoothing)."""
+    env = gym.make("PumaTrackingOuterLoop-v0", scenario="paper-output-disturbance")
+    layout = ObservationLayout.from_env(env)
+    zero = pfc_policy(layout, "outer_loop", smoothing=0.0)
+    designed = pfc_policy(layout, "outer_loop", design=PFCDesign(ts=layout.control_dt, smoothing=0.0))
+    np.testing.assert_array_equal(_rollout_actions(zero, env, 400), _rollout_actions(designed, env, 400))
+    assert not np.array_equal(
+        _rollout_actions(zero, env, 400), _rollout_actions(pfc_policy(layout, "outer_loop", smoothing=3.0), env, 400)
+    )
+    env.close()
+
+
+@pytest.mark.parametrize("batched", [False, True])
+def test_episode_start_resets_a_law_even_mid_episode(batched: bool) -> None:
+    """predict(obs, episode_start=True) at t != 0 acts as a fresh policy would on that observation."""
+    env = gym.make("PumaTrackingOuterLoop-v0", scenario="paper-output-disturbance")
+    used, fresh = make_policy("pfc", env), make_policy("pfc", env)
+    obs, _ = env.reset(seed=0)
+    for _ in range(250):  # mid-move: the law's memory (model state, error history) matters
+        action, _ = used.predict(obs)
+        obs, *_ = env.step(action)
+    start = np.array([True])
+    if batched:
+        got, _ = used.predict(obs[None], episode_start=start)
+        want, _ = fresh.predict(obs[None], episode_start=start)
+    else:
+        got, _ = used.predict(obs, episode_start=start)
+        want, _ = fresh.predict(obs, episode_start=start)
+    np.testing.assert_array_equal(got, want)
+    env.close()

@@ -24,6 +24,7 @@ from puma_envs.disturbance import (
     TorqueNoise,
     TorqueSine,
     TorqueStep,
+    disturbance_from_json,
 )
 from puma_envs.env import PumaTrackingEnv
 from puma_envs.identification import identify_base_parameters
@@ -31,6 +32,7 @@ from puma_envs.mismatch import Friction, Payload, RealisticArm, RotorInertia, Sc
 from puma_envs.model import PAPER_ARM, ArmParameters, RigidBodyModel
 from puma_envs.plant import BulletPlant
 from puma_envs.scenario import PAPER_REFERENCE, Scenario
+from puma_envs.spec import ScenarioError, Uniform
 
 DT = 1e-3
 
@@ -308,3 +310,173 @@ def test_band_limited_noise_recursion_matches_the_array_recursion_bit_for_bit(rn
         expected[k] = x
     assert np.array_equal(_unit_ar1(white, a), expected)
     assert _unit_ar1(white[:0], a).shape == (0, 6)
+
+
+# -- the JSON form of every disturbance (found by mutation testing: parsing was barely checked) ---------
+_U = Uniform
+
+
+def _every_kind() -> list:
+    """One of each disturbance with every optional field set away from its default."""
+    return [
+        OutputStep(amplitude=(0.1,) * N_JOINTS, start=0.2, duration=0.3),
+        TorqueStep(amplitude=tuple(_U(-1.0, 1.0) for _ in range(N_JOINTS)), start=_U(0.1, 0.2), duration=0.05),
+        TorqueImpulse(amplitude=(0.01,) * N_JOINTS, start=0.15),
+        TorqueSine(amplitude=(1.0,) * N_JOINTS, frequency=_U(1.0, 3.0), phase=0.7, start=0.1, duration=0.2),
+        TorqueNoise(amplitude=(0.5,) * N_JOINTS, bandwidth=30.0, start=0.05, duration=0.1),
+        SensorNoise(position_std=(1e-4,) * N_JOINTS, velocity_std=(1e-3,) * N_JOINTS, start=0.1, duration=0.2),
+        PayloadPickup(mass=_U(0.5, 2.0), offset=0.1, start=_U(0.1, 0.3)),
+    ]
+
+
+@pytest.mark.parametrize("disturbance", _every_kind(), ids=lambda d: d.kind)
+def test_every_disturbance_round_trips_through_json(disturbance: object) -> None:
+    """from_json(to_json(d)) == d for every kind, timing and optional fields included."""
+    assert disturbance_from_json(disturbance.to_json(), "d") == disturbance
+
+
+@pytest.mark.parametrize(
+    ("raw", "expected"),
+    [
+        ({"kind": "output_step", "amplitude": 0.1}, OutputStep(amplitude=(0.1,) * N_JOINTS, start=0.0, duration=None)),
+        ({"kind": "torque_impulse", "amplitude": 0.1}, TorqueImpulse(amplitude=(0.1,) * N_JOINTS, start=0.0)),
+        (
+            {"kind": "torque_sine", "amplitude": 1.0, "frequency": 2.0},
+            TorqueSine((1.0,) * N_JOINTS, 2.0, 0.0, 0.0, None),
+        ),
+        ({"kind": "sensor_noise"}, SensorNoise((0.0,) * N_JOINTS, (0.0,) * N_JOINTS, 0.0, None)),
+        ({"kind": "payload_pickup", "mass": 1.0}, PayloadPickup(mass=1.0, offset=PAYLOAD_OFFSET, start=0.0)),
+    ],
+    ids=lambda x: x["kind"] if isinstance(x, dict) else "",
+)
+def test_omitted_fields_take_their_documented_defaults(raw: dict, expected: object) -> None:
+    """Missing optional fields: start 0, no end, phase 0, no sensor noise, the payload at PAYLOAD_OFFSET."""
+    assert disturbance_from_json(raw, "d") == expected
+
+
+@pytest.mark.parametrize("disturbance", _every_kind(), ids=lambda d: d.kind)
+def test_a_bad_field_is_named_in_the_error(disturbance: object) -> None:
+    """Each field of each kind, set to a string, is refused with a ScenarioError naming d.<field>; so is a stray key."""
+    good = disturbance.to_json()
+    for field in (k for k in good if k != "kind"):
+        with pytest.raises(ScenarioError, match=rf"d\.{field}"):
+            disturbance_from_json({**good, field: "abc"}, "d")
+    with pytest.raises(ScenarioError, match=r"^d: .*stray"):
+        disturbance_from_json({**good, "stray": 1}, "d")
+
+
+def test_a_disturbance_must_be_an_object_with_a_known_kind() -> None:
+    """A list, or an unknown kind, raises ScenarioError listing the kinds."""
+    for raw in ([1, 2], {"kind": "earthquake"}):
+        with pytest.raises(ScenarioError, match="must be one of"):
+            disturbance_from_json(raw, "d")
+
+
+@pytest.mark.parametrize("disturbance", _every_kind(), ids=lambda d: d.kind)
+def test_a_realized_summary_names_every_drawn_value(disturbance: object, rng: np.random.Generator) -> None:
+    """realize() reports kind, timing and every drawn value under its field's name, ranges inside their bounds."""
+    schedule = Schedule(control_dt=DT, n_steps=500)
+    summary = disturbance.realize(schedule, rng)
+    spec = disturbance.to_json()
+    assert set(summary) == set(spec)
+    assert summary["kind"] == disturbance.kind
+    for key, value in spec.items():
+        if isinstance(value, dict):  # {"uniform": [low, high]}
+            low, high = value["uniform"]
+            drawn = np.asarray(summary[key])  # a per-joint range written once: six draws
+            assert np.all((low <= drawn) & (drawn <= high))
+        elif isinstance(value, list) and value and isinstance(value[0], dict):
+            assert all(v["uniform"][0] <= s <= v["uniform"][1] for v, s in zip(value, summary[key], strict=True))
+        elif key != "kind":
+            # A per-joint value written once in JSON is six equal values in the summary.
+            assert np.allclose(summary[key], value, rtol=1e-12, atol=0.0)
+
+
+def test_an_impulse_adds_to_the_other_input_torques() -> None:
+    """An impulse inside a torque step: that interval carries step + impulse / dt, the others the step alone."""
+    schedule = Schedule(control_dt=DT, n_steps=500)
+    rng = np.random.default_rng(0)
+    TorqueStep(amplitude=(2.0,) * N_JOINTS, start=0.1, duration=0.1).realize(schedule, rng)
+    TorqueImpulse(amplitude=(0.01,) * N_JOINTS, start=0.15).realize(schedule, rng)
+    np.testing.assert_allclose(schedule.input_torque[150], 2.0 + 0.01 / DT)
+    np.testing.assert_allclose(schedule.input_torque[149], 2.0)
+    np.testing.assert_allclose(schedule.input_torque[151], 2.0)
+
+
+def test_two_pickups_load_their_payloads_at_their_offsets_and_times() -> None:
+    """Pickups at 0.1 s and 0.3 s, at a non-default offset: the plant's arm changes at exactly those intervals."""
+    pickups = (PayloadPickup(mass=1.0, offset=0.12, start=0.1), PayloadPickup(mass=0.5, offset=0.05, start=0.3))
+    env = _env(_scenario(disturbances=pickups))
+    hold = env.nominal_model.gravity_torque(env.plant.joint_state()[0])
+    one = PAPER_ARM.with_payload(1.0, 0.12)
+    arms = []
+    for _ in range(301):
+        env.step(hold)
+        arms.append(env.plant.arm)
+    assert arms[99] == PAPER_ARM and arms[100] == one and arms[299] == one
+    assert arms[300] == one.with_payload(0.5, 0.05)
+    env.close()
+
+
+def test_the_trace_reports_each_periods_disturbance_torque() -> None:
+    """With action_repeat = 10, info["trace"]["disturbance_torque"] holds the schedule's input torque of each period."""
+    env = _env(_scenario(disturbances=(TorqueSine(amplitude=(1.0,) * N_JOINTS, frequency=5.0),)), action_repeat=10)
+    hold = env.nominal_model.gravity_torque(env.plant.joint_state()[0])
+    schedule = env.episode.schedule
+    for step in range(3):
+        _, _, _, _, info = env.step(hold)
+        np.testing.assert_array_equal(
+            info["trace"]["disturbance_torque"], schedule.input_torque[10 * step : 10 * step + 10]
+        )
+    env.close()
+
+
+def test_attaching_an_inner_loop_needs_a_reset_before_the_next_step() -> None:
+    """set_inner_loop takes effect from the next reset: stepping before it raises instead of mixing two laws."""
+    env = _env(_scenario())
+    env.set_inner_loop(None)
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(np.zeros(N_JOINTS))
+    env.close()
+
+
+@pytest.mark.parametrize(
+    "disturbance",
+    [
+        OutputStep(amplitude=(0.1,) * N_JOINTS, start=0.1, duration=0.1),
+        TorqueStep(amplitude=(1.0,) * N_JOINTS, start=0.1, duration=0.1),
+        TorqueSine(amplitude=(1.0,) * N_JOINTS, frequency=7.0, phase=0.3, start=0.1, duration=0.1),
+        TorqueNoise(amplitude=(1.0,) * N_JOINTS, bandwidth=20.0, start=0.1, duration=0.1),
+        SensorNoise(position_std=(1e-3,) * N_JOINTS, velocity_std=(1e-2,) * N_JOINTS, start=0.1, duration=0.1),
+    ],
+    ids=lambda d: d.kind,
+)
+def test_a_disturbance_acts_only_in_its_window_and_adds_to_what_is_there(disturbance: object) -> None:
+    """Realized twice into one schedule it gives the sum of two separate realizations, zero outside [0.1, 0.2) s."""
+    fields = ("input_torque", "output_offset", "position_noise", "velocity_noise")
+    both, first, second = (Schedule(control_dt=DT, n_steps=400) for _ in range(3))
+    rng = np.random.default_rng(3)
+    disturbance.realize(both, rng)
+    disturbance.realize(both, rng)
+    rng = np.random.default_rng(3)
+    disturbance.realize(first, rng)
+    disturbance.realize(second, rng)
+    touched = False
+    for name in fields:
+        total = getattr(both, name)
+        np.testing.assert_allclose(total, getattr(first, name) + getattr(second, name), rtol=1e-12, atol=1e-15)
+        inside = np.zeros(len(total), dtype=bool)
+        inside[100:200] = True
+        assert not total[~inside].any(), name
+        touched |= bool(total[inside].any())
+    assert touched
+
+
+def test_a_torque_sine_starts_at_its_phase_at_its_start_time() -> None:
+    """A sine from 0.1 s: tau(t) = A sin(2 pi f (t - 0.1) + phase) on its window."""
+    schedule = Schedule(control_dt=DT, n_steps=400)
+    TorqueSine(amplitude=(2.0,) * N_JOINTS, frequency=5.0, phase=0.4, start=0.1, duration=0.2).realize(
+        schedule, np.random.default_rng(0)
+    )
+    t = np.arange(100, 300) * DT
+    np.testing.assert_allclose(schedule.input_torque[100:300, 0], 2.0 * np.sin(2 * np.pi * 5.0 * (t - 0.1) + 0.4))

@@ -537,3 +537,12 @@ def test_a_joint_spun_past_the_speed_bound_terminates_with_that_reason() -> None
     assert info["termination_reason"] == "joint(s) [6] faster than 500.0 rad/s"
     assert reward == info["reward_terms"]["divergence"] < 0
     env.close()
+
+
+def test_a_step_of_one_control_period_has_no_trace() -> None:
+    """info["trace"] exists only when a step holds several control periods (action_repeat > 1)."""
+    env = make()
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(np.zeros(6, dtype=np.float32))
+    assert "trace" not in info
+    env.close()

@@ -176,3 +176,32 @@ def test_per_joint_residual_fractions_bound_each_joint_and_zero_switches_one_off
             residual_scale(env, bad)
     env.close()
     bare.close()
+
+
+def test_a_residual_fraction_of_one_is_allowed_and_the_bounds_are_refused_beyond() -> None:
+    """Fractions live in (0, 1] (one number) or [0, 1] per joint, not all zero: 1 is allowed, 0 and 1.01 are not."""
+    from controllers.residual import residual_fractions
+
+    np.testing.assert_array_equal(residual_fractions(1.0), np.ones(6))
+    np.testing.assert_array_equal(residual_fractions((1.0, 0.0, 0.5, 0.5, 0.5, 0.0)), [1.0, 0.0, 0.5, 0.5, 0.5, 0.0])
+    for bad in (0.0, 1.01, (0.0,) * 6, (1.01,) + (0.5,) * 5, True):
+        with pytest.raises(ValueError, match="residual fraction must be"):
+            residual_fractions(bad)
+
+
+def test_the_residual_wrapper_offers_the_unit_box_and_clips_to_it() -> None:
+    """ResidualAction's action space is Box(-1, 1, (6,), float32); an action beyond it acts as its clipped value."""
+    from gymnasium import spaces
+
+    from controllers.residual import ResidualAction
+
+    results = []
+    for action in (np.full(6, 2.0), np.ones(6), np.full(6, -3.0), -np.ones(6)):
+        env = ResidualAction(gym.make("PumaTrackingOuterLoop-v0", scenario="paper-tracking"), base="ctc", fraction=0.5)
+        assert env.action_space == spaces.Box(-1.0, 1.0, (6,), dtype=np.float32)
+        env.reset(seed=0)
+        results.append(env.step(action)[0])
+        env.close()
+    np.testing.assert_array_equal(results[0], results[1])
+    np.testing.assert_array_equal(results[2], results[3])
+    assert not np.array_equal(results[1], results[3])
