@@ -706,7 +706,7 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         return f"joint(s) {joints} faster than {DIVERGENCE_SPEED} rad/s"
 
     def _safe_observation(self) -> np.ndarray:
-        """The last observation of a diverged episode, made finite and in bounds."""
+        """The last observation of a diverged episode, made finite and in bounds (NaN -> 0, the rest clipped)."""
         obs = np.nan_to_num(self._observation(), nan=0.0)
         return np.clip(obs, self._observation_box_low, self._observation_box_high)
 

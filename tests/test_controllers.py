@@ -288,9 +288,10 @@ def test_batched_predict_equals_single_predicts() -> None:
     obs = np.stack([e.reset(seed=s)[0] for e, s in zip(envs, (0, 1), strict=True)])
     batched = make_policy("pfc", envs[0])
     singles = [make_policy("pfc", e) for e in envs]
-    start = np.ones(2, dtype=bool)
-    for _ in range(50):
-        actions, _ = batched.predict(obs, episode_start=start)
+    start: np.ndarray | None = np.ones(2, dtype=bool)
+    for step in range(50):
+        # No flags after the first step: a batch without episode_start is a batch of continuing episodes.
+        actions, _ = batched.predict(obs, episode_start=start if step == 0 else None)
         expected = np.stack([p.predict(o)[0] for p, o in zip(singles, obs, strict=True)])
         np.testing.assert_array_equal(actions, expected)
         obs = np.stack([e.step(a)[0] for e, a in zip(envs, actions, strict=True)])
@@ -391,15 +392,18 @@ def test_critically_damped_gains_are_omega_squared_and_two_omega(omega: float | 
     for bad in (0.0, -1.0, float("nan"), (30.0,) * 5 + (0.0,)):
         with pytest.raises(ValueError):
             ComputedTorqueGains.critically_damped(bad)
+    assert ComputedTorqueGains.critically_damped(0.5).kp == (0.25,) * N_JOINTS  # slow but valid
     assert ComputedTorqueGains.paper().feedforward is False  # eq. 18 has no feedforward
 
 
 @pytest.mark.parametrize("name", ["ctc-paper", "ctc", "pfc", "pfc-robust"])
 def test_every_baseline_is_labelled_with_its_name(name: str) -> None:
     """make_policy(name).name is the name tables and records use."""
-    env = gym.make("PumaTrackingOuterLoop-v0")
-    assert make_policy(name, env).name == name
-    env.close()
+    for env_id, mode in (("PumaTrackingOuterLoop-v0", "outer_loop"), ("PumaTracking-v0", "torque")):
+        env = gym.make(env_id)
+        policy = make_policy(name, env)
+        assert policy.name == name and policy.action_mode == mode
+        env.close()
 
 
 def test_a_pfc_reset_starts_its_model_at_the_measurement_so_a_held_arm_gets_no_kick(rng: np.random.Generator) -> None:
@@ -452,10 +456,11 @@ def test_the_error_fit_of_degree_d_extrapolates_degree_d_polynomials_exactly(deg
 @pytest.mark.parametrize(
     "kwargs",
     [
-        {"coincidence": ()},
-        {"coincidence": (0, 5)},
-        {"coincidence": (5, 5)},
-        {"coincidence": (2.5, 5)},
+        {"coincidence": (), "n_base": 1},
+        {"coincidence": (0, 5), "n_base": 1},
+        {"coincidence": (5, 5), "n_base": 1},
+        {"coincidence": (5, 4), "n_base": 1},
+        {"coincidence": (2.5, 5), "n_base": 1},
         {"n_base": 0},
         {"n_base": 4},
         {"ts": 0.0},
@@ -502,7 +507,7 @@ def test_ctc_gains_need_six_finite_non_negative_values_each() -> None:
             ComputedTorqueGains(good, bad, feedforward=True)
 
 
-@pytest.mark.parametrize("name", ["ctc-paper", "ctc", "pfc"])
+@pytest.mark.parametrize("name", ["ctc-paper", "ctc", "pfc", "pfc-robust"])
 def test_torque_mode_baselines_linearize_with_the_envs_nominal_model(name: str) -> None:
     """In torque mode a baseline's torque is A_hat u + H_hat of the env's published nominal arm, not the paper's."""
     from puma_envs.model import PAPER_ARM
@@ -552,3 +557,56 @@ def test_episode_start_resets_a_law_even_mid_episode(batched: bool) -> None:
         want, _ = fresh.predict(obs, episode_start=start)
     np.testing.assert_array_equal(got, want)
     env.close()
+
+
+@pytest.mark.parametrize("name", ["pfc", "pfc-robust"])
+def test_pfc_baselines_design_for_the_envs_control_period(name: str) -> None:
+    """On a 2 ms env the PFC baselines are designed for Ts = 2 ms; a design for another period is refused."""
+    env = gym.make("PumaTrackingOuterLoop-v0", control_dt=2e-3)
+    layout = ObservationLayout.from_env(env)
+    policy = make_policy(name, env)
+    actions = _rollout_actions(policy, env, 200)
+    assert np.all(np.isfinite(actions))
+    with pytest.raises(ValueError, match="PFC designed for Ts"):
+        pfc_policy(layout, "outer_loop", design=PFCDesign(ts=1e-3))
+    env.close()
+
+
+def test_closed_loop_poles_come_largest_first() -> None:
+    """closed_loop_poles() lists the design's poles by decreasing magnitude (the first is the slowest)."""
+    poles = design_pfc(PFCDesign(smoothing=1.0)).closed_loop_poles()
+    magnitudes = np.abs(poles)
+    assert len(poles) > 1 and np.all(np.diff(magnitudes) <= 0.0)
+
+
+def test_pfc_reads_its_coincidence_points_wherever_the_preview_puts_them() -> None:
+    """With extra preview steps around the coincidence points, PFC acts exactly as with the default preview."""
+    default = gym.make("PumaTrackingOuterLoop-v0", scenario="paper-tracking")
+    wide = gym.make("PumaTrackingOuterLoop-v0", scenario="paper-tracking", preview_steps=(5, 10, 16, 20, 32, 40))
+    a = _rollout_actions(make_policy("pfc", default), default, 300)
+    b = _rollout_actions(make_policy("pfc", wide), wide, 300)
+    np.testing.assert_array_equal(a, b)
+    default.close()
+    wide.close()
+
+
+def test_a_pfc_reset_takes_a_moving_arms_speed_into_its_model(rng: np.random.Generator) -> None:
+    """Reset from a moving arm: the internal model starts at the measured angle and speed, not at rest."""
+    design = PFCDesign()
+    law = PFCLaw(design_pfc(design), list(range(len(design.coincidence))))
+    q, qd = rng.uniform(-1.0, 1.0, N_JOINTS), rng.uniform(-2.0, 2.0, N_JOINTS)
+    law.reset({"q": q, "qd": qd})
+    y, yd = law.model_state
+    np.testing.assert_array_equal(y, q)
+    np.testing.assert_array_equal(yd, qd)
+
+
+def test_an_observation_layout_must_have_every_block_a_law_reads() -> None:
+    """ObservationLayout refuses slices without q, qd, q_ref, qd_ref, qdd_ref, preview or time, naming the missing."""
+    env = gym.make("PumaTrackingOuterLoop-v0")
+    layout = ObservationLayout.from_env(env)
+    env.close()
+    slices = dict(layout.slices)
+    del slices["qd_ref"]
+    with pytest.raises(ValueError, match="qd_ref"):
+        ObservationLayout(slices, layout.preview_steps, layout.control_dt)

@@ -320,12 +320,14 @@ def _every_kind() -> list:
     """One of each disturbance with every optional field set away from its default."""
     return [
         OutputStep(amplitude=(0.1,) * N_JOINTS, start=0.2, duration=0.3),
-        TorqueStep(amplitude=tuple(_U(-1.0, 1.0) for _ in range(N_JOINTS)), start=_U(0.1, 0.2), duration=0.05),
+        TorqueStep(amplitude=tuple(_U(-1.0, 1.0) for _ in range(N_JOINTS)), start=_U(0.1, 0.2), duration=_U(0.05, 0.1)),
         TorqueImpulse(amplitude=(0.01,) * N_JOINTS, start=0.15),
         TorqueSine(amplitude=(1.0,) * N_JOINTS, frequency=_U(1.0, 3.0), phase=0.7, start=0.1, duration=0.2),
         TorqueNoise(amplitude=(0.5,) * N_JOINTS, bandwidth=30.0, start=0.05, duration=0.1),
-        SensorNoise(position_std=(1e-4,) * N_JOINTS, velocity_std=(1e-3,) * N_JOINTS, start=0.1, duration=0.2),
-        PayloadPickup(mass=_U(0.5, 2.0), offset=0.1, start=_U(0.1, 0.3)),
+        SensorNoise(
+            position_std=(_U(0.0, 1e-4),) * N_JOINTS, velocity_std=(_U(0.0, 1e-3),) * N_JOINTS, start=_U(0.0, 0.1)
+        ),
+        PayloadPickup(mass=_U(0.5, 2.0), offset=_U(0.05, 0.1), start=_U(0.1, 0.3)),
     ]
 
 
@@ -387,6 +389,8 @@ def test_a_realized_summary_names_every_drawn_value(disturbance: object, rng: np
             assert np.all((low <= drawn) & (drawn <= high))
         elif isinstance(value, list) and value and isinstance(value[0], dict):
             assert all(v["uniform"][0] <= s <= v["uniform"][1] for v, s in zip(value, summary[key], strict=True))
+        elif value is None:
+            assert summary[key] is None
         elif key != "kind":
             # A per-joint value written once in JSON is six equal values in the summary.
             assert np.allclose(summary[key], value, rtol=1e-12, atol=0.0)
@@ -475,8 +479,9 @@ def test_a_disturbance_acts_only_in_its_window_and_adds_to_what_is_there(disturb
 def test_a_torque_sine_starts_at_its_phase_at_its_start_time() -> None:
     """A sine from 0.1 s: tau(t) = A sin(2 pi f (t - 0.1) + phase) on its window."""
     schedule = Schedule(control_dt=DT, n_steps=400)
-    TorqueSine(amplitude=(2.0,) * N_JOINTS, frequency=5.0, phase=0.4, start=0.1, duration=0.2).realize(
+    # 3.7 Hz: no whole number of periods in 2 x 0.1 s, so t + 0.1 would not pass for t - 0.1.
+    TorqueSine(amplitude=(2.0,) * N_JOINTS, frequency=3.7, phase=0.4, start=0.1, duration=0.2).realize(
         schedule, np.random.default_rng(0)
     )
     t = np.arange(100, 300) * DT
-    np.testing.assert_allclose(schedule.input_torque[100:300, 0], 2.0 * np.sin(2 * np.pi * 5.0 * (t - 0.1) + 0.4))
+    np.testing.assert_allclose(schedule.input_torque[100:300, 0], 2.0 * np.sin(2 * np.pi * 3.7 * (t - 0.1) + 0.4))

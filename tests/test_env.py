@@ -546,3 +546,87 @@ def test_a_step_of_one_control_period_has_no_trace() -> None:
     _, _, _, _, info = env.step(np.zeros(6, dtype=np.float32))
     assert "trace" not in info
     env.close()
+    env = make(action_repeat=2)
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(np.zeros(6, dtype=np.float32))
+    assert len(info["trace"]["time"]) == 2
+    env.close()
+
+
+def test_info_reports_the_true_error_beside_the_measured_output_error() -> None:
+    """info["true_error"] is q - q_ref of the plant; info["error"] is y - q_ref, which an output step shifts."""
+    env = make(scenario="paper-output-disturbance")
+    obs, _ = env.reset(seed=0)
+    base = env.unwrapped
+    hold = base.nominal_model.gravity_torque(obs[:6])
+    for _ in range(400):  # past the +0.2 rad output step at 0.3 s
+        _, _, _, _, info = env.step(hold)
+    q, _ = base.plant.joint_state()
+    q_ref = base.episode.reference.sample(np.array([info["time"]]))[0][0]
+    np.testing.assert_allclose(info["true_error"], q - q_ref, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(info["error"] - info["true_error"], base.episode.schedule.output_offset[400], atol=1e-12)
+    env.close()
+
+
+def test_the_divergence_charge_is_every_period_left_at_the_cost_bound() -> None:
+    """Diverging at period k charges -(n - k + 1) dt (w_t C_t + w_v C_v + w_e C_e + w_d), the documented bound."""
+    from puma_envs.constants import JOINT_LOWER, JOINT_UPPER, PEAK_TORQUES
+    from puma_envs.disturbance import OUTPUT_AMPLITUDE
+    from puma_envs.env import DIVERGENCE_MARGIN, DIVERGENCE_SPEED
+
+    weights = {"tracking": 2.0, "velocity": 0.5, "effort": 0.3, "divergence": 7.0}
+    env = make(torque_limits=None, reward_weights=weights)
+    env.reset(seed=0)
+    base = env.unwrapped
+    n, dt = base._n_steps, base.control_dt
+    kick = np.zeros(6)
+    kick[5] = 1e5  # the 4e-5 kg m^2 wrist: beyond DIVERGENCE_SPEED within a period
+    terminated, k = False, 0
+    while not terminated:
+        _, _, terminated, _, info = env.step(kick)
+        k += 1
+    assert k == 1 and info["termination_reason"]
+    lower, upper = np.asarray(JOINT_LOWER), np.asarray(JOINT_UPPER)
+    tracking = np.linalg.norm(upper - lower + DIVERGENCE_MARGIN + OUTPUT_AMPLITUDE.high)
+    ref_qd = base.episode.reference.sample(np.arange(n + 1) * dt)[1]
+    velocity = np.linalg.norm(DIVERGENCE_SPEED + np.max(np.abs(ref_qd), axis=0))
+    torque = np.full(6, 1e6)  # UNSATURATED_TORQUE_BOUND with torque_limits=None
+    effort = float(torque**2 @ (1.0 / np.asarray(PEAK_TORQUES) ** 2 / 6))
+    bound = 2.0 * tracking + 0.5 * velocity + 0.3 * effort + 7.0
+    assert info["reward_divergence"] == pytest.approx(-(n - k + 1) * dt * bound, rel=1e-12)
+    assert info["reward_tracking"] == info["reward_velocity"] == info["reward_effort"] == 0.0
+    env.close()
+
+
+def test_a_non_finite_state_ends_the_episode_with_a_finite_in_box_observation() -> None:
+    """A NaN plant state (a numerical blow-up) terminates; the last observation has 0 for NaN and lies in the box."""
+    env = make()
+    env.reset(seed=0)
+    base = env.unwrapped
+    plant_step = base.plant.step
+
+    def blow_up(tau: np.ndarray) -> None:
+        plant_step(tau)
+        base.plant._state = np.full(12, np.nan)
+        base.plant._q, base.plant._qd = base.plant._state[:6], base.plant._state[6:]
+
+    base.plant.step = blow_up
+    obs, _, terminated, _, info = env.step(np.zeros(6, dtype=np.float32))
+    assert terminated and info["termination_reason"] == "non-finite joint state"
+    assert np.all(obs[:12] == 0.0) and base.observation_space.contains(obs)
+    env.close()
+
+
+def test_a_diverged_observation_is_clipped_into_the_box_from_below_too() -> None:
+    """A joint spun far negative ends the episode with an observation inside the box (clipped at its low bound)."""
+    env = make(torque_limits=None)
+    env.reset(seed=0)
+    kick = np.zeros(6)
+    kick[5] = -1e6
+    obs, _, terminated, _, _ = env.step(kick)
+    assert terminated
+    assert env.unwrapped.observation_space.contains(obs)
+    assert (
+        obs[env.unwrapped.obs_slices["qd"]][5] == env.unwrapped.observation_space.low[env.unwrapped.obs_slices["qd"]][5]
+    )
+    env.close()

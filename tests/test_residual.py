@@ -205,3 +205,17 @@ def test_the_residual_wrapper_offers_the_unit_box_and_clips_to_it() -> None:
     np.testing.assert_array_equal(results[0], results[1])
     np.testing.assert_array_equal(results[2], results[3])
     assert not np.array_equal(results[1], results[3])
+
+
+def test_the_residual_wrapper_defaults_to_pfc_robust() -> None:
+    """ResidualAction(env) adds the network's residual to pfc-robust unless told otherwise."""
+    env = ResidualAction(gym.make("PumaTrackingOuterLoop-v0", scenario="paper-tracking"))
+    explicit = ResidualAction(gym.make("PumaTrackingOuterLoop-v0", scenario="paper-tracking"), base="pfc-robust")
+    assert env.base_name == explicit.base_name == "pfc-robust"
+    env.reset(seed=0)
+    explicit.reset(seed=0)
+    for _ in range(5):
+        a, b = env.step(np.full(6, 0.3)), explicit.step(np.full(6, 0.3))
+        np.testing.assert_array_equal(a[0], b[0])
+    env.close()
+    explicit.close()
