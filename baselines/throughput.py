@@ -47,15 +47,16 @@ def _run_serially(jobs: list[Job]) -> None:
         run_job(job)
 
 
-def split_wall_time(jobs: list[Job], processes: int) -> float:
-    """Seconds for ``processes`` independent spawned processes to run every ``processes``-th job each.
+def copies_wall_time(jobs: list[Job], processes: int) -> float:
+    """Seconds for ``processes`` independent spawned processes to run *all* the jobs each, at the same time.
 
-    No pool, no results: the machine's own parallel speed-up for this work, the
-    reference the executor's ratio is to be read against.
+    No pool, no results, no partition to balance: N copies of the same work side
+    by side measure the machine's own parallel capacity for it, the reference
+    the executor's ratio is to be read against (N x one copy's time / this).
     """
     context = multiprocessing.get_context("spawn")
     tic = time.perf_counter()
-    children = [context.Process(target=_run_serially, args=(jobs[i::processes],)) for i in range(processes)]
+    children = [context.Process(target=_run_serially, args=(jobs,)) for _ in range(processes)]
     for child in children:
         child.start()
     for child in children:
@@ -77,24 +78,26 @@ def measure(suite: str, workers: Sequence[int], rounds: int = 3, executor: str =
         raise ValueError(f"worker counts must be distinct, got {list(workers)}")
     jobs = suite_jobs(suite)
     walls: dict[str, list[float]] = {f"{n}": [] for n in workers}
-    split = f"{max(workers)} split"
-    walls[split] = []
+    copies = f"{max(workers)} copies (machine)"
+    walls[copies] = []
     for _ in range(rounds):
         for n in workers:
             walls[f"{n}"].append(wall_time(jobs, n, executor))
-        walls[split].append(split_wall_time(jobs, max(workers)))
+        walls[copies].append(copies_wall_time(jobs, max(workers)))
     base = walls[f"{workers[0]}"]
     rows = []
     for name, times in walls.items():
-        ratios = [b / w for b, w in zip(base, times, strict=True)]
+        # The copies row did max(workers) times the work: its throughput counts all of it.
+        work = max(workers) if name == copies else 1
+        ratios = [work * b / w for b, w in zip(base, times, strict=True)]
         median = statistics.median(times)
         rows.append(
             {
                 "workers": name,
-                "episodes": len(jobs),
+                "episodes": work * len(jobs),
                 "wall_s": times,
                 "median_wall_s": median,
-                "episodes_per_s": len(jobs) / median,
+                "episodes_per_s": work * len(jobs) / median,
                 "ratio_to_first": statistics.median(ratios),
                 "ratio_min": min(ratios),
                 "ratio_max": max(ratios),
@@ -125,8 +128,8 @@ def run(out: Path, suite: str = "robustness", workers: Sequence[int] = (1, 2), r
     )
     (out / "throughput.md").write_text(
         f"Suite `{suite}`, classical controllers, process executor (spawn), {rounds} interleaved rounds;"
-        f" made by `puma-bench throughput --out {out} --rounds {rounds}`. The row `{max(workers)} split` is"
-        f" {max(workers)} independent processes running every {max(workers)}th job each, without the pool:"
-        f" what the machine itself gives for this work.\n\n{table}\n"
+        f" made by `puma-bench throughput --out {out} --rounds {rounds}`. The row `{max(workers)} copies (machine)`"
+        f" is {max(workers)} independent processes each running all the jobs at the same time, without the pool:"
+        f" what this machine itself gives for {max(workers)}x the work.\n\n{table}\n"
     )
     return table

@@ -1,7 +1,8 @@
 """Copy generated results into README.md between their markers.
 
 - the comparison, ``docs/compare/compare.md`` (``puma-bench compare --out docs/compare``);
-- the speed tables, ``docs/perf/perf.md`` (``puma-bench perf --out docs/perf``).
+- the speed tables, ``docs/perf/perf.md`` (``puma-bench perf --out docs/perf``);
+- the parallel throughput, ``docs/throughput/throughput.md`` (``puma-bench throughput --out docs/throughput``).
 
 Run after either command:  python scripts/update_readme.py
 The README's sections are then exactly what the commands produced
@@ -17,6 +18,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 BEGIN, END = "<!-- compare:begin (scripts/update_readme.py) -->", "<!-- compare:end -->"
 PERF_BEGIN, PERF_END = "<!-- perf:begin (scripts/update_readme.py) -->", "<!-- perf:end -->"
+THROUGHPUT_BEGIN, THROUGHPUT_END = "<!-- throughput:begin (scripts/update_readme.py) -->", "<!-- throughput:end -->"
 
 
 def generated_block(root: Path = ROOT) -> str:
@@ -39,6 +41,11 @@ def perf_block(root: Path = ROOT) -> str:
     """The README block: perf.md without its title."""
     lines = (root / "docs" / "perf" / "perf.md").read_text().splitlines()[1:]
     return "\n".join(lines).strip()
+
+
+def throughput_block(root: Path = ROOT) -> str:
+    """The README block: throughput.md as ``puma-bench throughput`` wrote it."""
+    return (root / "docs" / "throughput" / "throughput.md").read_text().strip()
 
 
 def models_table(root: Path = ROOT) -> str:
@@ -67,12 +74,13 @@ def _replace(text: str, begin: str, end: str, block: str) -> str:
 def main() -> int:
     readme = ROOT / "README.md"
     text = readme.read_text()
-    for begin, end in ((BEGIN, END), (PERF_BEGIN, PERF_END)):
+    for begin, end in ((BEGIN, END), (PERF_BEGIN, PERF_END), (THROUGHPUT_BEGIN, THROUGHPUT_END)):
         if begin not in text or end not in text:
             print(f"README.md lacks the markers {begin} ... {end}", file=sys.stderr)
             return 1
     text = _replace(text, BEGIN, END, generated_block())
-    readme.write_text(_replace(text, PERF_BEGIN, PERF_END, perf_block()))
+    text = _replace(text, PERF_BEGIN, PERF_END, perf_block())
+    readme.write_text(_replace(text, THROUGHPUT_BEGIN, THROUGHPUT_END, throughput_block()))
     return 0
 
 

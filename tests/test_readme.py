@@ -31,3 +31,9 @@ def test_readme_speed_tables_are_the_generated_ones() -> None:
     """README.md between the perf markers equals docs/perf/perf.md, the output of puma-bench perf."""
     module = _update_readme()
     assert _between(module.PERF_BEGIN, module.PERF_END) == module.perf_block(ROOT).strip()
+
+
+def test_readme_throughput_table_is_the_generated_one() -> None:
+    """README.md between the throughput markers equals docs/throughput/throughput.md (puma-bench throughput)."""
+    module = _update_readme()
+    assert _between(module.THROUGHPUT_BEGIN, module.THROUGHPUT_END) == module.throughput_block(ROOT).strip()
