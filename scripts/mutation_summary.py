@@ -85,7 +85,7 @@ def main() -> int:
         base = json.loads(args.base.read_text())
         kept = {m: s for m, s in base.items() if statuses.get(m, "not checked") == "not checked"}
         statuses.update(kept)
-        note = f" Mutants this run did not check keep their status from `{args.base}` ({len(kept)}: killed there).\n\n"
+        note = f" The {len(kept)} mutants this run did not check keep their status from `{args.base}` (earlier runs)."
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.with_suffix(".json").write_text(json.dumps(statuses, indent=1, sort_keys=True) + "\n")
     text = (

@@ -2,7 +2,8 @@
 
 - the comparison, ``docs/compare/compare.md`` (``puma-bench compare --out docs/compare``);
 - the speed tables, ``docs/perf/perf.md`` (``puma-bench perf --out docs/perf``);
-- the parallel throughput, ``docs/throughput/throughput.md`` (``puma-bench throughput --out docs/throughput``).
+- the parallel throughput, ``docs/throughput/throughput.md`` (``puma-bench throughput --out docs/throughput``);
+- the mutation counts, ``docs/mutation/*.md`` (``mutmut run`` and ``scripts/mutation_summary.py``).
 
 Run after either command:  python scripts/update_readme.py
 The README's sections are then exactly what the commands produced
@@ -19,6 +20,7 @@ ROOT = Path(__file__).resolve().parents[1]
 BEGIN, END = "<!-- compare:begin (scripts/update_readme.py) -->", "<!-- compare:end -->"
 PERF_BEGIN, PERF_END = "<!-- perf:begin (scripts/update_readme.py) -->", "<!-- perf:end -->"
 THROUGHPUT_BEGIN, THROUGHPUT_END = "<!-- throughput:begin (scripts/update_readme.py) -->", "<!-- throughput:end -->"
+MUTATION_BEGIN, MUTATION_END = "<!-- mutation:begin (scripts/update_readme.py) -->", "<!-- mutation:end -->"
 
 
 def generated_block(root: Path = ROOT) -> str:
@@ -48,6 +50,18 @@ def throughput_block(root: Path = ROOT) -> str:
     return (root / "docs" / "throughput" / "throughput.md").read_text().strip()
 
 
+def mutation_block(root: Path = ROOT) -> str:
+    """The README block: the count tables of docs/mutation/before.md and summary.md (scripts/mutation_summary.py)."""
+
+    def counts(name: str) -> str:
+        text = (root / "docs" / "mutation" / name).read_text()
+        return "\n".join(line for line in text.splitlines() if line.startswith("|"))
+
+    return "\n".join(
+        ["First run, before the new tests:", "", counts("before.md"), "", "Now:", "", counts("summary.md")]
+    )
+
+
 def models_table(root: Path = ROOT) -> str:
     """One row per shipped model, read from its manifest."""
     rows = [
@@ -74,13 +88,15 @@ def _replace(text: str, begin: str, end: str, block: str) -> str:
 def main() -> int:
     readme = ROOT / "README.md"
     text = readme.read_text()
-    for begin, end in ((BEGIN, END), (PERF_BEGIN, PERF_END), (THROUGHPUT_BEGIN, THROUGHPUT_END)):
+    markers = ((BEGIN, END), (PERF_BEGIN, PERF_END), (THROUGHPUT_BEGIN, THROUGHPUT_END), (MUTATION_BEGIN, MUTATION_END))
+    for begin, end in markers:
         if begin not in text or end not in text:
             print(f"README.md lacks the markers {begin} ... {end}", file=sys.stderr)
             return 1
     text = _replace(text, BEGIN, END, generated_block())
     text = _replace(text, PERF_BEGIN, PERF_END, perf_block())
-    readme.write_text(_replace(text, THROUGHPUT_BEGIN, THROUGHPUT_END, throughput_block()))
+    text = _replace(text, THROUGHPUT_BEGIN, THROUGHPUT_END, throughput_block())
+    readme.write_text(_replace(text, MUTATION_BEGIN, MUTATION_END, mutation_block()))
     return 0
 
 

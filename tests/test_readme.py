@@ -37,3 +37,9 @@ def test_readme_throughput_table_is_the_generated_one() -> None:
     """README.md between the throughput markers equals docs/throughput/throughput.md (puma-bench throughput)."""
     module = _update_readme()
     assert _between(module.THROUGHPUT_BEGIN, module.THROUGHPUT_END) == module.throughput_block(ROOT).strip()
+
+
+def test_readme_mutation_counts_are_the_generated_ones() -> None:
+    """README.md between the mutation markers equals the count tables of docs/mutation (mutation_summary.py)."""
+    module = _update_readme()
+    assert _between(module.MUTATION_BEGIN, module.MUTATION_END) == module.mutation_block(ROOT).strip()
