@@ -630,3 +630,66 @@ def test_a_diverged_observation_is_clipped_into_the_box_from_below_too() -> None
         obs[env.unwrapped.obs_slices["qd"]][5] == env.unwrapped.observation_space.low[env.unwrapped.obs_slices["qd"]][5]
     )
     env.close()
+
+
+def test_a_pickled_env_is_rebuilt_with_every_constructor_argument() -> None:
+    """pickle/unpickle gives an env built from all the original's arguments, not some of them."""
+    import pickle
+
+    from puma_envs.env import PumaTrackingEnv
+
+    kwargs = {
+        "action_mode": "outer_loop",
+        "scenario": "robustness",
+        "control_dt": 2e-3,
+        "substeps": 2,
+        "action_repeat": 3,
+        "torque_limits": 50.0,
+        "accel_limits": 400.0,
+        "preview_steps": (5, 10),
+        "observation_extras": ("error_integral",),
+        "reward_weights": {"velocity": 0.5},
+        "render_mode": "rgb_array",
+    }
+    env = PumaTrackingEnv(**kwargs)
+    copy = pickle.loads(pickle.dumps(env))
+    assert copy.action_mode == "outer_loop" and copy.scenario.name == "robustness"
+    assert copy.control_dt == 2e-3 and copy.plant.substeps == 2 and copy.action_repeat == 3
+    np.testing.assert_array_equal(copy.torque_limits, env.torque_limits)
+    np.testing.assert_array_equal(copy.action_space.high, env.action_space.high)
+    assert copy.preview_steps == (5, 10) and copy.observation_extras == ("error_integral",)
+    assert copy.reward_weights == env.reward_weights and copy.render_mode == "rgb_array"
+    env.close()
+    copy.close()
+
+
+def test_counts_and_bounds_accept_their_documented_edges() -> None:
+    """action_repeat = MAX_ACTION_REPEAT is allowed; limits must be > 0 (0.5 is fine, 0 is not)."""
+    from puma_envs.env import MAX_ACTION_REPEAT, PumaTrackingEnv
+
+    PumaTrackingEnv(action_repeat=MAX_ACTION_REPEAT).close()
+    PumaTrackingEnv(torque_limits=0.5, accel_limits=0.5).close()
+    for bad in ({"torque_limits": 0.0}, {"accel_limits": 0.0}, {"action_repeat": MAX_ACTION_REPEAT + 1}):
+        with pytest.raises(ValueError):
+            PumaTrackingEnv(**bad)
+
+
+def test_the_measurement_is_the_true_state_plus_the_scheduled_offsets() -> None:
+    """Observed q = q_true + output offset + position noise and qd = qd_true + velocity noise, exactly."""
+    env = make(scenario="robustness")
+    obs, _ = env.reset(seed=1000)
+    base = env.unwrapped
+    schedule = base.episode.schedule
+    hold = base.nominal_model.gravity_torque(obs[:6])
+    for k in range(1, 50):
+        obs, *_ = env.step(hold)
+        q, qd = base.plant.joint_state()
+        np.testing.assert_array_equal(
+            obs[:6],
+            (
+                np.concatenate([q, qd])
+                + np.concatenate([schedule.output_offset[k] + schedule.position_noise[k], schedule.velocity_noise[k]])
+            )[:6],
+        )
+        np.testing.assert_array_equal(obs[6:12], qd + schedule.velocity_noise[k])
+    env.close()
