@@ -27,9 +27,9 @@ import pybullet
 from pybullet_utils import bullet_client
 
 import puma_envs
-from baselines.evaluate import run_episode
+from baselines.evaluate import EpisodeRecord
+from baselines.jobs import PolicySpec, make_job, run_job_record
 from baselines.report import markdown_table
-from controllers.policy import make_policy
 from puma_envs.constants import GRAVITY, N_JOINTS
 from puma_envs.env import PumaTrackingEnv
 
@@ -157,36 +157,29 @@ def reset_times(scenario: str, n: int, seed: int = 0) -> list[float]:
     return times
 
 
+def _classical_episode(name: str, scenario: str, env_id: str) -> EpisodeRecord:
+    """One seed-0 episode of a classical controller, run as a comparison job (a fresh env and policy)."""
+    return run_job_record(make_job(PolicySpec.classical(name), scenario, 0, env_id))
+
+
 def controller_cost(name: str, scenario: str = "paper-output-disturbance") -> dict[str, float]:
-    """``predict`` time per control step of a classical controller inside a running torque-mode episode (µs)."""
-    env = gym.make("PumaTracking-v0", scenario=scenario)
-    policy = make_policy(name, env)
-    obs, _ = env.reset(seed=0)
-    times = []
-    while True:
-        tic = time.perf_counter()
-        action, _ = policy.predict(obs)
-        times.append(time.perf_counter() - tic)
-        obs, _, terminated, truncated, _ = env.step(action)
-        if terminated or truncated:
-            break
-    env.close()
-    t = np.array(times) * 1e6
-    return {"steps": float(len(t)), "median_us": float(np.median(t)), "mean_us": float(np.mean(t))}
+    """``predict`` time per control step of a classical controller inside a running torque-mode episode (µs).
+
+    The evaluator times every ``predict`` call of the episode (``EpisodeRecord.step_time``).
+    """
+    record = _classical_episode(name, scenario, "PumaTracking-v0")
+    return {
+        "steps": float(len(record.reward)),
+        "median_us": record.step_time_median * 1e6,
+        "mean_us": record.step_time * 1e6,
+    }
 
 
 def paper_wall_time(name: str, scenario: str) -> float:
     """Wall time (s) of one paper episode of a controller, env construction included."""
     tic = time.perf_counter()
-    run_episode(_policy_factory(name), scenario, 0, env_id="PumaTrackingOuterLoop-v0")
+    _classical_episode(name, scenario, "PumaTrackingOuterLoop-v0")
     return time.perf_counter() - tic
-
-
-def _policy_factory(name: str) -> Any:
-    env = gym.make("PumaTrackingOuterLoop-v0")
-    policy = make_policy(name, env)
-    env.close()
-    return policy
 
 
 def _rss_bytes() -> int:

@@ -288,10 +288,9 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         lower, upper = np.asarray(JOINT_LOWER), np.asarray(JOINT_UPPER)
         self._q_low, self._q_high = lower - DIVERGENCE_MARGIN, upper + DIVERGENCE_MARGIN
         speed = np.full(N_JOINTS, DIVERGENCE_SPEED)
-        self._state_low = np.concatenate([self._q_low, -speed])
-        self._state_high = np.concatenate([self._q_high, speed])
-        self._state_low_list = self._state_low.tolist()
-        self._state_high_list = self._state_high.tolist()
+        # Bounds of the (q, qd) state as Python floats (see _within_bounds).
+        self._state_low = np.concatenate([self._q_low, -speed]).tolist()
+        self._state_high = np.concatenate([self._q_high, speed]).tolist()
         # Per-period bounds of the cost terms (see step): a state that has not
         # diverged cannot cost more, which is what makes dying early never pay.
         self._tracking_bound = float(np.linalg.norm(upper - lower + DIVERGENCE_MARGIN + OUTPUT_AMPLITUDE.high))
@@ -612,7 +611,7 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         """Not diverged: angles within the limits' margin, speeds within the bound. NaN compares False."""
         # On 12 Python floats rather than numpy arrays: the same comparisons at half the cost.
         state = self._state_true.tolist()
-        low, high = self._state_low_list, self._state_high_list
+        low, high = self._state_low, self._state_high
         return all(map(operator.le, low, state)) and all(map(operator.le, state, high))
 
     def _charge(self, terms: dict[str, float], tau: np.ndarray, diverged: bool) -> np.ndarray:

@@ -88,15 +88,19 @@ def _replace(text: str, begin: str, end: str, block: str) -> str:
 def main() -> int:
     readme = ROOT / "README.md"
     text = readme.read_text()
-    markers = ((BEGIN, END), (PERF_BEGIN, PERF_END), (THROUGHPUT_BEGIN, THROUGHPUT_END), (MUTATION_BEGIN, MUTATION_END))
-    for begin, end in markers:
+    sections = (
+        (BEGIN, END, generated_block),
+        (PERF_BEGIN, PERF_END, perf_block),
+        (THROUGHPUT_BEGIN, THROUGHPUT_END, throughput_block),
+        (MUTATION_BEGIN, MUTATION_END, mutation_block),
+    )
+    for begin, end, _ in sections:
         if begin not in text or end not in text:
             print(f"README.md lacks the markers {begin} ... {end}", file=sys.stderr)
             return 1
-    text = _replace(text, BEGIN, END, generated_block())
-    text = _replace(text, PERF_BEGIN, PERF_END, perf_block())
-    text = _replace(text, THROUGHPUT_BEGIN, THROUGHPUT_END, throughput_block())
-    readme.write_text(_replace(text, MUTATION_BEGIN, MUTATION_END, mutation_block()))
+    for begin, end, block in sections:
+        text = _replace(text, begin, end, block())
+    readme.write_text(text)
     return 0
 
 

@@ -6,6 +6,8 @@ import importlib.util
 from pathlib import Path
 from types import ModuleType
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -17,29 +19,19 @@ def _update_readme() -> ModuleType:
     return module
 
 
-def _between(begin: str, end: str) -> str:
-    return (ROOT / "README.md").read_text().split(begin, 1)[1].split(end, 1)[0].strip()
-
-
-def test_readme_comparison_is_the_generated_one() -> None:
-    """README.md between the compare markers equals scripts/update_readme.py's block from docs/compare."""
+@pytest.mark.parametrize(
+    ("begin", "end", "block"),
+    [
+        ("BEGIN", "END", "generated_block"),  # docs/compare (puma-bench compare) and the shipped models
+        ("PERF_BEGIN", "PERF_END", "perf_block"),  # docs/perf/perf.md (puma-bench perf)
+        ("THROUGHPUT_BEGIN", "THROUGHPUT_END", "throughput_block"),  # docs/throughput (puma-bench throughput)
+        ("MUTATION_BEGIN", "MUTATION_END", "mutation_block"),  # docs/mutation (scripts/mutation_summary.py)
+    ],
+    ids=["compare", "perf", "throughput", "mutation"],
+)
+def test_readme_section_is_the_generated_one(begin: str, end: str, block: str) -> None:
+    """README.md between each pair of markers equals scripts/update_readme.py's block from the generated docs."""
     module = _update_readme()
-    assert _between(module.BEGIN, module.END) == module.generated_block(ROOT).strip()
-
-
-def test_readme_speed_tables_are_the_generated_ones() -> None:
-    """README.md between the perf markers equals docs/perf/perf.md, the output of puma-bench perf."""
-    module = _update_readme()
-    assert _between(module.PERF_BEGIN, module.PERF_END) == module.perf_block(ROOT).strip()
-
-
-def test_readme_throughput_table_is_the_generated_one() -> None:
-    """README.md between the throughput markers equals docs/throughput/throughput.md (puma-bench throughput)."""
-    module = _update_readme()
-    assert _between(module.THROUGHPUT_BEGIN, module.THROUGHPUT_END) == module.throughput_block(ROOT).strip()
-
-
-def test_readme_mutation_counts_are_the_generated_ones() -> None:
-    """README.md between the mutation markers equals the count tables of docs/mutation (mutation_summary.py)."""
-    module = _update_readme()
-    assert _between(module.MUTATION_BEGIN, module.MUTATION_END) == module.mutation_block(ROOT).strip()
+    text = (ROOT / "README.md").read_text()
+    inside = text.split(getattr(module, begin), 1)[1].split(getattr(module, end), 1)[0]
+    assert inside.strip() == getattr(module, block)(ROOT).strip()
