@@ -179,6 +179,29 @@ def test_ctc_paper_error_matches_the_closed_form_of_eq_18() -> None:
     np.testing.assert_allclose(np.max(np.abs(record.error), axis=0), quasi, rtol=0.05)
 
 
+def test_textbook_ctc_error_obeys_its_critically_damped_error_dynamics() -> None:
+    """On the exact model, ctc's error follows the discrete e'' + 2w e' + w^2 e = 0 recursion of its linearized arm."""
+    record = _run("ctc", "paper-tracking")
+    scenario = puma_envs.SCENARIOS["paper-tracking"]
+    reference = scenario.reference.draw(np.random.default_rng(0), scenario.duration)
+    gains = ComputedTorqueGains.critically_damped()
+    kp, kv, dt = np.asarray(gains.kp), np.asarray(gains.kv), CONTROL_DT
+    t = np.arange(len(record.time) + 1) * dt
+    q_ref, qd_ref, qdd_ref = reference.sample(t)
+    # The linearized arm is q'' = u integrated by semi-implicit Euler, exactly; the
+    # feedforward leaves only the discretization's residue to be damped out.
+    q, qd, predicted = np.zeros(N_JOINTS), np.zeros(N_JOINTS), []
+    for k in range(len(record.time)):
+        u = qdd_ref[k] + kv * (qd_ref[k] - qd) + kp * (q_ref[k] - q)
+        qd = qd + dt * u
+        q = q + dt * qd
+        predicted.append(q - q_ref[k + 1])
+    np.testing.assert_allclose(record.error, np.array(predicted), atol=1e-9)
+    # With feedforward and ten times the damping the error is an order of magnitude below CTC-paper's.
+    paper = _run("ctc-paper", "paper-tracking")
+    assert np.max(np.abs(record.error)) < 0.1 * np.max(np.abs(paper.error))
+
+
 def _discrete_mode(kp: float, kv: float, dt: float = CONTROL_DT) -> tuple[float, float]:
     """(frequency Hz, damping ratio) of e'' + Kv e' + Kp e = 0 under semi-implicit Euler at dt."""
     loop = np.array([[1 - dt * dt * kp, dt - dt * dt * kv], [-dt * kp, 1 - dt * kv]])

@@ -617,6 +617,49 @@ def test_a_non_finite_state_ends_the_episode_with_a_finite_in_box_observation() 
     env.close()
 
 
+def test_the_outer_loop_linearizes_with_the_measured_state_not_the_true_one() -> None:
+    """Outer loop under sensor noise: tau = A_hat(q_meas) u + H_hat(q_meas, qd_meas), the state the agent observes."""
+    from puma_envs.disturbance import SensorNoise
+    from puma_envs.scenario import PAPER_REFERENCE, Scenario
+
+    noisy = Scenario(
+        "noisy", PAPER_REFERENCE, 0.05, disturbances=(SensorNoise(position_std=(0.01,) * 6, velocity_std=(0.1,) * 6),)
+    )
+    env = gym.make("PumaTrackingOuterLoop-v0", scenario=noisy, torque_limits=None)
+    obs, _ = env.reset(seed=3)
+    base = env.unwrapped
+    layout = base.obs_slices
+    u = np.linspace(-20.0, 20.0, N_JOINTS)
+    for _ in range(5):
+        q_true, qd_true = (x.copy() for x in base.plant.joint_state())
+        q_meas, qd_meas = obs[layout["q"]], obs[layout["qd"]]
+        assert np.max(np.abs(q_meas - q_true)) > 1e-3  # the noise is there
+        obs, _, _, _, info = env.step(u)
+        np.testing.assert_array_equal(info["torque"], base.nominal_model.inverse_dynamics(q_meas, qd_meas, u))
+        assert not np.allclose(info["torque"], base.nominal_model.inverse_dynamics(q_true, qd_true, u))
+    env.close()
+
+
+def test_diverging_on_the_last_period_terminates_and_does_not_truncate() -> None:
+    """A divergence on the episode's final period is terminated=True, truncated=False: the two never coincide."""
+    from puma_envs.scenario import PAPER_REFERENCE, Scenario
+
+    short = Scenario("five-periods", PAPER_REFERENCE, 5 * CONTROL_DT)
+    env = make(scenario=short, torque_limits=None)
+    env.reset(seed=0)
+    for _ in range(4):
+        _, _, terminated, truncated, _ = env.step(np.zeros(N_JOINTS))
+        assert not terminated and not truncated
+    kick = np.zeros(N_JOINTS)
+    kick[5] = 1e5  # the light wrist passes DIVERGENCE_SPEED within one period
+    _, _, terminated, truncated, info = env.step(kick)
+    assert terminated and not truncated
+    assert info["termination_reason"].startswith("joint(s) [6]")
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(np.zeros(N_JOINTS))
+    env.close()
+
+
 def test_a_diverged_observation_is_clipped_into_the_box_from_below_too() -> None:
     """A joint spun far negative ends the episode with an observation inside the box (clipped at its low bound)."""
     env = make(torque_limits=None)

@@ -243,6 +243,24 @@ def test_scaling_links_needs_one_factor_per_link_and_scales_mass_and_inertia_onl
         PAPER_ARM.with_scaled_links(factors[:5])
 
 
+def test_a_payload_adds_the_gravity_torque_of_a_point_mass_along_z6(rng: np.random.Generator) -> None:
+    """with_payload(m, d) adds g(q) = d/dq (m g z(q)), z the height of the point d along z6 from the wrist centre."""
+    mass, offset = 2.5, 0.1
+    bare, loaded = RigidBodyModel(PAPER_ARM), RigidBodyModel(PAPER_ARM.with_payload(mass, offset))
+    model = bare.pinocchio_model
+    data = model.createData()
+
+    def height(q: np.ndarray) -> float:
+        pin.forwardKinematics(model, data, q)
+        return float(data.oMi[N_JOINTS].act(np.array([0.0, 0.0, offset]))[2])
+
+    h = 1e-6
+    for q, _, _ in _random_states(rng, 4):
+        grad = np.array([(height(q + h * e) - height(q - h * e)) / (2 * h) for e in np.eye(N_JOINTS)])
+        added = loaded.gravity_torque(q) - bare.gravity_torque(q)
+        np.testing.assert_allclose(added, mass * GRAVITY * grad, atol=1e-6)
+
+
 def test_arm_description_lists_every_parameter() -> None:
     """to_dict (episode summaries, hashes) holds every link's mass, com and inertia and the drive train, by name."""
     arm = PAPER_ARM.with_payload(1.5)
