@@ -45,10 +45,8 @@ def residual_fractions(fraction: float | Sequence[float]) -> np.ndarray:
     message = (
         f"residual fraction must be a number in (0, 1] or {N_JOINTS} numbers in [0, 1], not all 0; got {fraction!r}"
     )
-    scalar = isinstance(fraction, (int, float)) and not isinstance(fraction, bool)
     values = per_joint_array(fraction, message)
-    if scalar and not values[0] > 0.0:
-        raise ValueError(message)
+    # One number is six equal ones, so "not all 0" is its "> 0".
     if not np.all((values >= 0.0) & (values <= 1.0)) or not values.any():
         raise ValueError(message)
     return values

@@ -602,10 +602,11 @@ def test_closed_loop_poles_come_largest_first() -> None:
     assert len(poles) > 1 and np.all(np.diff(magnitudes) <= 0.0)
 
 
-def test_pfc_reads_its_coincidence_points_wherever_the_preview_puts_them() -> None:
+@pytest.mark.parametrize("preview", [(5, 10, 16, 20, 32, 40), (5, 10, 16, 32, 40)], ids=["scattered", "contiguous"])
+def test_pfc_reads_its_coincidence_points_wherever_the_preview_puts_them(preview: tuple[int, ...]) -> None:
     """With extra preview steps around the coincidence points, PFC acts exactly as with the default preview."""
     default = gym.make("PumaTrackingOuterLoop-v0", scenario="paper-tracking")
-    wide = gym.make("PumaTrackingOuterLoop-v0", scenario="paper-tracking", preview_steps=(5, 10, 16, 20, 32, 40))
+    wide = gym.make("PumaTrackingOuterLoop-v0", scenario="paper-tracking", preview_steps=preview)
     a = _rollout_actions(make_policy("pfc", default), default, 300)
     b = _rollout_actions(make_policy("pfc", wide), wide, 300)
     np.testing.assert_array_equal(a, b)
@@ -622,6 +623,84 @@ def test_a_pfc_reset_takes_a_moving_arms_speed_into_its_model(rng: np.random.Gen
     y, yd = law.model_state
     np.testing.assert_array_equal(y, q)
     np.testing.assert_array_equal(yd, qd)
+
+
+def _pfc_parts(rng: np.random.Generator, n_h: int) -> dict[str, np.ndarray]:
+    return {
+        "q": rng.normal(size=N_JOINTS),
+        "qd": rng.normal(size=N_JOINTS),
+        "q_ref": rng.normal(size=N_JOINTS),
+        "preview": rng.normal(size=(n_h, N_JOINTS)),
+    }
+
+
+def _term_by_term(gains, states: np.ndarray, parts: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """reference_step for each joint: (next states (n_state, 6), u (6,))."""
+    out = [
+        reference_step(gains, states[:, j], parts["q"][j], parts["qd"][j], parts["q_ref"][j], parts["preview"][:, j])
+        for j in range(N_JOINTS)
+    ]
+    return np.stack([o[0] for o in out], axis=1), np.array([o[1] for o in out])
+
+
+def test_a_pfc_reset_holds_the_model_with_v_at_a0_y_plus_a1_yd(rng: np.random.Generator) -> None:
+    """After reset(y, y') the law acts as reference_step from (y, y', v(n-1) = a0 y + a1 y', errors 0)."""
+    design = PFCDesign(smoothing=0.35, error_degree=1)
+    gains = design_pfc(design)
+    law = PFCLaw(gains, list(range(len(design.coincidence))))
+    parts = _pfc_parts(rng, len(design.coincidence))
+    law.reset(parts)
+    a0, a1 = design.inner_loop
+    states = np.zeros((3 + design.error_window, N_JOINTS))
+    states[0], states[1], states[2] = parts["q"], parts["qd"], a0 * parts["q"] + a1 * parts["qd"]
+    _, u = _term_by_term(gains, states, parts)
+    np.testing.assert_allclose(law.acceleration(parts), u, rtol=1e-9, atol=1e-9)
+
+
+def test_pfc_applied_re_drives_the_model_as_if_v_had_been_the_applied_one(rng: np.random.Generator) -> None:
+    """applied(u') after a step leaves the state reference_step gives for v' = u' + a0 y + a1 y' (model, v(n-1))."""
+    design = PFCDesign(smoothing=0.35, error_degree=1)
+    gains = design_pfc(design)
+    law = PFCLaw(gains, list(range(len(design.coincidence))))
+    parts = _pfc_parts(rng, len(design.coincidence))
+    law.reset(parts)
+    states = law._buffer[: law._n_state].copy()
+    law.acceleration(parts)
+    applied = rng.normal(size=N_JOINTS) * 100.0
+    law.applied(applied)
+    a0, a1 = design.inner_loop
+    v = applied + a0 * parts["q"] + a1 * parts["qd"]
+    expected, _ = _term_by_term(gains, states, parts)
+    expected[:2] = gains.F @ states[:2] + np.outer(gains.G, v)
+    expected[2] = v
+    np.testing.assert_allclose(law._buffer[: law._n_state], expected, rtol=1e-9, atol=1e-9)
+    # ... and the next step continues from there.
+    following = _pfc_parts(rng, len(design.coincidence))
+    _, u = _term_by_term(gains, expected, following)
+    np.testing.assert_allclose(law.acceleration(following), u, rtol=1e-9, atol=1e-9)
+
+
+def test_design_pfc_reports_the_si_smoothing_weight_it_used() -> None:
+    """gains.lambda_raw is the SI weight behind the gains: passing it back reproduces them, an override is kept."""
+    design = PFCDesign(smoothing=0.35)
+    gains = design_pfc(design)
+    again = design_pfc(design, lambda_raw=gains.lambda_raw)
+    assert again.lambda_raw == gains.lambda_raw
+    assert again.k_u == gains.k_u
+    np.testing.assert_array_equal(again.w, gains.w)
+    assert design_pfc(design, lambda_raw=2.5e-9).lambda_raw == 2.5e-9
+
+
+def test_the_naive_weight_scales_by_the_squared_step_response_at_the_coincidence_points() -> None:
+    """naive_lambda_raw = lambda mean_j y_step(h_j)^2, the step response simulated from the ZOH model."""
+    design = PFCDesign()
+    gains = design_pfc(design)
+    x, response = np.zeros(2), {}
+    for k in range(1, max(design.coincidence) + 1):
+        x = gains.F @ x + gains.G  # v = 1 from rest
+        response[k] = x[0]
+    expected = 0.35 * np.mean([response[h] ** 2 for h in design.coincidence])
+    assert naive_lambda_raw(0.35, gains) == pytest.approx(expected, rel=1e-12)
 
 
 def test_an_observation_layout_must_have_every_block_a_law_reads() -> None:

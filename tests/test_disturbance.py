@@ -168,9 +168,10 @@ def test_payload_changes_gravity_torque_as_pinocchio_predicts(mass: float, rng: 
     assert env.nominal_model.arm == PAPER_ARM
 
 
-def test_payload_pickup_changes_the_plant_at_its_time_only() -> None:
-    """A payload picked up at 0.2 s leaves the plant unchanged before and adds J_p^T m g after."""
-    env = _env(_scenario(disturbances=(PayloadPickup(mass=2.0, start=0.2),)))
+@pytest.mark.parametrize("mass", [2.0, 1.37])
+def test_payload_pickup_changes_the_plant_at_its_time_only(mass: float) -> None:
+    """A payload picked up at 0.2 s leaves the plant unchanged before and adds J_p^T m g after (any mass)."""
+    env = _env(_scenario(disturbances=(PayloadPickup(mass=mass, start=0.2),)))
     q_probe, zero = np.array([0.3, -0.5, 0.8, 0.2, 0.6, -0.1]), np.zeros(N_JOINTS)
     before = env.plant.rigid_inverse_dynamics(q_probe, zero, zero)
     hold = env.nominal_model.gravity_torque(env.plant.joint_state()[0])
@@ -179,7 +180,7 @@ def test_payload_pickup_changes_the_plant_at_its_time_only() -> None:
     np.testing.assert_array_equal(env.plant.rigid_inverse_dynamics(q_probe, zero, zero), before)
     env.step(hold)  # interval k = 200 starts at 0.2 s: the first with the payload
     after = env.plant.rigid_inverse_dynamics(q_probe, zero, zero)
-    np.testing.assert_allclose(after - before, _payload_gravity_change(q_probe, 2.0, PAYLOAD_OFFSET), atol=1e-9)
+    np.testing.assert_allclose(after - before, _payload_gravity_change(q_probe, mass, PAYLOAD_OFFSET), atol=1e-9)
     assert env.nominal_model.arm == PAPER_ARM
 
 
@@ -331,7 +332,32 @@ def _every_kind() -> list:
     ]
 
 
-@pytest.mark.parametrize("disturbance", _every_kind(), ids=lambda d: d.kind)
+def _every_kind_drawn() -> list:
+    """One of each disturbance with every field a range: each must be drawn from the episode's generator."""
+    six = (_U(0.1, 0.2),) * N_JOINTS
+    return [
+        OutputStep(amplitude=six, start=_U(0.1, 0.2), duration=_U(0.05, 0.1)),
+        TorqueStep(amplitude=six, start=_U(0.1, 0.2), duration=_U(0.05, 0.1)),
+        TorqueImpulse(amplitude=(_U(0.01, 0.02),) * N_JOINTS, start=_U(0.1, 0.2)),
+        TorqueSine(
+            amplitude=six, frequency=_U(1.0, 3.0), phase=_U(0.0, 1.0), start=_U(0.0, 0.1), duration=_U(0.1, 0.2)
+        ),
+        TorqueNoise(amplitude=six, bandwidth=_U(20.0, 40.0), start=_U(0.0, 0.1), duration=_U(0.1, 0.2)),
+        SensorNoise(
+            position_std=(_U(0.0, 1e-4),) * N_JOINTS,
+            velocity_std=(_U(0.0, 1e-3),) * N_JOINTS,
+            start=_U(0.0, 0.1),
+            duration=_U(0.1, 0.2),
+        ),
+        PayloadPickup(mass=_U(0.5, 2.0), offset=_U(0.05, 0.1), start=_U(0.1, 0.3)),
+    ]
+
+
+_BOTH = [*_every_kind(), *_every_kind_drawn()]
+_BOTH_IDS = [f"{d.kind}-fixed" for d in _every_kind()] + [f"{d.kind}-drawn" for d in _every_kind_drawn()]
+
+
+@pytest.mark.parametrize("disturbance", _BOTH, ids=_BOTH_IDS)
 def test_every_disturbance_round_trips_through_json(disturbance: object) -> None:
     """from_json(to_json(d)) == d for every kind, timing and optional fields included."""
     assert disturbance_from_json(disturbance.to_json(), "d") == disturbance
@@ -374,11 +400,14 @@ def test_a_disturbance_must_be_an_object_with_a_known_kind() -> None:
             disturbance_from_json(raw, "d")
 
 
-@pytest.mark.parametrize("disturbance", _every_kind(), ids=lambda d: d.kind)
+@pytest.mark.parametrize("disturbance", _BOTH, ids=_BOTH_IDS)
 def test_a_realized_summary_names_every_drawn_value(disturbance: object, rng: np.random.Generator) -> None:
     """realize() reports kind, timing and every drawn value under its field's name, ranges inside their bounds."""
     schedule = Schedule(control_dt=DT, n_steps=500)
     summary = disturbance.realize(schedule, rng)
+    # Drawn from the generator it is given: the same seed draws the same values.
+    same = [d.realize(Schedule(control_dt=DT, n_steps=500), np.random.default_rng(7)) for d in (disturbance,) * 2]
+    assert same[0] == same[1]
     spec = disturbance.to_json()
     assert set(summary) == set(spec)
     assert summary["kind"] == disturbance.kind

@@ -228,6 +228,24 @@ def test_observation_layout_decodes_state_reference_and_preview() -> None:
     env.close()
 
 
+def test_an_env_without_preview_has_an_empty_preview_block_and_passes_the_checkers() -> None:
+    """preview_steps=() is allowed: no preview entries, tracking_error of q and qd only, a valid Gymnasium env."""
+    env = make("PumaTrackingOuterLoop-v0", preview_steps=(), observation_extras=("tracking_error",))
+    layout = env.unwrapped.obs_slices
+    assert layout["preview"].stop == layout["preview"].start
+    assert layout["tracking_error"].stop - layout["tracking_error"].start == 2 * N_JOINTS
+    assert env.observation_space.shape == (5 * N_JOINTS + 1 + 2 * N_JOINTS,)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        gym_check_env(env.unwrapped, skip_render_check=True)
+    assert _unexpected(caught) == []
+    obs, _ = env.reset(seed=0)
+    for _ in range(50):
+        obs, *_ = env.step(np.zeros(N_JOINTS))
+        assert env.observation_space.contains(obs)
+    env.close()
+
+
 @pytest.mark.parametrize("env_id", ENV_IDS)
 def test_reward_is_the_sum_of_its_terms(env_id: str, rng: np.random.Generator) -> None:
     """Each term is weight x rate x dt, recomputed from the true state and info; together they are the reward."""

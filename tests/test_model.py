@@ -239,8 +239,9 @@ def test_scaling_links_needs_one_factor_per_link_and_scales_mass_and_inertia_onl
     for link, new, f in zip(PAPER_ARM.links, scaled.links, factors, strict=True):
         assert new.mass == link.mass * f and new.com == link.com
         assert new.inertia == tuple(i * f for i in link.inertia)
-    with pytest.raises(ValueError):
-        PAPER_ARM.with_scaled_links(factors[:5])
+    for wrong in (factors[:5], (*factors, 1.0)):
+        with pytest.raises(ValueError):
+            PAPER_ARM.with_scaled_links(wrong)
 
 
 def test_a_payload_adds_the_gravity_torque_of_a_point_mass_along_z6(rng: np.random.Generator) -> None:
