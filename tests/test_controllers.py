@@ -16,7 +16,7 @@ from baselines.metrics import episode_metrics
 from baselines.paper import SETTINGS
 from controllers.ctc import PAPER_KP, PAPER_KV, ComputedTorqueGains
 from controllers.observation import ObservationLayout
-from controllers.pfc import PFCDesign, PFCLaw, _error_map, design_pfc, naive_lambda_raw, reference_step
+from controllers.pfc import PFCDesign, PFCGains, PFCLaw, _error_map, design_pfc, naive_lambda_raw, reference_step
 from controllers.policy import AchievableAcceleration, make_policy, pfc_policy
 from puma_envs.constants import CONTROL_DT, N_JOINTS, PAPER_OUTPUT_STEP_TIME
 from puma_envs.model import RigidBodyModel
@@ -634,7 +634,17 @@ def _pfc_parts(rng: np.random.Generator, n_h: int) -> dict[str, np.ndarray]:
     }
 
 
-def _term_by_term(gains, states: np.ndarray, parts: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+def _reset_smoothed_pfc(rng: np.random.Generator) -> tuple[PFCDesign, PFCGains, PFCLaw, dict[str, np.ndarray]]:
+    """A smoothed degree-1 PFC law, reset from random parts (returned with its design and gains)."""
+    design = PFCDesign(smoothing=0.35, error_degree=1)
+    gains = design_pfc(design)
+    law = PFCLaw(gains, list(range(len(design.coincidence))))
+    parts = _pfc_parts(rng, len(design.coincidence))
+    law.reset(parts)
+    return design, gains, law, parts
+
+
+def _term_by_term(gains: PFCGains, states: np.ndarray, parts: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     """reference_step for each joint: (next states (n_state, 6), u (6,))."""
     out = [
         reference_step(gains, states[:, j], parts["q"][j], parts["qd"][j], parts["q_ref"][j], parts["preview"][:, j])
@@ -645,11 +655,7 @@ def _term_by_term(gains, states: np.ndarray, parts: dict[str, np.ndarray]) -> tu
 
 def test_a_pfc_reset_holds_the_model_with_v_at_a0_y_plus_a1_yd(rng: np.random.Generator) -> None:
     """After reset(y, y') the law acts as reference_step from (y, y', v(n-1) = a0 y + a1 y', errors 0)."""
-    design = PFCDesign(smoothing=0.35, error_degree=1)
-    gains = design_pfc(design)
-    law = PFCLaw(gains, list(range(len(design.coincidence))))
-    parts = _pfc_parts(rng, len(design.coincidence))
-    law.reset(parts)
+    design, gains, law, parts = _reset_smoothed_pfc(rng)
     a0, a1 = design.inner_loop
     states = np.zeros((3 + design.error_window, N_JOINTS))
     states[0], states[1], states[2] = parts["q"], parts["qd"], a0 * parts["q"] + a1 * parts["qd"]
@@ -659,11 +665,7 @@ def test_a_pfc_reset_holds_the_model_with_v_at_a0_y_plus_a1_yd(rng: np.random.Ge
 
 def test_pfc_applied_re_drives_the_model_as_if_v_had_been_the_applied_one(rng: np.random.Generator) -> None:
     """applied(u') after a step leaves the state reference_step gives for v' = u' + a0 y + a1 y' (model, v(n-1))."""
-    design = PFCDesign(smoothing=0.35, error_degree=1)
-    gains = design_pfc(design)
-    law = PFCLaw(gains, list(range(len(design.coincidence))))
-    parts = _pfc_parts(rng, len(design.coincidence))
-    law.reset(parts)
+    design, gains, law, parts = _reset_smoothed_pfc(rng)
     states = law._buffer[: law._n_state].copy()
     law.acceleration(parts)
     applied = rng.normal(size=N_JOINTS) * 100.0
