@@ -16,6 +16,7 @@ from gymnasium.utils.passive_env_checker import env_render_passive_checker
 import puma_envs
 from puma_envs.constants import CONTROL_DT, JOINT_UPPER, N_JOINTS, PAPER_EPISODE_DURATION, PEAK_TORQUES
 from puma_envs.env import DEFAULT_PREVIEW_STEPS, PumaTrackingEnv
+from puma_envs.model import RigidBodyModel
 from tests.conftest import ENV_IDS, make
 
 # The one warning we accept: actions are in physical units (README: RL users
@@ -655,6 +656,34 @@ def test_the_outer_loop_linearizes_with_the_measured_state_not_the_true_one() ->
         obs, _, _, _, info = env.step(u)
         np.testing.assert_array_equal(info["torque"], base.nominal_model.inverse_dynamics(q_meas, qd_meas, u))
         assert not np.allclose(info["torque"], base.nominal_model.inverse_dynamics(q_true, qd_true, u))
+    env.close()
+
+
+def test_reset_rebuilds_the_linearizer_on_the_episodes_nominal_model() -> None:
+    """An episode with another nominal arm: reset linearizes with it; a paper-nominal episode restores the paper's."""
+    import dataclasses
+
+    from puma_envs.model import PAPER_ARM
+    from puma_envs.scenario import Scenario
+
+    heavier = PAPER_ARM.with_payload(3.0)
+
+    @dataclasses.dataclass(frozen=True)
+    class HeavierBelief(Scenario):
+        def sample(self, rng: np.random.Generator, control_dt: float):  # type: ignore[override]
+            return dataclasses.replace(super().sample(rng, control_dt), nominal=heavier)
+
+    paper = puma_envs.SCENARIOS["paper-tracking"]
+    believing = HeavierBelief(**{f.name: getattr(paper, f.name) for f in dataclasses.fields(paper)})
+    env = gym.make("PumaTrackingOuterLoop-v0", torque_limits=None)
+    base = env.unwrapped
+    u = np.linspace(-5.0, 5.0, N_JOINTS)
+    for scenario, arm in ((believing, heavier), (paper, PAPER_ARM)):
+        obs, _ = env.reset(seed=0, options={"scenario": scenario})
+        assert base.nominal_model.arm == arm
+        _, _, _, _, info = env.step(u)
+        q, qd = obs[base.obs_slices["q"]], obs[base.obs_slices["qd"]]
+        np.testing.assert_array_equal(info["torque"], RigidBodyModel(arm).inverse_dynamics(q, qd, u))
     env.close()
 
 
