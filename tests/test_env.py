@@ -687,6 +687,32 @@ def test_reset_rebuilds_the_linearizer_on_the_episodes_nominal_model() -> None:
     env.close()
 
 
+def test_a_failing_episode_draw_leaves_the_generator_and_the_episode_as_they_were() -> None:
+    """If the scenario cannot draw an episode, reset re-raises and keeps the previous seed, generator and episode."""
+    import dataclasses
+
+    from puma_envs.scenario import Scenario
+
+    @dataclasses.dataclass(frozen=True)
+    class Broken(Scenario):
+        def sample(self, rng: np.random.Generator, control_dt: float):  # type: ignore[override]
+            rng.random()  # consumes randomness before failing
+            raise ValueError("cannot draw")
+
+    paper = puma_envs.SCENARIOS["paper-tracking"]
+    broken = Broken(**{f.name: getattr(paper, f.name) for f in dataclasses.fields(paper)})
+    env = gym.make("PumaTracking-v0")
+    env.reset(seed=5)
+    base = env.unwrapped
+    episode, seed, state = base.episode, base.np_random_seed, base.np_random.bit_generator.state
+    with pytest.raises(ValueError, match="cannot draw"):
+        env.reset(seed=9, options={"scenario": broken})
+    assert base.episode is episode and base.np_random_seed == seed
+    assert base.np_random.bit_generator.state == state
+    assert base.scenario is paper
+    env.close()
+
+
 def test_diverging_on_the_last_period_terminates_and_does_not_truncate() -> None:
     """A divergence on the episode's final period is terminated=True, truncated=False: the two never coincide."""
     from puma_envs.scenario import PAPER_REFERENCE, Scenario
