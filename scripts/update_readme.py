@@ -3,7 +3,8 @@
 - the comparison, ``docs/compare/compare.md`` (``puma-bench compare --out docs/compare``);
 - the speed tables, ``docs/perf/perf.md`` (``puma-bench perf --out docs/perf``);
 - the parallel throughput, ``docs/throughput/throughput.md`` (``puma-bench throughput --out docs/throughput``);
-- the mutation counts, ``docs/mutation/*.md`` (``mutmut run`` and ``scripts/mutation_summary.py``).
+- the mutation counts, ``docs/mutation/*.md`` (``mutmut run`` and ``scripts/mutation_summary.py``)
+  and the planted bugs caught (``scripts/planted_bugs.py``).
 
 Run after either command:  python scripts/update_readme.py
 The README's sections are then exactly what the commands produced
@@ -51,14 +52,27 @@ def throughput_block(root: Path = ROOT) -> str:
 
 
 def mutation_block(root: Path = ROOT) -> str:
-    """The README block: the count tables of docs/mutation/before.md and summary.md (scripts/mutation_summary.py)."""
+    """The README block: the count tables of docs/mutation/before.md and summary.md, and the planted bugs caught."""
 
     def counts(name: str) -> str:
         text = (root / "docs" / "mutation" / name).read_text()
         return "\n".join(line for line in text.splitlines() if line.startswith("|"))
 
+    planted = json.loads((root / "docs" / "mutation" / "planted.json").read_text())
+    caught = sum(bool(r["caught"]) for r in planted)
     return "\n".join(
-        ["First run, before the new tests:", "", counts("before.md"), "", "Now:", "", counts("summary.md")]
+        [
+            "First run, before the new tests:",
+            "",
+            counts("before.md"),
+            "",
+            "Now:",
+            "",
+            counts("summary.md"),
+            "",
+            f"Planted bugs ([`docs/mutation/planted.md`](docs/mutation/planted.md)):"
+            f" **{caught} of {len(planted)} caught**.",
+        ]
     )
 
 

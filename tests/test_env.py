@@ -780,12 +780,21 @@ def test_a_pickled_env_is_rebuilt_with_every_constructor_argument() -> None:
 
 
 def test_counts_and_bounds_accept_their_documented_edges() -> None:
-    """action_repeat = MAX_ACTION_REPEAT is allowed; limits must be > 0 (0.5 is fine, 0 is not)."""
-    from puma_envs.env import MAX_ACTION_REPEAT, PumaTrackingEnv
+    """Closed ends are allowed (action_repeat 1000, control_dt 0.1 s, preview 1 and 10000); limits must be > 0."""
+    from puma_envs.env import _MAX_CONTROL_DT, _MAX_PREVIEW, MAX_ACTION_REPEAT, PumaTrackingEnv
 
     PumaTrackingEnv(action_repeat=MAX_ACTION_REPEAT).close()
     PumaTrackingEnv(torque_limits=0.5, accel_limits=0.5).close()
-    for bad in ({"torque_limits": 0.0}, {"accel_limits": 0.0}, {"action_repeat": MAX_ACTION_REPEAT + 1}):
+    PumaTrackingEnv(control_dt=_MAX_CONTROL_DT).close()
+    PumaTrackingEnv(preview_steps=(1, _MAX_PREVIEW)).close()
+    for bad in (
+        {"torque_limits": 0.0},
+        {"accel_limits": 0.0},
+        {"action_repeat": MAX_ACTION_REPEAT + 1},
+        {"control_dt": _MAX_CONTROL_DT * 1.001},
+        {"preview_steps": (1, _MAX_PREVIEW + 1)},
+        {"preview_steps": (10, 10)},  # strictly increasing: a repeat is refused
+    ):
         with pytest.raises(ValueError):
             PumaTrackingEnv(**bad)
 
