@@ -464,6 +464,9 @@ def test_malformed_actions_raise_value_error(env_id: str, action: np.ndarray, me
         ({"preview_steps": "ab"}, "preview_steps must be strictly increasing integers"),
         ({"preview_steps": (10.5, 16)}, "preview_steps must be strictly increasing integers"),
         ({"reward_weights": {"effort": -1.0}}, "must be a finite number >= 0"),
+        ({"reward_weights": {"effort": True}}, "must be a finite number >= 0"),
+        ({"reward_weights": {"effort": "1"}}, "must be a finite number >= 0"),
+        ({"observation_extras": {"error_integral"}}, "observation_extras must be a list of distinct names"),
         ({"render_mode": "video"}, "render_mode must be one of"),
         ({"action_repeat": 0}, r"action_repeat must be an integer in \[1, 1000\]"),
         ({"action_repeat": 2.0}, r"action_repeat must be an integer in \[1, 1000\]"),
@@ -797,6 +800,19 @@ def test_counts_and_bounds_accept_their_documented_edges() -> None:
     ):
         with pytest.raises(ValueError):
             PumaTrackingEnv(**bad)
+
+
+@pytest.mark.parametrize("mode", ["torque", "outer_loop"])
+@pytest.mark.parametrize("bound", [0.5, 3.0])
+def test_every_action_in_the_float32_box_passes_the_clip_unchanged(mode: str, bound: float) -> None:
+    """The float32 box is rounded towards zero (below 1 and above it): its corner is inside the bound, never clipped."""
+    env = PumaTrackingEnv(action_mode=mode, torque_limits=bound, accel_limits=bound)
+    high = env.action_space.high.astype(np.float64)
+    assert np.all(high < bound) and np.all(np.nextafter(env.action_space.high, np.float32(np.inf)) >= bound)
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(env.action_space.high)
+    assert not info["clipped"].any()
+    env.close()
 
 
 def test_the_measurement_is_the_true_state_plus_the_scheduled_offsets() -> None:
