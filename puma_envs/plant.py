@@ -107,14 +107,10 @@ class BulletPlant:
             # stiff constraint; measured: accelerations off by 100% beyond a
             # limit). The arm is simulated without hard stops, so its body has
             # continuous joints (see _load_body); the env watches the limits.
-            client.changeDynamics(
-                body,
-                joint,
-                linearDamping=0.0,
-                angularDamping=0.0,
-                jointDamping=0.0,
-                maxJointVelocity=_MAX_JOINT_VELOCITY,
-            )
+            client.changeDynamics(body, joint, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0)
+            # A call of its own: PyBullet 3.2.7 ignores jointDamping passed together with
+            # maxJointVelocity (measured), so one call would not zero a URDF's damping.
+            client.changeDynamics(body, joint, maxJointVelocity=_MAX_JOINT_VELOCITY)
         # The default velocity motors would otherwise brake every joint.
         client.setJointMotorControlArray(body, self._joints, pybullet.VELOCITY_CONTROL, forces=[0.0] * N_JOINTS)
         self._body = body
