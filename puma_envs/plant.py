@@ -101,7 +101,6 @@ class BulletPlant:
         if self._body >= 0:
             client.removeBody(self._body)
         body = _load_body(client, arm, visuals=self._visuals)
-        client.changeDynamics(body, -1, linearDamping=0.0, angularDamping=0.0)
         for joint in self._joints:
             # PyBullet enforces URDF joint limits even under torque control (a
             # stiff constraint; measured: accelerations off by 100% beyond a

@@ -104,6 +104,15 @@ def test_substeps_split_the_control_period(rng: np.random.Generator) -> None:
         fine.close()
 
 
+def test_reloading_the_arm_leaves_exactly_one_body_in_the_simulation() -> None:
+    """Each load_arm removes the previous body, the first one included: reloads leak no bodies."""
+    plant = BulletPlant()
+    for mass in (1.0, 2.0, 0.5):
+        plant.load_arm(PAPER_ARM.with_payload(mass))
+        assert plant._client.getNumBodies() == 1
+    plant.close()
+
+
 def test_reloaded_arm_follows_the_new_parameters(plant: BulletPlant, rng: np.random.Generator) -> None:
     """Loading different parameters changes the simulated dynamics, rotor-inertia correction included."""
     heavier = ArmParameters(
