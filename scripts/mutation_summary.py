@@ -76,14 +76,17 @@ def main() -> int:
         "--base",
         type=Path,
         default=None,
-        help="statuses JSON of an earlier full run: mutants this run did not check keep their status there",
+        help="statuses JSON of an earlier full run: mutants this run did not check keep their status there"
+        " (rerun every mutant of a function whose code or coverage changed since)",
     )
     args = parser.parse_args()
     statuses = results()
     note = ""
     if args.base is not None:
         base = json.loads(args.base.read_text())
-        kept = {m: s for m, s in base.items() if statuses.get(m, "not checked") == "not checked"}
+        # Only mutants this run knows: a function whose code or coverage changed is renumbered,
+        # and its earlier names may denote other mutations (such functions must be run again).
+        kept = {m: s for m, s in base.items() if statuses.get(m) == "not checked"}
         statuses.update(kept)
         note = f" The {len(kept)} mutants this run did not check keep their status from `{args.base}` (earlier runs)."
     args.out.parent.mkdir(parents=True, exist_ok=True)
