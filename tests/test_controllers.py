@@ -348,6 +348,15 @@ def test_achievable_acceleration_respects_the_torque_limits(rng: np.random.Gener
     np.testing.assert_allclose(tau, np.clip(model.inverse_dynamics(q, qd, big), -limits, limits), atol=1e-8)
 
 
+def test_achievable_acceleration_clips_to_the_outer_loop_action_bound(rng: np.random.Generator) -> None:
+    """Without torque limits, anti-windup's u_eff is u clipped to the env's action bound, per joint."""
+    bound = np.array([10.0, 20.0, 30.0, 40.0, 50.0, 60.0])
+    achievable = AchievableAcceleration(RigidBodyModel(), None, bound)
+    q, qd = rng.uniform(-1, 1, N_JOINTS), rng.uniform(-1, 1, N_JOINTS)
+    u = np.array([100.0, -100.0, 5.0, -5.0, 55.0, -61.0])
+    np.testing.assert_array_equal(achievable(q, qd, u), np.clip(u, -bound, bound))
+
+
 @pytest.mark.parametrize("name", ["ctc-paper", "ctc", "pfc-robust"])
 def test_robust_baselines_stay_stable_on_robustness_seeds(name: str) -> None:
     """CTC, CTC-paper and PFC-robust do not diverge on the first robustness-suite episodes (PUMA peak torques)."""
