@@ -95,7 +95,6 @@ def main() -> int:
         f"# {args.title}\n\nMade by `mutmut run` and `python scripts/mutation_summary.py --out {args.out}`.{note}\n\n"
     )
     text += summary(statuses) + "\n"
-    args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(text)
     print(f"wrote {args.out}")
     return 0

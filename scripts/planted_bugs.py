@@ -253,16 +253,16 @@ def _copy(root: Path, dest: Path) -> None:
             shutil.copy2(src, dest / name)
 
 
-CONTROL = Bug("no bug", "puma_envs/env.py", "", "", "control: the unchanged copy must pass")
-"""The control run: the same copy and tests with nothing planted."""
+def run_tests(bug: Bug | None, python: str, timeout: float) -> tuple[int, str | None, float]:
+    """Plant ``bug`` in a scratch copy (None: the control, nothing planted) and run the tests there.
 
-
-def run_bug(bug: Bug, python: str, timeout: float) -> dict[str, object]:
-    """Plant ``bug`` in a scratch copy and run the tests there (:data:`CONTROL`: nothing); returns its record."""
+    Returns:
+        (pytest's exit code, or -1 on timeout; the first failing test or None; seconds).
+    """
     with tempfile.TemporaryDirectory() as tmp:
         dest = Path(tmp)
         _copy(ROOT, dest)
-        if bug is not CONTROL:
+        if bug is not None:
             _apply(dest, bug)
         cmd = [python, "-m", "pytest", *pytest_selection(dest)]
         start = time.perf_counter()
@@ -276,6 +276,12 @@ def run_bug(bug: Bug, python: str, timeout: float) -> dict[str, object]:
             returncode, stdout = -1, ""
         seconds = time.perf_counter() - start
     failed = [ln.split(" ")[1] for ln in stdout.splitlines() if ln.startswith(("FAILED ", "ERROR "))]
+    return returncode, (failed[0] if failed else None), round(seconds, 1)
+
+
+def run_bug(bug: Bug, python: str, timeout: float) -> dict[str, object]:
+    """Plant ``bug`` alone and run the tests; returns its record."""
+    returncode, first_failure, seconds = run_tests(bug, python, timeout)
     return {
         "name": bug.name,
         "path": bug.path,
@@ -284,8 +290,8 @@ def run_bug(bug: Bug, python: str, timeout: float) -> dict[str, object]:
         "why": bug.why,
         "caught": returncode != 0,
         "returncode": returncode,
-        "first_failure": failed[0] if failed else None,
-        "seconds": round(seconds, 1),
+        "first_failure": first_failure,
+        "seconds": seconds,
     }
 
 
@@ -327,12 +333,12 @@ def main() -> int:
     if unknown:
         print(f"unknown bugs {sorted(unknown)}; allowed: {sorted(names)}", file=sys.stderr)
         return 2
-    control = run_bug(CONTROL, sys.executable, args.timeout)
-    if control["caught"]:
+    returncode, first_failure, control_seconds = run_tests(None, sys.executable, args.timeout)
+    if returncode != 0:
         # Otherwise every "caught" below could be the copy failing, not the bug being found.
-        print(f"the unchanged copy fails its tests ({control['first_failure']}); nothing planted", file=sys.stderr)
+        print(f"the unchanged copy fails its tests ({first_failure}); nothing planted", file=sys.stderr)
         return 1
-    print(f"control: the unchanged copy passes ({control['seconds']} s)", flush=True)
+    print(f"control: the unchanged copy passes ({control_seconds} s)", flush=True)
     records = []
     for bug in BUGS:
         if args.only and bug.name not in args.only:
@@ -342,7 +348,7 @@ def main() -> int:
         records.append(record)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.with_suffix(".json").write_text(json.dumps(records, indent=1) + "\n")
-    args.out.write_text(report(records, float(control["seconds"])) + "\n")
+    args.out.write_text(report(records, control_seconds) + "\n")
     print(f"wrote {args.out}")
     return 0
 

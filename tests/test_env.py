@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import subprocess
 import sys
 import warnings
+from collections.abc import Callable
 
 import gymnasium as gym
 import numpy as np
@@ -17,6 +19,7 @@ import puma_envs
 from puma_envs.constants import CONTROL_DT, JOINT_UPPER, N_JOINTS, PAPER_EPISODE_DURATION, PEAK_TORQUES
 from puma_envs.env import DEFAULT_PREVIEW_STEPS, PumaTrackingEnv
 from puma_envs.model import RigidBodyModel
+from puma_envs.scenario import Episode, Scenario
 from tests.conftest import ENV_IDS, make
 
 # The one warning we accept: actions are in physical units (README: RL users
@@ -642,7 +645,7 @@ def test_a_non_finite_state_ends_the_episode_with_a_finite_in_box_observation() 
 def test_the_outer_loop_linearizes_with_the_measured_state_not_the_true_one() -> None:
     """Outer loop under sensor noise: tau = A_hat(q_meas) u + H_hat(q_meas, qd_meas), the state the agent observes."""
     from puma_envs.disturbance import SensorNoise
-    from puma_envs.scenario import PAPER_REFERENCE, Scenario
+    from puma_envs.scenario import PAPER_REFERENCE
 
     noisy = Scenario(
         "noisy", PAPER_REFERENCE, 0.05, disturbances=(SensorNoise(position_std=(0.01,) * 6, velocity_std=(0.1,) * 6),)
@@ -662,22 +665,28 @@ def test_the_outer_loop_linearizes_with_the_measured_state_not_the_true_one() ->
     env.close()
 
 
-def test_reset_rebuilds_the_linearizer_on_the_episodes_nominal_model() -> None:
-    """An episode with another nominal arm: reset linearizes with it; a paper-nominal episode restores the paper's."""
-    import dataclasses
+def _paper_tracking_drawn_by(draw: Callable[[Callable[[], Episode], np.random.Generator], Episode]) -> Scenario:
+    """paper-tracking whose episodes come from ``draw(sample, rng)``, ``sample()`` being its own draw.
 
-    from puma_envs.model import PAPER_ARM
-    from puma_envs.scenario import Scenario
-
-    heavier = PAPER_ARM.with_payload(3.0)
+    For reset paths no registered scenario reaches (another nominal arm, a failing draw).
+    """
 
     @dataclasses.dataclass(frozen=True)
-    class HeavierBelief(Scenario):
-        def sample(self, rng: np.random.Generator, control_dt: float):  # type: ignore[override]
-            return dataclasses.replace(super().sample(rng, control_dt), nominal=heavier)
+    class Drawn(Scenario):
+        def sample(self, rng: np.random.Generator, control_dt: float) -> Episode:
+            return draw(lambda: Scenario.sample(self, rng, control_dt), rng)
 
     paper = puma_envs.SCENARIOS["paper-tracking"]
-    believing = HeavierBelief(**{f.name: getattr(paper, f.name) for f in dataclasses.fields(paper)})
+    return Drawn(**{f.name: getattr(paper, f.name) for f in dataclasses.fields(paper)})
+
+
+def test_reset_rebuilds_the_linearizer_on_the_episodes_nominal_model() -> None:
+    """An episode with another nominal arm: reset linearizes with it; a paper-nominal episode restores the paper's."""
+    from puma_envs.model import PAPER_ARM
+
+    heavier = PAPER_ARM.with_payload(3.0)
+    believing = _paper_tracking_drawn_by(lambda sample, _: dataclasses.replace(sample(), nominal=heavier))
+    paper = puma_envs.SCENARIOS["paper-tracking"]
     env = gym.make("PumaTrackingOuterLoop-v0", torque_limits=None)
     base = env.unwrapped
     u = np.linspace(-5.0, 5.0, N_JOINTS)
@@ -692,18 +701,13 @@ def test_reset_rebuilds_the_linearizer_on_the_episodes_nominal_model() -> None:
 
 def test_a_failing_episode_draw_leaves_the_generator_and_the_episode_as_they_were() -> None:
     """If the scenario cannot draw an episode, reset re-raises and keeps the previous seed, generator and episode."""
-    import dataclasses
 
-    from puma_envs.scenario import Scenario
+    def fail(sample: Callable[[], Episode], rng: np.random.Generator) -> Episode:
+        rng.random()  # consumes randomness before failing
+        raise ValueError("cannot draw")
 
-    @dataclasses.dataclass(frozen=True)
-    class Broken(Scenario):
-        def sample(self, rng: np.random.Generator, control_dt: float):  # type: ignore[override]
-            rng.random()  # consumes randomness before failing
-            raise ValueError("cannot draw")
-
+    broken = _paper_tracking_drawn_by(fail)
     paper = puma_envs.SCENARIOS["paper-tracking"]
-    broken = Broken(**{f.name: getattr(paper, f.name) for f in dataclasses.fields(paper)})
     env = gym.make("PumaTracking-v0")
     env.reset(seed=5)
     base = env.unwrapped
@@ -718,7 +722,7 @@ def test_a_failing_episode_draw_leaves_the_generator_and_the_episode_as_they_wer
 
 def test_diverging_on_the_last_period_terminates_and_does_not_truncate() -> None:
     """A divergence on the episode's final period is terminated=True, truncated=False: the two never coincide."""
-    from puma_envs.scenario import PAPER_REFERENCE, Scenario
+    from puma_envs.scenario import PAPER_REFERENCE
 
     short = Scenario("five-periods", PAPER_REFERENCE, 5 * CONTROL_DT)
     env = make(scenario=short, torque_limits=None)
