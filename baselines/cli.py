@@ -12,6 +12,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from baselines.compare import SUITES as COMPARE_SUITES
+
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="puma-bench", description="puma-envs benchmarks")
@@ -40,7 +42,7 @@ def main(argv: list[str] | None = None) -> int:
     compare.add_argument(
         "--suites",
         nargs="+",
-        default=["paper", "robustness", "generalization", "sweep-payload", "sweep-inertia"],
+        default=list(COMPARE_SUITES),
         help="evaluation suites (puma_envs.EVALUATION_SUITES)",
     )
     compare.add_argument("--no-progress", action="store_true")

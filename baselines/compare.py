@@ -23,9 +23,27 @@ import puma_envs
 from baselines.jobs import CLASSICAL, Job, PolicySpec, ResultsFile, make_job, run_jobs
 from baselines.learned import MANIFEST
 from baselines.report import markdown_table
+from controllers.registry import CONTROLLER_NAMES
 
-SUITES = ("paper", "robustness", "generalization", "sweep-payload", "sweep-inertia")
-CLASSICAL_ORDER = ("ctc-paper", "ctc", "pfc", "pfc-robust")
+SUITES = (
+    "paper",
+    "robustness",
+    "generalization",
+    "sweep-payload",
+    "sweep-inertia",
+    "robustness-realistic",
+    "generalization-realistic",
+)
+HELD_OUT = ("robustness", "generalization", "robustness-realistic", "generalization-realistic")
+"""The held-out suites that get a table of their own."""
+REALISTIC_SUITES = ("robustness-realistic", "generalization-realistic")
+"""Suites on the realistic arm: learned models trained on the paper arm run there as they are."""
+MODEL_BASED = ("adaptive-ctc", "dob-ctc")
+"""The laws that learn or estimate what the model misses, judged by :func:`classical_target_check`."""
+CLASSICAL_TARGET = 0.1
+"""The model-based laws' target: median RMS error on ``robustness`` and RMS error on
+``paper-model-error`` at most this fraction of ``pfc-robust``'s."""
+CLASSICAL_ORDER = CONTROLLER_NAMES
 ENV_ID = "PumaTrackingOuterLoop-v0"
 """Classical controllers run in outer-loop mode at the env defaults (PUMA peak torques, 1 kHz)."""
 
@@ -180,6 +198,60 @@ def target_check(records: Sequence[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+PEAK_TOLERANCE = 1e-9
+"""Relative round-off under which two peak errors count as equal in :func:`classical_target_check`."""
+
+
+def classical_target_check(records: Sequence[dict[str, Any]]) -> str:
+    """Whether the best of :data:`MODEL_BASED` meets its target against ``pfc-robust`` and ``ctc``."""
+    rows_by_policy = _by_policy(records, "robustness")
+    best = _best(rows_by_policy, [p for p in MODEL_BASED if p in rows_by_policy])
+    if best is None or "pfc-robust" not in rows_by_policy:
+        return "The model-based laws and pfc-robust were not both evaluated on the robustness suite."
+
+    def paper(policy: str, scenario: str, key: str) -> float:
+        match = [r for r in records if r["policy"] == policy and r["scenario"] == scenario]
+        return float(match[0][key]) if match else float("nan")
+
+    robust, reference = _median_rms(rows_by_policy[best]), _median_rms(rows_by_policy["pfc-robust"])
+    diverged = sum(r["diverged"] for r in rows_by_policy[best])
+    peak, ctc_peak = (
+        paper(best, "paper-tracking", "overall_max_error"),
+        paper("ctc", "paper-tracking", "overall_max_error"),
+    )
+    model_error = paper(best, "paper-model-error", "overall_rms_error")
+    model_error_ref = paper("pfc-robust", "paper-model-error", "overall_rms_error")
+    checks = [
+        (
+            f"robustness median RMS {robust:.3g} rad = {robust / reference:.3g}x pfc-robust's {reference:.3g}"
+            f" (target ≤ {CLASSICAL_TARGET:g}x), {diverged} diverged (target 0)",
+            robust <= CLASSICAL_TARGET * reference and diverged == 0,
+        ),
+        (
+            f"paper-tracking peak {peak:.6g} rad against ctc's {ctc_peak:.6g} (target: at or below;"
+            " within 1e-9 relative counts as equal, float round-off between two laws that coincide on the exact model)",
+            peak <= ctc_peak * (1.0 + PEAK_TOLERANCE),
+        ),
+        (
+            f"paper-model-error RMS {model_error:.3g} rad = {model_error / model_error_ref:.3g}x pfc-robust's"
+            f" {model_error_ref:.3g} (target ≤ {CLASSICAL_TARGET:g}x)",
+            model_error <= CLASSICAL_TARGET * model_error_ref,
+        ),
+    ]
+    lines = [f"Best of {', '.join(f'`{p}`' for p in MODEL_BASED)} on the robustness suite: `{best}`.", ""]
+    lines += [f"- {text}: **{'met' if ok else 'not met'}**." for text, ok in checks]
+    return "\n".join(lines)
+
+
+def joint_table(records: Sequence[dict[str, Any]], suite: str) -> str:
+    """Median over the suite's episodes of each joint's RMS error (rad), per policy."""
+    rows = []
+    for policy, rs in _by_policy(records, suite).items():
+        per_joint = np.array([[np.nan if v is None else v for v in r["rms_error"]] for r in rs], dtype=float)
+        rows.append([policy, *np.nanmedian(per_joint, axis=0).tolist()])
+    return markdown_table(["policy", *[f"joint {j + 1}" for j in range(6)]], rows)
+
+
 def write_csv(records: Sequence[dict[str, Any]], path: Path) -> None:
     """One row per episode: policy, scenario, seed, digest, overall and per-joint errors."""
     fields = ["policy", "scenario", "seed", "episode_digest", "diverged", "overall_rms_error", "overall_max_error"]
@@ -273,11 +345,22 @@ def report(records: Sequence[dict[str, Any]], out: Path) -> str:
         "Same (scenario, seed) pairs for every policy; PUMA peak torques; errors over every 1 ms control period.",
         "",
     ]
+    parts += ["## Model-based classical target", "", classical_target_check(records), ""]
     parts += ["## Learning target", "", target_check(records), ""]
     parts += ["## Paper scenarios", "", paper_table(records), ""]
-    for suite in ("robustness", "generalization"):
+    for suite in HELD_OUT:
         if any(_suite_of(r) == suite for r in records):
-            parts += [f"## {suite} suite", "", suite_table(records, suite), ""]
+            parts += [f"## {suite} suite", ""]
+            if suite in REALISTIC_SUITES:
+                parts += [
+                    "The controllers are given the realistic arm as their model. The learned models were trained"
+                    " on the paper arm and run here unchanged; their stacks rebuild their action scales (and a"
+                    " residual's classical base) from the model the env gives them, the realistic arm's.",
+                    "",
+                ]
+            parts += [suite_table(records, suite), ""]
+            if suite.startswith("robustness"):
+                parts += [f"Median per-joint RMS error (rad) on {suite}:", "", joint_table(records, suite), ""]
     for family in puma_envs.SWEEPS:
         if any(_suite_of(r) == family for r in records):
             parts += [f"## {family}: RMS error (rad) per grid point", "", sweep_table(records, family), ""]

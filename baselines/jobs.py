@@ -29,10 +29,11 @@ from baselines.learned import load_policy, read_manifest
 from baselines.metrics import episode_metrics
 from controllers.observation import ObservationLayout
 from controllers.pfc import PAPER_SMOOTHING, PFCDesign
-from controllers.policy import POLICIES, make_policy, pfc_policy
+from controllers.policy import pfc_policy
+from controllers.registry import CONTROLLER_NAMES, make_policy
 
-CLASSICAL = (*sorted(POLICIES), "pfc-robust")
-"""Names a classical :class:`PolicySpec` accepts."""
+CLASSICAL = CONTROLLER_NAMES
+"""Names a classical :class:`PolicySpec` accepts (the controller registry's)."""
 
 EXECUTORS = ("serial", "process", "ray")
 """Executors :func:`run_jobs` knows."""
@@ -164,7 +165,8 @@ def build_policy(job: Job) -> Any:
     """A fresh policy for one job (models are hash-checked by ``load_policy``)."""
     if job.policy.is_model:
         return load_policy(job.policy.name, name=job.policy.label)
-    probe = gym.make(job.env_id, **dict(job.env_kwargs))
+    # Made on the job's scenario: a controller is built for the nominal model the scenario gives it.
+    probe = gym.make(job.env_id, **{"scenario": job.scenario, **dict(job.env_kwargs)})
     try:
         if job.policy.options:
             layout = ObservationLayout.from_env(probe)
@@ -175,7 +177,8 @@ def build_policy(job: Job) -> Any:
                 error_window=int(options.get("error_window", PFCDesign.error_window)),
                 error_degree=int(options.get("error_degree", PFCDesign.error_degree)),
             )
-            return pfc_policy(layout, getattr(probe.unwrapped, "action_mode", "outer_loop"), design=design)
+            base: Any = probe.unwrapped
+            return pfc_policy(layout, getattr(base, "action_mode", "outer_loop"), base.nominal_model.arm, design=design)
         return make_policy(job.policy.name, probe)
     finally:
         probe.close()

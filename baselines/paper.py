@@ -35,10 +35,11 @@ from baselines.report import (
 )
 from controllers.ctc import ComputedTorqueGains
 from controllers.pfc import PAPER_SMOOTHING, PFCDesign, design_pfc
+from controllers.registry import CONTROLLER_NAMES
 from puma_envs.constants import PAPER_OUTPUT_STEP_TIME
 
 PAPER_SCENARIOS = ("paper-tracking", "paper-output-disturbance", "paper-model-error")
-CONTROLLERS = ("ctc-paper", "ctc", "pfc", "pfc-robust")
+CONTROLLERS = CONTROLLER_NAMES
 IDEAL_ACCEL_LIMIT = 1e7
 """Outer-loop bound (rad/s^2) of the ideal setting: far above anything the laws ask for."""
 

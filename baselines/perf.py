@@ -30,10 +30,11 @@ import puma_envs
 from baselines.evaluate import EpisodeRecord
 from baselines.jobs import PolicySpec, make_job, run_job_record
 from baselines.report import markdown_table
+from controllers.registry import CONTROLLER_NAMES
 from puma_envs.constants import GRAVITY, N_JOINTS
 from puma_envs.env import PumaTrackingEnv
 
-CONTROLLERS = ("ctc-paper", "ctc", "pfc", "pfc-robust")
+CONTROLLERS = CONTROLLER_NAMES
 PAPER_SCENARIOS = ("paper-tracking", "paper-output-disturbance", "paper-model-error")
 STEP_CASES: tuple[tuple[str, str, str, int], ...] = (
     ("torque, nominal", "PumaTracking-v0", "paper-tracking", 1),

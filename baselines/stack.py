@@ -18,17 +18,17 @@ import gymnasium as gym
 import numpy as np
 
 import puma_envs
+from controllers.registry import RESIDUAL_BASES, TRAINABLE_BASES
 from controllers.residual import (
     DEFAULT_RESIDUAL_FRACTION,
-    RESIDUAL_BASES,
     attach_residual,
     home_inertia,
     residual_scale,
 )
 from puma_envs.env import PumaTrackingEnv
 
-RESIDUAL_CHOICES = ("ctc", "ctc-paper", "pfc-robust")
-"""Classical laws ``puma-train --residual-on`` accepts (``pfc`` diverges under the training distribution)."""
+RESIDUAL_CHOICES = TRAINABLE_BASES
+"""Classical laws ``puma-train --residual-on`` accepts (:data:`~controllers.registry.TRAINABLE_BASES`)."""
 
 
 ENV_ARGUMENTS = tuple(name for name in inspect.signature(PumaTrackingEnv.__init__).parameters if name != "self")
@@ -42,7 +42,7 @@ class PolicyStack:
     Attributes:
         env_id: Registered env id (its action mode).
         env_kwargs: Keyword arguments for ``gym.make`` (the scenario may be overridden).
-        residual_on: A classical law from :data:`~controllers.residual.RESIDUAL_BASES`
+        residual_on: A classical law from :data:`~controllers.registry.RESIDUAL_BASES`
             the network's action is added to, or None.
         residual_fraction: The residual bound, one value or one per joint (see
             :func:`~controllers.residual.residual_scale`).

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from puma_envs.constants import N_JOINTS
+from puma_envs.model import ArmParameters, RigidBodyModel
 
 PAPER_KP: tuple[float, ...] = (18000.0, 10000.0, 8900.0, 6200.0, 10500.0, 5500.0)
 """Position gains of [VM05] Table 4 (1/s^2)."""
@@ -91,3 +92,45 @@ class ComputedTorqueLaw:
         if self.gains.feedforward:
             return parts["qdd_ref"] + self._kv * (parts["qd_ref"] - qd) + self._kp * (q_ref - q)
         return self._kp * (q_ref - q) - self._kv * qd
+
+
+PUMA_RATED_PAYLOAD = 2.5
+"""The PUMA 560's rated payload (kg), as commonly quoted for the arm; a design value for
+:func:`loop_inertia`, not a measurement (sources quote 2.5 kg; treat it as approximate)."""
+
+LOOP_DESIGN_POSE: tuple[float, ...] = (0.0, 0.5, -0.5, 0.5, 0.5, 0.5)
+"""Pose (rad) at which :func:`loop_inertia` compares the arm with and without its
+rated payload: wrist bent, so the payload loads joints 4 and 5 as in use."""
+
+
+LOOP_RATIO_THRESHOLD = 2.0
+"""A joint whose inertia the design payload at least doubles gets :func:`loop_inertia`;
+one that stays within 2x of its model is left to the feedback and the observer."""
+
+
+def loop_inertia(
+    nominal: ArmParameters, payload: float = PUMA_RATED_PAYLOAD, pose: Sequence[float] = LOOP_DESIGN_POSE
+) -> np.ndarray:
+    """Extra joint inertia (kg m^2), shape (6,), that centres a model-based loop on the payload range.
+
+    A loop built on the bare model sees a plant up to M_loaded / M_bare heavier
+    (70x on the paper arm's joint 5 with 5 kg). Designing the loop for
+    sqrt(M_bare M_loaded) per joint instead, the geometric mean of the bare arm
+    and the arm with ``payload`` at the tool, splits that ratio evenly between
+    a lighter and a heavier plant. The returned value is that mean minus the
+    bare inertia, on the joints the payload makes at least
+    :data:`LOOP_RATIO_THRESHOLD` times heavier; elsewhere (joints 1 and 2, and
+    joint 6, which the payload on its axis does not load) it is 0 and the
+    loop keeps the model as it is.
+
+    Args:
+        nominal: The controller's model.
+        payload: Design payload (kg) at the default tool offset, >= 0.
+        pose: Joint angles (rad) of the comparison, 6 values.
+    """
+    if not (np.isfinite(payload) and payload >= 0.0):
+        raise ValueError(f"design payload must be a finite mass >= 0 kg, got {payload!r}")
+    q = np.asarray(pose, dtype=float)
+    bare = np.diag(RigidBodyModel(nominal).mass_matrix(q))
+    loaded = np.diag(RigidBodyModel(nominal.with_payload(payload)).mass_matrix(q))
+    return np.where(loaded >= LOOP_RATIO_THRESHOLD * bare, np.sqrt(bare * loaded) - bare, 0.0)

@@ -18,7 +18,7 @@ import numpy as np
 from controllers.ctc import ComputedTorqueGains, ComputedTorqueLaw
 from controllers.observation import ObservationLayout
 from controllers.pfc import PAPER_COINCIDENCE, PAPER_SMOOTHING, PFCDesign, PFCLaw, design_pfc
-from puma_envs.actuation import Actuator, applied_acceleration
+from puma_envs.actuation import Actuator, actuate, applied_acceleration
 from puma_envs.constants import N_JOINTS
 from puma_envs.env import ACTION_MODES
 from puma_envs.model import PAPER_ARM, ArmParameters, RigidBodyModel
@@ -37,6 +37,29 @@ class ControlLaw(Protocol):
 
     def applied(self, u: np.ndarray) -> None:
         """Told the acceleration really applied this period (after residuals and saturation)."""
+        ...
+
+
+class TorqueLaw(Protocol):
+    """A law that asks for joint torques itself (it holds its own model), e.g. adaptive CTC.
+
+    Marked by ``OUTPUT = "torque"``. In outer-loop mode the adapter converts its
+    torque into u = A_hat^-1 (tau - H_hat) through the nominal model, which the
+    env's linearizer turns back into the same torque.
+    """
+
+    OUTPUT: str
+
+    def reset(self, parts: dict[str, np.ndarray]) -> None:
+        """Start an episode from the decoded first observation."""
+        ...
+
+    def torque(self, parts: dict[str, np.ndarray]) -> np.ndarray:
+        """Joint torque (N m), shape (6,), for this control period."""
+        ...
+
+    def applied_torque(self, tau: np.ndarray) -> None:
+        """Told the torque really applied this period (N m), after residuals and saturation."""
         ...
 
 
@@ -82,20 +105,25 @@ class ControllerPolicy:
     """A control law behind SB3's ``predict``, for one env or a vector of them.
 
     Args:
-        make_law: Builds a fresh law (one per env in a vector).
+        make_law: Builds a fresh law (one per env in a vector): a :class:`ControlLaw`
+            (accelerations) or a :class:`TorqueLaw` (torques).
         layout: The env's observation layout.
         action_mode: The env's action mode, one of ``("torque", "outer_loop")``.
-        nominal: Parameters of the model used to linearize in torque mode.
+        nominal: Parameters of the model used to linearize in torque mode (and,
+            for a torque law, to convert its torque in outer-loop mode).
         name: Label for reports.
+        actuator: The env's actuator (bounds and mode), so a torque law is told
+            the torque the actuators really deliver; None = the torque it asked for.
     """
 
     def __init__(
         self,
-        make_law: Callable[[], ControlLaw],
+        make_law: Callable[[], ControlLaw | TorqueLaw],
         layout: ObservationLayout,
         action_mode: str,
         nominal: ArmParameters = PAPER_ARM,
         name: str = "controller",
+        actuator: Actuator | None = None,
     ) -> None:
         if action_mode not in ACTION_MODES:
             raise ValueError(f"action_mode must be one of {ACTION_MODES}, got {action_mode!r}")
@@ -105,8 +133,13 @@ class ControllerPolicy:
         self._make_law = make_law
         # Built now, not at the first step: assembling a law (e.g. PFC's matrix)
         # is set-up cost, and must not land inside a timed control step.
-        self._laws: list[ControlLaw] = [make_law()]
-        self._model = RigidBodyModel(nominal) if action_mode == "torque" else None
+        self._laws: list[Any] = [make_law()]
+        self._torque_law = getattr(self._laws[0], "OUTPUT", "acceleration") == "torque"
+        needs_model = action_mode == "torque" or self._torque_law
+        self._model = RigidBodyModel(nominal) if needs_model else None
+        self._actuator = actuator
+        # What the last law_action saw and returned, per env (for applied()).
+        self._last: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 
     def predict(
         self,
@@ -151,10 +184,24 @@ class ControllerPolicy:
         parts = self.layout.split(obs)
         if episode_start or parts["time"] == 0.0:
             law.reset(parts)
+        if self._torque_law:
+            return self._torque_action(law, parts, index)
         u = law.acceleration(parts)
         if self._model is not None:
             return self._model.inverse_dynamics(parts["q"], parts["qd"], u), u
         return u, u
+
+    def _torque_action(self, law: Any, parts: dict[str, np.ndarray], index: int) -> tuple[np.ndarray, np.ndarray]:
+        """A torque law's action in the env's units; the law is told what the actuators will deliver."""
+        assert self._model is not None  # built for every torque law; an invariant, not input
+        q, qd = parts["q"], parts["qd"]
+        tau = law.torque(parts)
+        u = self._model.forward_dynamics(q, qd, tau)
+        action = tau if self.action_mode == "torque" else u
+        if self._actuator is not None:
+            law.applied_torque(actuate(self._actuator, action, q, qd, self._model).torque)
+        self._last[index] = (q.copy(), qd.copy(), u)
+        return action, u
 
     @property
     def uses_applied(self) -> bool:
@@ -162,8 +209,20 @@ class ControllerPolicy:
         return bool(getattr(self._laws[0], "USES_APPLIED", True))
 
     def applied(self, u: np.ndarray, index: int = 0) -> None:
-        """Tell env ``index``'s law which acceleration was really applied (see :class:`ControlLaw`)."""
-        self._laws[index].applied(u)
+        """Tell env ``index``'s law which acceleration was really applied (see :class:`ControlLaw`).
+
+        A torque law is told the torque of that acceleration by the nominal
+        model, A_hat(q) u + H_hat(q, qd), at the state its last action saw.
+        """
+        law = self._laws[index]
+        if not self._torque_law:
+            law.applied(u)
+            return
+        q, qd, asked = self._last[index]
+        if u is asked:
+            return  # the law already knows (law_action told it)
+        assert self._model is not None
+        law.applied_torque(self._model.inverse_dynamics(q, qd, u))
 
 
 def ctc_paper_policy(
@@ -219,36 +278,14 @@ def pfc_robust_policy(env: Any) -> ControllerPolicy:
     """
     base = getattr(env, "unwrapped", env)
     layout = ObservationLayout.from_env(env)
-    nominal = _nominal_arm(env)
+    nominal = nominal_arm(env)
     design = PFCDesign(ts=layout.control_dt, smoothing=PAPER_SMOOTHING, error_degree=1)
     accel = None if base.action_mode == "torque" else np.asarray(base.action_space.high, dtype=float)
     achievable = AchievableAcceleration(RigidBodyModel(nominal), base.torque_limits, accel)
     return pfc_policy(layout, base.action_mode, nominal, design=design, name="pfc-robust", achievable=achievable)
 
 
-def _nominal_arm(env: Any) -> ArmParameters:
+def nominal_arm(env: Any) -> ArmParameters:
     """The nominal model's parameters the env publishes (the paper's arm if it publishes none)."""
     model = getattr(getattr(env, "unwrapped", env), "nominal_model", None)
     return model.arm if model is not None else PAPER_ARM
-
-
-POLICIES: dict[str, Callable[[ObservationLayout, str, ArmParameters], ControllerPolicy]] = {
-    "ctc-paper": ctc_paper_policy,
-    "ctc": ctc_policy,
-    "pfc": pfc_policy,
-}
-"""Classical baselines by name."""
-
-
-def make_policy(name: str, env: Any) -> ControllerPolicy:
-    """Build a named classical baseline (``ctc-paper``, ``ctc``, ``pfc``, ``pfc-robust``) for an env.
-
-    Raises:
-        ValueError: If the name is unknown (the message lists the baselines).
-    """
-    if name == "pfc-robust":
-        return pfc_robust_policy(env)
-    if name not in POLICIES:
-        raise ValueError(f"unknown controller {name!r}; choose one of {sorted([*POLICIES, 'pfc-robust'])}")
-    base = getattr(env, "unwrapped", env)
-    return POLICIES[name](ObservationLayout.from_env(env), base.action_mode, _nominal_arm(env))

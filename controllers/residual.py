@@ -3,7 +3,7 @@
 :class:`ResidualAction` wraps a ``PumaTrackingEnv``: the agent's action
 a in [-1, 1]^6 becomes a residual ``scale * a`` (env action units) that the env
 holds for its ``action_repeat`` control periods, while the classical law
-(``ctc-paper``, ``ctc``, ``pfc`` or ``pfc-robust``) runs at every period inside
+(any of :data:`~controllers.registry.RESIDUAL_BASES`) runs at every period inside
 the env (:class:`ResidualInnerLoop`, the env's inner-loop hook). A law with an
 internal model (PFC) is driven with the acceleration really applied -- law
 plus residual, after clipping and saturation -- so it does not read the
@@ -19,15 +19,13 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from controllers.policy import ControllerPolicy, make_policy
+from controllers.policy import ControllerPolicy
+from controllers.registry import RESIDUAL_BASES, make_policy
 from puma_envs.actuation import Actuator, applied_acceleration
 from puma_envs.constants import N_JOINTS, PEAK_TORQUES
 from puma_envs.env import DEFAULT_ACCEL_LIMIT
 from puma_envs.model import RigidBodyModel
 from puma_envs.spec import per_joint_array
-
-RESIDUAL_BASES = ("ctc-paper", "ctc", "pfc", "pfc-robust")
-"""Classical laws a residual can be added to."""
 
 DEFAULT_RESIDUAL_FRACTION = 0.25
 """Default residual bound as a fraction of :data:`~puma_envs.constants.PEAK_TORQUES`

@@ -283,7 +283,7 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
             gui=render_mode == "human",
             visuals=render_mode is not None,
         )
-        self._nominal = RigidBodyModel(self._plant.arm)
+        self._nominal = RigidBodyModel(self._scenario.nominal_arm)
         self._effort_scale = 1.0 / np.asarray(PEAK_TORQUES) ** 2 / N_JOINTS
         lower, upper = np.asarray(JOINT_LOWER), np.asarray(JOINT_UPPER)
         self._q_low, self._q_high = lower - DIVERGENCE_MARGIN, upper + DIVERGENCE_MARGIN

@@ -1,9 +1,10 @@
 """Model mismatch: how the simulated plant differs from the nominal model.
 
-The nominal model (what the outer-loop linearizer and the controllers use)
-stays the paper's arm; each mismatch entry transforms the *plant's*
+Each mismatch entry transforms the *plant's*
 :class:`~puma_envs.model.ArmParameters`, in list order, with numbers drawn at
-reset from the env's RNG.
+reset from the env's RNG. The same entries, with fixed numbers, also describe
+a scenario's nominal model (what the outer-loop linearizer and the controllers
+use; the paper's arm unless the scenario says otherwise).
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ SCALE = Bounds(0.1, 10.0, "")
 ROTOR_SCALE = Bounds(0.0, 100.0, "")
 VISCOUS = Bounds(0.0, 100.0, "N m s/rad")
 COULOMB = Bounds(0.0, 100.0, "N m")
+FRICTION_SCALE = Bounds(0.0, 10.0, "")
 
 
 @dataclass(frozen=True)
@@ -113,6 +115,33 @@ class Friction:
 
 
 @dataclass(frozen=True)
+class ScaleFriction:
+    """The plant's viscous and Coulomb friction (both directions) scaled per joint."""
+
+    factor: tuple[Value, ...]
+    kind: ClassVar[str] = "scale_friction"
+
+    @classmethod
+    def from_json(cls, raw: Any, field: str) -> ScaleFriction:
+        raw = require_keys(raw, field, {"kind", "factor"}, set())
+        return cls(factor=parse_joint_values(raw["factor"], f"{field}.factor", FRICTION_SCALE))
+
+    def to_json(self) -> dict[str, Any]:
+        return {"kind": self.kind, "factor": joints_to_json(self.factor)}
+
+    def apply(self, arm: ArmParameters, rng: np.random.Generator) -> tuple[ArmParameters, dict[str, Any]]:
+        factor = draw_joints(self.factor, rng)
+        negative = arm.coulomb_friction if arm.coulomb_friction_negative is None else arm.coulomb_friction_negative
+        plant = dataclasses.replace(
+            arm,
+            viscous_friction=tuple((np.asarray(arm.viscous_friction) * factor).tolist()),
+            coulomb_friction=tuple((np.asarray(arm.coulomb_friction) * factor).tolist()),
+            coulomb_friction_negative=tuple((np.asarray(negative) * factor).tolist()),
+        )
+        return plant, {"kind": self.kind, "factor": factor.tolist()}
+
+
+@dataclass(frozen=True)
 class RotorInertia:
     """The plant's rotor inertia scaled per joint (0 = no rotor inertia at all)."""
 
@@ -151,8 +180,10 @@ class RealisticArm:
         return realistic_arm(arm.links), {"kind": self.kind}
 
 
-Mismatch = Payload | ScaleInertia | Friction | RotorInertia | RealisticArm
-MISMATCH_KINDS: dict[str, Any] = {c.kind: c for c in (Payload, ScaleInertia, Friction, RotorInertia, RealisticArm)}
+Mismatch = Payload | ScaleInertia | Friction | ScaleFriction | RotorInertia | RealisticArm
+MISMATCH_KINDS: dict[str, Any] = {
+    c.kind: c for c in (Payload, ScaleInertia, Friction, ScaleFriction, RotorInertia, RealisticArm)
+}
 """Mismatch classes by their JSON ``kind``."""
 
 

@@ -47,7 +47,15 @@ from puma_envs.disturbance import (
     TorqueStep,
     disturbance_from_json,
 )
-from puma_envs.mismatch import Friction, Mismatch, Payload, RealisticArm, ScaleInertia, mismatch_from_json
+from puma_envs.mismatch import (
+    Friction,
+    Mismatch,
+    Payload,
+    RealisticArm,
+    ScaleFriction,
+    ScaleInertia,
+    mismatch_from_json,
+)
 from puma_envs.model import PAPER_ARM, ArmParameters
 from puma_envs.reference import (
     MultiSineSpec,
@@ -129,6 +137,12 @@ class Scenario:
         disturbances: Disturbance events (see :mod:`puma_envs.disturbance`).
         mismatch: Plant mismatch, applied in order (see :mod:`puma_envs.mismatch`).
         description: One line for reports and the README.
+        nominal: The nominal model the linearizer and the controllers are given,
+            as mismatch entries with fixed numbers applied to the paper's arm
+            (empty: the paper's arm). The plant starts from the same arm before
+            its own mismatch, so ``nominal=(RealisticArm(),)`` with
+            ``mismatch=(RealisticArm(), Payload(...))`` is a realistic arm whose
+            model knows everything but the payload.
     """
 
     name: str
@@ -137,6 +151,7 @@ class Scenario:
     disturbances: tuple[Disturbance, ...] = ()
     mismatch: tuple[Mismatch, ...] = ()
     description: str = ""
+    nominal: tuple[Mismatch, ...] = ()
 
     def __post_init__(self) -> None:
         # Re-parse our own JSON: one validation path for code and files alike,
@@ -155,6 +170,8 @@ class Scenario:
             "reference": self.reference.to_json(),
             "disturbances": [d.to_json() for d in self.disturbances],
             "mismatch": [m.to_json() for m in self.mismatch],
+            # Only when set, so the hashes of scenarios on the paper's model stay what they were.
+            **({"nominal": [m.to_json() for m in self.nominal]} if self.nominal else {}),
         }
 
     @classmethod
@@ -189,6 +206,14 @@ class Scenario:
         content = {k: v for k, v in self.to_json().items() if k not in ("name", "description")}
         return hashlib.sha256(_canonical(content).encode()).hexdigest()[:16]
 
+    @property
+    def nominal_arm(self) -> ArmParameters:
+        """The nominal model's parameters (fixed: a controller is built for one model)."""
+        arm = PAPER_ARM
+        for entry in self.nominal:
+            arm, _ = entry.apply(arm, _NO_DRAWS)
+        return arm
+
     # -- sampling ---------------------------------------------------------------------
     def sample(self, rng: np.random.Generator, control_dt: float) -> Episode:
         """Draw this scenario's concrete episode.
@@ -204,6 +229,7 @@ class Scenario:
             The episode schedule.
         """
         reference = self.reference.draw(rng, self.duration)
+        nominal = self.nominal_arm
         plant, mismatch = PAPER_ARM, []
         for entry in self.mismatch:
             plant, realized = entry.apply(plant, rng)
@@ -219,7 +245,7 @@ class Scenario:
             reference=reference,
             duration=self.duration,
             plant=plant,
-            nominal=PAPER_ARM,
+            nominal=nominal,
             q0=q0[0],
             qd0=qd0[0],
             schedule=schedule,
@@ -227,13 +253,16 @@ class Scenario:
                 "reference": {"type": type(reference).__name__, **dataclasses.asdict(reference)},
                 "mismatch": mismatch,
                 "disturbances": disturbances,
+                **({"nominal": [m.to_json() for m in self.nominal]} if self.nominal else {}),
             },
         )
 
 
 def _parse(raw: Any) -> dict[str, Any]:
     """Validate a scenario's JSON form and return the constructor arguments."""
-    raw = require_keys(raw, "scenario", {"name", "reference", "duration"}, {"description", "disturbances", "mismatch"})
+    raw = require_keys(
+        raw, "scenario", {"name", "reference", "duration"}, {"description", "disturbances", "mismatch", "nominal"}
+    )
     name, description = raw["name"], raw.get("description", "")
     if not isinstance(name, str) or not name:
         raise ScenarioError(f"name: expected a non-empty string, got {name!r}")
@@ -264,6 +293,10 @@ def _parse(raw: Any) -> dict[str, Any]:
             f" allowed total {OUTPUT_AMPLITUDE.describe()}"
         )
     mismatch = tuple(mismatch_from_json(m, f"mismatch[{i}]") for i, m in enumerate(_list(raw, "mismatch")))
+    nominal = tuple(mismatch_from_json(m, f"nominal[{i}]") for i, m in enumerate(_list(raw, "nominal")))
+    for i, entry in enumerate(nominal):
+        if _has_range(entry.to_json()):
+            raise ScenarioError(f"nominal[{i}]: the nominal model takes fixed numbers, not ranges")
     return {
         "name": name,
         "reference": reference,
@@ -271,7 +304,21 @@ def _parse(raw: Any) -> dict[str, Any]:
         "disturbances": disturbances,
         "mismatch": mismatch,
         "description": description,
+        "nominal": nominal,
     }
+
+
+def _has_range(data: Any) -> bool:
+    """Whether a JSON form holds a ``{"uniform": ...}`` range anywhere."""
+    if isinstance(data, Mapping):
+        return "uniform" in data or any(_has_range(v) for v in data.values())
+    if isinstance(data, list):
+        return any(_has_range(v) for v in data)
+    return False
+
+
+# Nominal entries hold fixed numbers (checked when parsed), so applying them never draws from this.
+_NO_DRAWS = np.random.default_rng(0)
 
 
 def _list(raw: Mapping[str, Any], key: str) -> Sequence[Any]:
@@ -302,6 +349,16 @@ PAPER_MODEL_ERROR_PAYLOAD = 1.0
 """``paper-model-error``: payload the plant carries and the model ignores (kg)."""
 
 _PER_JOINT_TORQUE = (5.0, 5.0, 2.0, 0.05, 0.05, 0.02)  # N m: sized to each joint's inertia
+
+REALISTIC_PER_JOINT_TORQUE = (5.0, 5.0, 2.0, 0.5, 0.5, 0.5)
+"""``robustness-realistic``: torque step and sine amplitudes (N m). The realistic
+wrist's reflected rotor inertia (0.17-0.19 kg m^2) is about 200x the paper
+wrist's, so its disturbances are 10-25x those of ``robustness``; joints 1-3 keep
+``robustness``'s."""
+
+REALISTIC_FRICTION_SCALE = (0.5, 1.5)
+"""``robustness-realistic``: the plant's friction x a factor per joint drawn from this
+range (wear, temperature and lubrication move friction by tens of percent)."""
 
 TRAIN_TARGET_FRACTION = 0.7
 """``train``: targets within this fraction of each joint limit (measured from the zero
@@ -421,6 +478,51 @@ SCENARIOS: dict[str, Scenario] = {
 }
 """Registered scenarios by name."""
 
+SCENARIOS.update(
+    {
+        s.name: s
+        for s in (
+            Scenario(
+                name="robustness-realistic",
+                reference=PAPER_REFERENCE,
+                duration=PAPER_EPISODE_DURATION,
+                nominal=(RealisticArm(),),
+                mismatch=(
+                    RealisticArm(),
+                    Payload(mass=Uniform(0.0, 5.0)),
+                    ScaleInertia(factor=(Uniform(0.7, 1.3),) * N_JOINTS),
+                    ScaleFriction(factor=(Uniform(*REALISTIC_FRICTION_SCALE),) * N_JOINTS),
+                ),
+                disturbances=(
+                    TorqueStep(
+                        amplitude=tuple(Uniform(-a, a) for a in REALISTIC_PER_JOINT_TORQUE),
+                        start=Uniform(0.2, 1.5),
+                        duration=0.2,
+                    ),
+                    TorqueSine(
+                        amplitude=REALISTIC_PER_JOINT_TORQUE,
+                        frequency=Uniform(1.0, 10.0),
+                        phase=Uniform(0.0, 2.0 * np.pi),
+                    ),
+                    SensorNoise(position_std=(1e-4,) * N_JOINTS, velocity_std=(1e-2,) * N_JOINTS),
+                ),
+                description=(
+                    "Held-out robustness suite on the realistic arm, whose model the controllers get: payload 0-5 kg,"
+                    " inertia +/-30%, friction x0.5-1.5, torque step and sine, sensor noise."
+                ),
+            ),
+            Scenario(
+                name="generalization-realistic",
+                reference=SCENARIOS["generalization"].reference,
+                duration=SCENARIOS["generalization"].duration,
+                nominal=(RealisticArm(),),
+                mismatch=(RealisticArm(),),
+                description="The generalization suite's multi-sine references on the realistic arm, exact model.",
+            ),
+        )
+    }
+)
+
 SWEEP_PAYLOADS = (0.0, 1.0, 2.0, 3.0, 4.0, 5.0)
 """``sweep-payload`` grid: payload at the tool (kg), the robustness suite's range."""
 
@@ -456,6 +558,8 @@ EVALUATION_SUITES: dict[str, tuple[tuple[str, int], ...]] = {
     "paper": tuple((name, 0) for name in ("paper-tracking", "paper-output-disturbance", "paper-model-error")),
     "robustness": tuple(("robustness", seed) for seed in range(1000, 1020)),
     "generalization": tuple(("generalization", seed) for seed in range(2000, 2020)),
+    "robustness-realistic": tuple(("robustness-realistic", seed) for seed in range(3000, 3020)),
+    "generalization-realistic": tuple(("generalization-realistic", seed) for seed in range(4000, 4020)),
     **{family: tuple((s.name, 0) for s in points.values()) for family, points in SWEEPS.items()},
 }
 """Fixed (scenario, seed) lists for evaluation. Training scripts should use the

@@ -125,7 +125,7 @@ def test_paper_command_writes_tables_and_figures(tmp_path: Path) -> None:
     from baselines.evaluate import evaluate
     from baselines.metrics import episode_metrics
     from baselines.paper import ENV_ID, SETTINGS
-    from controllers.policy import make_policy
+    from controllers.registry import make_policy
 
     record = evaluate(lambda env: make_policy("pfc", env), [("paper-tracking", 0)], ENV_ID, SETTINGS["ideal"])[0]
     m = episode_metrics(record)

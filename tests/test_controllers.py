@@ -17,7 +17,8 @@ from baselines.paper import SETTINGS
 from controllers.ctc import PAPER_KP, PAPER_KV, ComputedTorqueGains
 from controllers.observation import ObservationLayout
 from controllers.pfc import PFCDesign, PFCGains, PFCLaw, _error_map, design_pfc, naive_lambda_raw, reference_step
-from controllers.policy import AchievableAcceleration, make_policy, pfc_policy
+from controllers.policy import AchievableAcceleration, pfc_policy
+from controllers.registry import make_policy
 from puma_envs.constants import CONTROL_DT, N_JOINTS, PAPER_OUTPUT_STEP_TIME
 from puma_envs.model import RigidBodyModel
 

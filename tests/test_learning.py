@@ -18,7 +18,7 @@ import pytest
 from baselines.evaluate import run_episode
 from baselines.learned import MODEL_ZIP, load_policy, read_manifest
 from baselines.train import main as train_main
-from controllers.policy import make_policy
+from controllers.registry import make_policy
 from puma_envs.constants import N_JOINTS
 
 TINY = ["--net", "16,16", "--validation-episodes", "1", "--learning-starts", "50", "--no-progress"]

@@ -1,0 +1,439 @@
+"""Adaptive computed torque (Slotine & Li 1987) on pinocchio's inertial-parameter regressor.
+
+The law (``adaptive-ctc``; derivation and gain choices in ``docs/adaptive.md``)::
+
+    e = q - q_d,  q_r' = q_d' - L e,  q_r'' = q_d'' - L e',  s = e' + L e
+    tau = Y_SL(q, q', q_r', q_r'') theta_hat + IA q_r'' + F_hat(q_d') - K_D(q) s
+    theta_hat' = -Gamma Y_SL' s, then projected onto the physically consistent set
+
+with the *Christoffel* Coriolis term C(q, q') q_r', never pinocchio's
+C(q, q_r') q_r' (which breaks the Lyapunov argument). Because
+B(x, y) = C(q, x) y is symmetric and bilinear, and the regressor at zero
+acceleration Y0(v) = Y(q, v, 0) is B(v, v) + gravity,
+
+    C(q, q') q_r' = 1/4 [Y0(q' + q_r') - Y0(q' - q_r')] theta,
+
+so the whole Slotine-Li regressor costs three regressor calls.
+
+What is adapted is what a tool change and wear leave unknown, nothing else:
+
+- link 6's ten inertial parameters (the tool payload), kept as its scaled
+  pseudo-inertia J' = D J D, D = diag(1/l, 1/l, 1/l, 1), and projected onto
+  J' >= 0 (eigenvalue clipping). That set is exactly the physically
+  consistent one (mass >= 0, inertia positive semi-definite with the triangle
+  inequalities), and because the adaptation runs in J' coordinates with a
+  scalar gain, clipping is the metric projection of the Lyapunov function:
+  it never increases it;
+- one mass/inertia scale per link 1..5, kept in [SCALE_MIN, SCALE_MAX];
+- viscous and Coulomb friction changes per joint, kept so that the total
+  friction stays >= 0. Friction is compensated at the reference speed q_d'
+  (desired compensation): the measured speed's noise is as large as the
+  friction model's smoothing speed, so tanh(q'/v0) would chatter at rest.
+
+Rotor inertia IA is known (it is a motor property, not a load).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from controllers.ctc import PUMA_RATED_PAYLOAD, loop_inertia
+from puma_envs.constants import FRICTION_SMOOTHING_SPEED, N_JOINTS
+from puma_envs.model import ArmParameters, RigidBodyModel
+
+ADAPTIVE_OMEGA: tuple[float, ...] = (60.0,) * N_JOINTS
+"""Per-joint bandwidth (rad/s) of the error dynamics: Lambda = omega and
+K_D = omega^(1/2) A_hat(q) omega^(1/2), so on the exact model the law's error
+obeys (d/dt + omega)^2 e ~ 0, the critically damped loop of ``ctc``."""
+
+ADAPTATION_RATE = 10.0
+"""Target rate (1/s) at which each parameter's error decays under the design excitation
+(see :func:`design_adaptation`): well below the loop bandwidth omega, so the
+estimate moves slower than the errors it feeds on, and far below 1/dt."""
+
+DEAD_ZONE = 0.03
+"""Adaptation dead zone on each joint's |s| (rad/s): about 3 sigma of s under the
+suites' sensor noise (1e-2 rad/s on q', 1e-4 rad on q times omega). Inside it the
+estimate holds still, so noise and the sampled loop's one-step lag never make it drift."""
+
+DESIGN_SPEED = 1.0
+"""Speed (rad/s) and acceleration (rad/s^2) of every joint in the design excitation."""
+
+SCALE_MIN, SCALE_MAX = 0.1, 10.0
+"""Allowed link scale factors (the scenario language's own range for ``scale_inertia``)."""
+
+
+@dataclass(frozen=True)
+class AdaptiveGains:
+    """Gains of :class:`AdaptiveComputedTorqueLaw`.
+
+    Attributes:
+        omega: Error-dynamics bandwidth per joint (rad/s), 6 values > 0.
+        rate: Adaptation rate (1/s) each parameter is designed for, >= 0 (0: no adaptation).
+        dead_zone: Adaptation dead zone on |s| per joint (rad/s), >= 0.
+        design_payload: Payload (kg) the feedback K_D is centred on
+            (:func:`~controllers.ctc.loop_inertia`); 0 = the bare model.
+        adapt_link_scales: Also adapt one mass/inertia scale per link 1..5. Off by
+            default: link 5's scale and a payload load joint 5 almost alike, and
+            with both free the estimate puts the payload into link 5 and drifts.
+    """
+
+    omega: tuple[float, ...] = ADAPTIVE_OMEGA
+    rate: float = ADAPTATION_RATE
+    dead_zone: float = DEAD_ZONE
+    design_payload: float = PUMA_RATED_PAYLOAD
+    adapt_link_scales: bool = False
+
+    def __post_init__(self) -> None:
+        array = np.asarray(self.omega, dtype=float)
+        if array.shape not in ((), (N_JOINTS,)):
+            raise ValueError(f"omega needs one or {N_JOINTS} finite values > 0 (rad/s), got {self.omega}")
+        omega = tuple(float(w) for w in np.broadcast_to(array, (N_JOINTS,)))
+        if not all(np.isfinite(omega)) or any(w <= 0.0 for w in omega):
+            raise ValueError(f"omega needs one or {N_JOINTS} finite values > 0 (rad/s), got {self.omega}")
+        object.__setattr__(self, "omega", omega)
+        for name in ("rate", "dead_zone", "design_payload"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or value < 0:
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+
+    def without_adaptation(self) -> AdaptiveGains:
+        """The same loop with adaptation off (a fixed-model Slotine-Li controller)."""
+        return AdaptiveGains(self.omega, 0.0, self.dead_zone, self.design_payload, self.adapt_link_scales)
+
+
+# -- link 6 as a scaled pseudo-inertia -------------------------------------------------------
+
+
+def pseudo_inertia(theta: np.ndarray) -> np.ndarray:
+    """Pseudo-inertia J (4, 4) of pinocchio dynamic parameters.
+
+    Args:
+        theta: (m, m c_x, m c_y, m c_z, Ixx, Ixy, Iyy, Ixz, Iyz, Izz), inertia
+            about the body frame's origin (pinocchio's ``toDynamicParameters``).
+
+    Returns:
+        J = [[Sigma, h], [h', m]], Sigma = tr(I)/2 1 - I, h = m c. The body is
+        physically consistent exactly when J >= 0 (Wensing, Kim & Slotine 2017).
+    """
+    m, hx, hy, hz, ixx, ixy, iyy, ixz, iyz, izz = np.asarray(theta, dtype=float)
+    inertia = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
+    out = np.empty((4, 4))
+    out[:3, :3] = 0.5 * np.trace(inertia) * np.eye(3) - inertia
+    out[:3, 3] = out[3, :3] = np.array([hx, hy, hz])
+    out[3, 3] = m
+    return out
+
+
+def dynamic_parameters(J: np.ndarray) -> np.ndarray:
+    """The inverse of :func:`pseudo_inertia`: the ten dynamic parameters of J, shape (10,)."""
+    sigma = J[:3, :3]
+    inertia = np.trace(sigma) * np.eye(3) - sigma
+    h = J[:3, 3]
+    return np.array(
+        [
+            J[3, 3],
+            h[0],
+            h[1],
+            h[2],
+            inertia[0, 0],
+            inertia[0, 1],
+            inertia[1, 1],
+            inertia[0, 2],
+            inertia[1, 2],
+            inertia[2, 2],
+        ]
+    )
+
+
+def pseudo_inertia_gradient(y: np.ndarray) -> np.ndarray:
+    """G (4, 4, symmetric) with y' theta(J) = <G, J>_F for a 10-vector y on the dynamic parameters."""
+    y_m, yx, yy, yz, y_xx, y_xy, y_yy, y_xz, y_yz, y_zz = y
+    g = np.empty((4, 4))
+    # I = tr(Sigma) 1 - Sigma: Ixx = Syy + Szz, Ixy = -Sxy, ...
+    g[0, 0] = y_yy + y_zz
+    g[1, 1] = y_xx + y_zz
+    g[2, 2] = y_xx + y_yy
+    g[0, 1] = g[1, 0] = -0.5 * y_xy
+    g[0, 2] = g[2, 0] = -0.5 * y_xz
+    g[1, 2] = g[2, 1] = -0.5 * y_yz
+    g[:3, 3] = g[3, :3] = 0.5 * np.array([yx, yy, yz])
+    g[3, 3] = y_m
+    return g
+
+
+def project_psd(J: np.ndarray) -> np.ndarray:
+    """The nearest (Frobenius) positive semi-definite matrix: negative eigenvalues set to 0."""
+    try:
+        np.linalg.cholesky(J)  # the common case: already positive definite, no eigendecomposition
+        return J
+    except np.linalg.LinAlgError:
+        w, v = np.linalg.eigh(0.5 * (J + J.T))
+        return (v * np.maximum(w, 0.0)) @ v.T
+
+
+def is_physically_consistent(theta: np.ndarray, tol: float = 1e-12) -> bool:
+    """Whether ten dynamic parameters belong to a real rigid body (pseudo-inertia >= 0)."""
+    return bool(np.linalg.eigvalsh(pseudo_inertia(theta)).min() >= -tol)
+
+
+# -- gain design -----------------------------------------------------------------------------
+
+DESIGN_POSES: tuple[tuple[float, ...], ...] = (
+    (0.0,) * N_JOINTS,
+    (0.5,) * N_JOINTS,
+    (-0.5,) * N_JOINTS,
+    (0.5, -0.5, 0.5, -0.5, 0.5, -0.5),
+)
+"""Poses (rad) of the design excitation: inside every joint's range, and not the
+suites' motions, so the gains are not fitted to the episodes they are scored on."""
+
+
+@dataclass(frozen=True)
+class AdaptationDesign:
+    """Adaptation gains, designed once from the nominal model (:func:`design_adaptation`).
+
+    Attributes:
+        link6_scaling: D, shape (4,), of link 6's adapted coordinates J'' = D J D.
+        gamma_link6: Scalar gain on J'' (so PSD clipping is the metric projection).
+        gamma_scale: Gains of the link 1..5 scale factors, shape (5,).
+        gamma_viscous: Gains of the viscous friction changes, shape (6,).
+        gamma_coulomb: Gains of the Coulomb friction changes, shape (6,).
+    """
+
+    link6_scaling: np.ndarray
+    gamma_link6: float
+    gamma_scale: np.ndarray
+    gamma_viscous: np.ndarray
+    gamma_coulomb: np.ndarray
+
+
+def _symmetric_basis() -> list[tuple[int, int]]:
+    return [(i, j) for i in range(4) for j in range(i, 4)]
+
+
+def design_adaptation(
+    nominal: ArmParameters, omega: Sequence[float], rate: float, extra_inertia: np.ndarray | None = None
+) -> AdaptationDesign:
+    """Adaptation gains that make every parameter's error decay at about ``rate`` (1/s).
+
+    With slow adaptation the sliding variable settles at s = K_D^-1 Y theta_err,
+    so theta_err' = -Gamma Y' K_D^-1 Y theta_err: a parameter with regressor
+    column y decays at Gamma y' K_D^-1 y. Constant gains are set from the mean
+    of y' K_D^-1 y over :data:`DESIGN_POSES` with every speed and acceleration at
+    :data:`DESIGN_SPEED` (a diagonal, constant Gamma keeps the Lyapunov argument).
+    Link 6 gets one scalar gain on J'' = D J D; D is the least-squares choice
+    that brings its ten entries' rates closest to ``rate``, and the gain is then
+    lowered until none is faster than ``rate``.
+
+    Args:
+        nominal: The controller's model.
+        omega: Loop bandwidth per joint (rad/s), shape (6,).
+        rate: Target adaptation rate (1/s), >= 0.
+        extra_inertia: Inertia (kg m^2) added to the diagonal of A_hat in K_D, shape (6,).
+
+    Returns:
+        The gains (all zero when ``rate`` is 0).
+    """
+    model = RigidBodyModel(nominal)
+    pm, data = model.pinocchio_model, model.pinocchio_model.createData()
+    theta = np.concatenate([pm.inertias[k].toDynamicParameters() for k in range(1, N_JOINTS + 1)])
+    root = np.sqrt(np.asarray(omega, dtype=float))
+    v = np.full(N_JOINTS, DESIGN_SPEED)
+    zero = np.zeros(N_JOINTS)
+    extra = np.zeros(N_JOINTS) if extra_inertia is None else np.asarray(extra_inertia, dtype=float)
+    basis = _symmetric_basis()
+    s_links, s_j6 = np.zeros(5), np.zeros(len(basis))
+    s_viscous, s_coulomb = np.zeros(N_JOINTS), np.zeros(N_JOINTS)
+    for pose in DESIGN_POSES:
+        q = np.asarray(pose)
+        Y = pin.computeJointTorqueRegressor(pm, data, q, zero, v).copy()
+        Y += 0.25 * (
+            pin.computeJointTorqueRegressor(pm, data, q, 2.0 * v, zero)
+            - pin.computeJointTorqueRegressor(pm, data, q, zero, zero)
+        )
+        A = model.mass_matrix(q) + np.diag(extra)
+        KD_inv = np.linalg.inv(root[:, None] * A * root[None, :])
+        for k in range(5):
+            c = Y[:, 10 * k : 10 * k + 10] @ theta[10 * k : 10 * k + 10]
+            s_links[k] += c @ KD_inv @ c
+        for n, (i, j) in enumerate(basis):
+            E = np.zeros((4, 4))
+            E[i, j] = E[j, i] = 1.0
+            c = Y[:, 50:] @ dynamic_parameters(E)
+            s_j6[n] += c @ KD_inv @ c
+        s_viscous += DESIGN_SPEED**2 * np.diag(KD_inv)
+        s_coulomb += np.diag(KD_inv)  # tanh(DESIGN_SPEED / v0) = 1 to machine precision
+    n_poses = len(DESIGN_POSES)
+    s_links, s_j6, s_viscous, s_coulomb = (x / n_poses for x in (s_links, s_j6, s_viscous, s_coulomb))
+    if rate == 0.0:
+        z6, z5 = np.zeros(N_JOINTS), np.zeros(5)
+        return AdaptationDesign(np.ones(4), 0.0, z5, z6, z6.copy())
+    # log-least squares for D: rate_ij = s_ij / (d_i d_j)^2 ~ rate over the excited entries.
+    excited = s_j6 > 1e-12 * s_j6.max()
+    rows = []
+    for i, j in np.asarray(basis)[excited]:
+        row = np.zeros(4)
+        row[i] += 2.0
+        row[j] += 2.0
+        rows.append(row)
+    x, *_ = np.linalg.lstsq(np.array(rows), np.log(s_j6[excited] / rate), rcond=None)
+    d = np.exp(x)
+    rates = np.array([s_j6[n] / (d[i] * d[j]) ** 2 for n, (i, j) in enumerate(basis)])
+    gamma6 = rate / rates.max()
+    return AdaptationDesign(d, float(gamma6), rate / s_links, rate / s_viscous, rate / s_coulomb)
+
+
+# -- the law ---------------------------------------------------------------------------------
+
+
+class AdaptiveComputedTorqueLaw:
+    """Slotine-Li adaptive computed torque: a torque law with a parameter estimate.
+
+    Call :meth:`reset` at episode start (the estimate returns to the nominal
+    model), then :meth:`torque` once per control period. The estimate is
+    updated with the period's regressor and sliding variable after the torque
+    is computed (explicit Euler over ``dt``).
+
+    Args:
+        nominal: The controller's model (its links and friction are the initial estimate).
+        dt: Control period (s).
+        gains: Loop and adaptation gains (default :class:`AdaptiveGains`).
+    """
+
+    OUTPUT = "torque"
+    USES_APPLIED = False
+    """The adaptation uses the tracking errors only, not the applied torque."""
+
+    def __init__(self, nominal: ArmParameters, dt: float, gains: AdaptiveGains | None = None) -> None:
+        if not (np.isfinite(dt) and dt > 0.0):
+            raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
+        self.gains = gains or AdaptiveGains()
+        self.dt = float(dt)
+        self._nominal = RigidBodyModel(nominal)
+        self._model = self._nominal.pinocchio_model
+        self._data = self._model.createData()
+        self._rotor = self._nominal.rotor_inertia
+        self._theta_nominal = np.concatenate(
+            [self._model.inertias[k].toDynamicParameters() for k in range(1, N_JOINTS + 1)]
+        )
+        self._theta_links = self._theta_nominal[:50].reshape(5, 10)
+        self._viscous_nominal = np.asarray(nominal.viscous_friction, dtype=float)
+        self._coulomb_pos = np.asarray(nominal.coulomb_friction, dtype=float)
+        self._coulomb_neg = np.asarray(
+            nominal.coulomb_friction if nominal.coulomb_friction_negative is None else nominal.coulomb_friction_negative
+        )
+        self._coulomb_floor = -np.minimum(self._coulomb_pos, self._coulomb_neg)
+        self._omega = np.asarray(self.gains.omega)
+        self._sqrt_omega = np.sqrt(self._omega)
+        self._loop_inertia = loop_inertia(nominal, self.gains.design_payload)
+        self.design = design_adaptation(nominal, self.gains.omega, self.gains.rate, self._loop_inertia)
+        d = self.design.link6_scaling
+        self._d, self._d_inv = d, 1.0 / d
+        self._adapting = self.gains.rate > 0.0
+        self._zero = np.zeros(N_JOINTS)
+        self.reset_estimate()
+
+    # -- estimate ---------------------------------------------------------------------------
+    def reset_estimate(self) -> None:
+        """Estimate = the nominal model."""
+        self._J6_scaled = self._d[:, None] * pseudo_inertia(self._theta_nominal[50:]) * self._d[None, :]
+        self.scales = np.ones(5)
+        self.delta_viscous = np.zeros(N_JOINTS)
+        self.delta_coulomb = np.zeros(N_JOINTS)
+
+    @property
+    def link6_pseudo_inertia(self) -> np.ndarray:
+        """Estimated pseudo-inertia J of link 6 with whatever it carries, (4, 4); always >= 0."""
+        return self._d_inv[:, None] * self._J6_scaled * self._d_inv[None, :]
+
+    @property
+    def link6_parameters(self) -> np.ndarray:
+        """Estimated dynamic parameters of link 6 with whatever it carries, shape (10,)."""
+        return dynamic_parameters(self.link6_pseudo_inertia)
+
+    @property
+    def link6_mass(self) -> float:
+        """Estimated mass of link 6 plus its payload (kg)."""
+        return float(self.link6_pseudo_inertia[3, 3])
+
+    @property
+    def parameters(self) -> np.ndarray:
+        """The estimated rigid-body parameter vector theta_hat, 10 per link, shape (60,)."""
+        return np.concatenate([(self._theta_links * self.scales[:, None]).reshape(-1), self.link6_parameters])
+
+    @property
+    def viscous_friction(self) -> np.ndarray:
+        """Estimated viscous friction per joint (N m s/rad), shape (6,)."""
+        return self._viscous_nominal + self.delta_viscous
+
+    @property
+    def coulomb_friction(self) -> tuple[np.ndarray, np.ndarray]:
+        """Estimated Coulomb friction magnitudes (for q' > 0, for q' < 0) per joint (N m)."""
+        return self._coulomb_pos + self.delta_coulomb, self._coulomb_neg + self.delta_coulomb
+
+    # -- the law ----------------------------------------------------------------------------
+    def reset(self, parts: dict[str, np.ndarray]) -> None:
+        """A new episode: the estimate starts again from the nominal model."""
+        self.reset_estimate()
+
+    def applied_torque(self, tau: np.ndarray) -> None:
+        """Nothing to drive: the adaptation reads the tracking errors only."""
+
+    def torque(self, parts: dict[str, np.ndarray]) -> np.ndarray:
+        """Joint torque (N m), shape (6,), for this control period; then one adaptation step."""
+        q, qd = parts["q"], parts["qd"]
+        qd_d = parts["qd_ref"]
+        lam = self._omega
+        e = q - parts["q_ref"]
+        ed = qd - qd_d
+        qd_r = qd_d - lam * e
+        qdd_r = parts["qdd_ref"] - lam * ed
+        s = ed + lam * e
+        model, data = self._model, self._data
+        Y = pin.computeJointTorqueRegressor(model, data, q, self._zero, qdd_r).copy()  # M q_r'' + g
+        plus = pin.computeJointTorqueRegressor(model, data, q, qd + qd_r, self._zero).copy()
+        minus = pin.computeJointTorqueRegressor(model, data, q, qd - qd_r, self._zero)
+        Y += 0.25 * (plus - minus)  # + C(q, q') q_r', the Christoffel form
+        link_columns = np.einsum("jkp,kp->jk", Y[:, :50].reshape(N_JOINTS, 5, 10), self._theta_links)  # (6, 5)
+        Y6 = Y[:, 50:]
+        tanh = np.tanh(qd_d / FRICTION_SMOOTHING_SPEED)
+        coulomb_pos, coulomb_neg = self.coulomb_friction
+        friction = self.viscous_friction * qd_d + np.where(tanh >= 0.0, coulomb_pos, coulomb_neg) * tanh
+        A = pin.crba(model, data, q)
+        A = np.triu(A) + np.triu(A, 1).T
+        A[np.diag_indices(N_JOINTS)] += self._loop_inertia
+        damping = self._sqrt_omega * (A @ (self._sqrt_omega * s))
+        tau = link_columns @ self.scales + Y6 @ self.link6_parameters + self._rotor * qdd_r + friction - damping
+        if self._adapting:
+            self._adapt(link_columns, Y6, qd_d, tanh, s)
+        return tau
+
+    def _adapt(
+        self, link_columns: np.ndarray, Y6: np.ndarray, qd_d: np.ndarray, tanh: np.ndarray, s: np.ndarray
+    ) -> None:
+        """theta_hat += -dt Gamma Y' s_dz, each group projected onto its physical set.
+
+        s_dz is s with the dead zone taken off each joint (continuous, so the
+        update never jumps at the zone's edge).
+        """
+        zone = self.gains.dead_zone
+        s = np.sign(s) * np.maximum(np.abs(s) - zone, 0.0)
+        if not s.any():
+            return
+        design, dt = self.design, self.dt
+        # Link 6 in J'' = D J D: y' theta = <G, J> = <D^-1 G D^-1, J''>.
+        G = pseudo_inertia_gradient(Y6.T @ s)
+        step = (dt * design.gamma_link6) * (self._d_inv[:, None] * G * self._d_inv[None, :])
+        self._J6_scaled = project_psd(self._J6_scaled - step)
+        if self.gains.adapt_link_scales:
+            self.scales = np.clip(self.scales - dt * design.gamma_scale * (link_columns.T @ s), SCALE_MIN, SCALE_MAX)
+        # Total friction stays >= 0 (viscous, and Coulomb in both directions).
+        self.delta_viscous = np.maximum(
+            self.delta_viscous - dt * design.gamma_viscous * qd_d * s, -self._viscous_nominal
+        )
+        self.delta_coulomb = np.maximum(self.delta_coulomb - dt * design.gamma_coulomb * tanh * s, self._coulomb_floor)
