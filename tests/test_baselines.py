@@ -141,9 +141,11 @@ def test_paper_report_is_a_pure_function_of_the_records(tmp_path: Path, monkeypa
     import baselines.evaluate
     import baselines.jobs
     from baselines.paper import paper_jobs, run_paper_jobs, write_report
+    from controllers.registry import CONTROLLER_NAMES
 
     jobs = paper_jobs(robustness_seeds=1)
-    assert len(jobs) == 2 * 3 * 4 + 4 + 6 * 2 + 3 * 2 * 2 + 4 + 2 * 4
+    n = len(CONTROLLER_NAMES)
+    assert len(jobs) == 2 * 3 * n + n + 6 * 2 + 3 * 2 * 2 + n + 2 * n
     # The compute-time runs in outer-loop mode are the main peak-torque runs: run once, used twice.
     assert (
         jobs[("compute", "outer_loop", "pfc")].key

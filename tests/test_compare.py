@@ -132,7 +132,9 @@ def test_throughput_reports_rates_and_ratios_from_its_own_timing(tmp_path: Path)
     table = run_throughput(tmp_path, "paper", [1, 2], rounds=2)
     data = json.loads((tmp_path / "throughput.json").read_text())
     first, second, split = data["rows"]
-    assert len(split["wall_s"]) == 2 and split["episodes"] == 24
+    from controllers.registry import CONTROLLER_NAMES
+
+    assert len(split["wall_s"]) == 2 and split["episodes"] == 2 * 3 * len(CONTROLLER_NAMES)
     assert split["ratios"] == pytest.approx([2 * a / b for a, b in zip(first["wall_s"], split["wall_s"], strict=True)])
     assert [r["workers"] for r in data["rows"]] == ["1", "2", "2 copies (machine)"]
     assert first["episodes"] == 12 and first["ratio_to_first"] == 1.0

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from controllers.registry import CONTROLLER_NAMES
 from puma_envs.actuation import Actuator, actuate
 from puma_envs.constants import N_JOINTS, PEAK_TORQUES
 from puma_envs.model import RigidBodyModel
@@ -33,7 +34,7 @@ def test_perf_writes_medians_and_ratios_of_its_own_samples(tmp_path: Path) -> No
     )
     assert list(data["reset_ms"]) == list(RESET_SCENARIOS)
     assert data["reset_ms"]["paper-tracking"]["ratio_to_nominal"] == 1.0
-    assert set(data["controller_us"]) == {"ctc-paper", "ctc", "pfc", "pfc-robust"}
+    assert set(data["controller_us"]) == set(CONTROLLER_NAMES)
     assert all(c["median_us"] > 0 for c in data["controller_us"].values())
     assert len(data["paper_episode_s"]) == 6
     assert set(data["rss_mb"]) == {"10"}

@@ -6,7 +6,8 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from controllers.policy import ControllerPolicy, make_policy
+from controllers.policy import ControllerPolicy
+from controllers.registry import make_policy
 from controllers.residual import ResidualAction, residual_scale
 from puma_envs.actuation import actuate, applied_acceleration
 from puma_envs.constants import N_JOINTS, PEAK_TORQUES
