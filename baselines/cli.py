@@ -57,7 +57,19 @@ def main(argv: list[str] | None = None) -> int:
     perf.add_argument("--steps", type=int, default=5000, help="control periods per step-rate loop")
     perf.add_argument("--resets", type=int, default=30, help="resets per scenario")
     perf.add_argument("--rss-cycles", type=int, default=1000, help="make/reset/close cycles for the memory check")
+    gains = commands.add_parser("gains", help="dob-ctc's tracking-gain / observer-gain sweep on training seeds")
+    gains.add_argument("--out", type=Path, default=Path("results/gains"))
+    gains.add_argument("--seeds", type=int, default=10, help="robustness training seeds 0..N-1 (1-999)")
+    gains.add_argument("--workers", type=int, default=2, help="worker processes")
     args = parser.parse_args(argv)
+    if args.command == "gains":
+        if not 1 <= args.seeds <= 999:
+            parser.error("--seeds must be in [1, 999]: evaluation seeds start at 1000")
+        if args.workers < 1:
+            parser.error("--workers must be >= 1")
+        from baselines.gains import run as run_gains
+
+        print(run_gains(args.out, seeds=tuple(range(args.seeds)), workers=args.workers))
     if args.command == "perf":
         from baselines.perf import run as run_perf
 

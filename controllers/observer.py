@@ -50,11 +50,22 @@ Measured on the paper arm's joint 5 (rho = 6): stable at K_O dt rho = 1.2, unsta
 at 1.8, so 0.75 keeps a margin of about 2 (docs/adaptive.md)."""
 
 
-def default_observer_gain(nominal: ArmParameters, dt: float, extra_inertia: np.ndarray) -> tuple[float, ...]:
-    """K_O per joint (1/s): min(OBSERVER_STEP, OBSERVER_MARGIN / rho) / dt at :data:`LOOP_DESIGN_POSE`."""
+def default_observer_gain(
+    nominal: ArmParameters, dt: float, extra_inertia: np.ndarray, margin: float = OBSERVER_MARGIN
+) -> tuple[float, ...]:
+    """K_O per joint (1/s): min(OBSERVER_STEP, margin / rho) / dt, rho at :data:`LOOP_DESIGN_POSE`.
+
+    Args:
+        nominal: The controller's model.
+        dt: Control period (s).
+        extra_inertia: The loop inertia added to the model (kg m^2), shape (6,).
+        margin: Largest K_O dt rho (> 0).
+    """
+    if not (np.isfinite(margin) and margin > 0.0):
+        raise ValueError(f"observer margin must be a finite number > 0, got {margin!r}")
     bare = np.diag(RigidBodyModel(nominal).mass_matrix(np.asarray(LOOP_DESIGN_POSE)))
     rho = (bare + extra_inertia) / bare
-    return tuple((np.minimum(OBSERVER_STEP, OBSERVER_MARGIN / rho) / dt).tolist())
+    return tuple((np.minimum(OBSERVER_STEP, margin / rho) / dt).tolist())
 
 
 def _positive_six(name: str, values: Sequence[float] | float, upper: float = np.inf) -> tuple[float, ...]:
@@ -204,6 +215,11 @@ class DisturbanceObserverLaw:
         self._kp = np.asarray(self.gains.omega) ** 2
         self._kv = 2.0 * np.asarray(self.gains.omega)
         self._friction = self._nominal.has_friction
+        self._extra = extra
+        self._pole = 1.0 - self.observer.gain * self.observer.dt
+        self._friction_ff = np.zeros(N_JOINTS)
+        self._lagged_reference = np.zeros(N_JOINTS)
+        self._last_reference: np.ndarray | None = None
 
     @property
     def estimate(self) -> np.ndarray:
@@ -213,22 +229,34 @@ class DisturbanceObserverLaw:
     def reset(self, parts: dict[str, np.ndarray]) -> None:
         """A new episode: the observer starts from the first measurement with r = 0."""
         self.observer.reset(parts["q"], parts["qd"])
+        self._lagged_reference = np.zeros(N_JOINTS)
+        self._last_reference = None
 
     def torque(self, parts: dict[str, np.ndarray]) -> np.ndarray:
         """Joint torque (N m), shape (6,), for this control period."""
-        q, qd = parts["q"], parts["qd"]
+        q, qd, qdd_d = parts["q"], parts["qd"], parts["qdd_ref"]
         observer = self.observer
         r = observer.update(q, qd)
-        u = parts["qdd_ref"] + self._kv * (parts["qd_ref"] - qd) + self._kp * (parts["q_ref"] - q)
-        tau = observer.mass_matrix @ u + observer.bias - r
+        if self._last_reference is not None:
+            # The observer's own lag applied to the reference acceleration, in step with r.
+            self._lagged_reference = self._pole * self._lagged_reference + (1.0 - self._pole) * self._last_reference
+        self._last_reference = qdd_d
+        u = qdd_d + self._kv * (parts["qd_ref"] - qd) + self._kp * (parts["q_ref"] - q)
+        # On an exact plant r tracks the loop inertia's share F q'' with the observer's lag;
+        # feeding F forward through the same lag cancels it, so the loop inertia changes
+        # the response to disturbances, not to the reference.
+        tau = observer.mass_matrix @ u + observer.bias - r - self._extra * (qdd_d - self._lagged_reference)
         if self._friction:
-            tau = tau + self._nominal.friction_torque(parts["qd_ref"])
-        observer.applied_torque(tau)  # until the adapter reports what was really applied
+            # The model's friction, compensated at the reference speed; the observer is told
+            # it is spent on friction, so it estimates only the friction the model gets wrong.
+            self._friction_ff = self._nominal.friction_torque(parts["qd_ref"])
+            tau = tau + self._friction_ff
+        observer.applied_torque(tau - self._friction_ff)  # until the adapter reports what was applied
         return tau
 
     def applied(self, u: np.ndarray) -> None:
         """Unused: torque laws are told the applied torque (:meth:`applied_torque`)."""
 
     def applied_torque(self, tau: np.ndarray) -> None:
-        """The torque really applied this period (N m): the observer integrates it."""
-        self.observer.applied_torque(tau)
+        """The torque really applied this period (N m): the observer integrates it, less the friction compensation."""
+        self.observer.applied_torque(tau - self._friction_ff)

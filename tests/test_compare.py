@@ -137,9 +137,9 @@ def test_throughput_reports_rates_and_ratios_from_its_own_timing(tmp_path: Path)
     assert len(split["wall_s"]) == 2 and split["episodes"] == 2 * 3 * len(CONTROLLER_NAMES)
     assert split["ratios"] == pytest.approx([2 * a / b for a, b in zip(first["wall_s"], split["wall_s"], strict=True)])
     assert [r["workers"] for r in data["rows"]] == ["1", "2", "2 copies (machine)"]
-    assert first["episodes"] == 12 and first["ratio_to_first"] == 1.0
+    assert first["episodes"] == 3 * len(CONTROLLER_NAMES) and first["ratio_to_first"] == 1.0
     assert len(first["wall_s"]) == 2 and first["median_wall_s"] == pytest.approx(sum(first["wall_s"]) / 2)
-    assert first["episodes_per_s"] == pytest.approx(12 / first["median_wall_s"])
+    assert first["episodes_per_s"] == pytest.approx(3 * len(CONTROLLER_NAMES) / first["median_wall_s"])
     expected = [a / b for a, b in zip(first["wall_s"], second["wall_s"], strict=True)]
     assert second["ratios"] == pytest.approx(expected)
     assert second["ratio_to_first"] == pytest.approx(sum(expected) / 2)
