@@ -143,7 +143,7 @@ def test_throughput_reports_rates_and_ratios_from_its_own_timing(tmp_path: Path)
     expected = [a / b for a, b in zip(first["wall_s"], second["wall_s"], strict=True)]
     assert second["ratios"] == pytest.approx(expected)
     assert second["ratio_to_first"] == pytest.approx(sum(expected) / 2)
-    assert "| 1 | 12 |" in table
+    assert f"| 1 | {3 * len(CONTROLLER_NAMES)} |" in table
 
 
 def _torch_threads(job: object) -> int:
