@@ -35,6 +35,7 @@ Rotor inertia IA is known (it is a motor property, not a load).
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -42,18 +43,27 @@ import numpy as np
 import pinocchio as pin
 
 from controllers.ctc import PUMA_RATED_PAYLOAD, loop_inertia
-from puma_envs.constants import FRICTION_SMOOTHING_SPEED, N_JOINTS
+from puma_envs.constants import FRICTION_SMOOTHING_SPEED, N_JOINTS, PAYLOAD_OFFSET
 from puma_envs.model import ArmParameters, RigidBodyModel
 
-ADAPTIVE_OMEGA: tuple[float, ...] = (60.0,) * N_JOINTS
+ADAPTIVE_OMEGA: tuple[float, ...] = (60.0, 60.0, 60.0, 60.0, 60.0, 120.0)
 """Per-joint bandwidth (rad/s) of the error dynamics: Lambda = omega and
-K_D = omega^(1/2) A_hat(q) omega^(1/2), so on the exact model the law's error
-obeys (d/dt + omega)^2 e ~ 0, the critically damped loop of ``ctc``."""
+K_D = omega^(1/2) (A_hat(q) + loop inertia) omega^(1/2), so on the exact model the
+law's error obeys (d/dt + omega)^2 e ~ 0, the critically damped loop of ``ctc``;
+joint 6, the lightest (4e-5 kg m^2 on the paper arm), gets 120 rad/s as in ``dob-ctc``."""
 
 ADAPTATION_RATE = 10.0
 """Target rate (1/s) at which each parameter's error decays under the design excitation
 (see :func:`design_adaptation`): well below the loop bandwidth omega, so the
 estimate moves slower than the errors it feeds on, and far below 1/dt."""
+
+FRICTION_RATE = 0.1
+"""Design rate (1/s) of the friction parameters, a hundred times slower than the
+payload's. Their regressor (q_d' and tanh(q_d'/v0), nearly a sign) is what a brief
+error at a speed reversal excites most, so fast friction adaptation chases those
+transients. Chosen on training seeds 0-5 of ``generalization-realistic`` and
+``robustness``: the largest of 0.1, 1 and 10 /s whose worst realistic-arm episode
+stays within 2x of no friction adaptation (1 /s: 8x; 10 /s: one diverged)."""
 
 DEAD_ZONE = 0.03
 """Adaptation dead zone on each joint's |s| (rad/s): about 3 sigma of s under the
@@ -62,6 +72,9 @@ estimate holds still, so noise and the sampled loop's one-step lag never make it
 
 DESIGN_SPEED = 1.0
 """Speed (rad/s) and acceleration (rad/s^2) of every joint in the design excitation."""
+
+PAYLOAD_MODELS = ("point", "rigid-body")
+"""How :class:`AdaptiveComputedTorqueLaw` parametrizes the unknown payload."""
 
 SCALE_MIN, SCALE_MAX = 0.1, 10.0
 """Allowed link scale factors (the scenario language's own range for ``scale_inertia``)."""
@@ -77,6 +90,12 @@ class AdaptiveGains:
         dead_zone: Adaptation dead zone on |s| per joint (rad/s), >= 0.
         design_payload: Payload (kg) the feedback K_D is centred on
             (:func:`~controllers.ctc.loop_inertia`); 0 = the bare model.
+        payload_model: ``"point"``: the payload is a point mass of unknown mass at the
+            tool point (``PAYLOAD_OFFSET`` along z6), one parameter kept >= 0;
+            ``"rigid-body"``: link 6's ten parameters as a pseudo-inertia kept >= 0
+            (general, but poorly conditioned: see docs/adaptive.md).
+        adapt_friction: Adapt viscous and Coulomb friction per joint.
+        friction_rate: Design rate of the friction parameters (1/s), >= 0.
         adapt_link_scales: Also adapt one mass/inertia scale per link 1..5. Off by
             default: link 5's scale and a payload load joint 5 almost alike, and
             with both free the estimate puts the payload into link 5 and drifts.
@@ -87,6 +106,9 @@ class AdaptiveGains:
     dead_zone: float = DEAD_ZONE
     design_payload: float = PUMA_RATED_PAYLOAD
     adapt_link_scales: bool = False
+    adapt_friction: bool = True
+    payload_model: str = "point"
+    friction_rate: float = FRICTION_RATE
 
     def __post_init__(self) -> None:
         array = np.asarray(self.omega, dtype=float)
@@ -96,14 +118,16 @@ class AdaptiveGains:
         if not all(np.isfinite(omega)) or any(w <= 0.0 for w in omega):
             raise ValueError(f"omega needs one or {N_JOINTS} finite values > 0 (rad/s), got {self.omega}")
         object.__setattr__(self, "omega", omega)
-        for name in ("rate", "dead_zone", "design_payload"):
+        if self.payload_model not in PAYLOAD_MODELS:
+            raise ValueError(f"payload_model must be one of {PAYLOAD_MODELS}, got {self.payload_model!r}")
+        for name in ("rate", "dead_zone", "design_payload", "friction_rate"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or value < 0:
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
 
     def without_adaptation(self) -> AdaptiveGains:
         """The same loop with adaptation off (a fixed-model Slotine-Li controller)."""
-        return AdaptiveGains(self.omega, 0.0, self.dead_zone, self.design_payload, self.adapt_link_scales)
+        return dataclasses.replace(self, rate=0.0)
 
 
 # -- link 6 as a scaled pseudo-inertia -------------------------------------------------------
@@ -203,6 +227,7 @@ class AdaptationDesign:
         gamma_scale: Gains of the link 1..5 scale factors, shape (5,).
         gamma_viscous: Gains of the viscous friction changes, shape (6,).
         gamma_coulomb: Gains of the Coulomb friction changes, shape (6,).
+        gamma_payload: Gain of the point payload's mass.
     """
 
     link6_scaling: np.ndarray
@@ -210,6 +235,12 @@ class AdaptationDesign:
     gamma_scale: np.ndarray
     gamma_viscous: np.ndarray
     gamma_coulomb: np.ndarray
+    gamma_payload: float = 0.0
+
+
+def point_mass_parameters(offset: float = PAYLOAD_OFFSET) -> np.ndarray:
+    """Dynamic parameters of 1 kg at ``offset`` (m) along z6, shape (10,): a payload of m kg adds m times this."""
+    return np.array([1.0, 0.0, 0.0, offset, offset**2, 0.0, offset**2, 0.0, 0.0, 0.0])
 
 
 def _symmetric_basis() -> list[tuple[int, int]]:
@@ -249,6 +280,8 @@ def design_adaptation(
     basis = _symmetric_basis()
     s_links, s_j6 = np.zeros(5), np.zeros(len(basis))
     s_viscous, s_coulomb = np.zeros(N_JOINTS), np.zeros(N_JOINTS)
+    s_payload = 0.0
+    payload = point_mass_parameters()
     for pose in DESIGN_POSES:
         q = np.asarray(pose)
         Y = pin.computeJointTorqueRegressor(pm, data, q, zero, v).copy()
@@ -261,6 +294,8 @@ def design_adaptation(
         for k in range(5):
             c = Y[:, 10 * k : 10 * k + 10] @ theta[10 * k : 10 * k + 10]
             s_links[k] += c @ KD_inv @ c
+        c = Y[:, 50:] @ payload
+        s_payload += c @ KD_inv @ c
         for n, (i, j) in enumerate(basis):
             E = np.zeros((4, 4))
             E[i, j] = E[j, i] = 1.0
@@ -270,6 +305,7 @@ def design_adaptation(
         s_coulomb += np.diag(KD_inv)  # tanh(DESIGN_SPEED / v0) = 1 to machine precision
     n_poses = len(DESIGN_POSES)
     s_links, s_j6, s_viscous, s_coulomb = (x / n_poses for x in (s_links, s_j6, s_viscous, s_coulomb))
+    s_payload /= n_poses
     if rate == 0.0:
         z6, z5 = np.zeros(N_JOINTS), np.zeros(5)
         return AdaptationDesign(np.ones(4), 0.0, z5, z6, z6.copy())
@@ -285,7 +321,9 @@ def design_adaptation(
     d = np.exp(x)
     rates = np.array([s_j6[n] / (d[i] * d[j]) ** 2 for n, (i, j) in enumerate(basis)])
     gamma6 = rate / rates.max()
-    return AdaptationDesign(d, float(gamma6), rate / s_links, rate / s_viscous, rate / s_coulomb)
+    return AdaptationDesign(
+        d, float(gamma6), rate / s_links, rate / s_viscous, rate / s_coulomb, float(rate / s_payload)
+    )
 
 
 # -- the law ---------------------------------------------------------------------------------
@@ -332,9 +370,14 @@ class AdaptiveComputedTorqueLaw:
         self._sqrt_omega = np.sqrt(self._omega)
         self._loop_inertia = loop_inertia(nominal, self.gains.design_payload)
         self.design = design_adaptation(nominal, self.gains.omega, self.gains.rate, self._loop_inertia)
+        friction_scale = self.gains.friction_rate / self.gains.rate if self.gains.rate > 0.0 else 0.0
+        self._gamma_viscous = friction_scale * self.design.gamma_viscous
+        self._gamma_coulomb = friction_scale * self.design.gamma_coulomb
         d = self.design.link6_scaling
         self._d, self._d_inv = d, 1.0 / d
         self._adapting = self.gains.rate > 0.0
+        self._point = self.gains.payload_model == "point"
+        self._payload_direction = point_mass_parameters()
         self._zero = np.zeros(N_JOINTS)
         self.reset_estimate()
 
@@ -342,6 +385,7 @@ class AdaptiveComputedTorqueLaw:
     def reset_estimate(self) -> None:
         """Estimate = the nominal model."""
         self._J6_scaled = self._d[:, None] * pseudo_inertia(self._theta_nominal[50:]) * self._d[None, :]
+        self.payload_mass = 0.0
         self.scales = np.ones(5)
         self.delta_viscous = np.zeros(N_JOINTS)
         self.delta_coulomb = np.zeros(N_JOINTS)
@@ -349,11 +393,15 @@ class AdaptiveComputedTorqueLaw:
     @property
     def link6_pseudo_inertia(self) -> np.ndarray:
         """Estimated pseudo-inertia J of link 6 with whatever it carries, (4, 4); always >= 0."""
+        if self._point:
+            return pseudo_inertia(self.link6_parameters)
         return self._d_inv[:, None] * self._J6_scaled * self._d_inv[None, :]
 
     @property
     def link6_parameters(self) -> np.ndarray:
         """Estimated dynamic parameters of link 6 with whatever it carries, shape (10,)."""
+        if self._point:
+            return self._theta_nominal[50:] + self.payload_mass * self._payload_direction
         return dynamic_parameters(self.link6_pseudo_inertia)
 
     @property
@@ -426,14 +474,23 @@ class AdaptiveComputedTorqueLaw:
         if not s.any():
             return
         design, dt = self.design, self.dt
-        # Link 6 in J'' = D J D: y' theta = <G, J> = <D^-1 G D^-1, J''>.
-        G = pseudo_inertia_gradient(Y6.T @ s)
-        step = (dt * design.gamma_link6) * (self._d_inv[:, None] * G * self._d_inv[None, :])
-        self._J6_scaled = project_psd(self._J6_scaled - step)
+        y6 = Y6.T @ s
+        if self._point:
+            # The payload's mass alone; m >= 0 keeps link 6 physical (a point mass adds a PSD term).
+            self.payload_mass = max(
+                0.0, self.payload_mass - dt * design.gamma_payload * float(self._payload_direction @ y6)
+            )
+        else:
+            # Link 6 in J'' = D J D: y' theta = <G, J> = <D^-1 G D^-1, J''>.
+            G = pseudo_inertia_gradient(y6)
+            step = (dt * design.gamma_link6) * (self._d_inv[:, None] * G * self._d_inv[None, :])
+            self._J6_scaled = project_psd(self._J6_scaled - step)
         if self.gains.adapt_link_scales:
             self.scales = np.clip(self.scales - dt * design.gamma_scale * (link_columns.T @ s), SCALE_MIN, SCALE_MAX)
+        if not self.gains.adapt_friction:
+            return
         # Total friction stays >= 0 (viscous, and Coulomb in both directions).
         self.delta_viscous = np.maximum(
-            self.delta_viscous - dt * design.gamma_viscous * qd_d * s, -self._viscous_nominal
+            self.delta_viscous - dt * self._gamma_viscous * qd_d * s, -self._viscous_nominal
         )
-        self.delta_coulomb = np.maximum(self.delta_coulomb - dt * design.gamma_coulomb * tanh * s, self._coulomb_floor)
+        self.delta_coulomb = np.maximum(self.delta_coulomb - dt * self._gamma_coulomb * tanh * s, self._coulomb_floor)

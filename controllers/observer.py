@@ -35,19 +35,20 @@ from controllers.ctc import LOOP_DESIGN_POSE, PUMA_RATED_PAYLOAD, loop_inertia
 from puma_envs.constants import N_JOINTS
 from puma_envs.model import ArmParameters, RigidBodyModel
 
-DOB_OMEGA: tuple[float, ...] = (60.0, 60.0, 60.0, 60.0, 60.0, 120.0)
-"""Per-joint bandwidth (rad/s) of the computed-torque loop, Kp = omega^2, Kv = 2 omega:
-``ctc``'s 60 rad/s, and 120 on joint 6, the lightest joint (4e-5 kg m^2 on the paper
-arm), which the same torque disturbance moves most (docs/adaptive.md, the sweep)."""
+DOB_OMEGA: tuple[float, ...] = (80.0, 80.0, 80.0, 80.0, 80.0, 160.0)
+"""Per-joint bandwidth (rad/s) of the computed-torque loop, Kp = omega^2, Kv = 2 omega;
+twice as fast on joint 6, the lightest joint (4e-5 kg m^2 on the paper arm), which the
+same torque disturbance moves most. Chosen with :data:`OBSERVER_MARGIN` by the rule of
+``puma-bench gains`` on training seeds (docs/gains/gains.md)."""
 
 OBSERVER_STEP = 0.5
 """Largest K_O dt: the estimate's discrete pole 1 - K_O dt stays at or above 0.5 (K_O <= 500/s at 1 kHz)."""
 
-OBSERVER_MARGIN = 0.75
+OBSERVER_MARGIN = 0.5
 """Largest K_O dt rho, with rho = (loop inertia) / (bare inertia) of a joint: the
-observer's effective gain on a plant rho times lighter than its loop model.
-Measured on the paper arm's joint 5 (rho = 6): stable at K_O dt rho = 1.2, unstable
-at 1.8, so 0.75 keeps a margin of about 2 (docs/adaptive.md)."""
+observer's effective gain on a plant rho times lighter than its loop model. With
+:data:`DOB_OMEGA` it is half the margin at which the exact-model loop goes unstable at
+this bandwidth and at the next faster one on the grid of ``puma-bench gains``."""
 
 
 def default_observer_gain(

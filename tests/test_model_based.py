@@ -73,7 +73,7 @@ def test_adaptive_ctc_on_the_exact_model_tracks_like_ctc() -> None:
 
 def test_the_estimate_stays_physically_consistent_however_badly_it_is_excited(rng: np.random.Generator) -> None:
     """Wild observations (errors of radians, 50 rad/s) for 2000 steps never make link 6 or friction unphysical."""
-    law = AdaptiveComputedTorqueLaw(realistic_arm(), 1e-3, AdaptiveGains(rate=1000.0))
+    law = AdaptiveComputedTorqueLaw(realistic_arm(), 1e-3, AdaptiveGains(rate=1000.0, payload_model="rigid-body"))
     law.reset({})
     for _ in range(2000):
         parts = {
@@ -92,26 +92,28 @@ def test_the_estimate_stays_physically_consistent_however_badly_it_is_excited(rn
         assert (pos >= 0.0).all() and (neg >= 0.0).all()
 
 
-def test_adaptation_moves_link6_towards_an_unknown_payload() -> None:
-    """With a 2 kg payload the model ignores, the link-6 mass estimate grows from the nominal, not past the truth."""
+@pytest.mark.parametrize("mass", [0.5, 2.0, 4.0])
+def test_the_payload_estimate_converges_on_a_persistently_exciting_reference(mass: float) -> None:
+    """Multi-sine motion, unknown payload: after 2 s the estimate is within 5 % of it and the error has decayed."""
     scenario = Scenario(
-        name="payload-2",
+        name=f"payload-{mass:g}",
         reference=SCENARIOS["generalization"].reference,
         duration=2.0,
-        mismatch=(Payload(mass=2.0),),
+        mismatch=(Payload(mass=mass),),
     )
     env = gym.make(OUTER, scenario=scenario)
     policy = adaptive_ctc_policy(env)
-    obs, _ = env.reset(seed=5)
+    obs, _ = env.reset(seed=5)  # a training seed
     law = policy._laws[0]
-    nominal = law.link6_mass
-    done = False
+    errors, done = [], False
     while not done:
         action, _ = policy.predict(obs)
-        obs, _, terminated, truncated, _ = env.step(action)
+        obs, _, terminated, truncated, info = env.step(action)
+        errors.append(np.abs(info["error"]).max())
         done = terminated or truncated
     assert not terminated
-    assert nominal < law.link6_mass < nominal + 2.0
+    assert law.payload_mass == pytest.approx(mass, rel=0.05)
+    assert max(errors[-500:]) < 0.25 * max(errors[:300])
 
 
 # -- dob-ctc ----------------------------------------------------------------------------------
@@ -159,10 +161,11 @@ def test_on_the_exact_model_the_observer_estimate_stays_zero() -> None:
 
 
 def test_dob_ctc_on_the_exact_model_is_ctc() -> None:
-    """With its loop model equal to the plant, dob-ctc's errors equal ctc's on joints 1-5 (same omega) to 1e-12."""
+    """With ctc's omega and its loop model equal to the plant, dob-ctc's errors equal ctc's to 1e-12 rad."""
     _, ctc = _peak(lambda env: make_policy("ctc", env), "paper-tracking")
-    _, dob = _peak(lambda env: dob_ctc_policy(env, ObserverGains(design_payload=0.0)), "paper-tracking")
-    np.testing.assert_allclose(dob[:, :5], ctc[:, :5], atol=1e-12)
+    gains = ObserverGains(omega=60.0, design_payload=0.0)
+    _, dob = _peak(lambda env: dob_ctc_policy(env, gains), "paper-tracking")
+    np.testing.assert_allclose(dob, ctc, atol=1e-12)
 
 
 def test_the_loop_inertia_centres_only_joints_the_payload_at_least_doubles() -> None:
@@ -171,6 +174,39 @@ def test_the_loop_inertia_centres_only_joints_the_payload_at_least_doubles() -> 
     assert (extra >= 0.0).all()
     assert extra[0] == extra[1] == extra[5] == 0.0 and extra[4] > 0.0
     np.testing.assert_array_equal(loop_inertia(realistic_arm()), 0.0)
+
+
+def test_the_gain_rule_keeps_a_factor_two_from_instability() -> None:
+    """choose() takes the best median among cells at most half the unstable margin of their row and the next."""
+    from baselines.gains import choose
+
+    def cell(omega: float, margin: float, rms: float, peak: float) -> list[dict]:
+        common = {"omega": omega, "margin": margin, "diverged": False}
+        return [
+            {**common, "scenario": "robustness", "seed": 0, "rms": rms, "peak": 0.0},
+            {**common, "scenario": "paper-tracking", "seed": 0, "rms": 0.0, "peak": peak},
+        ]
+
+    records: list[dict] = []
+    for omega, unstable in ((1.0, 4.0), (2.0, 2.0), (3.0, 1.0)):
+        for margin in (0.5, 1.0, 2.0, 4.0):
+            records += cell(omega, margin, rms=1.0 / (omega * margin), peak=1.0 if margin >= unstable else 1e-4)
+    # Row 1: limit 0.5 x min(4, 2) = 1 -> best (1, 1); row 2: 0.5 x min(2, 1) = 0.5 -> (2, 0.5), rms 1.0 = (1, 1)'s.
+    assert choose(records) == (1.0, 1.0)
+
+
+def test_the_shipped_gains_are_the_rule_s_choice() -> None:
+    """docs/gains/gains.json's records give, by the rule, the package's dob-ctc defaults."""
+    import json
+    from pathlib import Path
+
+    from baselines.gains import choose
+    from controllers.observer import DOB_OMEGA, OBSERVER_MARGIN
+
+    data = json.loads((Path(__file__).parent.parent / "docs" / "gains" / "gains.json").read_text())
+    assert choose(data["records"]) == (data["chosen"]["omega"], data["chosen"]["margin"])
+    assert (DOB_OMEGA[0], OBSERVER_MARGIN) == (data["chosen"]["omega"], data["chosen"]["margin"])
+    assert (DOB_OMEGA[0],) * 5 + (2 * DOB_OMEGA[0],) == DOB_OMEGA
 
 
 # -- both laws ----------------------------------------------------------------------------------
