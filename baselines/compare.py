@@ -243,6 +243,32 @@ def classical_target_check(records: Sequence[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def winners_table(records: Sequence[dict[str, Any]]) -> str:
+    """Per held-out suite: the best classical and the best learned policy, and the joint that dominates each."""
+    rows = []
+    for suite in HELD_OUT:
+        rows_by_policy = _by_policy(records, suite)
+        if not rows_by_policy:
+            continue
+        cells: list[Any] = [suite]
+        for pool in (CLASSICAL_ORDER, [p for p in rows_by_policy if p not in CLASSICAL_ORDER]):
+            best = _best(rows_by_policy, [p for p in pool if p in rows_by_policy])
+            if best is None:
+                cells += ["–", "–", "–"]
+                continue
+            per_joint = np.array(
+                [[np.nan if v is None else v for v in r["rms_error"]] for r in rows_by_policy[best]], dtype=float
+            )
+            cells += [
+                f"`{best}`",
+                _median_rms(rows_by_policy[best]),
+                f"joint {int(np.nanargmax(np.nanmedian(per_joint, 0))) + 1}",
+            ]
+        rows.append(cells)
+    header = ["suite", "best classical", "median RMS (rad)", "its worst joint", "best learned", "median RMS (rad)"]
+    return markdown_table([*header, "its worst joint"], rows)
+
+
 def joint_table(records: Sequence[dict[str, Any]], suite: str) -> str:
     """Median over the suite's episodes of each joint's RMS error (rad), per policy."""
     rows = []
@@ -343,6 +369,15 @@ def report(records: Sequence[dict[str, Any]], out: Path) -> str:
     parts = ["# Classical vs learned policies", ""]
     parts += [
         "Same (scenario, seed) pairs for every policy; PUMA peak torques; errors over every 1 ms control period.",
+        "",
+    ]
+    parts += [
+        "## Best per suite",
+        "",
+        "Best = lowest median RMS error among the policies that never diverge on the suite; worst joint = the"
+        " joint with the largest median per-joint RMS error.",
+        "",
+        winners_table(records),
         "",
     ]
     parts += ["## Model-based classical target", "", classical_target_check(records), ""]

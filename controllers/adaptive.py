@@ -48,8 +48,9 @@ from puma_envs.model import ArmParameters, RigidBodyModel
 
 ADAPTIVE_OMEGA: tuple[float, ...] = (60.0, 60.0, 60.0, 60.0, 60.0, 120.0)
 """Per-joint bandwidth (rad/s) of the error dynamics: Lambda = omega and
-K_D = omega^(1/2) (A_hat(q) + loop inertia) omega^(1/2), so on the exact model the
-law's error obeys (d/dt + omega)^2 e ~ 0, the critically damped loop of ``ctc``;
+K_D = diag(omega (A_hat_jj(q) + loop inertia)), so on the exact model each joint's
+error obeys (d/dt + omega)^2 e ~ 0 up to the inertia coupling, the critically damped
+loop of ``ctc``;
 joint 6, the lightest (4e-5 kg m^2 on the paper arm), gets 120 rad/s as in ``dob-ctc``."""
 
 ADAPTATION_RATE = 10.0
@@ -273,7 +274,6 @@ def design_adaptation(
     model = RigidBodyModel(nominal)
     pm, data = model.pinocchio_model, model.pinocchio_model.createData()
     theta = np.concatenate([pm.inertias[k].toDynamicParameters() for k in range(1, N_JOINTS + 1)])
-    root = np.sqrt(np.asarray(omega, dtype=float))
     v = np.full(N_JOINTS, DESIGN_SPEED)
     zero = np.zeros(N_JOINTS)
     extra = np.zeros(N_JOINTS) if extra_inertia is None else np.asarray(extra_inertia, dtype=float)
@@ -289,8 +289,8 @@ def design_adaptation(
             pin.computeJointTorqueRegressor(pm, data, q, 2.0 * v, zero)
             - pin.computeJointTorqueRegressor(pm, data, q, zero, zero)
         )
-        A = model.mass_matrix(q) + np.diag(extra)
-        KD_inv = np.linalg.inv(root[:, None] * A * root[None, :])
+        # The law's K_D = (A_hat + F) diag(omega).
+        KD_inv = np.linalg.inv((model.mass_matrix(q) + np.diag(extra)) * np.asarray(omega, dtype=float)[None, :])
         for k in range(5):
             c = Y[:, 10 * k : 10 * k + 10] @ theta[10 * k : 10 * k + 10]
             s_links[k] += c @ KD_inv @ c
@@ -367,7 +367,6 @@ class AdaptiveComputedTorqueLaw:
         )
         self._coulomb_floor = -np.minimum(self._coulomb_pos, self._coulomb_neg)
         self._omega = np.asarray(self.gains.omega)
-        self._sqrt_omega = np.sqrt(self._omega)
         self._loop_inertia = loop_inertia(nominal, self.gains.design_payload)
         self.design = design_adaptation(nominal, self.gains.omega, self.gains.rate, self._loop_inertia)
         friction_scale = self.gains.friction_rate / self.gains.rate if self.gains.rate > 0.0 else 0.0
@@ -378,6 +377,25 @@ class AdaptiveComputedTorqueLaw:
         self._adapting = self.gains.rate > 0.0
         self._point = self.gains.payload_model == "point"
         self._payload_direction = point_mass_parameters()
+        # Columns: links 1..5 (nominal, scaled by self.scales), link 6 nominal, the unit payload.
+        self._basis = np.zeros((60, 7))
+        for k in range(5):
+            self._basis[10 * k : 10 * k + 10, k] = self._theta_links[k]
+        self._basis[50:, 5] = self._theta_nominal[50:]
+        self._basis[50:, 6] = self._payload_direction
+        # The fast path (point payload, no link scales): a model of 1 kg at the tool point alone.
+        self._fast = self._point and not self.gains.adapt_link_scales
+        self._unit_payload = pin.Model(self._model)
+        for k in range(1, N_JOINTS):
+            self._unit_payload.inertias[k] = pin.Inertia.Zero()
+        self._unit_payload.inertias[N_JOINTS] = pin.Inertia(1.0, np.array([0.0, 0.0, PAYLOAD_OFFSET]), np.zeros((3, 3)))
+        self._unit_payload.armature = np.zeros(N_JOINTS)
+        self._unit_payload_data = self._unit_payload.createData()
+        self._payload_step = self.dt * self.design.gamma_payload
+        self._friction_step = self.dt * np.array([self._gamma_viscous, self._gamma_coulomb])
+        self._friction_floor = np.array([-self._viscous_nominal, self._coulomb_floor])
+        self._friction_regressor = np.zeros((2, N_JOINTS))
+        self._inv_smoothing = 1.0 / FRICTION_SMOOTHING_SPEED
         self._zero = np.zeros(N_JOINTS)
         self.reset_estimate()
 
@@ -387,8 +405,8 @@ class AdaptiveComputedTorqueLaw:
         self._J6_scaled = self._d[:, None] * pseudo_inertia(self._theta_nominal[50:]) * self._d[None, :]
         self.payload_mass = 0.0
         self.scales = np.ones(5)
-        self.delta_viscous = np.zeros(N_JOINTS)
-        self.delta_coulomb = np.zeros(N_JOINTS)
+        self._friction_delta = np.zeros((2, N_JOINTS))
+        self._refresh_friction()
 
     @property
     def link6_pseudo_inertia(self) -> np.ndarray:
@@ -442,28 +460,114 @@ class AdaptiveComputedTorqueLaw:
         qd_r = qd_d - lam * e
         qdd_r = parts["qdd_ref"] - lam * ed
         s = ed + lam * e
-        model, data = self._model, self._data
+        model, data, basis = self._model, self._data, self._basis
+        if self._fast:
+            return self._torque_point_payload(q, qd, qd_d, qd_r, qdd_r, s)
+        # The general path: pinocchio's regressor, Y_SL (6, 60), with the Christoffel Coriolis term.
         Y = pin.computeJointTorqueRegressor(model, data, q, self._zero, qdd_r).copy()  # M q_r'' + g
-        plus = pin.computeJointTorqueRegressor(model, data, q, qd + qd_r, self._zero).copy()
-        minus = pin.computeJointTorqueRegressor(model, data, q, qd - qd_r, self._zero)
-        Y += 0.25 * (plus - minus)  # + C(q, q') q_r', the Christoffel form
-        link_columns = np.einsum("jkp,kp->jk", Y[:, :50].reshape(N_JOINTS, 5, 10), self._theta_links)  # (6, 5)
-        Y6 = Y[:, 50:]
-        tanh = np.tanh(qd_d / FRICTION_SMOOTHING_SPEED)
-        coulomb_pos, coulomb_neg = self.coulomb_friction
-        friction = self.viscous_friction * qd_d + np.where(tanh >= 0.0, coulomb_pos, coulomb_neg) * tanh
-        A = pin.crba(model, data, q)
-        A = np.triu(A) + np.triu(A, 1).T
-        A[np.diag_indices(N_JOINTS)] += self._loop_inertia
-        damping = self._sqrt_omega * (A @ (self._sqrt_omega * s))
-        tau = link_columns @ self.scales + Y6 @ self.link6_parameters + self._rotor * qdd_r + friction - damping
+        Y += 0.25 * pin.computeJointTorqueRegressor(model, data, q, qd + qd_r, self._zero)
+        Y -= 0.25 * pin.computeJointTorqueRegressor(model, data, q, qd - qd_r, self._zero)
+        theta = self.parameters
+        ks = self._omega * s
+        # K_D s = (A_nominal(q) + F) omega s, as the fast path folds it.
+        inertia = pin.computeJointTorqueRegressor(model, data, q, self._zero, ks).copy()
+        inertia -= pin.computeJointTorqueRegressor(model, data, q, self._zero, self._zero)
+        damping = inertia @ self._theta_nominal + (self._rotor + self._loop_inertia) * ks
+        tanh = np.tanh(qd_d * self._inv_smoothing)
+        coulomb = np.where(tanh >= 0.0, self._coulomb_hat_pos, self._coulomb_hat_neg)
+        friction = self._viscous_hat * qd_d + coulomb * tanh
+        tau = Y @ theta + self._rotor * qdd_r + friction - damping
         if self._adapting:
-            self._adapt(link_columns, Y6, qd_d, tanh, s)
+            self._adapt(Y @ basis, None if self._point else Y[:, 50:], qd_d, tanh, s)
         return tau
 
-    def _adapt(
-        self, link_columns: np.ndarray, Y6: np.ndarray, qd_d: np.ndarray, tanh: np.ndarray, s: np.ndarray
-    ) -> None:
+    def _slotine_li(
+        self, model: pin.Model, data: pin.Data, q: np.ndarray, plus: np.ndarray, minus: np.ndarray, qdd_r: np.ndarray
+    ) -> np.ndarray:
+        """Y_SL theta of a model by RNEA: M q_r'' + g + C(q, q') q_r', the last by polarization.
+
+        ``plus`` and ``minus`` are q' + q_r' and q' - q_r'.
+        """
+        zero = self._zero
+        inertia = pin.rnea(model, data, q, zero, qdd_r).copy()
+        coriolis = pin.rnea(model, data, q, plus, zero).copy()
+        coriolis -= pin.rnea(model, data, q, minus, zero)
+        coriolis *= 0.25
+        coriolis += inertia
+        return coriolis
+
+    def _torque_point_payload(
+        self, q: np.ndarray, qd: np.ndarray, qd_d: np.ndarray, qd_r: np.ndarray, qdd_r: np.ndarray, s: np.ndarray
+    ) -> np.ndarray:
+        """The law when only the point payload and friction adapt: two models' RNEA instead of the regressor.
+
+        Y_SL theta_hat = Y_SL theta_nominal + m_hat Y_SL phi, each a Slotine-Li torque of a
+        model (the nominal arm, rotor inertia included; a unit point mass at the tool),
+        equal to the regressor path to round-off (tested) at half its cost.
+        """
+        # The estimated arm (nominal + m_hat at the tool) as one model: one RNEA set per period.
+        plus, minus = qd + qd_r, qd - qd_r
+        ks = self._omega * s
+        # K_D s = (A_nominal(q) + F) omega s folds into the nominal arm's inertia term,
+        # A_nominal (q_r'' - omega s): a gain that does not move with the estimate.
+        tau = self._slotine_li(self._model, self._data, q, plus, minus, qdd_r - ks)
+        unit = self._slotine_li(self._unit_payload, self._unit_payload_data, q, plus, minus, qdd_r)
+        tanh = np.tanh(qd_d * self._inv_smoothing)
+        coulomb = np.where(tanh >= 0.0, self._coulomb_hat_pos, self._coulomb_hat_neg)
+        tau += self._payload_mass * unit + self._viscous_hat * qd_d + coulomb * tanh - self._loop_inertia * ks
+        if self._adapting:
+            zone = self.gains.dead_zone
+            s_dz = s - np.clip(s, -zone, zone)  # = sign(s) max(|s| - zone, 0)
+            if s_dz.any():  # inside the dead zone nothing moves
+                step = self._payload_step * float(unit @ s_dz)
+                self._payload_mass = max(0.0, self._payload_mass - step)
+                if self.gains.adapt_friction:
+                    self._adapt_friction(qd_d, tanh, s_dz)
+        return tau
+
+    @property
+    def payload_mass(self) -> float:
+        """The estimated payload at the tool point (kg), >= 0 (``payload_model="point"``)."""
+        return self._payload_mass
+
+    @payload_mass.setter
+    def payload_mass(self, mass: float) -> None:
+        if not (np.isfinite(mass) and mass >= 0.0):
+            raise ValueError(f"payload mass must be a finite number >= 0 kg, got {mass!r}")
+        self._payload_mass = float(mass)
+
+    def _adapt_friction(self, qd_d: np.ndarray, tanh: np.ndarray, s: np.ndarray) -> None:
+        """Friction changes, the totals kept >= 0 (viscous, and Coulomb in both directions)."""
+        regressor = self._friction_regressor  # rows: viscous (q_d'), Coulomb (tanh)
+        regressor[0] = qd_d
+        regressor[1] = tanh
+        regressor *= s
+        regressor *= self._friction_step
+        self._friction_delta = np.maximum(self._friction_delta - regressor, self._friction_floor)
+        self._refresh_friction()
+
+    @property
+    def delta_viscous(self) -> np.ndarray:
+        """Estimated change of viscous friction per joint (N m s/rad), shape (6,)."""
+        return self._friction_delta[0]
+
+    @property
+    def delta_coulomb(self) -> np.ndarray:
+        """Estimated change of Coulomb friction magnitude per joint (N m), shape (6,)."""
+        return self._friction_delta[1]
+
+    def set_friction_change(self, viscous: np.ndarray, coulomb: np.ndarray) -> None:
+        """Set the friction estimate's changes from the nominal model (for tests and warm starts)."""
+        self._friction_delta = np.maximum(np.array([viscous, coulomb], dtype=float), self._friction_floor)
+        self._refresh_friction()
+
+    def _refresh_friction(self) -> None:
+        """The estimated friction totals the law uses, from the nominal values and the changes."""
+        self._viscous_hat = self._viscous_nominal + self._friction_delta[0]
+        self._coulomb_hat_pos = self._coulomb_pos + self._friction_delta[1]
+        self._coulomb_hat_neg = self._coulomb_neg + self._friction_delta[1]
+
+    def _adapt(self, Yb: np.ndarray, Y6: np.ndarray | None, qd_d: np.ndarray, tanh: np.ndarray, s: np.ndarray) -> None:
         """theta_hat += -dt Gamma Y' s_dz, each group projected onto its physical set.
 
         s_dz is s with the dead zone taken off each joint (continuous, so the
@@ -474,23 +578,15 @@ class AdaptiveComputedTorqueLaw:
         if not s.any():
             return
         design, dt = self.design, self.dt
-        y6 = Y6.T @ s
-        if self._point:
+        if Y6 is None:
             # The payload's mass alone; m >= 0 keeps link 6 physical (a point mass adds a PSD term).
-            self.payload_mass = max(
-                0.0, self.payload_mass - dt * design.gamma_payload * float(self._payload_direction @ y6)
-            )
+            self.payload_mass = max(0.0, self.payload_mass - dt * design.gamma_payload * float(Yb[:, 6] @ s))
         else:
             # Link 6 in J'' = D J D: y' theta = <G, J> = <D^-1 G D^-1, J''>.
-            G = pseudo_inertia_gradient(y6)
+            G = pseudo_inertia_gradient(Y6.T @ s)
             step = (dt * design.gamma_link6) * (self._d_inv[:, None] * G * self._d_inv[None, :])
             self._J6_scaled = project_psd(self._J6_scaled - step)
         if self.gains.adapt_link_scales:
-            self.scales = np.clip(self.scales - dt * design.gamma_scale * (link_columns.T @ s), SCALE_MIN, SCALE_MAX)
-        if not self.gains.adapt_friction:
-            return
-        # Total friction stays >= 0 (viscous, and Coulomb in both directions).
-        self.delta_viscous = np.maximum(
-            self.delta_viscous - dt * self._gamma_viscous * qd_d * s, -self._viscous_nominal
-        )
-        self.delta_coulomb = np.maximum(self.delta_coulomb - dt * self._gamma_coulomb * tanh * s, self._coulomb_floor)
+            self.scales = np.clip(self.scales - dt * design.gamma_scale * (Yb[:, :5].T @ s), SCALE_MIN, SCALE_MAX)
+        if self.gains.adapt_friction:
+            self._adapt_friction(qd_d, tanh, s)

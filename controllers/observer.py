@@ -33,7 +33,7 @@ import pinocchio as pin
 
 from controllers.ctc import LOOP_DESIGN_POSE, PUMA_RATED_PAYLOAD, loop_inertia
 from puma_envs.constants import N_JOINTS
-from puma_envs.model import ArmParameters, RigidBodyModel
+from puma_envs.model import ArmParameters, RigidBodyModel, symmetric_from_upper
 
 DOB_OMEGA: tuple[float, ...] = (80.0, 80.0, 80.0, 80.0, 80.0, 160.0)
 """Per-joint bandwidth (rad/s) of the computed-torque loop, Kp = omega^2, Kv = 2 omega;
@@ -140,8 +140,7 @@ class MomentumObserver:
             )
             self.estimate = self.gain * self._residual
         model, data = self._model, self._data
-        A = pin.crba(model, data, q)
-        self.mass_matrix = np.triu(A) + np.triu(A, 1).T
+        self.mass_matrix = symmetric_from_upper(pin.crba(model, data, q))
         self.bias = pin.rnea(model, data, q, qd, self._zero).copy()
         self._qd = np.array(qd, dtype=float)
         self._applied = None

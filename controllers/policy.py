@@ -138,6 +138,8 @@ class ControllerPolicy:
         needs_model = action_mode == "torque" or self._torque_law
         self._model = RigidBodyModel(nominal) if needs_model else None
         self._actuator = actuator
+        # Only a law that integrates what was applied (an observer) needs the actuators replayed.
+        self._reports_applied = bool(getattr(self._laws[0], "USES_APPLIED", True))
         # What the last law_action saw and returned, per env (for applied()).
         self._last: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 
@@ -198,7 +200,7 @@ class ControllerPolicy:
         tau = law.torque(parts)
         u = self._model.forward_dynamics(q, qd, tau)
         action = tau if self.action_mode == "torque" else u
-        if self._actuator is not None:
+        if self._actuator is not None and self._reports_applied:
             law.applied_torque(actuate(self._actuator, action, q, qd, self._model).torque)
         self._last[index] = (q.copy(), qd.copy(), u)
         return action, u

@@ -177,6 +177,21 @@ def realistic_arm(links: tuple[LinkInertial, ...] = LINK_INERTIALS) -> ArmParame
     )
 
 
+_STRICT_UPPER = np.triu_indices(N_JOINTS, 1)
+_STRICT_LOWER = (_STRICT_UPPER[1], _STRICT_UPPER[0])
+
+
+def symmetric_from_upper(upper: np.ndarray) -> np.ndarray:
+    """A copy of a (6, 6) matrix whose strict lower triangle is overwritten by its upper one.
+
+    pinocchio's ``crba`` fills only the upper triangle (the lower holds stale values);
+    two index operations are several times cheaper than ``np.triu`` twice.
+    """
+    out = np.array(upper, dtype=float)
+    out[_STRICT_LOWER] = out[_STRICT_UPPER]
+    return out
+
+
 class RigidBodyModel:
     """Joint-space dynamics tau = A(q) qdd + H(q, qd), rotor inertia included.
 

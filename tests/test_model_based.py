@@ -71,6 +71,20 @@ def test_adaptive_ctc_on_the_exact_model_tracks_like_ctc() -> None:
     assert peak <= 1.05 * ctc_peak
 
 
+def test_the_rnea_path_equals_the_regressor_path(rng: np.random.Generator) -> None:
+    """With a point payload the law's two-model RNEA torque equals Y_SL theta_hat from pinocchio's regressor."""
+    fast = AdaptiveComputedTorqueLaw(realistic_arm(), 1e-3)
+    slow = AdaptiveComputedTorqueLaw(realistic_arm(), 1e-3)
+    slow._fast = False
+    for _ in range(20):
+        parts = {key: rng.uniform(-1, 1, N_JOINTS) for key in ("q", "qd", "q_ref", "qd_ref", "qdd_ref")}
+        for law in (fast, slow):
+            law.payload_mass = 2.5
+            law.set_friction_change(np.full(N_JOINTS, 0.1), np.full(N_JOINTS, 0.05))
+        np.testing.assert_allclose(fast.torque(parts), slow.torque(parts), rtol=1e-10, atol=1e-10)
+        assert fast.payload_mass == pytest.approx(slow.payload_mass, rel=1e-10)
+
+
 def test_the_estimate_stays_physically_consistent_however_badly_it_is_excited(rng: np.random.Generator) -> None:
     """Wild observations (errors of radians, 50 rad/s) for 2000 steps never make link 6 or friction unphysical."""
     law = AdaptiveComputedTorqueLaw(realistic_arm(), 1e-3, AdaptiveGains(rate=1000.0, payload_model="rigid-body"))
