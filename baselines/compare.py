@@ -198,10 +198,6 @@ def target_check(records: Sequence[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-PEAK_TOLERANCE = 1e-9
-"""Relative round-off under which two peak errors count as equal in :func:`classical_target_check`."""
-
-
 def classical_target_check(records: Sequence[dict[str, Any]]) -> str:
     """Whether the best of :data:`MODEL_BASED` meets its target against ``pfc-robust`` and ``ctc``."""
     rows_by_policy = _by_policy(records, "robustness")
@@ -227,11 +223,7 @@ def classical_target_check(records: Sequence[dict[str, Any]]) -> str:
             f" (target ≤ {CLASSICAL_TARGET:g}x), {diverged} diverged (target 0)",
             robust <= CLASSICAL_TARGET * reference and diverged == 0,
         ),
-        (
-            f"paper-tracking peak {peak:.6g} rad against ctc's {ctc_peak:.6g} (target: at or below;"
-            " within 1e-9 relative counts as equal, float round-off between two laws that coincide on the exact model)",
-            peak <= ctc_peak * (1.0 + PEAK_TOLERANCE),
-        ),
+        (f"paper-tracking peak {peak:.3g} rad against ctc's {ctc_peak:.3g} (target: at or below)", peak <= ctc_peak),
         (
             f"paper-model-error RMS {model_error:.3g} rad = {model_error / model_error_ref:.3g}x pfc-robust's"
             f" {model_error_ref:.3g} (target ≤ {CLASSICAL_TARGET:g}x)",

@@ -13,18 +13,23 @@ acceleration Y0(v) = Y(q, v, 0) is B(v, v) + gravity,
 
     C(q, q') q_r' = 1/4 [Y0(q' + q_r') - Y0(q' - q_r')] theta,
 
-so the whole Slotine-Li regressor costs three regressor calls.
+so the whole Slotine-Li regressor costs three regressor calls. K_D is
+(A_nominal(q) + F) diag(omega), F the loop inertia
+(:func:`~controllers.ctc.loop_inertia`).
 
 What is adapted is what a tool change and wear leave unknown, nothing else:
 
-- link 6's ten inertial parameters (the tool payload), kept as its scaled
-  pseudo-inertia J' = D J D, D = diag(1/l, 1/l, 1/l, 1), and projected onto
-  J' >= 0 (eigenvalue clipping). That set is exactly the physically
-  consistent one (mass >= 0, inertia positive semi-definite with the triangle
-  inequalities), and because the adaptation runs in J' coordinates with a
-  scalar gain, clipping is the metric projection of the Lyapunov function:
-  it never increases it;
-- one mass/inertia scale per link 1..5, kept in [SCALE_MIN, SCALE_MAX];
+- the tool payload. By default (``payload_model="point"``) a point mass
+  m_hat >= 0 at the tool point, which adds m_hat times a unit point mass to
+  link 6's ten parameters (Steiner), physical exactly when m_hat >= 0; the law
+  then computes Y_SL theta_hat by RNEA on two models (the nominal arm, a unit
+  payload) instead of the regressor, at half the cost. With
+  ``payload_model="rigid-body"`` all ten parameters of link 6 adapt, kept as
+  its pseudo-inertia J'' = D J D projected onto J'' >= 0 (eigenvalue
+  clipping): exactly the physically consistent set, and with a scalar gain in
+  J'' coordinates the clipping is the metric projection of the Lyapunov
+  function. That option is general but poorly conditioned on this arm;
+- optionally one mass/inertia scale per link 1..5, kept in [SCALE_MIN, SCALE_MAX];
 - viscous and Coulomb friction changes per joint, kept so that the total
   friction stays >= 0. Friction is compensated at the reference speed q_d'
   (desired compensation): the measured speed's noise is as large as the
@@ -403,7 +408,7 @@ class AdaptiveComputedTorqueLaw:
     def reset_estimate(self) -> None:
         """Estimate = the nominal model."""
         self._J6_scaled = self._d[:, None] * pseudo_inertia(self._theta_nominal[50:]) * self._d[None, :]
-        self.payload_mass = 0.0
+        self._payload_mass = 0.0
         self.scales = np.ones(5)
         self._friction_delta = np.zeros((2, N_JOINTS))
         self._refresh_friction()

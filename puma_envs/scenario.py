@@ -378,6 +378,18 @@ offset +/- 0.6 rad. Joint 2's range starts at -45 deg (-0.785 rad) and joint 3's
 ends at +45 deg, so joint 2's centre stays above -0.185 rad and joint 3's below
 +0.185 rad; joint 2 leans upwards, towards the paper's motion."""
 
+
+def _robustness_disturbances(torque: Sequence[float]) -> tuple[Disturbance, ...]:
+    """The robustness suites' disturbances, sized by a per-joint torque (N m): a 0.2 s torque
+    step of up to +/- that torque starting at 0.2-1.5 s, a 1-10 Hz torque sine of that
+    amplitude, and sensor noise of 1e-4 rad and 1e-2 rad/s."""
+    return (
+        TorqueStep(amplitude=tuple(Uniform(-a, a) for a in torque), start=Uniform(0.2, 1.5), duration=0.2),
+        TorqueSine(amplitude=tuple(torque), frequency=Uniform(1.0, 10.0), phase=Uniform(0.0, 2.0 * np.pi)),
+        SensorNoise(position_std=(1e-4,) * N_JOINTS, velocity_std=(1e-2,) * N_JOINTS),
+    )
+
+
 SCENARIOS: dict[str, Scenario] = {
     s.name: s
     for s in (
@@ -449,15 +461,7 @@ SCENARIOS: dict[str, Scenario] = {
                     coulomb=tuple(Uniform(0.0, a) for a in _PER_JOINT_TORQUE),
                 ),
             ),
-            disturbances=(
-                TorqueStep(
-                    amplitude=tuple(Uniform(-a, a) for a in _PER_JOINT_TORQUE),
-                    start=Uniform(0.2, 1.5),
-                    duration=0.2,
-                ),
-                TorqueSine(amplitude=_PER_JOINT_TORQUE, frequency=Uniform(1.0, 10.0), phase=Uniform(0.0, 2.0 * np.pi)),
-                SensorNoise(position_std=(1e-4,) * N_JOINTS, velocity_std=(1e-2,) * N_JOINTS),
-            ),
+            disturbances=_robustness_disturbances(_PER_JOINT_TORQUE),
             description=(
                 "Held-out robustness suite: payload 0-5 kg, inertia +/-30%, friction,"
                 " torque step and sine, sensor noise."
@@ -493,19 +497,7 @@ SCENARIOS.update(
                     ScaleInertia(factor=(Uniform(0.7, 1.3),) * N_JOINTS),
                     ScaleFriction(factor=(Uniform(*REALISTIC_FRICTION_SCALE),) * N_JOINTS),
                 ),
-                disturbances=(
-                    TorqueStep(
-                        amplitude=tuple(Uniform(-a, a) for a in REALISTIC_PER_JOINT_TORQUE),
-                        start=Uniform(0.2, 1.5),
-                        duration=0.2,
-                    ),
-                    TorqueSine(
-                        amplitude=REALISTIC_PER_JOINT_TORQUE,
-                        frequency=Uniform(1.0, 10.0),
-                        phase=Uniform(0.0, 2.0 * np.pi),
-                    ),
-                    SensorNoise(position_std=(1e-4,) * N_JOINTS, velocity_std=(1e-2,) * N_JOINTS),
-                ),
+                disturbances=_robustness_disturbances(REALISTIC_PER_JOINT_TORQUE),
                 description=(
                     "Held-out robustness suite on the realistic arm, whose model the controllers get: payload 0-5 kg,"
                     " inertia +/-30%, friction x0.5-1.5, torque step and sine, sensor noise."

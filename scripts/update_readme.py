@@ -2,6 +2,7 @@
 
 - the comparison, ``docs/compare/compare.md`` (``puma-bench compare --out docs/compare``);
 - the speed tables, ``docs/perf/perf.md`` (``puma-bench perf --out docs/perf``);
+- the paper reproduction's tables, ``docs/paper/paper.md`` (``puma-bench paper --out docs/paper``);
 - the parallel throughput, ``docs/throughput/throughput.md`` (``puma-bench throughput --out docs/throughput``);
 - the mutation counts, ``docs/mutation/*.md`` (``mutmut run`` and ``scripts/mutation_summary.py``)
   and the planted bugs caught (``scripts/planted_bugs.py``).
@@ -76,6 +77,31 @@ def mutation_block(root: Path = ROOT) -> str:
     )
 
 
+PAPER_SECTIONS = {
+    "ideal": "Summary, ideal",
+    "peak-torques": "Summary, peak-torques",
+    "realistic": "Paper model vs realistic arm (peak torques)",
+    "smoothing": "PFC smoothing sensitivity (ideal arm)",
+    "error-fit": "PFC error extrapolation (ideal arm)",
+    "robustness": "Robustness suite (peak torques)",
+    "compute": "Compute time per control step",
+}
+"""README slug -> the section of docs/paper/paper.md whose table the README shows."""
+
+
+def paper_markers(slug: str) -> tuple[str, str]:
+    """The README markers around the paper table ``slug``."""
+    return f"<!-- paper:{slug}:begin (scripts/update_readme.py) -->", f"<!-- paper:{slug}:end -->"
+
+
+def paper_block(slug: str, root: Path = ROOT) -> str:
+    """The table (and any lines up to the next heading) of one section of docs/paper/paper.md."""
+    lines = (root / "docs" / "paper" / "paper.md").read_text().splitlines()
+    start = lines.index(f"## {PAPER_SECTIONS[slug]}") + 1
+    end = next((i for i in range(start, len(lines)) if lines[i].startswith("## ")), len(lines))
+    return "\n".join(lines[start:end]).strip()
+
+
 def models_table(root: Path = ROOT) -> str:
     """One row per shipped model, read from its manifest."""
     rows = [
@@ -114,6 +140,12 @@ def main() -> int:
             return 1
     for begin, end, block in sections:
         text = _replace(text, begin, end, block())
+    for slug in PAPER_SECTIONS:
+        begin, end = paper_markers(slug)
+        if begin not in text or end not in text:
+            print(f"README.md lacks the markers {begin} ... {end}", file=sys.stderr)
+            return 1
+        text = _replace(text, begin, end, paper_block(slug))
     readme.write_text(text)
     return 0
 

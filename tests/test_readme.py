@@ -35,3 +35,12 @@ def test_readme_section_is_the_generated_one(begin: str, end: str, block: str) -
     text = (ROOT / "README.md").read_text()
     inside = text.split(getattr(module, begin), 1)[1].split(getattr(module, end), 1)[0]
     assert inside.strip() == getattr(module, block)(ROOT).strip()
+
+
+@pytest.mark.parametrize("slug", list(_update_readme().PAPER_SECTIONS))
+def test_readme_paper_tables_are_the_generated_ones(slug: str) -> None:
+    """Each paper table in README.md equals its section of docs/paper/paper.md (puma-bench paper)."""
+    module = _update_readme()
+    begin, end = module.paper_markers(slug)
+    inside = (ROOT / "README.md").read_text().split(begin, 1)[1].split(end, 1)[0]
+    assert inside.strip() == module.paper_block(slug, ROOT).strip()
