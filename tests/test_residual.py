@@ -28,7 +28,7 @@ def _run(env: gym.Env, act: object, steps: int | None = None) -> list[np.ndarray
 
 
 @pytest.mark.parametrize("env_id", ["PumaTracking-v0", OUTER])
-@pytest.mark.parametrize("base", ["ctc", "pfc-robust"])
+@pytest.mark.parametrize("base", ["ctc", "pfc-robust", "adaptive-ctc", "dob-ctc"])
 def test_zero_residual_is_the_classical_controller_bit_for_bit(env_id: str, base: str) -> None:
     """A residual policy that outputs 0 tracks exactly as the bare classical law (at any policy rate)."""
     env = make(env_id, scenario="paper-output-disturbance")
@@ -220,3 +220,24 @@ def test_the_residual_wrapper_defaults_to_pfc_robust() -> None:
         np.testing.assert_array_equal(a[0], b[0])
     env.close()
     explicit.close()
+
+
+@pytest.mark.parametrize("env_id", ["PumaTracking-v0", OUTER])
+def test_the_observer_takes_a_residual_as_a_known_input(env_id: str) -> None:
+    """On the exact model, dob-ctc's observer stays at round-off under a constant residual: it is told of it."""
+    from controllers.observer import ObserverGains
+    from controllers.registry import dob_ctc_policy
+    from controllers.residual import ResidualInnerLoop
+
+    env = make(env_id, scenario="paper-tracking", torque_limits=None)
+    inner = env.unwrapped
+    base = dob_ctc_policy(env, ObserverGains(design_payload=0.0))
+    inner.set_inner_loop(ResidualInnerLoop(base, inner.actuator, inner.nominal_model))
+    env.reset(seed=0)
+    law = base._laws[0]
+    residual = np.full(N_JOINTS, 0.5 if env_id == OUTER else 0.01)
+    estimates = []
+    for _ in range(500):
+        env.step(residual)
+        estimates.append(np.abs(law.estimate).max())
+    assert max(estimates) < 1e-8
