@@ -23,8 +23,8 @@ import numpy as np
 
 from baselines.stack import PolicyStack, to_raw_action
 
-ALGORITHMS = ("sac", "td3", "ppo")
-"""SB3 algorithms ``puma-train`` trains and :func:`load_policy` loads."""
+ALGORITHMS = ("sac", "td3", "ppo", "tqc", "crossq")
+"""Algorithms ``puma-train`` trains and :func:`load_policy` loads: SB3's, and sb3-contrib's TQC and CrossQ."""
 
 MANIFEST = "manifest.json"
 MODEL_ZIP = "model.zip"
@@ -34,6 +34,10 @@ def algorithm_class(name: str) -> Any:
     """The SB3 class of an algorithm name in :data:`ALGORITHMS`."""
     if name not in ALGORITHMS:
         raise ValueError(f"unknown algorithm {name!r}; choose one of {ALGORITHMS}")
+    if name in ("tqc", "crossq"):
+        import sb3_contrib
+
+        return {"tqc": sb3_contrib.TQC, "crossq": sb3_contrib.CrossQ}[name]
     import stable_baselines3
 
     return {"sac": stable_baselines3.SAC, "td3": stable_baselines3.TD3, "ppo": stable_baselines3.PPO}[name]

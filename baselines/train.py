@@ -100,6 +100,7 @@ class TrainConfig:
     buffer_size: int
     learning_starts: int
     nominal_fraction: float = 0.0
+    residual_init: str = "default"
 
     def stack(self) -> PolicyStack:
         kwargs: dict[str, Any] = {
@@ -132,6 +133,8 @@ class TrainConfig:
         args += ["--eval-every", str(self.eval_every), "--validation-episodes", str(self.validation_episodes)]
         args += ["--checkpoint-every", str(self.checkpoint_every), "--buffer-size", str(self.buffer_size)]
         args += ["--learning-starts", str(self.learning_starts), "--nominal-fraction", repr(self.nominal_fraction)]
+        if self.residual_init != "default":
+            args += ["--residual-init", self.residual_init]
         return shlex.join(args)
 
     def validation_pairs(self) -> list[tuple[str, int]]:
@@ -172,6 +175,12 @@ def parse_args(argv: Sequence[str] | None) -> tuple[TrainConfig, Path, bool]:
         default=0.0,
         help=f"share of training episodes drawn from {NOMINAL_SCENARIO} instead of {TRAIN_SCENARIO}, [0, 1)",
     )
+    parser.add_argument(
+        "--residual-init",
+        choices=RESIDUAL_INITS,
+        default="default",
+        help="zero: the actor's mean starts at exactly 0 with a small spread, so the residual starts off",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
     if args.timesteps < 1:
@@ -184,6 +193,8 @@ def parse_args(argv: Sequence[str] | None) -> tuple[TrainConfig, Path, bool]:
         )
     if args.residual_fraction is not None and args.residual_on is None:
         parser.error("--residual-fraction needs --residual-on")
+    if args.residual_init != "default" and args.residual_on is None:
+        parser.error("--residual-init needs --residual-on")
     try:
         parts = [float(x) for x in (args.residual_fraction or "0.25").split(",")]
         fraction: float | tuple[float, ...] = parts[0] if len(parts) == 1 else tuple(parts)
@@ -222,6 +233,7 @@ def parse_args(argv: Sequence[str] | None) -> tuple[TrainConfig, Path, bool]:
         buffer_size=args.buffer_size,
         learning_starts=args.learning_starts,
         nominal_fraction=float(args.nominal_fraction),
+        residual_init=args.residual_init,
     )
     return config, args.out, not args.no_progress
 
@@ -281,11 +293,57 @@ class ScenarioMix(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray]):
         return self.env.reset(seed=seed, options={**(options or {}), "scenario": name})
 
 
+RESIDUAL_INITS = ("default", "zero")
+"""Initial actors ``puma-train --residual-init`` offers."""
+
+ZERO_INIT_LOG_STD = -3.0
+"""Initial log-std of a zero-initialized actor (std 0.05 in the [-1, 1] action box): exploration
+small enough that the first residuals do not move the light wrist (Silver et al. 2018)."""
+
+
+def zero_initial_actor(model: Any, log_std: float = ZERO_INIT_LOG_STD) -> None:
+    """Make a new model's actor output exactly 0 in the mean with std exp(log_std).
+
+    The last layer of the mean is zeroed (weights and bias), so the first
+    policy is the classical law alone; the log-std layer (SAC, TQC, CrossQ) or
+    parameter (PPO) starts at ``log_std`` everywhere. TD3's deterministic actor
+    gets its last linear layer zeroed and its target copied.
+
+    Raises:
+        ValueError: If the model's actor has none of the known layouts.
+    """
+    import torch
+
+    with torch.no_grad():
+        actor = getattr(model, "actor", None)
+        if actor is not None and hasattr(actor, "log_std") and isinstance(actor.log_std, torch.nn.Linear):
+            for layer in (actor.mu,):
+                layer.weight.zero_()
+                layer.bias.zero_()
+            actor.log_std.weight.zero_()
+            actor.log_std.bias.fill_(log_std)
+            return
+        if actor is not None and isinstance(getattr(actor, "mu", None), torch.nn.Sequential):  # TD3
+            last = [m for m in actor.mu if isinstance(m, torch.nn.Linear)][-1]
+            last.weight.zero_()
+            last.bias.zero_()
+            model.actor_target.load_state_dict(actor.state_dict())
+            return
+        policy = model.policy
+        if hasattr(policy, "action_net") and hasattr(policy, "log_std"):  # PPO
+            policy.action_net.weight.zero_()
+            policy.action_net.bias.zero_()
+            policy.log_std.fill_(log_std)
+            return
+    raise ValueError(f"cannot zero-initialize the actor of {type(model).__name__}")
+
+
 def hyperparameters(config: TrainConfig) -> dict[str, Any]:
     """The algorithm's keyword arguments (SB3 defaults where not named)."""
     policy_kwargs: dict[str, Any] = {"net_arch": list(config.net)}
     common = {"gamma": 0.98, "seed": config.seed, "device": "cpu", "verbose": 0, "policy_kwargs": policy_kwargs}
-    if config.algo == "sac":
+    if config.algo in ("sac", "tqc", "crossq"):
+        # TQC and CrossQ keep SAC's entropy tuning; TQC its default 2 x 25 quantiles, 2 dropped per net.
         return {
             **common,
             "buffer_size": config.buffer_size,
@@ -301,7 +359,7 @@ def hyperparameters(config: TrainConfig) -> dict[str, Any]:
 
 def _versions() -> dict[str, str]:
     out = {"python": platform.python_version()}
-    for dist in ("puma-envs", "numpy", "torch", "stable-baselines3", "gymnasium", "pybullet", "pin"):
+    for dist in ("puma-envs", "numpy", "torch", "stable-baselines3", "sb3-contrib", "gymnasium", "pybullet", "pin"):
         try:
             out[dist] = metadata.version(dist)
         except metadata.PackageNotFoundError:
@@ -423,6 +481,8 @@ class Trainer:
         venv = VecNormalize(venv, norm_obs=True, norm_reward=False, clip_obs=10.0, gamma=0.98)
         params = hyperparameters(self.config)
         model = cls("MlpPolicy", venv, tensorboard_log=str(self.out / "tb"), **params)
+        if self.config.residual_init == "zero":
+            zero_initial_actor(model)
         return model, venv
 
     # -- validation --------------------------------------------------------------------

@@ -35,12 +35,14 @@ def _train(out: Path, algo: str, steps: int, *extra: str) -> dict:
         ("sac", ("--residual-on", "pfc-robust")),
         ("td3", ("--action-mode", "torque")),
         ("ppo", ("--action-mode", "outer_loop", "--action-repeat", "20")),
+        ("tqc", ("--residual-on", "dob-ctc", "--residual-init", "zero")),
+        ("crossq", ("--action-mode", "outer_loop")),
     ],
 )
 def test_each_algorithm_trains_and_its_model_reproduces_its_validation_return(
     tmp_path: Path, algo: str, extra: tuple[str, ...]
 ) -> None:
-    """A few hundred steps of SAC/TD3/PPO give a model whose loaded form reproduces its validation return exactly."""
+    """A few hundred steps of each algorithm give a model whose loaded form reproduces its validation return exactly."""
     manifest = _train(tmp_path, algo, 300, "--eval-every", "150", "--checkpoint-every", "200", *extra)
     assert manifest["total_timesteps"] >= 300
     assert (tmp_path / "training_curve.png").stat().st_size > 1000
@@ -57,6 +59,37 @@ def test_each_algorithm_trains_and_its_model_reproduces_its_validation_return(
         n = len(record.time)
         np.testing.assert_allclose(record.time, np.arange(1, n + 1) * 1e-3)
         assert record.error.shape == (n, N_JOINTS) and (record.terminated or n == round(4.0 / 1e-3))
+
+
+@pytest.mark.parametrize("algo", ["sac", "td3", "ppo", "tqc", "crossq"])
+def test_a_zero_initialized_residual_starts_as_the_bare_law(tmp_path: Path, algo: str) -> None:
+    """--residual-init zero: the new actor's deterministic action is exactly 0 for any observation."""
+    from baselines.learned import algorithm_class
+    from baselines.train import TrainConfig, hyperparameters, make_training_env, zero_initial_actor
+
+    config = TrainConfig(
+        algo=algo,
+        action_mode="outer_loop",
+        residual_on="ctc",
+        residual_fraction=0.25,
+        timesteps=10,
+        seed=0,
+        action_repeat=10,
+        net=(16, 16),
+        eval_every=10,
+        validation_episodes=1,
+        checkpoint_every=10,
+        buffer_size=100,
+        learning_starts=0,
+        residual_init="zero",
+    )
+    venv = make_training_env(config, tmp_path)
+    model = algorithm_class(algo)("MlpPolicy", venv, **hyperparameters(config))
+    zero_initial_actor(model)
+    observations = np.random.default_rng(0).normal(size=(8, *venv.observation_space.shape)).astype(np.float32)
+    actions, _ = model.predict(observations, deterministic=True)
+    np.testing.assert_array_equal(actions, 0.0)
+    venv.close()
 
 
 def test_loaded_policy_maps_to_raw_env_actions(tmp_path: Path) -> None:
