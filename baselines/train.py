@@ -364,13 +364,27 @@ def _versions() -> dict[str, str]:
             out[dist] = metadata.version(dist)
         except metadata.PackageNotFoundError:
             out[dist] = "not installed"
-    try:
-        here = Path(__file__).resolve().parent
-        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=10)
-        out["git_commit"] = commit.stdout.strip() if commit.returncode == 0 else "unknown"
-    except (OSError, subprocess.SubprocessError):
-        out["git_commit"] = "unknown"
+    out["git_commit"] = _git_commit()
     return out
+
+
+def _git_commit() -> str:
+    """The checkout's HEAD commit, marked ``+dirty`` when tracked files differ from it; "unknown" outside git."""
+    here = Path(__file__).resolve().parent
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=10)
+        if commit.returncode != 0:
+            return "unknown"
+        status = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=here,
+            capture_output=True,
+            text=True,
+            timeout=10,
+        )
+        return commit.stdout.strip() + ("+dirty" if status.stdout.strip() else "")
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
 
 
 def _write_json(path: Path, data: Any) -> None:
@@ -522,7 +536,12 @@ class Trainer:
         model, venv = self._load_or_create()
         # Every invocation and where it started: a resumed model's history is part of its provenance.
         self.state.setdefault("invocations", []).append(
-            {"command": self.command, "at_timesteps": int(model.num_timesteps), "time": time.time()}
+            {
+                "command": self.command,
+                "at_timesteps": int(model.num_timesteps),
+                "time": time.time(),
+                "git_commit": _git_commit(),
+            }
         )
         trainer = self
         config = self.config

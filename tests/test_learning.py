@@ -123,11 +123,14 @@ def test_a_changed_model_zip_is_refused_before_unpickling(tmp_path: Path, monkey
 
 
 def test_rerun_extends_and_a_changed_option_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    """Rerunning with more --timesteps resumes to the new total; other changed options are refused."""
+    """Rerunning with more --timesteps resumes to the new total and is recorded; other changed options are refused."""
     _train(tmp_path, "sac", 100, "--eval-every", "100", "--checkpoint-every", "100")
     manifest = _train(tmp_path, "sac", 200, "--eval-every", "100", "--checkpoint-every", "100")
     assert manifest["total_timesteps"] == 200
     assert "resuming" in capsys.readouterr().out
+    # Both invocations, the first included, each with the commit it ran at.
+    assert [i["at_timesteps"] for i in manifest["invocations"]] == [0, 100]
+    assert all(i["git_commit"] for i in manifest["invocations"])
     with pytest.raises(SystemExit, match="other settings"):
         _train(tmp_path, "sac", 200, "--eval-every", "100", "--checkpoint-every", "100", "--seed", "3")
 
