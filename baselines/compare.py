@@ -64,6 +64,16 @@ def comparison_jobs(models: Sequence[Path], suites: Sequence[str] = SUITES) -> l
     doubles = sorted({label for label in labels if labels.count(label) > 1})
     if doubles:
         raise ValueError(f"policy labels {doubles} appear twice; model directories need distinct names")
+    keys: dict[str, set[str]] = {}
+    for p in policies:
+        if p.configuration:
+            keys.setdefault(p.configuration, set()).add(p.configuration_key)
+    mixed = sorted(name for name, k in keys.items() if len(k) > 1)
+    if mixed:
+        raise ValueError(
+            f"model directories named {mixed} plus -s<seed> were trained with different settings;"
+            " only the seed may differ within a configuration (rename one)"
+        )
     return [
         make_job(policy, scenario, seed, ENV_ID, keep_trace=suite == "paper")
         for suite in suites
@@ -270,6 +280,100 @@ def joint_table(records: Sequence[dict[str, Any]], suite: str) -> str:
     return markdown_table(["policy", *[f"joint {j + 1}" for j in range(6)]], rows)
 
 
+REPORT_SEED = 0
+"""Seed of the report's bootstrap generator: a report is a pure function of its records."""
+
+PROFILE_SUITES = ("robustness", "robustness-realistic")
+"""Suites whose performance profiles go into ``performance_profile.png``."""
+
+
+def configurations(records: Sequence[dict[str, Any]]) -> dict[str, list[str]]:
+    """Learned policy labels grouped by training configuration (the model directory without ``-s<seed>``)."""
+    groups: dict[str, list[str]] = {}
+    for r in records:
+        config = r["job"]["policy"].get("configuration")
+        if config and r["policy"] not in groups.setdefault(config, []):
+            groups[config].append(r["policy"])
+    return groups
+
+
+def score_matrix(records: Sequence[dict[str, Any]], policies: Sequence[str], suite: str) -> np.ndarray:
+    """RMS errors (rad), shape (len(policies), episodes of the suite); a diverged episode scores pi rad."""
+    pairs = puma_envs.evaluation_suite(suite)
+    by = {(r["policy"], r["scenario"], r["seed"]): r for r in records}
+    rows = []
+    for p in policies:
+        row = []
+        for scenario, seed in pairs:
+            r = by[(p, scenario, seed)]
+            # Past divergence the RMS covers only the periods before it: a fixed, large score ranks it last.
+            row.append(np.pi if r["diverged"] else float(r["overall_rms_error"]))
+        rows.append(row)
+    return np.array(rows)
+
+
+def seeds_table(records: Sequence[dict[str, Any]], suite: str) -> str:
+    """Per learned configuration on a suite: per-seed medians, IQM with its 95 % CI, P(better than best classical)."""
+    from baselines.stats import CONFIDENCE, iqm, probability_of_improvement, stratified_bootstrap_ci
+
+    rows_by_policy = _by_policy(records, suite)
+    best = _best(rows_by_policy, CLASSICAL_ORDER)
+    if best is None:
+        return "No classical controller was evaluated on this suite."
+    reference = score_matrix(records, [best], suite)
+    rng = np.random.default_rng(REPORT_SEED)
+    rows = []
+    for config, labels in configurations(records).items():
+        labels = [label for label in labels if label in rows_by_policy]
+        if not labels:
+            continue
+        scores = score_matrix(records, labels, suite)
+        low, high = stratified_bootstrap_ci(scores, rng)
+        rows.append(
+            [
+                config,
+                len(labels),
+                ", ".join(f"{np.median(row):.3g}" for row in scores),
+                f"{iqm(scores):.3g} [{low:.3g}, {high:.3g}]",
+                f"{probability_of_improvement(scores, reference):.2f}",
+            ]
+        )
+    header = [
+        "configuration",
+        "seeds",
+        "median RMS per seed (rad)",
+        f"IQM RMS (rad) [{100 * CONFIDENCE:.0f} % CI]",
+        f"P(better than `{best}`)",
+    ]
+    return markdown_table(header, rows)
+
+
+def plot_profiles(records: Sequence[dict[str, Any]], path: Path) -> None:
+    """Performance profiles: fraction of (seed, episode) runs with RMS error at or below tau, per policy."""
+    from baselines.report import _pyplot
+    from baselines.stats import performance_profile
+
+    plt = _pyplot()
+    taus = np.logspace(-5, 0, 200)
+    fig, axes = plt.subplots(1, len(PROFILE_SUITES), figsize=(5.5 * len(PROFILE_SUITES), 4), sharey=True)
+    groups = configurations(records)
+    for ax, suite in zip(np.atleast_1d(axes), PROFILE_SUITES, strict=True):
+        present = _by_policy(records, suite)
+        curves = [(p, [p]) for p in CLASSICAL_ORDER if p in present]
+        curves += [(c, [label for label in labels if label in present]) for c, labels in groups.items()]
+        for name, labels in curves:
+            if labels:
+                ax.semilogx(taus, performance_profile(score_matrix(records, labels, suite), taus), label=name, lw=1.2)
+        ax.set_title(suite)
+        ax.set_xlabel("RMS tracking error tau (rad)")
+        ax.grid(True, which="both", alpha=0.3)
+    np.atleast_1d(axes)[0].set_ylabel("fraction of runs with error <= tau")
+    np.atleast_1d(axes)[-1].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def write_csv(records: Sequence[dict[str, Any]], path: Path) -> None:
     """One row per episode: policy, scenario, seed, digest, overall and per-joint errors."""
     fields = ["policy", "scenario", "seed", "episode_digest", "diverged", "overall_rms_error", "overall_max_error"]
@@ -374,6 +478,20 @@ def report(records: Sequence[dict[str, Any]], out: Path) -> str:
     ]
     parts += ["## Model-based classical target", "", classical_target_check(records), ""]
     parts += ["## Learning target", "", target_check(records), ""]
+    if configurations(records):
+        parts += [
+            "## Learned configurations over training seeds",
+            "",
+            "Per configuration (the model directory without `-s<seed>`): the median over episodes for each seed,"
+            " the interquartile mean over seeds x episodes with a 95 % stratified-bootstrap interval (runs"
+            " resampled within each episode, rliable's definition; one seed gives no interval), and the"
+            " probability that a seed's episode error is below the best classical law's. A diverged episode"
+            " scores pi rad. Profiles: `performance_profile.png`.",
+            "",
+        ]
+        for suite in HELD_OUT:
+            if any(_suite_of(r) == suite for r in records):
+                parts += [f"### {suite}", "", seeds_table(records, suite), ""]
     parts += ["## Paper scenarios", "", paper_table(records), ""]
     for suite in HELD_OUT:
         if any(_suite_of(r) == suite for r in records):
@@ -396,6 +514,8 @@ def report(records: Sequence[dict[str, Any]], out: Path) -> str:
     write_csv(records, out / "compare.csv")
     plot_tracking(records, out / "tracking_error.png")
     plot_sweeps(records, out / "robustness_curves.png")
+    if any(_suite_of(r) in PROFILE_SUITES for r in records):
+        plot_profiles(records, out / "performance_profile.png")
     return text
 
 

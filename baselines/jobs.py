@@ -14,6 +14,7 @@ import hashlib
 import json
 import multiprocessing
 import os
+import re
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
@@ -49,6 +50,13 @@ def _canonical(data: Any) -> str:
     return json.dumps(data, sort_keys=True, separators=(",", ":"), allow_nan=False)
 
 
+def configuration_key(manifest: Mapping[str, Any]) -> str:
+    """SHA-256 (16 hex digits) of what a model was trained with, its seed and output directory left out."""
+    config = {k: v for k, v in manifest.get("config", {}).items() if k not in ("seed",)}
+    described = {"algorithm": manifest.get("algorithm"), "stack": manifest.get("stack"), "config": config}
+    return hashlib.sha256(_canonical(described).encode()).hexdigest()[:16]
+
+
 @dataclass(frozen=True)
 class PolicySpec:
     """Which policy a job runs.
@@ -58,12 +66,19 @@ class PolicySpec:
         label: Name in tables (default: the controller's or the directory's name).
         model_sha256: For a model, its zip's hash (part of the job key, so a
             retrained model is never mistaken for the old one); filled by :meth:`model`.
+        options: For ``pfc``, changed design fields.
+        configuration: For a model, the name of its training configuration: the
+            directory's name without a trailing ``-s<seed>``; models of one
+            configuration are reported together over their seeds.
+        configuration_key: For a model, a hash of its manifest's configuration without the seed.
     """
 
     name: str
     label: str = ""
     model_sha256: str = ""
     options: tuple[tuple[str, float], ...] = ()
+    configuration: str = ""
+    configuration_key: str = ""
 
     @classmethod
     def classical(cls, name: str, options: Mapping[str, float] | None = None, label: str = "") -> PolicySpec:
@@ -96,7 +111,13 @@ class PolicySpec:
         """A trained model directory (its manifest is read, nothing unpickled)."""
         manifest = read_manifest(directory)
         path = Path(directory).resolve()
-        return cls(name=str(path), label=path.name, model_sha256=manifest["sha256"])
+        return cls(
+            name=str(path),
+            label=path.name,
+            model_sha256=manifest["sha256"],
+            configuration=re.sub(r"-s\d+$", "", path.name),
+            configuration_key=configuration_key(manifest),
+        )
 
     @property
     def is_model(self) -> bool:
@@ -133,6 +154,7 @@ class Job:
                 "sha256": self.policy.model_sha256,
                 # Only when set, so the keys of plain controllers' jobs stay what they were.
                 **({"options": dict(self.policy.options)} if self.policy.options else {}),
+                **({"configuration": self.policy.configuration} if self.policy.configuration else {}),
             },
             "scenario": self.scenario,
             "scenario_hash": puma_envs.SCENARIOS[self.scenario].hash,

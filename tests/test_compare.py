@@ -11,9 +11,11 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
-from baselines.compare import comparison_jobs, report
+import puma_envs
+from baselines.compare import ENV_ID, comparison_jobs, report
 from baselines.jobs import PolicySpec, ResultsFile, make_job, run_jobs
 
 
@@ -159,3 +161,55 @@ def test_process_workers_give_torch_one_thread_each() -> None:
 
     results = [threads for _, threads in execute(_torch_threads, _jobs()[:2], "process", 2)]
     assert results == [1, 1]
+
+
+def _manifest_dir(root: Path, name: str, seed: int, net: list[int]) -> Path:
+    directory = root / name
+    directory.mkdir()
+    manifest = {"algorithm": "sac", "stack": {"env_id": ENV_ID}, "sha256": name, "config": {"seed": seed, "net": net}}
+    (directory / "manifest.json").write_text(json.dumps(manifest))
+    return directory
+
+
+def test_seeds_of_one_configuration_are_grouped_and_a_mismatch_is_refused(tmp_path: Path) -> None:
+    """x-s0 and x-s1 with equal settings form configuration x; a different setting under one name is an error."""
+    from baselines.compare import configurations
+
+    same = [_manifest_dir(tmp_path, f"x-s{s}", s, [64, 64]) for s in (0, 1)]
+    jobs = comparison_jobs(same, ["paper"])
+    labels = {j.policy.label: j.policy.configuration for j in jobs if j.policy.is_model}
+    assert labels == {"x-s0": "x", "x-s1": "x"}
+    records = [{"policy": j.policy.label, "job": j.to_json()} for j in jobs]
+    assert configurations(records) == {"x": ["x-s0", "x-s1"]}
+    other = _manifest_dir(tmp_path, "x-s2", 2, [256, 256])
+    with pytest.raises(ValueError, match="only the seed may differ"):
+        comparison_jobs([*same, other], ["paper"])
+
+
+def test_the_seed_table_is_computed_from_the_records() -> None:
+    """The IQM and P(improvement) columns equal baselines.stats on the records' score matrices."""
+    from baselines.compare import score_matrix, seeds_table
+    from baselines.stats import iqm, probability_of_improvement
+
+    pairs = puma_envs.evaluation_suite("robustness")
+    rng = np.random.default_rng(5)
+    records = []
+    for policy, config, scale in (("ctc", "", 1.0), ("m-s0", "m", 0.5), ("m-s1", "m", 2.0)):
+        for scenario, seed in pairs:
+            job = {"policy": {"name": policy, **({"configuration": config} if config else {})}}
+            err = float(scale * rng.uniform(0.5, 1.5))
+            records.append(
+                {
+                    "policy": policy,
+                    "job": job,
+                    "scenario": scenario,
+                    "seed": seed,
+                    "diverged": False,
+                    "overall_rms_error": err,
+                    "overall_max_error": err,
+                }
+            )
+    text = seeds_table(records, "robustness")
+    scores = score_matrix(records, ["m-s0", "m-s1"], "robustness")
+    assert f"{iqm(scores):.3g} [" in text
+    assert f"| {probability_of_improvement(scores, score_matrix(records, ['ctc'], 'robustness')):.2f} |" in text
