@@ -114,7 +114,8 @@ class PolicySpec:
         return cls(
             name=str(path),
             label=path.name,
-            model_sha256=manifest["sha256"],
+            # The content hash (zip, stack, normalization): a re-sealed or edited model is a new job.
+            model_sha256=manifest.get("content_sha256") or manifest["sha256"],
             configuration=re.sub(r"-s\d+$", "", path.name),
             configuration_key=configuration_key(manifest),
         )

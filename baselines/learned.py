@@ -163,6 +163,20 @@ def read_manifest(directory: str | Path) -> dict[str, Any]:
     return manifest
 
 
+def content_sha256(manifest: dict[str, Any]) -> str:
+    """SHA-256 of what a model directory means: its zip's hash, its stack and its normalization.
+
+    ``load_policy`` checks it, so an edited stack (another env, residual base or
+    action scale) or normalization is refused like a changed zip.
+    """
+    described = {
+        "model": manifest["sha256"],
+        "stack": manifest["stack"],
+        "normalization": manifest.get("normalization"),
+    }
+    return hashlib.sha256(json.dumps(described, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+
+
 def verified_model_bytes(directory: str | Path) -> bytes:
     """The model zip's bytes, after checking their SHA-256 against the manifest.
 
@@ -184,20 +198,27 @@ def verified_model_bytes(directory: str | Path) -> bytes:
         raise ValueError(
             f"{path}: sha256 {actual} does not match the manifest's {manifest['sha256']}; refusing to unpickle it"
         )
+    expected = manifest.get("content_sha256")
+    if expected != content_sha256(manifest):
+        where = directory / MANIFEST
+        if expected is None:
+            raise ValueError(f"{where}: no content_sha256 (python scripts/seal_manifest.py {directory} adds it)")
+        raise ValueError(f"{where}: its stack or normalization changed since training (content_sha256 differs)")
     return data
 
 
 def load_policy(directory: str | Path, name: str | None = None) -> LearnedPolicy:
     """Load a shipped or trained model as a raw-observation, raw-action policy.
 
-    The zip's hash is checked before SB3 unpickles anything.
+    The zip's hash and the manifest's content hash (zip, stack and normalization,
+    :func:`content_sha256`) are checked before SB3 unpickles anything.
 
     Args:
         directory: A model directory (``models/<name>/`` or ``puma-train --out``).
         name: Label for reports (default: the directory's name).
 
     Raises:
-        ValueError: If the manifest is unreadable, the algorithm unknown, or the zip's hash differs.
+        ValueError: If the manifest is unreadable, the algorithm unknown, or the zip's or the content hash differs.
     """
     directory = Path(directory)
     manifest = read_manifest(directory)

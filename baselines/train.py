@@ -42,6 +42,7 @@ from baselines.learned import (
     LearnedPolicy,
     ObservationNormalizer,
     algorithm_class,
+    content_sha256,
     sha256_of,
 )
 from baselines.stack import RESIDUAL_CHOICES, NetworkActions, PolicyStack
@@ -592,6 +593,7 @@ class Trainer:
             "stack": self.stack.to_json(),
             "normalization": best["normalization"],
             "sha256": sha256_of(self.out / MODEL_ZIP),
+            "content_sha256": "",  # set below, once the manifest it hashes is complete
             "config": self.config.to_json(),
             "hyperparameters": {k: v for k, v in hyperparameters(self.config).items() if k != "device"},
             # The configuration as one command; the literal invocations (with resumes) follow.
@@ -605,6 +607,7 @@ class Trainer:
             "validation": best["validation"],
             "history": self.state["history"],
         }
+        manifest["content_sha256"] = content_sha256(manifest)
         _write_json(self.out / MANIFEST, manifest)
         plot_training_curve(self.out)
         return self.out

@@ -168,3 +168,24 @@ def test_sb3_evaluate_policy_runs_the_classical_adapters() -> None:
         mean, std = evaluate_policy(make_policy(name, env), env, n_eval_episodes=1)
         assert -1e-2 < mean < 0 and std == 0.0
     env.close()
+
+
+@pytest.mark.parametrize("field", ["stack", "normalization"])
+def test_an_edited_stack_or_normalization_is_refused(tmp_path: Path, field: str) -> None:
+    """The content hash covers the stack and the normalization: editing either makes load_policy refuse the model."""
+    source = Path(__file__).resolve().parent.parent / "models" / "sac-residual-pfc-robust"
+    target = tmp_path / "model"
+    shutil.copytree(source, target)
+    load_policy(target)  # sealed as shipped
+    manifest = json.loads((target / "manifest.json").read_text())
+    if field == "stack":
+        manifest["stack"]["residual_fraction"] = 0.5
+    else:
+        manifest["normalization"]["clip"] = 5.0
+    (target / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(ValueError, match="stack or normalization changed"):
+        load_policy(target)
+    del manifest["content_sha256"]
+    (target / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(ValueError, match="seal_manifest"):
+        load_policy(target)
