@@ -10,12 +10,13 @@ finished keys on a rerun.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import multiprocessing
 import os
 import re
-from collections.abc import Callable, Iterable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -48,6 +49,51 @@ TRACE_DECIMATION = 5
 
 def _canonical(data: Any) -> str:
     return json.dumps(data, sort_keys=True, separators=(",", ":"), allow_nan=False)
+
+
+RECORD_CODE = (
+    "puma_envs",
+    "controllers",
+    "baselines/evaluate.py",
+    "baselines/metrics.py",
+    "baselines/jobs.py",
+    "baselines/learned.py",
+    "baselines/stack.py",
+)
+"""What computes a job's record, relative to the repository root: the env, the controllers,
+the evaluator, the metrics, the job runner and the model loader (a package means all its
+``.py`` files and the URDF asset)."""
+
+
+def source_digest(root: Path, parts: Sequence[str] = RECORD_CODE) -> str:
+    """SHA-256 (16 hex digits) of the named source files under ``root``, by relative path and content.
+
+    A copy of the same tree elsewhere gives the same digest; any changed byte, or
+    an added or removed file, gives another.
+
+    Raises:
+        ValueError: If a named part is missing.
+    """
+    files: list[Path] = []
+    for part in parts:
+        path = root / part
+        if path.is_dir():
+            files += sorted(p for p in path.rglob("*") if p.suffix in (".py", ".urdf") and "__pycache__" not in p.parts)
+        elif path.is_file():
+            files.append(path)
+        else:
+            raise ValueError(f"{path}: part of the record code {list(parts)} is missing")
+    digest = hashlib.sha256()
+    for path in files:
+        digest.update(path.relative_to(root).as_posix().encode() + b"\0")
+        digest.update(hashlib.sha256(path.read_bytes()).digest())
+    return digest.hexdigest()[:16]
+
+
+@functools.lru_cache(maxsize=1)
+def record_code_digest() -> str:
+    """:func:`source_digest` of this installation (computed once per process)."""
+    return source_digest(Path(__file__).resolve().parent.parent)
 
 
 def configuration_key(manifest: Mapping[str, Any]) -> str:
@@ -146,8 +192,9 @@ class Job:
     keep_trace: bool = False
 
     def to_json(self) -> dict[str, Any]:
-        # The scenario's content hash and the package version are part of the key: a
-        # changed scenario or a new release never reuses an old result.
+        # The scenario's content hash, the package version and the digest of the code that
+        # computes records are part of the key: a changed scenario, release or controller
+        # never reuses an old result.
         return {
             "policy": {
                 "name": self.policy.name,
@@ -160,6 +207,8 @@ class Job:
             "scenario": self.scenario,
             "scenario_hash": puma_envs.SCENARIOS[self.scenario].hash,
             "version": puma_envs.__version__,
+            # The code that computes the record: a changed env, controller or evaluator is a new job.
+            "code": record_code_digest(),
             "seed": self.seed,
             "env_id": self.env_id,
             "env_kwargs": dict(self.env_kwargs),

@@ -213,3 +213,40 @@ def test_the_seed_table_is_computed_from_the_records() -> None:
     scores = score_matrix(records, ["m-s0", "m-s1"], "robustness")
     assert f"{iqm(scores):.3g} [" in text
     assert f"| {probability_of_improvement(scores, score_matrix(records, ['ctc'], 'robustness')):.2f} |" in text
+
+
+def test_a_changed_controller_or_env_invalidates_old_records(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The record-code digest is the tree's: a copy keeps it, an edited controller or env file changes it,
+    and a job whose digest changed is run again instead of reusing its old record."""
+    import shutil
+
+    import baselines.jobs as jobs_module
+    from baselines.jobs import RECORD_CODE, source_digest
+
+    root = Path(__file__).resolve().parent.parent
+    copy = tmp_path / "tree"
+    for part in RECORD_CODE:
+        src, dst = root / part, copy / part
+        if src.is_dir():
+            shutil.copytree(src, dst, ignore=shutil.ignore_patterns("__pycache__"))
+        else:
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(src, dst)
+    assert source_digest(copy) == source_digest(root)
+    for edited in ("controllers/ctc.py", "puma_envs/env.py"):
+        path = copy / edited
+        original = path.read_bytes()
+        path.write_bytes(original + b"\n# a change\n")
+        assert source_digest(copy) != source_digest(root)
+        path.write_bytes(original)
+    assert source_digest(copy) == source_digest(root)
+
+    job = make_job(PolicySpec.classical("ctc"), "paper-tracking", 0)
+    results = ResultsFile(tmp_path / "r.jsonl")
+    run_jobs([job], results, progress=False)
+    old_key = job.key
+    monkeypatch.setattr(jobs_module, "record_code_digest", lambda: "another-tree")
+    rerun = make_job(PolicySpec.classical("ctc"), "paper-tracking", 0)
+    assert old_key in results and rerun.key != old_key and rerun.key not in results
+    run_jobs([rerun], results, progress=False)
+    assert len(results.records) == 2
