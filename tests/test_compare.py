@@ -23,10 +23,10 @@ def _default_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
-def _jobs() -> list:
+def _jobs(names: tuple[str, ...] = ("ctc", "pfc-robust")) -> list:
     return [
         make_job(PolicySpec.classical(name), scenario, seed)
-        for name in ("ctc", "pfc-robust")
+        for name in names
         for scenario, seed in (("robustness", 1000), ("paper-output-disturbance", 0))
     ]
 
@@ -43,9 +43,10 @@ def test_jobs_pickle_and_their_key_is_their_content() -> None:
 
 @pytest.mark.timeout(300)
 def test_serial_and_process_executors_give_identical_records(tmp_path: Path) -> None:
-    """The same jobs give bit-identical records in one process and in two spawned workers."""
-    serial = run_jobs(_jobs(), ResultsFile(tmp_path / "a.jsonl"), "serial", progress=False)
-    parallel = run_jobs(_jobs(), ResultsFile(tmp_path / "b.jsonl"), "process", workers=2, progress=False)
+    """The same jobs give bit-identical records in one process and in two spawned workers (stateful laws too)."""
+    names = ("ctc", "pfc-robust", "adaptive-ctc", "dob-ctc")
+    serial = run_jobs(_jobs(names), ResultsFile(tmp_path / "a.jsonl"), "serial", progress=False)
+    parallel = run_jobs(_jobs(names), ResultsFile(tmp_path / "b.jsonl"), "process", workers=2, progress=False)
     assert serial == parallel
     assert all(r["episode_digest"] for r in serial.values())
 
