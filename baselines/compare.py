@@ -348,6 +348,15 @@ def seeds_table(records: Sequence[dict[str, Any]], suite: str) -> str:
     return markdown_table(header, rows)
 
 
+def _save_panels(plt: Any, fig: Any, axes: Any, ylabel: str, path: Path) -> None:
+    """Label the first panel's y axis, put the legend in the last, and write the figure."""
+    np.atleast_1d(axes)[0].set_ylabel(ylabel)
+    np.atleast_1d(axes)[-1].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def plot_profiles(records: Sequence[dict[str, Any]], path: Path) -> None:
     """Performance profiles: fraction of (seed, episode) runs with RMS error at or below tau, per policy."""
     from baselines.report import _pyplot
@@ -359,19 +368,16 @@ def plot_profiles(records: Sequence[dict[str, Any]], path: Path) -> None:
     groups = configurations(records)
     for ax, suite in zip(np.atleast_1d(axes), PROFILE_SUITES, strict=True):
         present = _by_policy(records, suite)
-        curves = [(p, [p]) for p in CLASSICAL_ORDER if p in present]
-        curves += [(c, [label for label in labels if label in present]) for c, labels in groups.items()]
-        for name, labels in curves:
+        curves = [(p, [p], "-") for p in CLASSICAL_ORDER if p in present]
+        curves += [(c, [label for label in labels if label in present], "--") for c, labels in groups.items()]
+        for name, labels, style in curves:  # classical solid, learned dashed
             if labels:
-                ax.semilogx(taus, performance_profile(score_matrix(records, labels, suite), taus), label=name, lw=1.2)
+                profile = performance_profile(score_matrix(records, labels, suite), taus)
+                ax.semilogx(taus, profile, style, label=name, lw=1.2)
         ax.set_title(suite)
         ax.set_xlabel("RMS tracking error tau (rad)")
         ax.grid(True, which="both", alpha=0.3)
-    np.atleast_1d(axes)[0].set_ylabel("fraction of runs with error <= tau")
-    np.atleast_1d(axes)[-1].legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save_panels(plt, fig, axes, "fraction of runs with error <= tau", path)
 
 
 def write_csv(records: Sequence[dict[str, Any]], path: Path) -> None:
@@ -401,11 +407,7 @@ def plot_tracking(records: Sequence[dict[str, Any]], path: Path) -> None:
         ax.set_title(scenario)
         ax.set_xlabel("time (s)")
         ax.grid(True, which="both", alpha=0.3)
-    np.atleast_1d(axes)[0].set_ylabel("max joint |y - q_ref| (rad)")
-    np.atleast_1d(axes)[-1].legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save_panels(plt, fig, axes, "max joint |y - q_ref| (rad)", path)
 
 
 def sweep_table(records: Sequence[dict[str, Any]], family: str) -> str:
