@@ -12,10 +12,13 @@ in the discrete form that matches the plant's integrator
 (:class:`MomentumObserver`). The law
 (``dob-ctc``) is textbook computed torque plus the estimate fed forward::
 
-    tau = A(q) (q_d'' - K_v e' - K_p e) + C(q, q') q' + g(q) + F(q_d') - r
+    tau = A(q) (q_d'' - K_v e' - K_p e) + C(q, q') q' + g(q) + F(q_d') - r - L (q_d'' - lag(q_d''))
 
-A and C are the loop model's: the nominal model plus :func:`~controllers.ctc.loop_inertia`
-on the diagonal, the inertia that centres the loop on the payload range.
+A and C are the loop model's: the nominal model plus the loop inertia L =
+:func:`~controllers.ctc.loop_inertia` on the diagonal, which centres the loop on
+the payload range. On an exact plant r tracks L q'' with the observer's lag;
+the last term feeds L q_d'' through the same first-order lag, so L changes the
+response to disturbances and not to the reference.
 
 The model's friction is compensated at the reference speed and left out of
 the observer's momentum balance, so the observer estimates the friction the
