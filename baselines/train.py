@@ -102,6 +102,8 @@ class TrainConfig:
     learning_starts: int
     nominal_fraction: float = 0.0
     residual_init: str = "default"
+    residual_cost: float = 0.0
+    ent_coef: str | float = "auto"
 
     def stack(self) -> PolicyStack:
         kwargs: dict[str, Any] = {
@@ -136,6 +138,10 @@ class TrainConfig:
         args += ["--learning-starts", str(self.learning_starts), "--nominal-fraction", repr(self.nominal_fraction)]
         if self.residual_init != "default":
             args += ["--residual-init", self.residual_init]
+        if self.residual_cost:
+            args += ["--residual-cost", repr(self.residual_cost)]
+        if self.ent_coef != "auto":
+            args += ["--ent-coef", repr(self.ent_coef)]
         return shlex.join(args)
 
     def validation_pairs(self) -> list[tuple[str, int]]:
@@ -182,6 +188,15 @@ def parse_args(argv: Sequence[str] | None) -> tuple[TrainConfig, Path, bool]:
         default="default",
         help="zero: the actor's mean starts at exactly 0 with a small spread, so the residual starts off",
     )
+    parser.add_argument(
+        "--residual-cost",
+        type=float,
+        default=0.0,
+        help="reward cost w * mean(a^2) per second on the network's residual action a in [-1, 1]^6",
+    )
+    parser.add_argument(
+        "--ent-coef", default="auto", help="SAC/TQC/CrossQ entropy coefficient: 'auto' (tuned) or a fixed number"
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
     if args.timesteps < 1:
@@ -196,6 +211,20 @@ def parse_args(argv: Sequence[str] | None) -> tuple[TrainConfig, Path, bool]:
         parser.error("--residual-fraction needs --residual-on")
     if args.residual_init != "default" and args.residual_on is None:
         parser.error("--residual-init needs --residual-on")
+    if args.residual_cost != 0.0 and args.residual_on is None:
+        parser.error("--residual-cost needs --residual-on")
+    if not (np.isfinite(args.residual_cost) and args.residual_cost >= 0.0):
+        parser.error(f"--residual-cost must be a finite number >= 0, got {args.residual_cost}")
+    ent_coef: str | float = "auto"
+    if args.ent_coef != "auto":
+        if args.algo not in ENTROPY_ALGORITHMS:
+            parser.error(f"--ent-coef applies to {list(ENTROPY_ALGORITHMS)}, not {args.algo}")
+        try:
+            ent_coef = float(args.ent_coef)
+        except ValueError:
+            parser.error(f"--ent-coef must be 'auto' or a number > 0, got {args.ent_coef!r}")
+        if not (np.isfinite(ent_coef) and ent_coef > 0.0):
+            parser.error(f"--ent-coef must be 'auto' or a number > 0, got {args.ent_coef!r}")
     try:
         parts = [float(x) for x in (args.residual_fraction or "0.25").split(",")]
         fraction: float | tuple[float, ...] = parts[0] if len(parts) == 1 else tuple(parts)
@@ -235,6 +264,8 @@ def parse_args(argv: Sequence[str] | None) -> tuple[TrainConfig, Path, bool]:
         learning_starts=args.learning_starts,
         nominal_fraction=float(args.nominal_fraction),
         residual_init=args.residual_init,
+        residual_cost=float(args.residual_cost),
+        ent_coef=ent_coef,
     )
     return config, args.out, not args.no_progress
 
@@ -262,6 +293,8 @@ def make_training_env(config: TrainConfig, out: Path, resumes: int = 0) -> Any:
             if config.nominal_fraction > 0:
                 env = ScenarioMix(env, (TRAIN_SCENARIO, NOMINAL_SCENARIO), config.nominal_fraction)
             env = NetworkActions(env, stack)
+            if config.residual_cost > 0:
+                env = ResidualCost(env, config.residual_cost)
             keywords = ("return_tracking", "return_effort", "return_divergence")
             monitor = str(out / f"monitor_{index}") if index == 0 else None
             return Monitor(env, monitor, info_keywords=keywords, override_existing=False)
@@ -271,6 +304,35 @@ def make_training_env(config: TrainConfig, out: Path, resumes: int = 0) -> Any:
     venv = DummyVecEnv([build(i) for i in range(n_envs)])
     venv.seed(config.seed + RESUME_SEED_STRIDE * resumes)
     return venv
+
+
+class ResidualCost(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray]):
+    """Training-time reward term: a cost on the network's residual action, as a rate over the policy period.
+
+    r_residual = -weight * mean(clip(a, -1, 1)^2) * policy_dt, added to the env's
+    reward and reported as ``info["reward_residual"]`` (and summed since reset
+    as ``info["return_residual"]``), so the reward terms in ``info`` still sum
+    to the reward. Validation and evaluation use the env's reward alone.
+    """
+
+    def __init__(self, env: gym.Env, weight: float) -> None:
+        super().__init__(env)
+        self.weight = float(weight)
+        base: Any = env.unwrapped
+        self._dt = float(base.policy_dt)
+        self._return = 0.0
+
+    def reset(self, **kwargs: Any) -> Any:
+        self._return = 0.0
+        return self.env.reset(**kwargs)
+
+    def step(self, action: Any) -> Any:
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+        cost = -self.weight * float(np.mean(a * a)) * self._dt
+        self._return += cost
+        info = {**info, "reward_residual": cost, "return_residual": self._return}
+        return obs, float(reward) + cost, terminated, truncated, info
 
 
 class ScenarioMix(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray]):
@@ -293,6 +355,9 @@ class ScenarioMix(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray]):
         name = self._scenarios[1] if self._choice.random() < self._fraction else self._scenarios[0]
         return self.env.reset(seed=seed, options={**(options or {}), "scenario": name})
 
+
+ENTROPY_ALGORITHMS = ("sac", "tqc", "crossq")
+"""Algorithms with an entropy coefficient (``--ent-coef``)."""
 
 RESIDUAL_INITS = ("default", "zero")
 """Initial actors ``puma-train --residual-init`` offers."""
@@ -343,13 +408,13 @@ def hyperparameters(config: TrainConfig) -> dict[str, Any]:
     """The algorithm's keyword arguments (SB3 defaults where not named)."""
     policy_kwargs: dict[str, Any] = {"net_arch": list(config.net)}
     common = {"gamma": 0.98, "seed": config.seed, "device": "cpu", "verbose": 0, "policy_kwargs": policy_kwargs}
-    if config.algo in ("sac", "tqc", "crossq"):
+    if config.algo in ENTROPY_ALGORITHMS:
         # TQC and CrossQ keep SAC's entropy tuning; TQC its default 2 x 25 quantiles, 2 dropped per net.
         return {
             **common,
             "buffer_size": config.buffer_size,
             "learning_starts": config.learning_starts,
-            "ent_coef": "auto",
+            "ent_coef": config.ent_coef,
         }
     if config.algo == "td3":
         return {**common, "buffer_size": config.buffer_size, "learning_starts": config.learning_starts}

@@ -189,3 +189,45 @@ def test_an_edited_stack_or_normalization_is_refused(tmp_path: Path, field: str)
     (target / "manifest.json").write_text(json.dumps(manifest))
     with pytest.raises(ValueError, match="seal_manifest"):
         load_policy(target)
+
+
+def test_the_residual_cost_is_a_rate_on_the_network_action_and_its_terms_sum() -> None:
+    """ResidualCost subtracts w mean(a^2) policy_dt and reports it: info's reward terms still sum to the reward."""
+    from baselines.stack import NetworkActions, PolicyStack
+    from baselines.train import ResidualCost
+    from puma_envs.env import REWARD_TERMS
+
+    stack = PolicyStack("PumaTrackingOuterLoop-v0", {"scenario": "paper-tracking", "action_repeat": 10}, "ctc", 0.25)
+    plain = NetworkActions(stack.make_env(), stack)
+    costly = ResidualCost(NetworkActions(stack.make_env(), stack), weight=3.0)
+    plain.reset(seed=0)
+    costly.reset(seed=0)
+    rng = np.random.default_rng(0)
+    total = 0.0
+    for _ in range(20):
+        a = rng.uniform(-1.5, 1.5, N_JOINTS)
+        _, r0, *_ = plain.step(a)
+        _, r1, _, _, info = costly.step(a)
+        expected = -3.0 * float(np.mean(np.clip(a, -1, 1) ** 2)) * 0.01
+        assert r1 - r0 == pytest.approx(expected, rel=1e-12)
+        terms = sum(info[f"reward_{t}"] for t in (*REWARD_TERMS, "residual"))
+        assert terms == pytest.approx(r1, rel=1e-12, abs=1e-15)
+        total += expected
+    assert info["return_residual"] == pytest.approx(total)
+
+
+def test_entropy_and_residual_cost_options_are_validated_and_recorded() -> None:
+    """--ent-coef takes 'auto' or a positive number for entropy algorithms; --residual-cost needs a residual."""
+    from baselines.train import hyperparameters, parse_args
+
+    base = ["--algo", "sac", "--timesteps", "10", "--out", "x", "--residual-on", "ctc"]
+    config, _, _ = parse_args([*base, "--ent-coef", "0.001", "--residual-cost", "2.5"])
+    assert hyperparameters(config)["ent_coef"] == 0.001 and config.residual_cost == 2.5
+    assert "--ent-coef 0.001" in config.command(Path("x")) and "--residual-cost 2.5" in config.command(Path("x"))
+    for bad in (["--ent-coef", "-1"], ["--ent-coef", "lots"], ["--residual-cost", "-1"]):
+        with pytest.raises(SystemExit):
+            parse_args([*base, *bad])
+    with pytest.raises(SystemExit):
+        parse_args(["--algo", "td3", "--timesteps", "10", "--out", "x", "--ent-coef", "0.1"])
+    with pytest.raises(SystemExit):
+        parse_args(["--algo", "sac", "--timesteps", "10", "--out", "x", "--residual-cost", "1"])
