@@ -177,6 +177,12 @@ TARGET_GAIN = 0.30
 suite at least this much below the best classical controller's, with no divergence."""
 
 
+def _paper_value(records: Sequence[dict[str, Any]], policy: str, scenario: str, key: str) -> float:
+    """One metric of a policy's (single-seed) paper episode, NaN if it was not run."""
+    match = [r for r in records if r["policy"] == policy and r["scenario"] == scenario]
+    return float(match[0][key]) if match else float("nan")
+
+
 def target_check(records: Sequence[dict[str, Any]]) -> str:
     """Whether the best learned policy meets the learning target, computed from the records."""
     rows_by_policy = _by_policy(records, "robustness")
@@ -190,8 +196,7 @@ def target_check(records: Sequence[dict[str, Any]]) -> str:
     n = len(rows_by_policy[best_l])
 
     def peak(policy: str) -> float:
-        match = [r for r in records if r["policy"] == policy and r["scenario"] == "paper-tracking"]
-        return float(match[0]["overall_max_error"]) if match else float("nan")
+        return _paper_value(records, policy, "paper-tracking", "overall_max_error")
 
     robust_ok = gain >= TARGET_GAIN and diverged == 0
     tracking_ok = peak(best_l) <= peak("ctc-paper")
@@ -216,8 +221,7 @@ def classical_target_check(records: Sequence[dict[str, Any]]) -> str:
         return "The model-based laws and pfc-robust were not both evaluated on the robustness suite."
 
     def paper(policy: str, scenario: str, key: str) -> float:
-        match = [r for r in records if r["policy"] == policy and r["scenario"] == scenario]
-        return float(match[0][key]) if match else float("nan")
+        return _paper_value(records, policy, scenario, key)
 
     robust, reference = _median_rms(rows_by_policy[best]), _median_rms(rows_by_policy["pfc-robust"])
     diverged = sum(r["diverged"] for r in rows_by_policy[best])

@@ -97,8 +97,8 @@ def record_code_digest() -> str:
 
 
 def configuration_key(manifest: Mapping[str, Any]) -> str:
-    """SHA-256 (16 hex digits) of what a model was trained with, its seed and output directory left out."""
-    config = {k: v for k, v in manifest.get("config", {}).items() if k not in ("seed",)}
+    """SHA-256 (16 hex digits) of what a model was trained with (algorithm, stack, config), its seed left out."""
+    config = {k: v for k, v in manifest.get("config", {}).items() if k != "seed"}
     described = {"algorithm": manifest.get("algorithm"), "stack": manifest.get("stack"), "config": config}
     return hashlib.sha256(_canonical(described).encode()).hexdigest()[:16]
 

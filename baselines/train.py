@@ -383,9 +383,8 @@ def zero_initial_actor(model: Any, log_std: float = ZERO_INIT_LOG_STD) -> None:
     with torch.no_grad():
         actor = getattr(model, "actor", None)
         if actor is not None and hasattr(actor, "log_std") and isinstance(actor.log_std, torch.nn.Linear):
-            for layer in (actor.mu,):
-                layer.weight.zero_()
-                layer.bias.zero_()
+            actor.mu.weight.zero_()
+            actor.mu.bias.zero_()
             actor.log_std.weight.zero_()
             actor.log_std.bias.fill_(log_std)
             return

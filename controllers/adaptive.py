@@ -47,7 +47,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from controllers.ctc import PUMA_RATED_PAYLOAD, loop_inertia
+from controllers.ctc import PUMA_RATED_PAYLOAD, loop_inertia, non_negative_number, positive_per_joint
 from puma_envs.constants import FRICTION_SMOOTHING_SPEED, N_JOINTS, PAYLOAD_OFFSET
 from puma_envs.model import ArmParameters, RigidBodyModel
 
@@ -117,19 +117,11 @@ class AdaptiveGains:
     friction_rate: float = FRICTION_RATE
 
     def __post_init__(self) -> None:
-        array = np.asarray(self.omega, dtype=float)
-        if array.shape not in ((), (N_JOINTS,)):
-            raise ValueError(f"omega needs one or {N_JOINTS} finite values > 0 (rad/s), got {self.omega}")
-        omega = tuple(float(w) for w in np.broadcast_to(array, (N_JOINTS,)))
-        if not all(np.isfinite(omega)) or any(w <= 0.0 for w in omega):
-            raise ValueError(f"omega needs one or {N_JOINTS} finite values > 0 (rad/s), got {self.omega}")
-        object.__setattr__(self, "omega", omega)
+        object.__setattr__(self, "omega", positive_per_joint("omega (rad/s)", self.omega))
         if self.payload_model not in PAYLOAD_MODELS:
             raise ValueError(f"payload_model must be one of {PAYLOAD_MODELS}, got {self.payload_model!r}")
         for name in ("rate", "dead_zone", "design_payload", "friction_rate"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or value < 0:
-                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+            non_negative_number(name, getattr(self, name))
 
     def without_adaptation(self) -> AdaptiveGains:
         """The same loop with adaptation off (a fixed-model Slotine-Li controller)."""
@@ -440,12 +432,12 @@ class AdaptiveComputedTorqueLaw:
     @property
     def viscous_friction(self) -> np.ndarray:
         """Estimated viscous friction per joint (N m s/rad), shape (6,)."""
-        return self._viscous_nominal + self.delta_viscous
+        return self._viscous_hat.copy()
 
     @property
     def coulomb_friction(self) -> tuple[np.ndarray, np.ndarray]:
         """Estimated Coulomb friction magnitudes (for q' > 0, for q' < 0) per joint (N m)."""
-        return self._coulomb_pos + self.delta_coulomb, self._coulomb_neg + self.delta_coulomb
+        return self._coulomb_hat_pos.copy(), self._coulomb_hat_neg.copy()
 
     # -- the law ----------------------------------------------------------------------------
     def reset(self, parts: dict[str, np.ndarray]) -> None:
@@ -465,9 +457,9 @@ class AdaptiveComputedTorqueLaw:
         qd_r = qd_d - lam * e
         qdd_r = parts["qdd_ref"] - lam * ed
         s = ed + lam * e
-        model, data, basis = self._model, self._data, self._basis
         if self._fast:
             return self._torque_point_payload(q, qd, qd_d, qd_r, qdd_r, s)
+        model, data, basis = self._model, self._data, self._basis
         # The general path: pinocchio's regressor, Y_SL (6, 60), with the Christoffel Coriolis term.
         Y = pin.computeJointTorqueRegressor(model, data, q, self._zero, qdd_r).copy()  # M q_r'' + g
         Y += 0.25 * pin.computeJointTorqueRegressor(model, data, q, qd + qd_r, self._zero)
@@ -478,8 +470,7 @@ class AdaptiveComputedTorqueLaw:
         inertia = pin.computeJointTorqueRegressor(model, data, q, self._zero, ks).copy()
         inertia -= pin.computeJointTorqueRegressor(model, data, q, self._zero, self._zero)
         damping = inertia @ self._theta_nominal + (self._rotor + self._loop_inertia) * ks
-        tanh = np.tanh(qd_d * self._inv_smoothing)
-        coulomb = np.where(tanh >= 0.0, self._coulomb_hat_pos, self._coulomb_hat_neg)
+        coulomb, tanh = self._coulomb(qd_d)
         friction = self._viscous_hat * qd_d + coulomb * tanh
         tau = Y @ theta + self._rotor * qdd_r + friction - damping
         if self._adapting:
@@ -510,25 +501,32 @@ class AdaptiveComputedTorqueLaw:
         model (the nominal arm, rotor inertia included; a unit point mass at the tool),
         equal to the regressor path to round-off (tested) at half its cost.
         """
-        # The estimated arm (nominal + m_hat at the tool) as one model: one RNEA set per period.
         plus, minus = qd + qd_r, qd - qd_r
         ks = self._omega * s
         # K_D s = (A_nominal(q) + F) omega s folds into the nominal arm's inertia term,
         # A_nominal (q_r'' - omega s): a gain that does not move with the estimate.
         tau = self._slotine_li(self._model, self._data, q, plus, minus, qdd_r - ks)
         unit = self._slotine_li(self._unit_payload, self._unit_payload_data, q, plus, minus, qdd_r)
-        tanh = np.tanh(qd_d * self._inv_smoothing)
-        coulomb = np.where(tanh >= 0.0, self._coulomb_hat_pos, self._coulomb_hat_neg)
+        coulomb, tanh = self._coulomb(qd_d)
         tau += self._payload_mass * unit + self._viscous_hat * qd_d + coulomb * tanh - self._loop_inertia * ks
         if self._adapting:
-            zone = self.gains.dead_zone
-            s_dz = s - np.clip(s, -zone, zone)  # = sign(s) max(|s| - zone, 0)
+            s_dz = self._dead_zone(s)
             if s_dz.any():  # inside the dead zone nothing moves
                 step = self._payload_step * float(unit @ s_dz)
                 self._payload_mass = max(0.0, self._payload_mass - step)
                 if self.gains.adapt_friction:
                     self._adapt_friction(qd_d, tanh, s_dz)
         return tau
+
+    def _coulomb(self, qd_d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The estimated Coulomb magnitude for the direction of q_d' (N m), and tanh(q_d' / v0), its regressor."""
+        tanh = np.tanh(qd_d * self._inv_smoothing)
+        return np.where(tanh >= 0.0, self._coulomb_hat_pos, self._coulomb_hat_neg), tanh
+
+    def _dead_zone(self, s: np.ndarray) -> np.ndarray:
+        """s with the dead zone taken off each joint, sign(s) max(|s| - zone, 0): continuous at the zone's edge."""
+        zone = self.gains.dead_zone
+        return s - np.clip(s, -zone, zone)
 
     @property
     def payload_mass(self) -> float:
@@ -575,11 +573,9 @@ class AdaptiveComputedTorqueLaw:
     def _adapt(self, Yb: np.ndarray, Y6: np.ndarray | None, qd_d: np.ndarray, tanh: np.ndarray, s: np.ndarray) -> None:
         """theta_hat += -dt Gamma Y' s_dz, each group projected onto its physical set.
 
-        s_dz is s with the dead zone taken off each joint (continuous, so the
-        update never jumps at the zone's edge).
+        s_dz is s with the dead zone taken off each joint (:meth:`_dead_zone`).
         """
-        zone = self.gains.dead_zone
-        s = np.sign(s) * np.maximum(np.abs(s) - zone, 0.0)
+        s = self._dead_zone(s)
         if not s.any():
             return
         design, dt = self.design, self.dt

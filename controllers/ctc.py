@@ -9,11 +9,13 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from puma_envs.constants import N_JOINTS
 from puma_envs.model import ArmParameters, RigidBodyModel
+from puma_envs.spec import per_joint_array
 
 PAPER_KP: tuple[float, ...] = (18000.0, 10000.0, 8900.0, 6200.0, 10500.0, 5500.0)
 """Position gains of [VM05] Table 4 (1/s^2)."""
@@ -94,6 +96,30 @@ class ComputedTorqueLaw:
         return self._kp * (q_ref - q) - self._kv * qd
 
 
+def positive_per_joint(name: str, values: float | Sequence[float], upper: float = np.inf) -> tuple[float, ...]:
+    """A gain given as one value or one per joint, each in (0, upper], as 6 floats.
+
+    Raises:
+        ValueError: Naming ``name`` and the allowed range, if the value is not allowed.
+    """
+    message = f"{name} needs one or {N_JOINTS} finite values in (0, {upper:g}], got {values!r}"
+    array = per_joint_array(values, message)
+    if not np.all((array > 0.0) & (array <= upper)):
+        raise ValueError(message)
+    return tuple(array.tolist())
+
+
+def non_negative_number(name: str, value: Any) -> float:
+    """A finite number >= 0 (not a bool), as a float.
+
+    Raises:
+        ValueError: Naming ``name``, if the value is not allowed.
+    """
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not (np.isfinite(value) and value >= 0):
+        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+    return float(value)
+
+
 PUMA_RATED_PAYLOAD = 2.5
 """The PUMA 560's rated payload (kg), as commonly quoted for the arm; a design value for
 :func:`loop_inertia`, not a measurement (sources quote 2.5 kg; treat it as approximate)."""
@@ -128,8 +154,7 @@ def loop_inertia(
         payload: Design payload (kg) at the default tool offset, >= 0.
         pose: Joint angles (rad) of the comparison, 6 values.
     """
-    if not (np.isfinite(payload) and payload >= 0.0):
-        raise ValueError(f"design payload must be a finite mass >= 0 kg, got {payload!r}")
+    non_negative_number("design payload (kg)", payload)
     q = np.asarray(pose, dtype=float)
     bare = np.diag(RigidBodyModel(nominal).mass_matrix(q))
     loaded = np.diag(RigidBodyModel(nominal.with_payload(payload)).mass_matrix(q))

@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from controllers.ctc import LOOP_DESIGN_POSE, PUMA_RATED_PAYLOAD, loop_inertia
+from controllers.ctc import LOOP_DESIGN_POSE, PUMA_RATED_PAYLOAD, loop_inertia, non_negative_number, positive_per_joint
 from puma_envs.constants import N_JOINTS
 from puma_envs.model import ArmParameters, RigidBodyModel, symmetric_from_upper
 
@@ -72,16 +72,6 @@ def default_observer_gain(
     return tuple((np.minimum(OBSERVER_STEP, margin / rho) / dt).tolist())
 
 
-def _positive_six(name: str, values: Sequence[float] | float, upper: float = np.inf) -> tuple[float, ...]:
-    array = np.asarray(values, dtype=float)
-    if array.shape not in ((), (N_JOINTS,)):
-        raise ValueError(f"{name} needs one or {N_JOINTS} finite values in (0, {upper:g}], got {values!r}")
-    out = tuple(float(v) for v in np.broadcast_to(array, (N_JOINTS,)))
-    if not all(np.isfinite(out)) or any(not (0.0 < v <= upper) for v in out):
-        raise ValueError(f"{name} needs one or {N_JOINTS} finite values in (0, {upper:g}], got {values!r}")
-    return out
-
-
 class MomentumObserver:
     """The generalized-momentum observer of the lumped external torque, in discrete time.
 
@@ -109,7 +99,7 @@ class MomentumObserver:
     def __init__(self, model: RigidBodyModel, gain: Sequence[float] | float, dt: float) -> None:
         if not (np.isfinite(dt) and dt > 0.0):
             raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
-        self.gain = np.asarray(_positive_six("observer gain K_O", gain, upper=1.0 / dt))
+        self.gain = np.asarray(positive_per_joint("observer gain K_O (1/s)", gain, upper=1.0 / dt))
         self.dt = float(dt)
         self._model = model.pinocchio_model
         self._data = self._model.createData()
@@ -122,7 +112,7 @@ class MomentumObserver:
         self._applied: np.ndarray | None = None
         self._started = False
 
-    def reset(self, q: np.ndarray, qd: np.ndarray) -> None:
+    def reset(self) -> None:
         """A new episode: r = 0; the first :meth:`update` only records the state."""
         self.estimate = np.zeros(N_JOINTS)
         self._residual = np.zeros(N_JOINTS)
@@ -171,16 +161,10 @@ class ObserverGains:
     design_payload: float = PUMA_RATED_PAYLOAD
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "omega", _positive_six("omega", self.omega))
+        object.__setattr__(self, "omega", positive_per_joint("omega (rad/s)", self.omega))
         if self.observer is not None:
-            object.__setattr__(self, "observer", _positive_six("observer gain K_O", self.observer))
-        payload = self.design_payload
-        if (
-            isinstance(payload, bool)
-            or not isinstance(payload, (int, float))
-            or not (np.isfinite(payload) and payload >= 0)
-        ):
-            raise ValueError(f"design_payload must be a finite mass >= 0 kg, got {payload!r}")
+            object.__setattr__(self, "observer", positive_per_joint("observer gain K_O (1/s)", self.observer))
+        non_negative_number("design_payload", self.design_payload)
 
 
 class DisturbanceObserverLaw:
@@ -231,7 +215,7 @@ class DisturbanceObserverLaw:
 
     def reset(self, parts: dict[str, np.ndarray]) -> None:
         """A new episode: the observer starts from the first measurement with r = 0."""
-        self.observer.reset(parts["q"], parts["qd"])
+        self.observer.reset()
         self._lagged_reference = np.zeros(N_JOINTS)
         self._last_reference = None
 
@@ -256,9 +240,6 @@ class DisturbanceObserverLaw:
             tau = tau + self._friction_ff
         observer.applied_torque(tau - self._friction_ff)  # until the adapter reports what was applied
         return tau
-
-    def applied(self, u: np.ndarray) -> None:
-        """Unused: torque laws are told the applied torque (:meth:`applied_torque`)."""
 
     def applied_torque(self, tau: np.ndarray) -> None:
         """The torque really applied this period (N m): the observer integrates it, less the friction compensation."""

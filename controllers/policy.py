@@ -139,7 +139,7 @@ class ControllerPolicy:
         self._model = RigidBodyModel(nominal) if needs_model else None
         self._actuator = actuator
         # Only a law that integrates what was applied (an observer) needs the actuators replayed.
-        self._reports_applied = bool(getattr(self._laws[0], "USES_APPLIED", True))
+        self._uses_applied = bool(getattr(self._laws[0], "USES_APPLIED", True))
         # What the last law_action saw and returned, per env (for applied()).
         self._last: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 
@@ -200,7 +200,7 @@ class ControllerPolicy:
         tau = law.torque(parts)
         u = self._model.forward_dynamics(q, qd, tau)
         action = tau if self.action_mode == "torque" else u
-        if self._actuator is not None and self._reports_applied:
+        if self._actuator is not None and self._uses_applied:
             law.applied_torque(actuate(self._actuator, action, q, qd, self._model).torque)
         self._last[index] = (q.copy(), qd.copy(), u)
         return action, u
@@ -208,7 +208,7 @@ class ControllerPolicy:
     @property
     def uses_applied(self) -> bool:
         """Whether the law has an internal model to drive with the applied acceleration (PFC yes, CTC no)."""
-        return bool(getattr(self._laws[0], "USES_APPLIED", True))
+        return self._uses_applied
 
     def applied(self, u: np.ndarray, index: int = 0) -> None:
         """Tell env ``index``'s law which acceleration was really applied (see :class:`ControlLaw`).
