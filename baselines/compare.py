@@ -172,9 +172,19 @@ def paper_table(records: Sequence[dict[str, Any]]) -> str:
     return markdown_table(["scenario", "policy", "RMS err (rad)", "peak err (rad)", "peak τ (N m)", "diverged"], rows)
 
 
-TARGET_GAIN = 0.30
-"""The learning target: the best learned policy's median RMS error on the robustness
-suite at least this much below the best classical controller's, with no divergence."""
+TARGET_RATIO = 0.70
+"""The robustness target: the best learned configuration's median RMS error on ``robustness``
+(over seeds x episodes) at most this fraction of the best classical law's, with the upper end
+of its IQM confidence interval below that law's median and no diverged episode."""
+NOMINAL_REFERENCE = "ctc-paper"
+"""The nominal target: every seed of that configuration at or below this law's ``paper-tracking``
+peak error and ``generalization`` median RMS error."""
+NOMINAL_STRETCH = 10.0
+"""The nominal stretch: within this factor of the configuration's own base law on both."""
+MIN_SEEDS = 3
+"""Training seeds a configuration needs before it can carry the verdict (fewer are listed, not judged)."""
+PURE_REFERENCE = "ctc"
+"""The pure-learner target: robustness median RMS error at or below this law's, no divergence."""
 
 
 def _paper_value(records: Sequence[dict[str, Any]], policy: str, scenario: str, key: str) -> float:
@@ -183,33 +193,130 @@ def _paper_value(records: Sequence[dict[str, Any]], policy: str, scenario: str, 
     return float(match[0][key]) if match else float("nan")
 
 
-def target_check(records: Sequence[dict[str, Any]]) -> str:
-    """Whether the best learned policy meets the learning target, computed from the records."""
-    rows_by_policy = _by_policy(records, "robustness")
-    learned_names = [p for p in rows_by_policy if p not in CLASSICAL_ORDER]
-    best_c, best_l = _best(rows_by_policy, CLASSICAL_ORDER), _best(rows_by_policy, learned_names)
-    if best_c is None or best_l is None:
-        return "No learned policy was evaluated on the robustness suite."
-    classical, learned = _median_rms(rows_by_policy[best_c]), _median_rms(rows_by_policy[best_l])
-    gain = 1.0 - learned / classical
-    diverged = sum(r["diverged"] for r in rows_by_policy[best_l])
-    n = len(rows_by_policy[best_l])
+def _base_of(records: Sequence[dict[str, Any]], labels: Sequence[str]) -> str:
+    """The residual base law of a configuration's models ("" for a pure learner)."""
+    bases = {r["job"]["policy"].get("residual_on", "") for r in records if r["policy"] in labels}
+    return bases.pop() if len(bases) == 1 else ""
 
-    def peak(policy: str) -> float:
-        return _paper_value(records, policy, "paper-tracking", "overall_max_error")
 
-    robust_ok = gain >= TARGET_GAIN and diverged == 0
-    tracking_ok = peak(best_l) <= peak("ctc-paper")
-    lines = [
-        "Best = lowest median RMS error among the policies that never diverge on the suite (RMS over all joints).",
-        "",
-        f"- Best classical on the robustness suite: `{best_c}`, median RMS error {classical:.3g} rad.",
-        f"- Best learned: `{best_l}`, median RMS error {learned:.3g} rad: {100 * gain:.0f} % lower"
-        f" (target ≥ {100 * TARGET_GAIN:.0f} %), {diverged} of {n} episodes diverged (target 0):"
-        f" **{'met' if robust_ok else 'not met'}**.",
-        f"- `{best_l}` on `paper-tracking`: peak error {peak(best_l):.3g} rad against `ctc-paper`'s"
-        f" {peak('ctc-paper'):.3g} rad (target: at or below): **{'met' if tracking_ok else 'not met'}**.",
+def _config_summary(records: Sequence[dict[str, Any]], labels: Sequence[str]) -> dict[str, Any]:
+    """A configuration's numbers for the verdict, pooled over its seeds."""
+    from baselines.stats import iqm, stratified_bootstrap_ci
+
+    robust = _by_policy(records, "robustness")
+    general = _by_policy(records, "generalization")
+    summary: dict[str, Any] = {"labels": list(labels), "base": _base_of(records, labels)}
+    if all(label in robust for label in labels):
+        scores = score_matrix(records, labels, "robustness")
+        summary["median"] = float(np.median([r["overall_rms_error"] for label in labels for r in robust[label]]))
+        summary["iqm"] = iqm(scores)
+        summary["ci"] = stratified_bootstrap_ci(scores, np.random.default_rng(REPORT_SEED))
+        summary["diverged"] = sum(r["diverged"] for label in labels for r in robust[label])
+    summary["diverged_generalization"] = sum(r["diverged"] for label in labels for r in general.get(label, []))
+    summary["peak"] = max(_paper_value(records, label, "paper-tracking", "overall_max_error") for label in labels)
+    summary["general"] = max(
+        (_median_rms(general[label]) for label in labels if label in general), default=float("nan")
+    )
+    return summary
+
+
+def learning_verdict(records: Sequence[dict[str, Any]]) -> str:
+    """The learned side against the best classical law, per training configuration, computed from the records."""
+    robust = _by_policy(records, "robustness")
+    best_c = _best(robust, CLASSICAL_ORDER)
+    groups = configurations(records)
+    if best_c is None or not groups:
+        return "No learned configuration was evaluated on the robustness suite."
+    classical = _median_rms(robust[best_c])
+    summaries = {config: _config_summary(records, labels) for config, labels in groups.items()}
+    nominal_peak = _paper_value(records, NOMINAL_REFERENCE, "paper-tracking", "overall_max_error")
+    general = _by_policy(records, "generalization")
+    nominal_general = _median_rms(general[NOMINAL_REFERENCE]) if NOMINAL_REFERENCE in general else float("nan")
+    pure_median = _median_rms(robust[PURE_REFERENCE]) if PURE_REFERENCE in robust else float("nan")
+    rows = []
+    for config, sm in summaries.items():
+        if "median" not in sm:
+            continue
+        low, high = sm["ci"]
+        rows.append(
+            [
+                config,
+                f"`{sm['base']}`" if sm["base"] else "none (pure)",
+                len(sm["labels"]),
+                f"{sm['median']:.3g} ({sm['median'] / classical:.3g}x)",
+                f"{sm['iqm']:.3g} [{low:.3g}, {high:.3g}]",
+                f"{sm['diverged']} / {sm['diverged_generalization']}",
+                f"{sm['peak']:.3g}",
+                f"{sm['general']:.3g}",
+            ]
+        )
+    header = [
+        "configuration",
+        "residual on",
+        "seeds",
+        f"robustness median RMS (rad) (x `{best_c}`)",
+        "robustness IQM [95 % CI]",
+        "diverged (robustness / generalization)",
+        "worst seed: paper-tracking peak (rad)",
+        "worst seed: generalization median RMS (rad)",
     ]
+    lines = [
+        f"Best classical law on `robustness`: `{best_c}`, median RMS error {classical:.3g} rad."
+        f" References: `{NOMINAL_REFERENCE}` has a `paper-tracking` peak of {nominal_peak:.3g} rad and a"
+        f" `generalization` median of {nominal_general:.3g} rad; `{PURE_REFERENCE}` a robustness median of"
+        f" {pure_median:.3g} rad. Medians and intervals pool every seed's episodes; a diverged episode scores"
+        " pi rad in the IQM.",
+        "",
+        markdown_table(header, rows),
+        "",
+    ]
+    judged = {c: sm for c, sm in summaries.items() if "median" in sm and len(sm["labels"]) >= MIN_SEEDS}
+    stable = {c: sm for c, sm in judged.items() if sm["diverged"] == 0}
+    if not stable:
+        lines.append(f"- No configuration with {MIN_SEEDS}+ seeds and no diverged robustness episode: **not met**.")
+    else:
+        best = min(stable, key=lambda c: stable[c]["median"])
+        sm = stable[best]
+        ratio = sm["median"] / classical
+        robust_ok = ratio <= TARGET_RATIO and sm["ci"][1] < classical
+        lines.append(
+            f"- Robustness target, best learned configuration with {MIN_SEEDS}+ seeds `{best}`"
+            f" ({len(sm['labels'])} seeds, none diverged):"
+            f" median {sm['median']:.3g} rad = {ratio:.3g}x `{best_c}` (target ≤ {TARGET_RATIO}x), CI upper end"
+            f" {sm['ci'][1]:.3g} rad against {classical:.3g} (target below): **{'met' if robust_ok else 'not met'}**."
+        )
+        nominal_ok = sm["peak"] <= nominal_peak and sm["general"] <= nominal_general
+        lines.append(
+            f"- Nominal target, every seed of `{best}`: worst `paper-tracking` peak {sm['peak']:.3g} rad (target ≤"
+            f" {nominal_peak:.3g}), worst `generalization` median {sm['general']:.3g} rad (target ≤"
+            f" {nominal_general:.3g}): **{'met' if nominal_ok else 'not met'}**."
+        )
+        if sm["base"]:
+            base_peak = _paper_value(records, sm["base"], "paper-tracking", "overall_max_error")
+            base_general = _median_rms(general[sm["base"]]) if sm["base"] in general else float("nan")
+            stretch_ok = sm["peak"] <= NOMINAL_STRETCH * base_peak and sm["general"] <= NOMINAL_STRETCH * base_general
+            lines.append(
+                f"- Nominal stretch, within {NOMINAL_STRETCH:g}x its base law `{sm['base']}` ({base_peak:.3g} rad peak,"
+                f" {base_general:.3g} rad generalization median): {sm['peak'] / base_peak:.3g}x and"
+                f" {sm['general'] / base_general:.3g}x: **{'met' if stretch_ok else 'not met'}**."
+            )
+        # One seed may carry this line: it says how many it has.
+    pure = {c: s for c, s in summaries.items() if not s["base"] and "median" in s}
+    if pure and PURE_REFERENCE in robust:
+
+        def pure_key(c: str) -> tuple[int, float]:
+            return (pure[c]["diverged"] + pure[c]["diverged_generalization"], pure[c]["median"])
+
+        name = min(pure, key=pure_key)
+        ps = pure[name]
+        pure_ok = ps["diverged"] == 0 and ps["diverged_generalization"] == 0 and ps["median"] <= pure_median
+        lines.append(
+            f"- Pure learner, best configuration `{name}` ({len(ps['labels'])} seed(s)): {ps['diverged']} diverged"
+            " robustness and"
+            f" {ps['diverged_generalization']} diverged generalization episodes (target 0), robustness median"
+            f" {ps['median']:.3g} rad against `{PURE_REFERENCE}`'s {pure_median:.3g} (target at or below):"
+            f" **{'met' if pure_ok else 'not met'}**."
+        )
     return "\n".join(lines)
 
 
@@ -483,7 +590,7 @@ def report(records: Sequence[dict[str, Any]], out: Path) -> str:
         "",
     ]
     parts += ["## Model-based classical target", "", classical_target_check(records), ""]
-    parts += ["## Learning target", "", target_check(records), ""]
+    parts += ["## Learning verdict", "", learning_verdict(records), ""]
     if configurations(records):
         parts += [
             "## Learned configurations over training seeds",

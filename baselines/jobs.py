@@ -117,6 +117,7 @@ class PolicySpec:
             directory's name without a trailing ``-s<seed>``; models of one
             configuration are reported together over their seeds.
         configuration_key: For a model, a hash of its manifest's configuration without the seed.
+        residual_on: For a residual model, its classical base law (reports compare it with that law).
     """
 
     name: str
@@ -125,6 +126,7 @@ class PolicySpec:
     options: tuple[tuple[str, float], ...] = ()
     configuration: str = ""
     configuration_key: str = ""
+    residual_on: str = ""
 
     @classmethod
     def classical(cls, name: str, options: Mapping[str, float] | None = None, label: str = "") -> PolicySpec:
@@ -164,6 +166,7 @@ class PolicySpec:
             model_sha256=manifest.get("content_sha256") or manifest["sha256"],
             configuration=re.sub(r"-s\d+$", "", path.name),
             configuration_key=configuration_key(manifest),
+            residual_on=str(manifest.get("stack", {}).get("residual_on") or ""),
         )
 
     @property
@@ -203,6 +206,7 @@ class Job:
                 # Only when set, so the keys of plain controllers' jobs stay what they were.
                 **({"options": dict(self.policy.options)} if self.policy.options else {}),
                 **({"configuration": self.policy.configuration} if self.policy.configuration else {}),
+                **({"residual_on": self.policy.residual_on} if self.policy.residual_on else {}),
             },
             "scenario": self.scenario,
             "scenario_hash": puma_envs.SCENARIOS[self.scenario].hash,

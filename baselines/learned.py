@@ -21,7 +21,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from baselines.stack import PolicyStack, to_raw_action
+from baselines.stack import PolicyStack
+from controllers.residual import to_raw_action
 
 ALGORITHMS = ("sac", "td3", "ppo", "tqc", "crossq")
 """Algorithms ``puma-train`` trains and :func:`load_policy` loads: SB3's, and sb3-contrib's TQC and CrossQ."""

@@ -21,10 +21,13 @@ import puma_envs
 from controllers.registry import RESIDUAL_BASES, TRAINABLE_BASES
 from controllers.residual import (
     DEFAULT_RESIDUAL_FRACTION,
+    ResidualAction,
     attach_residual,
     home_inertia,
     residual_scale,
+    to_raw_action,
 )
+from puma_envs.constants import N_JOINTS
 from puma_envs.env import PumaTrackingEnv
 
 RESIDUAL_CHOICES = TRAINABLE_BASES
@@ -46,6 +49,14 @@ class PolicyStack:
             the network's action is added to, or None.
         residual_fraction: The residual bound, one value or one per joint (see
             :func:`~controllers.residual.residual_scale`).
+        residual_accel: A residual bound per joint in rad/s^2 (e.g. from
+            :func:`~controllers.registry.residual_budget_acceleration`), used instead of
+            ``residual_fraction`` when set: the outer-loop residual per unit action,
+            or in torque mode its torque at the zero pose, diag(A_hat(0)) * this (N m).
+        network_accel: Outer-loop mode without a residual: a network action of 1
+            is this acceleration per joint (rad/s^2, e.g. from
+            :func:`~baselines.action_scale.physical_action_scale`); None maps
+            [-1, 1] to the whole action box.
         torque_accel_scale: Torque mode without a residual: a network action of 1
             is min(torque bound, A_hat_jj(0) * this) N m on joint j, i.e. about
             this acceleration (rad/s^2) on each joint alone; None maps [-1, 1] to
@@ -58,6 +69,8 @@ class PolicyStack:
     residual_on: str | None = None
     residual_fraction: float | tuple[float, ...] = DEFAULT_RESIDUAL_FRACTION
     torque_accel_scale: float | None = None
+    residual_accel: tuple[float, ...] | None = None
+    network_accel: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
         if self.env_id not in puma_envs.ENV_IDS:
@@ -68,6 +81,20 @@ class PolicyStack:
         unknown = sorted(set(self.env_kwargs) - set(ENV_ARGUMENTS))
         if unknown:
             raise ValueError(f"unknown env_kwargs {unknown}; the env takes {list(ENV_ARGUMENTS)}")
+        for name, value, residual in (
+            ("residual_accel", self.residual_accel, True),
+            ("network_accel", self.network_accel, False),
+        ):
+            if value is None:
+                continue
+            accel = np.asarray(value, dtype=float)
+            if (self.residual_on is not None) != residual or accel.shape != (N_JOINTS,):
+                raise ValueError(
+                    f"{name} needs {'a' if residual else 'no'} residual_on and {N_JOINTS} positive numbers (rad/s^2),"
+                    f" got {value!r} with residual_on={self.residual_on!r}"
+                )
+            if not np.all(np.isfinite(accel) & (accel > 0)):
+                raise ValueError(f"{name} must be {N_JOINTS} positive finite numbers (rad/s^2), got {value!r}")
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -76,17 +103,16 @@ class PolicyStack:
             "residual_on": self.residual_on,
             "residual_fraction": _jsonable(self.residual_fraction),
             "torque_accel_scale": self.torque_accel_scale,
+            "residual_accel": None if self.residual_accel is None else list(self.residual_accel),
+            "network_accel": None if self.network_accel is None else list(self.network_accel),
         }
 
     @classmethod
     def from_json(cls, raw: Mapping[str, Any]) -> PolicyStack:
         """Parse a manifest's ``stack`` entry (plain JSON data; nothing is executed)."""
-        unknown = set(raw) - {"env_id", "env_kwargs", "residual_on", "residual_fraction", "torque_accel_scale"}
+        unknown = set(raw) - set(STACK_FIELDS)
         if unknown or "env_id" not in raw:
-            raise ValueError(
-                "a stack needs env_id and may have env_kwargs, residual_on, residual_fraction, torque_accel_scale;"
-                f" got {raw}"
-            )
+            raise ValueError(f"a stack needs env_id and may have {list(STACK_FIELDS[1:])}; got {raw}")
         kwargs = dict(raw.get("env_kwargs", {}))
         for key in ("preview_steps", "observation_extras"):
             if key in kwargs:
@@ -97,16 +123,33 @@ class PolicyStack:
             residual_on=raw.get("residual_on"),
             residual_fraction=_fraction(raw.get("residual_fraction", DEFAULT_RESIDUAL_FRACTION)),
             torque_accel_scale=None if raw.get("torque_accel_scale") is None else float(raw["torque_accel_scale"]),
+            residual_accel=None if raw.get("residual_accel") is None else tuple(map(float, raw["residual_accel"])),
+            network_accel=None if raw.get("network_accel") is None else tuple(map(float, raw["network_accel"])),
         )
 
     def make_env(self, scenario: str | None = None, **overrides: Any) -> gym.Env:
         """The raw env of this stack (inner loop attached for a residual), optionally on another scenario."""
-        kwargs = {**self.env_kwargs, **overrides}
-        if scenario is not None:
-            kwargs["scenario"] = scenario
-        env = gym.make(self.env_id, **kwargs)
+        env = self.raw_env(scenario) if not overrides else gym.make(self.env_id, **{**self.env_kwargs, **overrides})
         self.prepare_env(env)
         return env
+
+    def network_env(self, env: gym.Env) -> gym.Env:
+        """The network's view of a raw env of this stack: actions in [-1, 1]^6.
+
+        A residual stack is :class:`~controllers.residual.ResidualAction` (it
+        attaches the law), the same wrapper rl-baselines3-zoo and user code build;
+        otherwise :class:`NetworkActions`.
+        """
+        if self.residual_on is not None:
+            return ResidualAction(env, self.residual_on, self.residual_fraction, self.residual_accel)
+        return NetworkActions(env, self)
+
+    def raw_env(self, scenario: str | None = None) -> gym.Env:
+        """``gym.make`` of this stack's env id and kwargs, nothing attached."""
+        kwargs = dict(self.env_kwargs)
+        if scenario is not None:
+            kwargs["scenario"] = scenario
+        return gym.make(self.env_id, **kwargs)
 
     def prepare_env(self, env: gym.Env) -> None:
         """Attach what must run inside the env every control period (a residual's classical law)."""
@@ -116,14 +159,28 @@ class PolicyStack:
     def action_map(self, env: gym.Env) -> tuple[np.ndarray, np.ndarray]:
         """(offset, scale) with raw action = offset + scale * a for a network action a in [-1, 1]^6."""
         if self.residual_on is not None:
-            scale = residual_scale(env, self.residual_fraction)
+            scale = residual_scale(env, self.residual_fraction, self.residual_accel)
             return np.zeros_like(scale), scale
         space: Any = env.action_space
         low, high = np.asarray(space.low, dtype=np.float64), np.asarray(space.high, dtype=np.float64)
         base: Any = env.unwrapped
         if self.torque_accel_scale is not None and base.action_mode == "torque":
             return np.zeros_like(high), np.minimum(high, home_inertia(env) * self.torque_accel_scale)
+        if self.network_accel is not None and base.action_mode == "outer_loop":
+            return np.zeros_like(high), np.minimum(high, np.asarray(self.network_accel, dtype=np.float64))
         return (high + low) / 2.0, (high - low) / 2.0
+
+
+STACK_FIELDS = (
+    "env_id",
+    "env_kwargs",
+    "residual_on",
+    "residual_fraction",
+    "torque_accel_scale",
+    "residual_accel",
+    "network_accel",
+)
+"""The keys of a manifest's ``stack`` entry."""
 
 
 class NetworkActions(gym.ActionWrapper[np.ndarray, np.ndarray, np.ndarray]):
@@ -136,11 +193,6 @@ class NetworkActions(gym.ActionWrapper[np.ndarray, np.ndarray, np.ndarray]):
 
     def action(self, action: np.ndarray) -> np.ndarray:
         return to_raw_action(action, self._offset, self._scale)
-
-
-def to_raw_action(action: np.ndarray, offset: np.ndarray, scale: np.ndarray) -> np.ndarray:
-    """Clip a network action to [-1, 1] and map it to env units (the one place this is done)."""
-    return offset + scale * np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
 
 
 def _fraction(raw: Any) -> float | tuple[float, ...]:

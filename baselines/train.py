@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import json
 import os
 import platform
@@ -30,10 +31,10 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 
 import puma_envs
+from baselines.action_scale import physical_action_scale
 from baselines.evaluate import run_episode
 from baselines.learned import (
     ALGORITHMS,
@@ -45,9 +46,11 @@ from baselines.learned import (
     content_sha256,
     sha256_of,
 )
-from baselines.stack import RESIDUAL_CHOICES, NetworkActions, PolicyStack
-from controllers.residual import residual_fractions
+from baselines.stack import RESIDUAL_CHOICES, PolicyStack
+from controllers.registry import STIFF_BASES, residual_budget_acceleration
+from controllers.residual import ResidualCost, residual_fractions
 from puma_envs.env import ACTION_MODES, MAX_ACTION_REPEAT, OBSERVATION_EXTRAS
+from puma_envs.mix import ScenarioMix
 
 TRAIN_SCENARIO = "train"
 NOMINAL_SCENARIO = "train-nominal"
@@ -104,6 +107,11 @@ class TrainConfig:
     residual_init: str = "default"
     residual_cost: float = 0.0
     ent_coef: str | float = "auto"
+    residual_budget: float | None = None
+    warmup: str = "uniform"
+    actor_delay: int = 0
+    target_std: float | None = None
+    action_scale: str = "box"
 
     def stack(self) -> PolicyStack:
         kwargs: dict[str, Any] = {
@@ -113,7 +121,15 @@ class TrainConfig:
             "reward_weights": dict(TRAIN_REWARD_WEIGHTS),
         }
         torque_scale = TORQUE_ACCEL_SCALE if self.action_mode == "torque" and self.residual_on is None else None
-        return PolicyStack(ENV_IDS[self.action_mode], kwargs, self.residual_on, self.residual_fraction, torque_scale)
+        accel = None
+        if self.residual_on is not None and self.residual_budget is not None:
+            accel = tuple(residual_budget_acceleration(self.residual_on, self.residual_budget).tolist())
+        network = None
+        if self.action_scale == "physics":
+            network = tuple(_physical_scale().tolist())
+        return PolicyStack(
+            ENV_IDS[self.action_mode], kwargs, self.residual_on, self.residual_fraction, torque_scale, accel, network
+        )
 
     def to_json(self) -> dict[str, Any]:
         return {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.__dict__.items()}
@@ -128,9 +144,13 @@ class TrainConfig:
         """The ``puma-train`` command of this config, every option explicit."""
         args = ["puma-train", "--algo", self.algo, "--action-mode", self.action_mode]
         if self.residual_on is not None:
-            fraction = self.residual_fraction
-            text = ",".join(map(repr, fraction)) if isinstance(fraction, tuple) else repr(fraction)
-            args += ["--residual-on", self.residual_on, "--residual-fraction", text]
+            args += ["--residual-on", self.residual_on]
+            if self.residual_budget is not None:
+                args += ["--residual-budget", repr(self.residual_budget)]
+            else:
+                fraction = self.residual_fraction
+                text = ",".join(map(repr, fraction)) if isinstance(fraction, tuple) else repr(fraction)
+                args += ["--residual-fraction", text]
         args += ["--timesteps", str(self.timesteps), "--seed", str(self.seed), "--out", str(out)]
         args += ["--action-repeat", str(self.action_repeat), "--net", ",".join(map(str, self.net))]
         args += ["--eval-every", str(self.eval_every), "--validation-episodes", str(self.validation_episodes)]
@@ -141,7 +161,15 @@ class TrainConfig:
         if self.residual_cost:
             args += ["--residual-cost", repr(self.residual_cost)]
         if self.ent_coef != "auto":
-            args += ["--ent-coef", repr(self.ent_coef)]
+            args += ["--ent-coef", self.ent_coef if isinstance(self.ent_coef, str) else repr(self.ent_coef)]
+        if self.target_std is not None:
+            args += ["--target-std", repr(self.target_std)]
+        if self.warmup != "uniform":
+            args += ["--warmup", self.warmup]
+        if self.actor_delay:
+            args += ["--actor-delay", str(self.actor_delay)]
+        if self.action_scale != "box":
+            args += ["--action-scale", self.action_scale]
         return shlex.join(args)
 
     def validation_pairs(self) -> list[tuple[str, int]]:
@@ -186,7 +214,8 @@ def parse_args(argv: Sequence[str] | None) -> tuple[TrainConfig, Path, bool]:
         "--residual-init",
         choices=RESIDUAL_INITS,
         default="default",
-        help="zero: the actor's mean starts at exactly 0 with a small spread, so the residual starts off",
+        help="zero: the actor's mean starts at exactly 0 with a small spread, so a residual starts off"
+        " (a pure learner starts with no outer-loop acceleration: the nominal linearizer alone)",
     )
     parser.add_argument(
         "--residual-cost",
@@ -195,7 +224,41 @@ def parse_args(argv: Sequence[str] | None) -> tuple[TrainConfig, Path, bool]:
         help="reward cost w * mean(a^2) per second on the network's residual action a in [-1, 1]^6",
     )
     parser.add_argument(
-        "--ent-coef", default="auto", help="SAC/TQC/CrossQ entropy coefficient: 'auto' (tuned) or a fixed number"
+        "--residual-budget",
+        type=float,
+        default=None,
+        help="residual bound as an error budget (rad): budget * K_P of the base law per joint (rad/s^2), so no"
+        f" residual moves the nominal arm more than the budget; bases {list(STIFF_BASES)}",
+    )
+    parser.add_argument(
+        "--ent-coef",
+        default="auto",
+        help="SAC/TQC/CrossQ entropy coefficient: 'auto' (tuned from 1), 'auto_X' (tuned from X) or a fixed number",
+    )
+    parser.add_argument(
+        "--target-std",
+        type=float,
+        default=None,
+        help="SAC/TQC/CrossQ: tune the entropy to that of a Gaussian with this std per action (in [-1, 1] units)",
+    )
+    parser.add_argument(
+        "--warmup",
+        choices=WARMUPS,
+        default="uniform",
+        help="the first --learning-starts steps: uniform random actions (SB3) or the initial policy's own",
+    )
+    parser.add_argument(
+        "--actor-delay",
+        type=int,
+        default=0,
+        help="SAC/TQC/CrossQ: critic-only updates (actor and entropy frozen) until this many steps",
+    )
+    parser.add_argument(
+        "--action-scale",
+        choices=ACTION_SCALES,
+        default="box",
+        help="outer-loop pure learners: a network action of 1 is the whole action box, or 'physics':"
+        " 1.5x the largest acceleration ctc commands per joint on train episodes (baselines.action_scale)",
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
@@ -209,22 +272,38 @@ def parse_args(argv: Sequence[str] | None) -> tuple[TrainConfig, Path, bool]:
         )
     if args.residual_fraction is not None and args.residual_on is None:
         parser.error("--residual-fraction needs --residual-on")
-    if args.residual_init != "default" and args.residual_on is None:
-        parser.error("--residual-init needs --residual-on")
+    if args.residual_init != "default" and args.residual_on is None and args.action_scale == "box":
+        parser.error("--residual-init needs --residual-on or --action-scale physics")
     if args.residual_cost != 0.0 and args.residual_on is None:
         parser.error("--residual-cost needs --residual-on")
     if not (np.isfinite(args.residual_cost) and args.residual_cost >= 0.0):
         parser.error(f"--residual-cost must be a finite number >= 0, got {args.residual_cost}")
-    ent_coef: str | float = "auto"
-    if args.ent_coef != "auto":
-        if args.algo not in ENTROPY_ALGORITHMS:
-            parser.error(f"--ent-coef applies to {list(ENTROPY_ALGORITHMS)}, not {args.algo}")
+    entropy_options = args.ent_coef != "auto" or args.target_std is not None or args.actor_delay != 0
+    if entropy_options and args.algo not in ENTROPY_ALGORITHMS:
+        parser.error(f"--ent-coef, --target-std and --actor-delay apply to {list(ENTROPY_ALGORITHMS)}, not {args.algo}")
+    try:
+        ent_coef = parse_ent_coef(args.ent_coef)
+    except ValueError as exc:
+        parser.error(f"--ent-coef: {exc}")
+    if args.target_std is not None and not (np.isfinite(args.target_std) and 0.0 < args.target_std <= 1.0):
+        parser.error(f"--target-std must be in (0, 1], got {args.target_std}")
+    if args.target_std is not None and not isinstance(ent_coef, str):
+        parser.error("--target-std needs a tuned entropy coefficient (--ent-coef auto or auto_X)")
+    if args.actor_delay < 0:
+        parser.error("--actor-delay must be >= 0")
+    if args.warmup == "policy" and args.algo not in OFF_POLICY:
+        parser.error(f"--warmup applies to {list(OFF_POLICY)}, not {args.algo}")
+    if args.action_scale != "box" and (args.residual_on is not None or args.action_mode != "outer_loop"):
+        parser.error("--action-scale physics applies to outer_loop pure learners (no --residual-on)")
+    if args.residual_budget is not None:
+        if args.residual_on is None:
+            parser.error("--residual-budget needs --residual-on")
+        if args.residual_fraction is not None:
+            parser.error("give --residual-budget or --residual-fraction, not both")
         try:
-            ent_coef = float(args.ent_coef)
-        except ValueError:
-            parser.error(f"--ent-coef must be 'auto' or a number > 0, got {args.ent_coef!r}")
-        if not (np.isfinite(ent_coef) and ent_coef > 0.0):
-            parser.error(f"--ent-coef must be 'auto' or a number > 0, got {args.ent_coef!r}")
+            residual_budget_acceleration(args.residual_on, args.residual_budget)
+        except ValueError as exc:
+            parser.error(f"--residual-budget: {exc}")
     try:
         parts = [float(x) for x in (args.residual_fraction or "0.25").split(",")]
         fraction: float | tuple[float, ...] = parts[0] if len(parts) == 1 else tuple(parts)
@@ -266,8 +345,31 @@ def parse_args(argv: Sequence[str] | None) -> tuple[TrainConfig, Path, bool]:
         residual_init=args.residual_init,
         residual_cost=float(args.residual_cost),
         ent_coef=ent_coef,
+        residual_budget=args.residual_budget,
+        warmup=args.warmup,
+        actor_delay=args.actor_delay,
+        target_std=args.target_std,
+        action_scale=args.action_scale,
     )
     return config, args.out, not args.no_progress
+
+
+def parse_ent_coef(text: str) -> str | float:
+    """An entropy coefficient option: 'auto', 'auto_X' with X > 0, or a number > 0.
+
+    Raises:
+        ValueError: For anything else (the message says what is allowed).
+    """
+    message = f"must be 'auto', 'auto_X' (tuned, starting at X > 0) or a number > 0; got {text!r}"
+    if text == "auto":
+        return text
+    try:
+        value = float(text[len("auto_") :] if text.startswith("auto_") else text)
+    except ValueError:
+        raise ValueError(message) from None
+    if not (np.isfinite(value) and value > 0.0):
+        raise ValueError(message)
+    return f"auto_{value!r}" if text.startswith("auto_") else value
 
 
 def n_training_envs(algo: str) -> int:
@@ -289,10 +391,10 @@ def make_training_env(config: TrainConfig, out: Path, resumes: int = 0) -> Any:
 
     def build(index: int) -> Any:
         def thunk() -> Any:
-            env: Any = stack.make_env()
+            env: Any = stack.raw_env()
             if config.nominal_fraction > 0:
                 env = ScenarioMix(env, (TRAIN_SCENARIO, NOMINAL_SCENARIO), config.nominal_fraction)
-            env = NetworkActions(env, stack)
+            env = stack.network_env(env)
             if config.residual_cost > 0:
                 env = ResidualCost(env, config.residual_cost)
             keywords = ("return_tracking", "return_effort", "return_divergence")
@@ -306,58 +408,67 @@ def make_training_env(config: TrainConfig, out: Path, resumes: int = 0) -> Any:
     return venv
 
 
-class ResidualCost(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray]):
-    """Training-time reward term: a cost on the network's residual action, as a rate over the policy period.
-
-    r_residual = -weight * mean(clip(a, -1, 1)^2) * policy_dt, added to the env's
-    reward and reported as ``info["reward_residual"]`` (and summed since reset
-    as ``info["return_residual"]``), so the reward terms in ``info`` still sum
-    to the reward. Validation and evaluation use the env's reward alone.
-    """
-
-    def __init__(self, env: gym.Env, weight: float) -> None:
-        super().__init__(env)
-        self.weight = float(weight)
-        base: Any = env.unwrapped
-        self._dt = float(base.policy_dt)
-        self._return = 0.0
-
-    def reset(self, **kwargs: Any) -> Any:
-        self._return = 0.0
-        return self.env.reset(**kwargs)
-
-    def step(self, action: Any) -> Any:
-        obs, reward, terminated, truncated, info = self.env.step(action)
-        a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
-        cost = -self.weight * float(np.mean(a * a)) * self._dt
-        self._return += cost
-        info = {**info, "reward_residual": cost, "return_residual": self._return}
-        return obs, float(reward) + cost, terminated, truncated, info
-
-
-class ScenarioMix(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray]):
-    """Draw each episode from ``scenarios[1]`` with probability ``fraction``, else from ``scenarios[0]``.
-
-    The choice has its own generator, seeded by the first ``reset(seed=...)``, so a
-    seeded run makes the same choices every time; the env's RNG draws the episode.
-    """
-
-    def __init__(self, env: gym.Env, scenarios: tuple[str, str], fraction: float) -> None:
-        super().__init__(env)
-        self._scenarios = scenarios
-        self._fraction = fraction
-        self._choice = np.random.default_rng(0)
-
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> Any:
-        if seed is not None:
-            # Not default_rng(seed): that is the env's own stream, and the choice would echo its first draw.
-            self._choice = np.random.default_rng([seed, 1])
-        name = self._scenarios[1] if self._choice.random() < self._fraction else self._scenarios[0]
-        return self.env.reset(seed=seed, options={**(options or {}), "scenario": name})
-
-
 ENTROPY_ALGORITHMS = ("sac", "tqc", "crossq")
 """Algorithms with an entropy coefficient (``--ent-coef``)."""
+
+OFF_POLICY = (*ENTROPY_ALGORITHMS, "td3")
+"""Algorithms with a replay buffer and ``learning_starts``."""
+
+ACTION_SCALES = ("box", "physics")
+"""How a pure outer-loop learner's action is scaled (``puma-train --action-scale``)."""
+
+
+@functools.cache
+def _physical_scale() -> np.ndarray:
+    """:func:`~baselines.action_scale.physical_action_scale` with its defaults, measured once per process."""
+    return physical_action_scale()
+
+
+WARMUPS = ("uniform", "policy")
+"""What acts during ``learning_starts`` (``puma-train --warmup``)."""
+
+
+def gaussian_entropy(std: float, dims: int = 6) -> float:
+    """Differential entropy (nats) of an isotropic Gaussian with this std in ``dims`` dimensions."""
+    return float(dims * (0.5 * np.log(2.0 * np.pi * np.e) + np.log(std)))
+
+
+def training_class(config: TrainConfig) -> Any:
+    """The algorithm class to train (and resume) with: SB3's, plus the warm-up options.
+
+    ``--warmup policy`` makes the first ``learning_starts`` steps act with the
+    initial policy (with ``--residual-init zero``: the base law plus small
+    noise) instead of uniform random actions at full authority. ``--actor-delay``
+    holds the actor and the entropy coefficient still (learning rate 0) while the
+    critic learns from those base-law transitions. A saved model loads with the
+    plain class: the options only change how it trains.
+    """
+    base = algorithm_class(config.algo)
+    if config.warmup == "uniform" and config.actor_delay == 0:
+        return base
+
+    class WarmStarted(base):  # type: ignore[misc, valid-type]
+        def _sample_action(self, learning_starts: int, *args: Any, **kwargs: Any) -> Any:
+            if config.warmup == "policy":
+                learning_starts = 0  # SB3 then samples from the current (initial) policy
+            return super()._sample_action(learning_starts, *args, **kwargs)
+
+        def _update_learning_rate(self, optimizers: Any) -> None:
+            super()._update_learning_rate(optimizers)
+            if self.num_timesteps < config.actor_delay:
+                frozen = [self.actor.optimizer]
+                if getattr(self, "ent_coef_optimizer", None) is not None:
+                    frozen.append(self.ent_coef_optimizer)
+                for optimizer in frozen:
+                    for group in optimizer.param_groups:
+                        group["lr"] = 0.0
+            elif getattr(self, "ent_coef_optimizer", None) is not None:
+                for group in self.ent_coef_optimizer.param_groups:
+                    group["lr"] = self.lr_schedule(1)
+
+    WarmStarted.__name__ = WarmStarted.__qualname__ = f"WarmStarted{base.__name__}"
+    return WarmStarted
+
 
 RESIDUAL_INITS = ("default", "zero")
 """Initial actors ``puma-train --residual-init`` offers."""
@@ -409,11 +520,13 @@ def hyperparameters(config: TrainConfig) -> dict[str, Any]:
     common = {"gamma": 0.98, "seed": config.seed, "device": "cpu", "verbose": 0, "policy_kwargs": policy_kwargs}
     if config.algo in ENTROPY_ALGORITHMS:
         # TQC and CrossQ keep SAC's entropy tuning; TQC its default 2 x 25 quantiles, 2 dropped per net.
+        extra = {} if config.target_std is None else {"target_entropy": gaussian_entropy(config.target_std)}
         return {
             **common,
             "buffer_size": config.buffer_size,
             "learning_starts": config.learning_starts,
             "ent_coef": config.ent_coef,
+            **extra,
         }
     if config.algo == "td3":
         return {**common, "buffer_size": config.buffer_size, "learning_starts": config.learning_starts}
@@ -534,7 +647,7 @@ class Trainer:
     def _load_or_create(self) -> tuple[Any, Any]:
         from stable_baselines3.common.vec_env import VecNormalize
 
-        cls = algorithm_class(self.config.algo)
+        cls = training_class(self.config)
         checkpoint = self.out / CHECKPOINT
         old = self.out / (CHECKPOINT + ".old")
         if not (checkpoint / "state.json").exists() and (old / "state.json").exists():

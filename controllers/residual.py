@@ -20,7 +20,7 @@ import numpy as np
 from gymnasium import spaces
 
 from controllers.policy import ControllerPolicy
-from controllers.registry import RESIDUAL_BASES, make_policy
+from controllers.registry import RESIDUAL_BASES, make_policy, residual_budget_acceleration
 from puma_envs.actuation import Actuator, applied_acceleration
 from puma_envs.constants import N_JOINTS, PEAK_TORQUES
 from puma_envs.env import DEFAULT_ACCEL_LIMIT
@@ -56,8 +56,17 @@ def home_inertia(env: gym.Env) -> np.ndarray:
     return np.diag(base.nominal_model.mass_matrix(np.zeros(N_JOINTS)))
 
 
-def residual_scale(env: gym.Env, fraction: float | Sequence[float] = DEFAULT_RESIDUAL_FRACTION) -> np.ndarray:
+def residual_scale(
+    env: gym.Env,
+    fraction: float | Sequence[float] = DEFAULT_RESIDUAL_FRACTION,
+    accel: Sequence[float] | None = None,
+) -> np.ndarray:
     """The residual per unit of agent action, shape (6,), in the env's action units.
+
+    With ``accel`` (rad/s^2 per joint, e.g. from
+    :func:`~controllers.registry.residual_budget_acceleration`) the bound is that
+    acceleration: itself in outer-loop mode, diag(A_hat(0)) * accel (N m) in
+    torque mode; ``fraction`` is then unused. Otherwise:
 
     Outer-loop mode: ``fraction * PEAK_TORQUES / diag(A_hat(0))`` (rad/s^2),
     capped at the action bound. Torque mode: the torque of that acceleration,
@@ -70,8 +79,11 @@ def residual_scale(env: gym.Env, fraction: float | Sequence[float] = DEFAULT_RES
         ValueError: If ``fraction`` is not allowed (see :func:`residual_fractions`).
     """
     base: Any = env.unwrapped
-    torque = residual_fractions(fraction) * np.asarray(PEAK_TORQUES)
     inertia = home_inertia(env)
+    if accel is not None:
+        a = np.asarray(accel, dtype=np.float64)
+        return a if base.action_mode == "outer_loop" else inertia * a
+    torque = residual_fractions(fraction) * np.asarray(PEAK_TORQUES)
     if base.action_mode == "torque":
         return np.minimum(torque, inertia * DEFAULT_ACCEL_LIMIT)
     return np.minimum(torque / inertia, base.actuator.action_bound)
@@ -124,31 +136,58 @@ def attach_residual(env: gym.Env, base: str) -> ResidualInnerLoop:
     return loop
 
 
+def to_raw_action(action: np.ndarray, offset: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    """Clip a network action to [-1, 1] and map it to env units, offset + scale * a (the one place this is done)."""
+    return offset + scale * np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+
+
 class ResidualAction(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray]):
     """Learn a bounded correction on top of a classical controller.
 
-    The wrapped env's action space becomes ``Box(-1, 1, (6,))``; an action a is
-    clipped to it and applied as the residual ``scale * a`` (see
-    :func:`residual_scale`) on top of the law, which runs every control period.
+    The one implementation of a residual's network view: ``puma-train``
+    (:meth:`baselines.stack.PolicyStack.network_env`), rl-baselines3-zoo's
+    ``env_wrapper`` and user code all build this wrapper. The wrapped env's
+    action space becomes ``Box(-1, 1, (6,))``; an action a is clipped to it and
+    applied as the residual ``scale * a`` (see :func:`residual_scale`) on top of
+    the law, which runs every control period.
 
     Args:
         env: A ``PumaTrackingEnv`` (possibly wrapped); its inner-loop hook is taken.
         base: One of :data:`RESIDUAL_BASES`.
         fraction: Residual bound, one value or one per joint (see :func:`residual_fractions`);
-            default :data:`DEFAULT_RESIDUAL_FRACTION`.
+            default :data:`DEFAULT_RESIDUAL_FRACTION`. Unused with ``accel`` or ``budget``.
+        accel: Residual bound per joint in rad/s^2 (see :func:`residual_scale`).
+        budget: Residual bound as an error budget (rad) on the nominal arm
+            (:func:`~controllers.registry.residual_budget_acceleration`); not with ``accel``.
 
     Raises:
-        ValueError: If ``base`` or ``fraction`` is not allowed (the message lists what is).
+        ValueError: If an argument is not allowed (the message lists what is); the env is then untouched.
     """
 
     def __init__(
-        self, env: gym.Env, base: str = "pfc-robust", fraction: float | Sequence[float] = DEFAULT_RESIDUAL_FRACTION
+        self,
+        env: gym.Env,
+        base: str = "pfc-robust",
+        fraction: float | Sequence[float] = DEFAULT_RESIDUAL_FRACTION,
+        accel: Sequence[float] | None = None,
+        budget: float | None = None,
     ) -> None:
-        scale = residual_scale(env, fraction)
+        if base not in RESIDUAL_BASES:
+            raise ValueError(f"residual base must be one of {RESIDUAL_BASES}, got {base!r}")
+        if budget is not None:
+            if accel is not None:
+                raise ValueError("give the residual bound as accel or as budget, not both")
+            accel = tuple(residual_budget_acceleration(base, budget).tolist())
+        if accel is not None:
+            bound = np.asarray(accel, dtype=np.float64)
+            if bound.shape != (N_JOINTS,) or not np.all(np.isfinite(bound) & (bound > 0)):
+                raise ValueError(f"accel must be {N_JOINTS} positive finite numbers (rad/s^2), got {accel!r}")
+        scale = residual_scale(env, fraction, accel)
         super().__init__(env)
         self.inner_loop = attach_residual(env, base)
         self.scale = scale
         self.base_name = base
+        self.accel = None if accel is None else tuple(float(a) for a in accel)
         self.fractions = residual_fractions(fraction)
         self.action_space = spaces.Box(-1.0, 1.0, (N_JOINTS,), dtype=np.float32)
 
@@ -157,4 +196,35 @@ class ResidualAction(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
         a = np.asarray(action, dtype=np.float64)
         if a.shape != (N_JOINTS,) or not np.isfinite(a).all():
             raise ValueError(f"residual action must be {N_JOINTS} finite numbers in [-1, 1], got {action!r}")
-        return self.env.step(self.scale * np.clip(a, -1.0, 1.0))
+        return self.env.step(to_raw_action(a, np.zeros(N_JOINTS), self.scale))
+
+
+class ResidualCost(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray]):
+    """Training-time reward term: a cost on the network's residual action, as a rate over the policy period.
+
+    r_residual = -weight * mean(clip(a, -1, 1)^2) * policy_dt, added to the env's
+    reward and reported as ``info["reward_residual"]`` (and summed since reset
+    as ``info["return_residual"]``), so the reward terms in ``info`` still sum
+    to the reward. Validation and evaluation use the env's reward alone.
+    """
+
+    def __init__(self, env: gym.Env, weight: float) -> None:
+        if not (isinstance(weight, (int, float)) and np.isfinite(weight) and weight >= 0):
+            raise ValueError(f"the residual cost weight must be a finite number >= 0, got {weight!r}")
+        super().__init__(env)
+        self.weight = float(weight)
+        base: Any = env.unwrapped
+        self._dt = float(base.policy_dt)
+        self._return = 0.0
+
+    def reset(self, **kwargs: Any) -> Any:
+        self._return = 0.0
+        return self.env.reset(**kwargs)
+
+    def step(self, action: Any) -> Any:
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+        cost = -self.weight * float(np.mean(a * a)) * self._dt
+        self._return += cost
+        info = {**info, "reward_residual": cost, "return_residual": self._return}
+        return obs, float(reward) + cost, terminated, truncated, info

@@ -23,6 +23,7 @@ BEGIN, END = "<!-- compare:begin (scripts/update_readme.py) -->", "<!-- compare:
 PERF_BEGIN, PERF_END = "<!-- perf:begin (scripts/update_readme.py) -->", "<!-- perf:end -->"
 THROUGHPUT_BEGIN, THROUGHPUT_END = "<!-- throughput:begin (scripts/update_readme.py) -->", "<!-- throughput:end -->"
 MUTATION_BEGIN, MUTATION_END = "<!-- mutation:begin (scripts/update_readme.py) -->", "<!-- mutation:end -->"
+VERDICT_BEGIN, VERDICT_END = "<!-- verdict:begin (scripts/update_readme.py) -->", "<!-- verdict:end -->"
 
 
 def generated_block(root: Path = ROOT) -> str:
@@ -39,6 +40,24 @@ def generated_block(root: Path = ROOT) -> str:
     ]
     training = ["### Training curves", ""] + [f"![{p.parent.name}]({p.relative_to(root).as_posix()})" for p in curves]
     return "\n".join([body, "", *figures, "", *models, *training])
+
+
+def verdict_block(root: Path = ROOT) -> str:
+    """The README's headline: the best-per-suite table and the learning verdict of docs/compare/compare.md."""
+    lines = (root / "docs" / "compare" / "compare.md").read_text().splitlines()
+
+    def section(title: str) -> list[str]:
+        start = lines.index(f"## {title}") + 1
+        end = next((i for i in range(start, len(lines)) if lines[i].startswith("## ")), len(lines))
+        return lines[start:end]
+
+    body = [
+        "### Best per suite",
+        *section("Best per suite"),
+        "### Learned configurations",
+        *section("Learning verdict"),
+    ]
+    return "\n".join(body).strip()
 
 
 def perf_block(root: Path = ROOT) -> str:
@@ -133,6 +152,7 @@ def main() -> int:
         (PERF_BEGIN, PERF_END, perf_block),
         (THROUGHPUT_BEGIN, THROUGHPUT_END, throughput_block),
         (MUTATION_BEGIN, MUTATION_END, mutation_block),
+        (VERDICT_BEGIN, VERDICT_END, verdict_block),
     )
     for begin, end, _ in sections:
         if begin not in text or end not in text:

@@ -251,3 +251,45 @@ def test_a_changed_controller_or_env_invalidates_old_records(tmp_path: Path, mon
     assert old_key in results and rerun.key != old_key and rerun.key not in results
     run_jobs([rerun], results, progress=False)
     assert len(results.records) == 2
+
+
+def _verdict_records(residual_scale: float, seeds: int) -> list[dict]:
+    """Synthetic records: classical laws and a residual configuration on robustness, generalization and paper."""
+    rng = np.random.default_rng(3)
+    policies = [("dob-ctc", "", "", 1.0), ("ctc", "", "", 50.0), ("ctc-paper", "", "", 5.0)]
+    policies += [(f"r-s{s}", "r", "dob-ctc", residual_scale) for s in range(seeds)]
+    policies += [("p-s0", "p", "", 40.0)]
+    records = []
+    for policy, config, base, scale in policies:
+        spec = {"name": policy, **({"configuration": config} if config else {})}
+        spec.update({"residual_on": base} if base else {})
+        pairs = [*puma_envs.evaluation_suite("robustness"), *puma_envs.evaluation_suite("generalization")]
+        for scenario, seed in [*pairs, ("paper-tracking", 0)]:
+            err = float(scale * rng.uniform(0.9, 1.1)) * 1e-3
+            records.append(
+                {
+                    "policy": policy,
+                    "job": {"policy": spec},
+                    "scenario": scenario,
+                    "seed": seed,
+                    "diverged": False,
+                    "overall_rms_error": err,
+                    "overall_max_error": 2 * err,
+                }
+            )
+    return records
+
+
+@pytest.mark.parametrize(("scale", "seeds", "verdict"), [(0.5, 3, "met"), (0.9, 3, "not met"), (0.5, 2, None)])
+def test_the_learning_verdict_is_computed_per_configuration(scale: float, seeds: int, verdict: str | None) -> None:
+    """0.5x the best classical law with 3 seeds meets the robustness target, 0.9x does not, 2 seeds are not judged."""
+    from baselines.compare import learning_verdict
+
+    text = learning_verdict(_verdict_records(scale, seeds))
+    robust = [line for line in text.splitlines() if line.startswith("- Robustness target")]
+    if verdict is None:
+        assert not robust and "No configuration with 3+ seeds" in text
+    else:
+        assert robust and robust[0].endswith(f"**{verdict}**.")
+        assert "Nominal target, every seed of `r`" in text and "base law `dob-ctc`" in text
+    assert "Pure learner, best configuration `p` (1 seed(s))" in text and text.rstrip().endswith("**met**.")

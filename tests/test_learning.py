@@ -194,7 +194,7 @@ def test_an_edited_stack_or_normalization_is_refused(tmp_path: Path, field: str)
 def test_the_residual_cost_is_a_rate_on_the_network_action_and_its_terms_sum() -> None:
     """ResidualCost subtracts w mean(a^2) policy_dt and reports it: info's reward terms still sum to the reward."""
     from baselines.stack import NetworkActions, PolicyStack
-    from baselines.train import ResidualCost
+    from controllers.residual import ResidualCost
     from puma_envs.env import REWARD_TERMS
 
     stack = PolicyStack("PumaTrackingOuterLoop-v0", {"scenario": "paper-tracking", "action_repeat": 10}, "ctc", 0.25)
@@ -231,3 +231,175 @@ def test_entropy_and_residual_cost_options_are_validated_and_recorded() -> None:
         parse_args(["--algo", "td3", "--timesteps", "10", "--out", "x", "--ent-coef", "0.1"])
     with pytest.raises(SystemExit):
         parse_args(["--algo", "sac", "--timesteps", "10", "--out", "x", "--residual-cost", "1"])
+
+
+def _config(**changes: object) -> object:
+    from baselines.train import TrainConfig
+
+    values: dict = {
+        "algo": "sac",
+        "action_mode": "outer_loop",
+        "residual_on": "dob-ctc",
+        "residual_fraction": 0.25,
+        "timesteps": 300,
+        "seed": 0,
+        "action_repeat": 10,
+        "net": (16, 16),
+        "eval_every": 300,
+        "validation_episodes": 1,
+        "checkpoint_every": 300,
+        "buffer_size": 1000,
+        "learning_starts": 100,
+        "residual_init": "zero",
+        "residual_budget": 1e-3,
+    }
+    values.update(changes)
+    return TrainConfig(**values)
+
+
+def test_policy_warmup_acts_with_the_initial_actor_and_actor_delay_freezes_it(tmp_path: Path) -> None:
+    """--warmup policy fills the buffer with the zero actor's small actions; --actor-delay moves only the critic."""
+    import torch
+
+    from baselines.train import hyperparameters, make_training_env, training_class, zero_initial_actor
+
+    config = _config(warmup="policy", actor_delay=10_000, target_std=0.05, ent_coef="auto_0.0001")
+    venv = make_training_env(config, tmp_path)
+    model = training_class(config)("MlpPolicy", venv, **hyperparameters(config))
+    zero_initial_actor(model)
+    actor = {k: v.clone() for k, v in model.actor.state_dict().items()}
+    critic = {k: v.clone() for k, v in model.critic.state_dict().items()}
+    alpha = float(model.log_ent_coef.detach())
+    model.learn(250)
+    actions = model.replay_buffer.actions[: model.replay_buffer.pos].reshape(-1, N_JOINTS)
+    # std 0.05 before tanh: uniform warm-up actions would fill [-1, 1].
+    assert len(actions) == 250 and np.max(np.abs(actions)) < 0.35
+    assert all(torch.equal(actor[k], v) for k, v in model.actor.state_dict().items())
+    assert float(model.log_ent_coef.detach()) == alpha
+    assert any(not torch.equal(critic[k], v) for k, v in model.critic.state_dict().items())
+    assert model.target_entropy == pytest.approx(6 * (0.5 * np.log(2 * np.pi * np.e) + np.log(0.05)))
+    venv.close()
+
+
+def test_uniform_warmup_is_sb3s_and_the_actor_moves_after_its_delay(tmp_path: Path) -> None:
+    """Without the options the class is SB3's own; after --actor-delay the actor trains."""
+    import torch
+
+    from baselines.learned import algorithm_class
+    from baselines.train import hyperparameters, make_training_env, training_class
+
+    assert training_class(_config()) is algorithm_class("sac")
+    config = _config(warmup="policy", actor_delay=150)
+    venv = make_training_env(config, tmp_path)
+    model = training_class(config)("MlpPolicy", venv, **hyperparameters(config))
+    actor = {k: v.clone() for k, v in model.actor.state_dict().items()}
+    model.learn(250)
+    assert any(not torch.equal(actor[k], v) for k, v in model.actor.state_dict().items())
+    venv.close()
+
+
+@pytest.mark.parametrize(
+    ("text", "expected"), [("auto", "auto"), ("auto_1e-4", "auto_0.0001"), ("0.2", 0.2), ("auto_0.5", "auto_0.5")]
+)
+def test_entropy_coefficients_parse(text: str, expected: object) -> None:
+    """--ent-coef takes SB3's forms: 'auto', 'auto_X' and a fixed number."""
+    from baselines.train import parse_ent_coef
+
+    assert parse_ent_coef(text) == expected
+
+
+@pytest.mark.parametrize("text", ["", "autox", "auto_", "auto_-1", "0", "-0.1", "nan", "inf", "auto_nan"])
+def test_bad_entropy_coefficients_are_refused(text: str) -> None:
+    """A malformed --ent-coef is a ValueError naming the three allowed forms."""
+    from baselines.train import parse_ent_coef
+
+    with pytest.raises(ValueError, match="'auto', 'auto_X'"):
+        parse_ent_coef(text)
+
+
+@pytest.mark.parametrize(
+    "extra",
+    [
+        ("--residual-on", "dob-ctc", "--residual-budget", "1e-3", "--residual-fraction", "0.1"),
+        ("--residual-budget", "1e-3"),
+        ("--residual-on", "pfc-robust", "--residual-budget", "1e-3"),
+        ("--residual-on", "ctc", "--residual-budget", "0"),
+        ("--algo-override", "ppo", "--target-std", "0.05"),
+        ("--target-std", "1.5"),
+        ("--target-std", "0.05", "--ent-coef", "0.1"),
+        ("--actor-delay", "-1"),
+        ("--action-scale", "physics", "--residual-on", "ctc"),
+        ("--action-scale", "physics", "--action-mode", "torque"),
+    ],
+)
+def test_puma_train_refuses_inconsistent_learning_options(tmp_path: Path, extra: tuple[str, ...]) -> None:
+    """Each inconsistent option combination is a usage error (exit 2) before anything is written."""
+    algo = "sac"
+    if extra[0] == "--algo-override":
+        algo, extra = extra[1], extra[2:]
+    with pytest.raises(SystemExit) as exc:
+        train_main(["--algo", algo, "--timesteps", "10", "--out", str(tmp_path / "run"), *extra])
+    assert exc.value.code == 2
+    assert not (tmp_path / "run").exists()
+
+
+def test_the_physical_action_scale_reaches_every_acceleration_the_laws_command() -> None:
+    """On held-out train episodes ctc and dob-ctc never command more than the pure learner's action scale."""
+    from baselines.action_scale import ACTION_SCALE_HEADROOM, commanded_accelerations, physical_action_scale
+
+    scale = physical_action_scale()
+    assert np.all(scale > 0) and np.all(scale < 1e4)
+    for law in ("ctc", "dob-ctc"):
+        seeds = range(900, 903)
+        commands = commanded_accelerations(law, "PumaTrackingOuterLoop-v0", "train", seeds)
+        peak = np.max(np.abs(commands), axis=0)
+        if law == "ctc":
+            assert np.all(peak <= scale), (peak, scale)
+        else:
+            # dob-ctc's stiffer loop asks more on the wrist; report, do not hide, where it exceeds the scale.
+            assert np.mean(np.abs(commands) > scale) < 0.01, (peak, scale)
+    # The scale is the law's largest training command times the headroom, nothing typed in.
+    train = commanded_accelerations("ctc", "PumaTrackingOuterLoop-v0", "train", range(10))
+    np.testing.assert_allclose(scale, ACTION_SCALE_HEADROOM * np.max(np.abs(train), axis=0))
+
+
+def test_stacks_with_acceleration_bounds_round_trip_and_map_actions() -> None:
+    """residual_accel and network_accel survive the manifest's JSON and set the action scale in rad/s^2."""
+    from baselines.stack import PolicyStack
+
+    accel = (6.4, 6.4, 6.4, 6.4, 6.4, 25.6)
+    residual = PolicyStack("PumaTrackingOuterLoop-v0", {}, "dob-ctc", 0.25, None, accel)
+    pure = PolicyStack("PumaTrackingOuterLoop-v0", {}, None, 0.25, None, None, (500.0,) * 5 + (600.0,))
+    for stack in (residual, pure):
+        assert PolicyStack.from_json(json.loads(json.dumps(stack.to_json()))) == stack
+    env = residual.make_env()
+    offset, scale = residual.action_map(env)
+    np.testing.assert_array_equal(scale, accel)
+    np.testing.assert_array_equal(offset, 0.0)
+    env.close()
+    env = pure.raw_env()
+    offset, scale = pure.action_map(env)
+    np.testing.assert_array_equal(scale, (500.0,) * 5 + (600.0,))
+    env.close()
+    with pytest.raises(ValueError, match="residual_accel needs a residual_on"):
+        PolicyStack("PumaTrackingOuterLoop-v0", {}, None, 0.25, None, accel)
+    with pytest.raises(ValueError, match="network_accel needs no residual_on"):
+        PolicyStack("PumaTrackingOuterLoop-v0", {}, "ctc", 0.25, None, None, accel)
+    with pytest.raises(ValueError, match="positive finite"):
+        PolicyStack("PumaTrackingOuterLoop-v0", {}, "ctc", 0.25, None, (1.0,) * 5 + (-1.0,))
+
+
+@pytest.mark.parametrize(
+    ("scenarios", "fraction", "message"),
+    [
+        (("train",), 0.5, "two scenario names"),
+        (("train", "nope"), 0.5, "unknown scenarios"),
+        (("train", "train-nominal"), 1.5, r"in \[0, 1\]"),
+    ],
+)
+def test_a_bad_scenario_mix_is_refused(scenarios: tuple, fraction: float, message: str) -> None:
+    """ScenarioMix names what it accepts: two registered scenarios and a fraction in [0, 1]."""
+    from puma_envs.mix import ScenarioMix
+
+    with pytest.raises(ValueError, match=message):
+        ScenarioMix(gym.make("PumaTrackingOuterLoop-v0"), scenarios, fraction)

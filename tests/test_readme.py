@@ -26,8 +26,9 @@ def _update_readme() -> ModuleType:
         ("PERF_BEGIN", "PERF_END", "perf_block"),  # docs/perf/perf.md (puma-bench perf)
         ("THROUGHPUT_BEGIN", "THROUGHPUT_END", "throughput_block"),  # docs/throughput (puma-bench throughput)
         ("MUTATION_BEGIN", "MUTATION_END", "mutation_block"),  # docs/mutation (scripts/mutation_summary.py)
+        ("VERDICT_BEGIN", "VERDICT_END", "verdict_block"),  # the headline: docs/compare's verdict sections
     ],
-    ids=["compare", "perf", "throughput", "mutation"],
+    ids=["compare", "perf", "throughput", "mutation", "verdict"],
 )
 def test_readme_section_is_the_generated_one(begin: str, end: str, block: str) -> None:
     """README.md between each pair of markers equals scripts/update_readme.py's block from the generated docs."""

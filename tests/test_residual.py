@@ -241,3 +241,66 @@ def test_the_observer_takes_a_residual_as_a_known_input(env_id: str) -> None:
         env.step(residual)
         estimates.append(np.abs(law.estimate).max())
     assert max(estimates) < 1e-8
+
+
+def _true_errors(env: gym.Env, actions: object) -> np.ndarray:
+    env.reset(seed=1000)
+    rows, done = [], False
+    while not done:
+        _, _, terminated, truncated, info = env.step(actions())  # type: ignore[operator]
+        rows.append(info["trace"]["true_error"])
+        done = terminated or truncated
+    return np.concatenate(rows)
+
+
+@pytest.mark.parametrize("base", ["ctc", "dob-ctc"])
+def test_a_residual_within_an_error_budget_moves_the_nominal_arm_at_most_that_budget(base: str) -> None:
+    """|e| <= max|a| / K_P: a bang-bang residual at full budget authority moves the exact arm <= the budget."""
+    budget = 1e-3
+
+    def env() -> gym.Env:
+        return ResidualAction(make(OUTER, scenario="generalization", action_repeat=10), base, budget=budget)
+
+    rng = np.random.default_rng(0)
+    alone = _true_errors(env(), lambda: np.zeros(N_JOINTS))
+    pushed = _true_errors(env(), lambda: rng.choice([-1.0, 1.0], N_JOINTS))
+    moved = np.max(np.abs(pushed - alone), axis=0)
+    # 2 %: the 1 ms discretization and the observer loop's inertia coupling.
+    assert np.all(moved <= 1.02 * budget), moved
+    assert np.max(moved) > 0.5 * budget  # the bound is nearly reached: the test can fail
+
+
+def test_an_error_budget_is_budget_times_the_base_laws_stiffness() -> None:
+    """residual_budget_acceleration = budget * K_P (1/s^2) of the registered law; the env scale follows it."""
+    from controllers.ctc import TEXTBOOK_OMEGA
+    from controllers.observer import DOB_OMEGA
+    from controllers.registry import STIFF_BASES, residual_budget_acceleration
+
+    assert set(STIFF_BASES) == {"ctc", "dob-ctc"}
+    np.testing.assert_allclose(residual_budget_acceleration("ctc", 2e-3), 2e-3 * TEXTBOOK_OMEGA**2)
+    np.testing.assert_allclose(residual_budget_acceleration("dob-ctc", 1e-3), 1e-3 * np.asarray(DOB_OMEGA) ** 2)
+    env = ResidualAction(make(OUTER), "dob-ctc", budget=1e-3)
+    np.testing.assert_array_equal(env.scale, residual_budget_acceleration("dob-ctc", 1e-3))
+    torque = ResidualAction(make("PumaTracking-v0"), "dob-ctc", budget=1e-3)
+    inertia = np.diag(torque.unwrapped.nominal_model.mass_matrix(np.zeros(N_JOINTS)))  # type: ignore[attr-defined]
+    np.testing.assert_allclose(torque.scale, inertia * residual_budget_acceleration("dob-ctc", 1e-3))
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"base": "pfc-robust", "budget": 1e-3}, "base with position gains"),
+        ({"base": "adaptive-ctc", "budget": 1e-3}, "base with position gains"),
+        ({"base": "ctc", "budget": -1.0}, "positive number of radians"),
+        ({"base": "ctc", "budget": float("nan")}, "positive number of radians"),
+        ({"base": "ctc", "budget": 1e-3, "accel": [1.0] * N_JOINTS}, "not both"),
+        ({"base": "ctc", "accel": [1.0] * 5}, "6 positive finite"),
+        ({"base": "ctc", "accel": [1.0, 1.0, 1.0, 1.0, 1.0, 0.0]}, "6 positive finite"),
+    ],
+)
+def test_a_bad_residual_bound_is_refused_and_leaves_the_env_alone(kwargs: dict, message: str) -> None:
+    """ResidualAction refuses a bound it cannot honour, naming what is allowed, before attaching anything."""
+    env = make(OUTER)
+    with pytest.raises(ValueError, match=message):
+        ResidualAction(env, **kwargs)
+    assert env.unwrapped._inner_loop is None  # type: ignore[attr-defined]

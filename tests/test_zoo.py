@@ -41,3 +41,34 @@ def test_rl_zoo_trains_a_few_hundred_steps(tmp_path: Path) -> None:
     result = subprocess.run(command, capture_output=True, text=True, timeout=600, env=env, cwd=tmp_path)
     assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
     assert list(tmp_path.glob("sac/PumaTrackingOuterLoopTrain-v0_1/*.zip"))
+
+
+def test_the_zoo_residual_file_builds_puma_trains_env_bit_for_bit(tmp_path: Path) -> None:
+    """hyperparams/sac_residual.yml's wrappers and puma-train's stack give identical episodes on the same seed."""
+    pytest.importorskip("rl_zoo3")
+    import gymnasium as gym
+    import numpy as np
+    from rl_zoo3.utils import get_wrapper_class
+
+    from baselines.train import gaussian_entropy, make_training_env, parse_args
+
+    command = "--algo sac --residual-on dob-ctc --residual-budget 1e-3 --nominal-fraction 0.25 --residual-cost 0.05"
+    config, _, _ = parse_args([*command.split(), "--timesteps", "10", "--out", str(tmp_path)])
+    params = yaml.safe_load((ROOT / "hyperparams" / "sac_residual.yml").read_text())["PumaTrackingOuterLoopTrain-v0"]
+    assert params["target_entropy"] == gaussian_entropy(0.05)
+    zoo = get_wrapper_class(params)(gym.make("PumaTrackingOuterLoopTrain-v0", **params["env_kwargs"]))
+    ours = make_training_env(config, tmp_path).envs[0]
+    rng = np.random.default_rng(0)
+    for seed in (3, 4, 5, 6):  # the mix draws nominal and train episodes among these
+        a, b = zoo.reset(seed=seed), ours.reset(seed=seed)
+        np.testing.assert_array_equal(a[0], b[0])
+        assert a[1]["episode"] == b[1]["episode"]
+        done = False
+        while not done:
+            action = rng.uniform(-1.2, 1.2, 6).astype(np.float32)
+            oa, ra, ta, tra, ia = zoo.step(action)
+            ob, rb, tb, trb, ib = ours.step(action)
+            np.testing.assert_array_equal(oa, ob)
+            assert (ra, ta, tra) == (rb, tb, trb)
+            assert ia["reward_residual"] == ib["reward_residual"]
+            done = ta or tra
