@@ -2,6 +2,7 @@
 
 puma-bench paper --out results/paper       reproduce the paper (tables, figures)
 puma-bench compare --out results/compare   classical and learned policies on the same episodes
+puma-bench evaluate --policy SPEC --out D  any policy on the same episodes, beside the shipped rows
 puma-bench throughput                      episodes/s at 1 and 2 worker processes
 puma-bench perf --out results/perf         step, reset and controller cost against a bare PyBullet loop
 """
@@ -12,7 +13,17 @@ import argparse
 import sys
 from pathlib import Path
 
+from baselines.benchmark import DEFAULT_BASELINE
 from baselines.compare import SUITES as COMPARE_SUITES
+
+RUNTIME_ERRORS: tuple[type[BaseException], ...] = (ValueError, OSError, RuntimeError)
+"""Failures while a command runs (a corrupt results file, a hash mismatch, a failing policy):
+reported on stderr with exit status 1. Bad arguments are usage errors, exit status 2."""
+
+
+def _failed(command: str, exc: BaseException) -> int:
+    print(f"puma-bench {command}: error: {exc}", file=sys.stderr)
+    return 1
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -46,6 +57,21 @@ def main(argv: list[str] | None = None) -> int:
         help="evaluation suites (puma_envs.EVALUATION_SUITES)",
     )
     compare.add_argument("--no-progress", action="store_true")
+    evaluate = commands.add_parser("evaluate", help="any policy on the compare suites, beside the shipped rows")
+    evaluate.add_argument(
+        "--policy", required=True, help="package.module:factory, a model dir, an SB3 zip or a zoo run"
+    )
+    evaluate.add_argument("--out", type=Path, required=True, help="output directory (rerun resumes)")
+    evaluate.add_argument("--suites", nargs="+", default=list(COMPARE_SUITES), help="puma_envs.EVALUATION_SUITES")
+    evaluate.add_argument("--label", default="", help="the policy's name in the tables")
+    evaluate.add_argument("--env-id", default=None, help="the env a factory or bare SB3 zip acts in")
+    evaluate.add_argument("--env-kwargs", default="{}", help="its gym.make keyword arguments, as JSON")
+    evaluate.add_argument(
+        "--baseline", default=str(DEFAULT_BASELINE), help="records shown beside it ('none': no others)"
+    )
+    evaluate.add_argument("--executor", choices=("serial", "process", "ray"), default="serial")
+    evaluate.add_argument("--workers", type=int, default=1, help="workers (process, ray)")
+    evaluate.add_argument("--no-progress", action="store_true")
     throughput = commands.add_parser("throughput", help="episodes/s of the comparison jobs at 1 and N workers")
     throughput.add_argument("--out", type=Path, default=Path("results/throughput"))
     throughput.add_argument("--suite", default="robustness")
@@ -96,12 +122,20 @@ def main(argv: list[str] | None = None) -> int:
 
         if args.workers < 1:
             parser.error("--workers must be >= 1")
+        from baselines.compare import comparison_jobs
+
         models = shipped_models() if args.models is None else args.models
         try:
-            run_compare(args.out, models, args.executor, args.workers, args.suites, not args.no_progress)
+            comparison_jobs(models, args.suites)
         except ValueError as exc:
             parser.error(str(exc))
+        try:
+            run_compare(args.out, models, args.executor, args.workers, args.suites, not args.no_progress)
+        except RUNTIME_ERRORS as exc:
+            return _failed("compare", exc)
         print(f"compare: wrote {args.out / 'compare.md'}")
+    if args.command == "evaluate":
+        return _evaluate(parser, args)
     if args.command == "paper":
         if not 1 <= args.robustness_seeds <= 20:
             parser.error("--robustness-seeds must be in [1, 20]")
@@ -110,6 +144,52 @@ def main(argv: list[str] | None = None) -> int:
         from baselines.paper import run
 
         run(args.out, args.robustness_seeds, lambda line: print(line, flush=True), args.executor, args.workers)
+    return 0
+
+
+def _evaluate(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
+    import json
+
+    from baselines.benchmark import evaluate_policy, evaluation_jobs
+    from baselines.compare import ENV_ID
+    from baselines.jobs import PolicySpec
+
+    if args.workers < 1:
+        parser.error("--workers must be >= 1")
+    try:
+        env_kwargs = json.loads(args.env_kwargs)
+    except json.JSONDecodeError as exc:
+        parser.error(f"--env-kwargs must be a JSON object: {exc}")
+    if not isinstance(env_kwargs, dict):
+        parser.error(f"--env-kwargs must be a JSON object, got {args.env_kwargs!r}")
+    env_id = args.env_id or ENV_ID
+    try:
+        evaluation_jobs(PolicySpec.external(args.policy, args.label), args.suites, env_id, env_kwargs)
+    except ValueError as exc:
+        parser.error(str(exc))
+    baseline = None if args.baseline == "none" else Path(args.baseline)
+    try:
+        summary = evaluate_policy(
+            args.policy,
+            args.out,
+            args.suites,
+            args.label,
+            env_id,
+            env_kwargs,
+            baseline,
+            args.executor,
+            args.workers,
+            not args.no_progress,
+        )
+    except RUNTIME_ERRORS as exc:
+        return _failed("evaluate", exc)
+    for suite, numbers in summary["suites"].items():
+        if numbers.get("episodes"):
+            print(
+                f"{suite}: median RMS {numbers['median_rms_error']:.3g} rad,"
+                f" {numbers['diverged']} of {numbers['episodes']} diverged"
+            )
+    print(f"evaluate: wrote {Path(args.out) / 'compare.md'} and {Path(args.out) / 'summary.json'}")
     return 0
 
 

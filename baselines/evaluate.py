@@ -59,6 +59,23 @@ class EpisodeRecord:
     step_time_median: float = float("nan")
 
 
+class PolicyError(RuntimeError):
+    """A policy raised, or returned an action the env cannot take; the message names the policy and the episode."""
+
+
+def _checked(action: Any, shape: tuple[int, ...], who: str) -> np.ndarray:
+    """The action as an array, if it has the env's shape and is finite."""
+    try:
+        a = np.asarray(action, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise PolicyError(f"{who}: returned {type(action).__name__}, not an array of numbers ({exc})") from exc
+    if a.shape != shape:
+        raise PolicyError(f"{who}: returned an action of shape {a.shape}; the env takes shape {shape}")
+    if not np.all(np.isfinite(a)):
+        raise PolicyError(f"{who}: returned a non-finite action {a.tolist()}")
+    return a
+
+
 def run_episode(
     policy: Policy,
     scenario: str,
@@ -79,6 +96,10 @@ def run_episode(
 
     Returns:
         The episode's record.
+
+    Raises:
+        PolicyError: If ``predict`` raises or returns an action of the wrong shape or a
+            non-finite one (the message names the policy, the episode and the step).
     """
     kwargs = dict(env_kwargs or {})
     # A learned policy brings its own env (training-time kwargs, a residual's inner loop).
@@ -88,18 +109,27 @@ def run_episode(
         kwargs = dict(getattr(policy, "env_kwargs", {}))
     else:
         env = gym.make(env_id, scenario=scenario, **kwargs)
+    name = str(label or getattr(policy, "name", type(policy).__name__))
+    shape = tuple(env.action_space.shape or ())
     try:
         obs, info = env.reset(seed=seed)
         summary = info["episode"]
         rows: dict[str, list[np.ndarray]] = {k: [] for k in ("error", "true_error", "torque", "saturated", "clipped")}
-        times, rewards = [], []
+        times: list[float] = []
+        rewards: list[float] = []
         state, start = None, np.ones(1, dtype=bool)
         reason, predict_times = "", []
         while True:
             # Every policy is timed the same way: the predict call, nothing else.
             tic = time.perf_counter()
-            action, state = policy.predict(obs, state=state, episode_start=start, deterministic=True)
+            try:
+                action, state = policy.predict(obs, state=state, episode_start=start, deterministic=True)
+            except Exception as exc:
+                who = f"policy {name!r} on {scenario} seed {seed}, step {len(rewards)}"
+                raise PolicyError(f"{who}: predict raised {type(exc).__name__}: {exc}") from exc
             predict_times.append(time.perf_counter() - tic)
+            # Checked on a copy: the env gets the policy's own array (its dtype decides the rounding).
+            _checked(action, shape, f"policy {name!r} on {scenario} seed {seed}, step {len(rewards)}")
             start = np.zeros(1, dtype=bool)
             obs, reward, terminated, truncated, step_info = env.step(action)
             # A policy acting every k control periods: record every period (info["trace"]).
@@ -120,7 +150,7 @@ def run_episode(
         env.close()
     step_time = sum(predict_times) / len(rewards)
     return EpisodeRecord(
-        policy=str(label or getattr(policy, "name", type(policy).__name__)),
+        policy=name,
         scenario=summary["scenario"],
         seed=seed,
         env_kwargs=kwargs,

@@ -10,6 +10,7 @@ finished keys on a rerun.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import hashlib
 import json
@@ -59,6 +60,7 @@ RECORD_CODE = (
     "baselines/jobs.py",
     "baselines/learned.py",
     "baselines/stack.py",
+    "baselines/external.py",
 )
 """What computes a job's record, relative to the repository root: the env, the controllers,
 the evaluator, the metrics, the job runner and the model loader (a package means all its
@@ -118,6 +120,8 @@ class PolicySpec:
             configuration are reported together over their seeds.
         configuration_key: For a model, a hash of its manifest's configuration without the seed.
         residual_on: For a residual model, its classical base law (reports compare it with that law).
+        kind: For a policy from outside (:func:`PolicySpec.external`), its spec kind
+            (``factory``, ``sb3-zip`` or ``zoo``; :data:`baselines.external.POLICY_KINDS`).
     """
 
     name: str
@@ -127,6 +131,26 @@ class PolicySpec:
     configuration: str = ""
     configuration_key: str = ""
     residual_on: str = ""
+    kind: str = ""
+
+    @classmethod
+    def external(cls, spec: str, label: str = "") -> PolicySpec:
+        """Any policy spec :func:`baselines.external.policy_kind` recognizes, keyed by its content digest.
+
+        Raises:
+            ValueError: If the spec is none of the accepted kinds (the message lists them).
+        """
+        from baselines.external import load_factory, policy_kind, spec_digest
+
+        kind = policy_kind(spec)
+        if kind == "factory":
+            load_factory(spec)  # a missing module or function is refused now, not in the first episode
+        if kind == "model":
+            spec_ = cls.model(spec)
+            return dataclasses.replace(spec_, label=label or spec_.label)
+        name = spec if kind == "factory" else str(Path(spec).resolve())
+        default = spec.split(":", 1)[1] if kind == "factory" else Path(spec).resolve().name.removesuffix(".zip")
+        return cls(name=name, label=label or default, model_sha256=spec_digest(spec, kind), kind=kind)
 
     @classmethod
     def classical(cls, name: str, options: Mapping[str, float] | None = None, label: str = "") -> PolicySpec:
@@ -171,7 +195,8 @@ class PolicySpec:
 
     @property
     def is_model(self) -> bool:
-        return bool(self.model_sha256)
+        """A ``puma-train`` model directory (loaded by ``load_policy``)."""
+        return bool(self.model_sha256) and not self.kind
 
 
 @dataclass(frozen=True)
@@ -207,6 +232,7 @@ class Job:
                 **({"options": dict(self.policy.options)} if self.policy.options else {}),
                 **({"configuration": self.policy.configuration} if self.policy.configuration else {}),
                 **({"residual_on": self.policy.residual_on} if self.policy.residual_on else {}),
+                **({"kind": self.policy.kind} if self.policy.kind else {}),
             },
             "scenario": self.scenario,
             "scenario_hash": puma_envs.SCENARIOS[self.scenario].hash,
@@ -241,9 +267,19 @@ def build_policy(job: Job) -> Any:
     """A fresh policy for one job (models are hash-checked by ``load_policy``)."""
     if job.policy.is_model:
         return load_policy(job.policy.name, name=job.policy.label)
+    if job.policy.kind in ("sb3-zip", "zoo"):
+        from baselines.external import build_external
+
+        return build_external(
+            job.policy.kind, job.policy.name, None, job.policy.label, env_id=job.env_id, env_kwargs=dict(job.env_kwargs)
+        )
     # Made on the job's scenario: a controller is built for the nominal model the scenario gives it.
     probe = gym.make(job.env_id, **{"scenario": job.scenario, **dict(job.env_kwargs)})
     try:
+        if job.policy.kind == "factory":
+            from baselines.external import build_external
+
+            return build_external("factory", job.policy.name, probe, job.policy.label)
         if job.policy.options:
             layout = ObservationLayout.from_env(probe)
             options = dict(job.policy.options)

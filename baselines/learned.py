@@ -137,12 +137,24 @@ class LearnedPolicy:
         deterministic: bool = True,
     ) -> tuple[np.ndarray, Any]:
         """Raw env action(s) for raw observation(s), shape (6,) or (n, 6)."""
-        obs = np.asarray(observation, dtype=np.float64)
-        net_obs = self.normalizer(obs) if self.normalizer is not None else obs
-        action, state = self.model.predict(
-            net_obs, state=state, episode_start=episode_start, deterministic=deterministic
+        action, state = normalized_predict(
+            self.model, self.normalizer, observation, state, episode_start, deterministic
         )
         return to_raw_action(action, self._offset, self._scale), state
+
+
+def normalized_predict(
+    model: Any,
+    normalizer: ObservationNormalizer | None,
+    observation: np.ndarray,
+    state: Any,
+    episode_start: np.ndarray | None,
+    deterministic: bool,
+) -> tuple[np.ndarray, Any]:
+    """``model.predict`` on the observation as the network saw it in training (normalized, if it was)."""
+    obs = np.asarray(observation, dtype=np.float64)
+    net_obs = normalizer(obs) if normalizer is not None else obs
+    return model.predict(net_obs, state=state, episode_start=episode_start, deterministic=deterministic)
 
 
 def read_manifest(directory: str | Path) -> dict[str, Any]:

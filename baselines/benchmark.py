@@ -1,0 +1,168 @@
+"""``puma-bench evaluate``: any policy on the standard suites, beside the shipped rows in the same tables.
+
+The policy is a spec (:mod:`baselines.external`) or, from Python, a factory
+callable. Its episodes are the same (scenario, seed) pairs ``puma-bench compare``
+runs, and its records have the same format; they go into ``OUT/records.jsonl``
+(resumable, like compare's), and ``OUT/compare.md`` holds the comparison tables
+with the shipped records of ``docs/compare/records.jsonl`` (or another file)
+beside them. ``OUT/summary.json`` holds, per suite, the numbers a leaderboard needs.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import puma_envs
+from baselines.compare import ENV_ID, SUITES, report
+from baselines.evaluate import run_episode
+from baselines.jobs import Job, PolicySpec, ResultsFile, make_job, run_jobs, summarize
+
+DEFAULT_BASELINE = Path("docs/compare/records.jsonl")
+"""The shipped comparison's records, shown beside an evaluated policy."""
+
+SUMMARY = "summary.json"
+SUMMARY_SEED = 0
+"""Seed of the bootstrap behind the summary's confidence intervals (fixed: the same records give the same file)."""
+
+
+def evaluation_jobs(
+    policy: PolicySpec, suites: Sequence[str], env_id: str = ENV_ID, env_kwargs: Mapping[str, Any] | None = None
+) -> list[Job]:
+    """One job per (scenario, seed) pair of each suite, as ``puma-bench compare`` lists them.
+
+    Raises:
+        ValueError: If a suite is unknown (the message lists the suites).
+    """
+    unknown = [s for s in suites if s not in puma_envs.EVALUATION_SUITES]
+    if unknown:
+        raise ValueError(f"unknown suites {unknown}; choose from {sorted(puma_envs.EVALUATION_SUITES)}")
+    return [
+        make_job(policy, scenario, seed, env_id, env_kwargs, keep_trace=suite == "paper")
+        for suite in suites
+        for scenario, seed in puma_envs.evaluation_suite(suite)
+    ]
+
+
+def suite_summary(records: Sequence[dict[str, Any]], suite: str) -> dict[str, Any]:
+    """One suite's leaderboard numbers from a policy's records on it.
+
+    Returns:
+        ``episodes``, ``diverged``, ``median_rms_error`` (rad), ``iqm_rms_error`` (rad, a
+        diverged episode scoring pi rad) with its 95 % bootstrap ``iqm_ci``, and ``max_error`` (rad).
+    """
+    from baselines.stats import iqm, stratified_bootstrap_ci
+
+    pairs = puma_envs.evaluation_suite(suite)
+    by = {(r["scenario"], r["seed"]): r for r in records}
+    rows = [by[p] for p in pairs if p in by]
+    if not rows:
+        return {"episodes": 0}
+    scores = np.array([[np.pi if r["diverged"] else float(r["overall_rms_error"]) for r in rows]])
+    low, high = stratified_bootstrap_ci(scores, np.random.default_rng(SUMMARY_SEED))
+    return {
+        "episodes": len(rows),
+        "diverged": int(sum(bool(r["diverged"]) for r in rows)),
+        "median_rms_error": float(np.median([r["overall_rms_error"] for r in rows])),
+        "iqm_rms_error": float(iqm(scores)),
+        "iqm_ci": [float(low), float(high)],
+        "max_error": float(max(r["overall_max_error"] for r in rows)),
+    }
+
+
+def _baseline_records(path: Path | None, suites: Sequence[str], label: str) -> list[dict[str, Any]]:
+    """The shipped records on the same suites (none if the file is absent), without rows of this label."""
+    if path is None or not path.exists():
+        return []
+    wanted = {p for s in suites for p in puma_envs.evaluation_suite(s)}
+    return [
+        r for r in ResultsFile(path).records.values() if (r["scenario"], r["seed"]) in wanted and r["policy"] != label
+    ]
+
+
+def evaluate_policy(
+    policy: str | Callable[[Any], Any],
+    out: str | Path,
+    suites: Sequence[str] = SUITES,
+    label: str = "",
+    env_id: str = ENV_ID,
+    env_kwargs: Mapping[str, Any] | None = None,
+    baseline: Path | None = DEFAULT_BASELINE,
+    executor: str = "serial",
+    workers: int = 1,
+    progress: bool = False,
+) -> dict[str, Any]:
+    """Evaluate one policy on the standard suites; write records, tables and a summary into ``out``.
+
+    Args:
+        policy: A spec string (:data:`baselines.external.SPEC_HELP`), or a callable that
+            takes the env and returns an object with SB3's ``predict`` (run in this process).
+        out: Output directory; a rerun skips the episodes already recorded there.
+        suites: Suites of :data:`puma_envs.EVALUATION_SUITES` (default: compare's).
+        label: The policy's name in the tables (default: from the spec).
+        env_id: The env a factory or a bare SB3 zip acts in (a model or zoo run brings its own).
+        env_kwargs: Its keyword arguments.
+        baseline: Records to show beside it (None: none).
+        executor: ``serial``, ``process`` or ``ray`` (a callable runs serially).
+        workers: Workers for ``process`` and ``ray``.
+        progress: Show a progress bar.
+
+    Returns:
+        The summary: per suite, :func:`suite_summary`.
+
+    Raises:
+        ValueError: If the spec, a suite or the label is not allowed.
+        baselines.evaluate.PolicyError: If the policy fails in an episode (records already written stay).
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    results = ResultsFile(out / "records.jsonl")
+    if callable(policy):
+        name = label or getattr(policy, "__qualname__", type(policy).__name__)
+        spec = PolicySpec(name=f"python:{name}", label=name, model_sha256=_source_digest(policy), kind="factory")
+        jobs = evaluation_jobs(spec, suites, env_id, env_kwargs)
+        for job in jobs:
+            if job.key not in results:
+                results.add(summarize(job, _run_callable(policy, job)))
+    else:
+        spec = PolicySpec.external(policy, label)
+        jobs = evaluation_jobs(spec, suites, env_id, env_kwargs)
+        run_jobs(jobs, results, executor, workers, progress)
+    mine = [results.records[job.key] for job in jobs]
+    report(_baseline_records(baseline, suites, spec.label) + mine, out)
+    summary = {
+        "policy": spec.label,
+        "spec": spec.name,
+        "kind": spec.kind or "model",
+        "content_sha256": spec.model_sha256,
+        "suites": {suite: suite_summary(mine, suite) for suite in suites},
+    }
+    (out / SUMMARY).write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
+    return summary
+
+
+def _source_digest(factory: Callable[[Any], Any]) -> str:
+    """SHA-256 of a callable's source, so an edited factory is a new job ("" if the source is unavailable)."""
+    import hashlib
+    import inspect
+
+    try:
+        return hashlib.sha256(inspect.getsource(factory).encode()).hexdigest()
+    except (OSError, TypeError):
+        return ""
+
+
+def _run_callable(factory: Callable[[Any], Any], job: Job) -> Any:
+    """One episode of a Python factory's policy, built fresh for the job's env."""
+    import gymnasium as gym
+
+    probe = gym.make(job.env_id, scenario=job.scenario, **dict(job.env_kwargs))
+    try:
+        policy = factory(probe)
+    finally:
+        probe.close()
+    return run_episode(policy, job.scenario, job.seed, job.env_id, dict(job.env_kwargs), job.policy.label)

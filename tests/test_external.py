@@ -1,0 +1,151 @@
+"""puma-bench evaluate: a factory, a bare SB3 zip and a zoo run enter the comparison tables."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from baselines.benchmark import evaluate_policy, evaluation_jobs
+from baselines.cli import main as bench_main
+from baselines.evaluate import PolicyError
+from baselines.external import policy_kind
+from baselines.jobs import PolicySpec, ResultsFile, make_job, run_job
+
+ROOT = Path(__file__).resolve().parents[1]
+METRICS = ("overall_rms_error", "overall_max_error", "diverged", "episode_digest", "steps")
+
+
+def _paper_records(out: Path) -> list[dict]:
+    return list(ResultsFile(out / "records.jsonl").records.values())
+
+
+def test_a_factory_gives_the_records_compare_gives_its_law(tmp_path: Path) -> None:
+    """tests.external_policies:make_ctc on the paper suite reproduces compare's ctc records, key for key."""
+    summary = evaluate_policy("tests.external_policies:make_ctc", tmp_path, ["paper"], label="my-ctc", baseline=None)
+    mine = {(r["scenario"], r["seed"]): r for r in _paper_records(tmp_path)}
+    for job in evaluation_jobs(PolicySpec.classical("ctc"), ["paper"]):
+        theirs = run_job(job)
+        ours = mine[(job.scenario, job.seed)]
+        assert set(ours) == set(theirs)
+        assert all(ours[k] == theirs[k] for k in METRICS)
+    assert summary["suites"]["paper"]["episodes"] == 3 and summary["kind"] == "factory"
+    assert json.loads((tmp_path / "summary.json").read_text()) == summary
+
+
+def test_evaluated_rows_sit_beside_the_shipped_ones(tmp_path: Path) -> None:
+    """compare.md of an evaluation lists the baseline file's policies and the new one in the same tables."""
+    baseline = tmp_path / "baseline.jsonl"
+    shipped = ResultsFile(baseline)
+    for job in evaluation_jobs(PolicySpec.classical("pfc"), ["paper"]):
+        shipped.add(run_job(job))
+    evaluate_policy("tests.external_policies:make_ctc", tmp_path / "out", ["paper"], label="mine", baseline=baseline)
+    text = (tmp_path / "out" / "compare.md").read_text()
+    table = text.split("## Paper scenarios", 1)[1]
+    assert "| mine |" in table and "| pfc |" in table
+
+
+@pytest.mark.parametrize(
+    ("factory", "message"),
+    [
+        ("wrong_shape", r"action of shape \(5,\); the env takes shape \(6,\)"),
+        ("nan_action", "non-finite action"),
+        ("raises", "predict raised RuntimeError: the user's policy broke"),
+    ],
+)
+def test_a_failing_policy_is_named_with_its_episode_and_earlier_records_stay(
+    tmp_path: Path, factory: str, message: str
+) -> None:
+    """A bad action or an exception stops the run with the policy, scenario and seed named; finished records stay."""
+    with pytest.raises(PolicyError, match=message) as info:
+        evaluate_policy(f"tests.external_policies:{factory}", tmp_path, ["paper"], baseline=None)
+    assert f"policy '{factory}' on paper-output-disturbance seed 0, step 0" in str(info.value)
+    assert [r["scenario"] for r in _paper_records(tmp_path)] == ["paper-tracking"]
+
+
+def test_a_bare_sb3_zip_is_evaluated_in_the_env_it_names(tmp_path: Path) -> None:
+    """An SB3 zip with a [-1, 1] action box acts through RescaleAction in the named env; its VecNormalize is used."""
+    from stable_baselines3 import SAC
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    def make() -> gym.Env:
+        raw = gym.make("PumaTrackingOuterLoop-v0", action_repeat=10)
+        return gym.wrappers.RescaleAction(raw, np.float32(-1.0), np.float32(1.0))
+
+    venv = VecNormalize(DummyVecEnv([make]), norm_reward=False)
+    model = SAC("MlpPolicy", venv, policy_kwargs={"net_arch": [8]}, learning_starts=10, seed=0, device="cpu")
+    model.learn(40)
+    model.save(tmp_path / "agent.zip")
+    venv.save(str(tmp_path / "vecnormalize.pkl"))
+    assert policy_kind(str(tmp_path / "agent.zip")) == "sb3-zip"
+    out = tmp_path / "out"
+    code = bench_main(
+        [
+            *("evaluate", "--policy", str(tmp_path / "agent.zip"), "--out", str(out), "--suites", "paper"),
+            *("--env-kwargs", '{"action_repeat": 10}', "--baseline", "none", "--no-progress"),
+        ]
+    )
+    assert code == 0
+    records = _paper_records(out)
+    assert len(records) == 3 and {r["policy"] for r in records} == {"agent"}
+    assert all(r["job"]["policy"]["kind"] == "sb3-zip" for r in records)
+
+
+def test_a_zoo_run_rebuilds_its_env_and_wrappers(tmp_path: Path) -> None:
+    """A few hundred zoo steps on the residual file: the run folder evaluates with its residual and normalization."""
+    pytest.importorskip("rl_zoo3")
+    command = [sys.executable, "-m", "rl_zoo3.train", "--algo", "sac", "--env", "PumaTrackingOuterLoopTrain-v0"]
+    command += ["--gym-packages", "puma_envs", "--conf-file", str(ROOT / "hyperparams" / "sac_residual.yml")]
+    command += ["-n", "200", "--log-folder", str(tmp_path / "logs"), "--eval-freq", "-1", "--seed", "0"]
+    command += ["-params", "learning_starts:50"]
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    result = subprocess.run(command, capture_output=True, text=True, timeout=600, env=env, cwd=tmp_path)
+    assert result.returncode == 0, result.stderr[-2000:]
+    run = tmp_path / "logs" / "sac" / "PumaTrackingOuterLoopTrain-v0_1"
+    assert policy_kind(str(run)) == "zoo"
+    from baselines.external import load_zoo_run
+    from controllers.residual import ResidualAction
+
+    policy = load_zoo_run(run)
+    built = policy.make_env("paper-tracking")
+    assert isinstance(built, ResidualAction) and built.base_name == "dob-ctc"  # ScenarioMix, ResidualCost left out
+    assert policy.normalizer is not None
+    summary = evaluate_policy(str(run), tmp_path / "out", ["paper"], baseline=None)
+    assert summary["kind"] == "zoo" and summary["suites"]["paper"]["diverged"] == 0
+
+
+@pytest.mark.parametrize(
+    "spec", ["no_colon_here", "tests.external_policies:", "/nonexistent/dir", "tests.external_policies:missing"]
+)
+def test_a_bad_policy_spec_is_a_usage_error(spec: str, capsys: pytest.CaptureFixture[str]) -> None:
+    """A spec that is no factory, model, zip or zoo run exits with status 2 and says what is accepted."""
+    with pytest.raises(SystemExit) as exc:
+        bench_main(["evaluate", "--policy", spec, "--out", "/tmp/never-written", "--suites", "paper"])
+    assert exc.value.code == 2
+    expected = "has no callable 'missing'" if spec.endswith(":missing") else "a puma-train model directory"
+    assert expected in capsys.readouterr().err
+    assert not Path("/tmp/never-written").exists()
+
+
+def test_a_corrupt_results_file_is_a_runtime_error_not_a_usage_error(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A damaged records.jsonl exits with status 1 and names the file and line; it is left as it was."""
+    (tmp_path / "records.jsonl").write_text('{"key": "a"}\nnot json\n')
+    code = bench_main(["evaluate", "--policy", "tests.external_policies:make_ctc", "--out", str(tmp_path)])
+    assert code == 1
+    assert "records.jsonl:2: not a result record" in capsys.readouterr().err
+    assert (tmp_path / "records.jsonl").read_text() == '{"key": "a"}\nnot json\n'
+
+
+def test_a_factory_that_returns_no_policy_is_named(tmp_path: Path) -> None:
+    """A factory whose result has no predict is refused with the spec named."""
+    job = make_job(PolicySpec.external("tests.external_policies:not_a_policy"), "paper-tracking", 0)
+    with pytest.raises(ValueError, match=r"not_a_policy.*has no predict"):
+        run_job(job)
