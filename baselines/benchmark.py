@@ -21,6 +21,7 @@ import puma_envs
 from baselines.compare import ENV_ID, SUITES, report
 from baselines.evaluate import run_episode
 from baselines.jobs import Job, PolicySpec, ResultsFile, make_job, run_jobs, summarize
+from baselines.lock import exclusive
 
 DEFAULT_BASELINE = Path("docs/compare/records.jsonl")
 """The shipped comparison's records, shown beside an evaluated policy."""
@@ -119,7 +120,22 @@ def evaluate_policy(
         baselines.evaluate.PolicyError: If the policy fails in an episode (records already written stay).
     """
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    with exclusive(out):
+        return _evaluate_locked(policy, out, suites, label, env_id, env_kwargs, baseline, executor, workers, progress)
+
+
+def _evaluate_locked(
+    policy: str | Callable[[Any], Any],
+    out: Path,
+    suites: Sequence[str],
+    label: str,
+    env_id: str,
+    env_kwargs: Mapping[str, Any] | None,
+    baseline: Path | None,
+    executor: str,
+    workers: int,
+    progress: bool,
+) -> dict[str, Any]:
     results = ResultsFile(out / "records.jsonl")
     if callable(policy):
         name = label or getattr(policy, "__qualname__", type(policy).__name__)

@@ -642,11 +642,13 @@ def run(
     log: Callable[[str], None] = print,
 ) -> str:
     """List, run (resuming ``out/records.jsonl``) and report the comparison."""
-    out.mkdir(parents=True, exist_ok=True)
+    from baselines.lock import exclusive
+
     jobs = comparison_jobs(models, suites)
-    results = ResultsFile(out / "records.jsonl")
-    done = sum(job.key in results for job in jobs)
-    log(f"compare: {len(jobs)} episodes, {done} already in {out / 'records.jsonl'}")
-    records = run_jobs(jobs, results, executor, workers, progress)
-    ordered = [records[job.key] for job in jobs]
-    return report(ordered, out)
+    with exclusive(out):
+        results = ResultsFile(out / "records.jsonl")
+        done = sum(job.key in results for job in jobs)
+        log(f"compare: {len(jobs)} episodes, {done} already in {out / 'records.jsonl'}")
+        records = run_jobs(jobs, results, executor, workers, progress)
+        ordered = [records[job.key] for job in jobs]
+        return report(ordered, out)

@@ -408,8 +408,13 @@ def _iter_process(work: Callable[[Job], Any], jobs: list[Job], workers: int) -> 
     context = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_one_thread_per_worker) as pool:
         futures = {pool.submit(work, job): job for job in jobs}
-        for future in as_completed(futures):
-            yield futures[future], future.result()
+        try:
+            for future in as_completed(futures):
+                yield futures[future], future.result()
+        except BaseException:
+            # A failed job (or a stopped consumer) ends the run: queued jobs never start.
+            pool.shutdown(wait=True, cancel_futures=True)
+            raise
 
 
 def _iter_ray(work: Callable[[Job], Any], jobs: list[Job], workers: int) -> Iterator[tuple[Job, Any]]:
@@ -426,9 +431,14 @@ def _iter_ray(work: Callable[[Job], Any], jobs: list[Job], workers: int) -> Iter
     try:
         task = ray.remote(num_cpus=1)(work)
         pending = {task.remote(job): job for job in jobs}
-        while pending:
-            done, _ = ray.wait(list(pending), num_returns=1)
-            yield pending.pop(done[0]), ray.get(done[0])
+        try:
+            while pending:
+                done, _ = ray.wait(list(pending), num_returns=1)
+                yield pending.pop(done[0]), ray.get(done[0])
+        except BaseException:
+            for ref in pending:  # a failed job ends the run: the rest are cancelled
+                ray.cancel(ref, force=True)
+            raise
     finally:
         if started:
             ray.shutdown()

@@ -705,7 +705,17 @@ class Trainer:
             self._swap_in(BEST, write)
 
     def run(self) -> Path:
-        """Train (or resume) to the requested total, then write the model directory."""
+        """Train (or resume) to the requested total, then write the model directory.
+
+        Raises:
+            baselines.lock.DirectoryBusyError: If another run is writing into the same directory.
+        """
+        from baselines.lock import exclusive
+
+        with exclusive(self.out):
+            return self._run()
+
+    def _run(self) -> Path:
         import torch
         from stable_baselines3.common.callbacks import BaseCallback
 
@@ -831,7 +841,13 @@ def plot_training_curve(directory: Path) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
     config, out, progress = parse_args(args)
-    path = Trainer(config, out, progress, shlex.join(["puma-train", *args])).run()
+    from baselines.lock import DirectoryBusyError
+
+    try:
+        path = Trainer(config, out, progress, shlex.join(["puma-train", *args])).run()
+    except DirectoryBusyError as exc:
+        print(f"puma-train: error: {exc}", file=sys.stderr)
+        return 1
     manifest = json.loads((path / MANIFEST).read_text())
     print(
         f"puma-train: {path} done: {manifest['total_timesteps']} steps, shipped checkpoint at"

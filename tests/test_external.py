@@ -6,6 +6,7 @@ import json
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import gymnasium as gym
@@ -149,3 +150,34 @@ def test_a_factory_that_returns_no_policy_is_named(tmp_path: Path) -> None:
     job = make_job(PolicySpec.external("tests.external_policies:not_a_policy"), "paper-tracking", 0)
     with pytest.raises(ValueError, match=r"not_a_policy.*has no predict"):
         run_job(job)
+
+
+def test_a_second_run_into_a_busy_directory_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """While one run holds --out, compare, evaluate and puma-train refuse it (exit 1), naming the holder's pid."""
+    from baselines.lock import exclusive
+    from baselines.train import main as train_main
+
+    with exclusive(tmp_path):
+        assert bench_main(["compare", "--out", str(tmp_path), "--suites", "paper", "--executor", "serial"]) == 1
+        assert bench_main(["evaluate", "--policy", "tests.external_policies:make_ctc", "--out", str(tmp_path)]) == 1
+        assert train_main(["--algo", "sac", "--timesteps", "10", "--out", str(tmp_path), "--no-progress"]) == 1
+        err = capsys.readouterr().err
+        assert err.count(f"is in use by another run (pid {os.getpid()})") == 3
+    assert not (tmp_path / "records.jsonl").exists() and not (tmp_path / "config.json").exists()
+    with exclusive(tmp_path):  # released: the next run takes it
+        pass
+
+
+def test_a_failed_job_stops_the_process_pool_before_the_queued_ones_run(tmp_path: Path) -> None:
+    """With 1 worker and a first job that fails, the queued jobs are cancelled: no record is written."""
+    from baselines.jobs import run_jobs
+
+    failing = evaluation_jobs(PolicySpec.external("tests.external_policies:raises"), ["paper"])
+    good = evaluation_jobs(PolicySpec.classical("ctc"), ["robustness"])
+    order = [j for j in failing if j.scenario == "paper-output-disturbance"] + good
+    results = ResultsFile(tmp_path / "records.jsonl")
+    started = time.monotonic()
+    with pytest.raises(PolicyError, match="paper-output-disturbance"):
+        run_jobs(order, results, "process", 1, progress=False)
+    # 20 queued robustness episodes take ~3 s each on one worker; cancelled, none ran.
+    assert len(results.records) <= 1 and time.monotonic() - started < 30
