@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import Any
 
 from baselines.benchmark import DEFAULT_BASELINE
 from baselines.compare import SUITES as COMPARE_SUITES
@@ -72,6 +73,16 @@ def main(argv: list[str] | None = None) -> int:
     evaluate.add_argument("--executor", choices=("serial", "process", "ray"), default="serial")
     evaluate.add_argument("--workers", type=int, default=1, help="workers (process, ray)")
     evaluate.add_argument("--no-progress", action="store_true")
+    video = commands.add_parser("video", help="an episode as MP4 or GIF; two policies side by side")
+    video.add_argument("--policy", required=True, nargs="+", help="one or two: controller names or policy specs")
+    video.add_argument("--scenario", required=True, help="scenario name")
+    video.add_argument("--seed", type=int, default=0)
+    video.add_argument("--out", type=Path, required=True, help="a .mp4 or .gif file")
+    video.add_argument("--fps", type=int, default=25, help="frames per second of simulated time (1-100)")
+    video.add_argument("--no-ghost", action="store_true", help="do not draw the reference ghost")
+    video.add_argument(
+        "--env-kwargs", default="{}", help="gym.make keyword arguments for controllers, as JSON (e.g. torque_limits)"
+    )
     throughput = commands.add_parser("throughput", help="episodes/s of the comparison jobs at 1 and N workers")
     throughput.add_argument("--out", type=Path, default=Path("results/throughput"))
     throughput.add_argument("--suite", default="robustness")
@@ -136,6 +147,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"compare: wrote {args.out / 'compare.md'}")
     if args.command == "evaluate":
         return _evaluate(parser, args)
+    if args.command == "video":
+        return _video(parser, args)
     if args.command == "paper":
         if not 1 <= args.robustness_seeds <= 20:
             parser.error("--robustness-seeds must be in [1, 20]")
@@ -147,8 +160,47 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def _evaluate(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
+def _json_object(parser: argparse.ArgumentParser, option: str, text: str) -> dict[str, Any]:
     import json
+
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as exc:
+        parser.error(f"{option} must be a JSON object: {exc}")
+    if not isinstance(value, dict):
+        parser.error(f"{option} must be a JSON object, got {text!r}")
+    return value
+
+
+def _video(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
+    import puma_envs
+    from baselines.video import VIDEO_FORMATS, episode_frames, policy_and_env, write_video
+
+    if len(args.policy) > 2:
+        parser.error("--policy takes one policy, or two to compare side by side")
+    if args.scenario not in puma_envs.SCENARIOS:
+        parser.error(f"unknown scenario {args.scenario!r}; choose from {sorted(puma_envs.SCENARIOS)}")
+    if args.out.suffix not in VIDEO_FORMATS:
+        parser.error(f"--out must end in one of {VIDEO_FORMATS}")
+    if not 1 <= args.fps <= 100:
+        parser.error("--fps must be in [1, 100]")
+    env_kwargs = _json_object(parser, "--env-kwargs", args.env_kwargs)
+    for spec in args.policy:
+        try:
+            policy_and_env(spec, args.scenario, env_kwargs=env_kwargs)[1].close()
+        except (ValueError, TypeError) as exc:
+            parser.error(str(exc))
+    try:
+        ghost = not args.no_ghost
+        frames = episode_frames(args.policy, args.scenario, args.seed, args.fps, ghost, env_kwargs)
+        path = write_video(frames, args.out, args.fps)
+    except RUNTIME_ERRORS as exc:
+        return _failed("video", exc)
+    print(f"video: wrote {path} ({len(frames)} frames)")
+    return 0
+
+
+def _evaluate(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
 
     from baselines.benchmark import evaluate_policy, evaluation_jobs
     from baselines.compare import ENV_ID
@@ -156,12 +208,7 @@ def _evaluate(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
 
     if args.workers < 1:
         parser.error("--workers must be >= 1")
-    try:
-        env_kwargs = json.loads(args.env_kwargs)
-    except json.JSONDecodeError as exc:
-        parser.error(f"--env-kwargs must be a JSON object: {exc}")
-    if not isinstance(env_kwargs, dict):
-        parser.error(f"--env-kwargs must be a JSON object, got {args.env_kwargs!r}")
+    env_kwargs = _json_object(parser, "--env-kwargs", args.env_kwargs)
     env_id = args.env_id or ENV_ID
     try:
         evaluation_jobs(PolicySpec.external(args.policy, args.label), args.suites, env_id, env_kwargs)

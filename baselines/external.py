@@ -210,9 +210,12 @@ class SB3Policy:
         finally:
             probe.close()
 
-    def make_env(self, scenario: str | None) -> gym.Env:
-        """The env this policy acts in (its training-time kwargs and wrappers), on ``scenario``."""
-        kwargs = dict(self.env_kwargs)
+    def make_env(self, scenario: str | None, **overrides: Any) -> gym.Env:
+        """The env this policy acts in (its training-time kwargs and wrappers), on ``scenario``.
+
+        ``overrides`` are further ``gym.make`` keyword arguments (e.g. ``render_mode``).
+        """
+        kwargs = {**self.env_kwargs, **overrides}
         if scenario is not None:
             kwargs["scenario"] = scenario
         env = gym.make(self.env_id, **kwargs)

@@ -28,6 +28,7 @@ from puma_envs.constants import CONTROL_DT, JOINT_LOWER, JOINT_UPPER, N_JOINTS, 
 from puma_envs.disturbance import OUTPUT_AMPLITUDE
 from puma_envs.model import RigidBodyModel
 from puma_envs.plant import BulletPlant
+from puma_envs.render import Scene
 from puma_envs.scenario import Episode, Scenario, resolve_scenario
 from puma_envs.spec import per_joint_array
 
@@ -150,6 +151,7 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         reward_weights: Non-negative weights for some of :data:`REWARD_TERMS`;
             missing terms keep :data:`DEFAULT_REWARD_WEIGHTS`.
         render_mode: One of :data:`RENDER_MODES`.
+        render_ghost: Draw a translucent arm at the reference pose q_ref in rendered frames.
 
     Observation (float64, layout in ``obs_slices``): measured q (rad), measured qd
     (rad/s), reference q, qd, qdd now, reference q at each preview step (rad),
@@ -179,6 +181,7 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         observation_extras: Sequence[str] = (),
         reward_weights: Mapping[str, float] | None = None,
         render_mode: str | None = None,
+        render_ghost: bool = True,
     ) -> None:
         EzPickle.__init__(
             self,
@@ -193,6 +196,7 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
             observation_extras=observation_extras,
             reward_weights=reward_weights,
             render_mode=render_mode,
+            render_ghost=render_ghost,
         )
         # Validate everything before building anything, so a bad call leaves no
         # half-made physics server behind.
@@ -200,6 +204,8 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
             raise ValueError(f"action_mode must be one of {ACTION_MODES}, got {action_mode!r}")
         if render_mode not in RENDER_MODES:
             raise ValueError(f"render_mode must be one of {RENDER_MODES}, got {render_mode!r}")
+        if not isinstance(render_ghost, (bool, np.bool_)):
+            raise ValueError(f"render_ghost must be True or False, got {render_ghost!r}")
         if render_mode == "human" and sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
             # PyBullet's GUI calls exit() when it finds no X server; fail politely instead.
             raise ValueError("render_mode='human' needs a display (DISPLAY is not set); use 'rgb_array' or None")
@@ -277,12 +283,10 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         self._observation_box_low = self.observation_space.low
         self._observation_box_high = self.observation_space.high
 
-        self._plant = BulletPlant(
-            control_dt=self.control_dt,
-            substeps=substeps,
-            gui=render_mode == "human",
-            visuals=render_mode is not None,
-        )
+        self._plant = BulletPlant(control_dt=self.control_dt, substeps=substeps)
+        self.render_ghost = bool(render_ghost)
+        # The human GUI opens with the env; an rgb_array scene at the first frame.
+        self._scene: Scene | None = Scene(gui=True, ghost=self.render_ghost) if render_mode == "human" else None
         self._nominal = RigidBodyModel(self._scenario.nominal_arm)
         self._effort_scale = 1.0 / np.asarray(PEAK_TORQUES) ** 2 / N_JOINTS
         lower, upper = np.asarray(JOINT_LOWER), np.asarray(JOINT_UPPER)
@@ -370,6 +374,11 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
     def scenario(self) -> Scenario:
         """The scenario episodes are drawn from."""
         return self._scenario
+
+    @property
+    def time(self) -> float:
+        """Simulated time since reset (s): control periods done times ``control_dt``."""
+        return self._step * self.control_dt
 
     @property
     def episode(self) -> Episode | None:
@@ -460,6 +469,8 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         obs = self._observation()
         if self._inner_loop is not None:
             self._inner_loop.reset(obs)
+        if self.render_mode == "human":
+            self.render()
         return obs, info
 
     def _precompute_reference(self, episode: Episode) -> None:
@@ -586,6 +597,8 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         self._done = diverged or truncated
         info = self._step_info(actuation, disturbance, error, terms, trace)
         reward = sum(terms.values())
+        if self.render_mode == "human":
+            self.render()  # Gymnasium's convention: the window follows every step
         if diverged:
             info["termination_reason"] = self._divergence_reason()
             return self._safe_observation(), reward, True, False, info
@@ -711,14 +724,28 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
 
     # -- rendering and teardown ----------------------------------------------------------
     def render(self) -> np.ndarray | None:
-        """An RGB frame (``"rgb_array"``), or nothing (``"human"``: the GUI shows it)."""
-        if self.render_mode == "rgb_array":
-            return self._plant.render_rgb()
-        return None
+        """The scene at the current state (:mod:`puma_envs.render`).
+
+        Returns:
+            ``"rgb_array"``: an RGB frame, uint8 (360, 480, 3), the arm hanging from its
+            mount above the floor and, with ``render_ghost``, a translucent arm at the
+            reference pose. ``"human"``: None (the GUI window shows the same scene).
+        """
+        if self.render_mode is None:
+            return None
+        if self._scene is None:
+            self._scene = Scene(ghost=self.render_ghost)
+        q, _ = self._plant.joint_state()
+        q_ref = self._ref_q[self._step] if self._episode is not None and self.render_ghost else None
+        self._scene.pose(q, q_ref)
+        return self._scene.rgb() if self.render_mode == "rgb_array" else None
 
     def close(self) -> None:
-        """Shut the physics server down."""
+        """Shut the physics server (and the render scene) down."""
         self._plant.close()
+        if self._scene is not None:
+            self._scene.close()
+            self._scene = None
 
 
 def _count(name: str, value: int, maximum: int) -> int:

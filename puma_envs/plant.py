@@ -34,7 +34,9 @@ from puma_envs.urdf import build_urdf
 _MAX_JOINT_VELOCITY = 1e6
 
 
-def _load_body(client: bullet_client.BulletClient, arm: ArmParameters, visuals: bool = False) -> int:
+def load_body(
+    client: bullet_client.BulletClient, arm: ArmParameters, visuals: bool = False, pedestal: bool = True
+) -> int:
     """Load ``arm``'s rigid links into ``client`` (continuous joints, no hard stops); returns the body id.
 
     PyBullet's ``loadURDF`` reads files only. On Linux the text goes to an
@@ -42,7 +44,7 @@ def _load_body(client: bullet_client.BulletClient, arm: ArmParameters, visuals: 
     leaves nothing behind; elsewhere it lives in a temporary directory just long
     enough to be read.
     """
-    text = build_urdf(arm.links, hard_stops=False, visuals=visuals)
+    text = build_urdf(arm.links, hard_stops=False, visuals=visuals, pedestal=pedestal)
     flags = pybullet.URDF_USE_INERTIA_FROM_FILE | (0 if visuals else pybullet.URDF_IGNORE_VISUAL_SHAPES)
     if hasattr(os, "memfd_create"):
         fd = os.memfd_create("puma560.urdf")
@@ -64,8 +66,9 @@ class BulletPlant:
         arm: Parameters of the simulated arm.
         control_dt: Control period (s); torques are held over it (zero-order hold).
         substeps: Physics steps per control period (>= 1).
-        gui: Open the PyBullet GUI instead of the headless DIRECT server.
-        visuals: Load the visual shapes (needed by :meth:`render_rgb`; implied by ``gui``).
+
+    The plant never renders (:mod:`puma_envs.render` draws a scene of its own), so
+    its body has no visual shapes: they would cost 3 ms per load and nothing else.
     """
 
     def __init__(
@@ -73,14 +76,11 @@ class BulletPlant:
         arm: ArmParameters = PAPER_ARM,
         control_dt: float = CONTROL_DT,
         substeps: int = 1,
-        gui: bool = False,
-        visuals: bool = False,
     ) -> None:
         self.control_dt = float(control_dt)
         self.substeps = int(substeps)
-        self._visuals = bool(visuals or gui)
         self._physics_dt = self.control_dt / self.substeps
-        self._client = bullet_client.BulletClient(connection_mode=pybullet.GUI if gui else pybullet.DIRECT)
+        self._client = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
         self._client.setGravity(0.0, 0.0, -GRAVITY)
         # PyBullet caches loaded files by path, and every in-memory URDF has the
         # same kind of path (/proc/self/fd/N): without this a new arm would get
@@ -100,7 +100,7 @@ class BulletPlant:
         client = self._client
         if self._body >= 0:
             client.removeBody(self._body)
-        body = _load_body(client, arm, visuals=self._visuals)
+        body = load_body(client, arm)
         for joint in self._joints:
             # PyBullet enforces URDF joint limits even under torque control (a
             # stiff constraint; measured: accelerations off by 100% beyond a
@@ -201,7 +201,7 @@ class BulletPlant:
             self._diagnostics.setGravity(0.0, 0.0, -GRAVITY)
             self._diagnostics.setPhysicsEngineParameter(enableFileCaching=0)  # see __init__
         if self.arm not in self._diagnostic_bodies:
-            self._diagnostic_bodies[self.arm] = _load_body(self._diagnostics, self.arm)
+            self._diagnostic_bodies[self.arm] = load_body(self._diagnostics, self.arm)
         return self._diagnostics, self._diagnostic_bodies[self.arm]
 
     @property
@@ -209,19 +209,7 @@ class BulletPlant:
         """A rigid-body model of exactly the simulated arm (the plant's mirror)."""
         return self._mirror
 
-    # -- rendering and teardown --------------------------------------------------------
-    def render_rgb(self, width: int = 480, height: int = 360) -> np.ndarray:
-        """Offscreen camera image of the arm, uint8 array (height, width, 3)."""
-        client = self._client
-        view = client.computeViewMatrixFromYawPitchRoll(
-            cameraTargetPosition=[0.2, 0.0, 0.1], distance=1.8, yaw=50.0, pitch=-25.0, roll=0.0, upAxisIndex=2
-        )
-        proj = client.computeProjectionMatrixFOV(fov=60.0, aspect=width / height, nearVal=0.05, farVal=10.0)
-        _, _, rgba, _, _ = client.getCameraImage(
-            width, height, viewMatrix=view, projectionMatrix=proj, renderer=pybullet.ER_TINY_RENDERER
-        )
-        return np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[:, :, :3].copy()
-
+    # -- teardown ----------------------------------------------------------------------
     def close(self) -> None:
         """Disconnect from the physics server (idempotent)."""
         for client in (self._client, self._diagnostics):

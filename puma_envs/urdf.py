@@ -88,6 +88,7 @@ def build_urdf(
     effort_limits: Sequence[float] = PEAK_TORQUES,
     hard_stops: bool = True,
     visuals: bool = True,
+    pedestal: bool = True,
 ) -> str:
     """Build the URDF text of a 6-joint arm in modified-DH form.
 
@@ -103,7 +104,9 @@ def build_urdf(
             for every revolute joint, and even switched off it costs about 5 us
             per step whenever a joint is beyond its limit (measured on 3.2.7).
         visuals: Write the visual shapes. PyBullet takes about 3 ms to load them,
-            ten times the rest of the arm, so the plant skips them unless it renders.
+            ten times the rest of the arm, so the plant never loads them.
+        pedestal: With ``visuals``, draw Corke's 0.67 m pedestal below the base; the
+            rendered scene (:mod:`puma_envs.render`) hangs the arm from a ceiling mount instead.
 
     Returns:
         The URDF document as a string. Link j's frame is MDH frame j.
@@ -125,6 +128,7 @@ def build_urdf(
         tuple(float(e) for e in effort_limits),
         hard_stops,
         visuals,
+        pedestal,
     )
     # Only the inertials vary from arm to arm; they go between the frame's fixed pieces.
     parts = [frame[0]]
@@ -140,6 +144,7 @@ def _frame(
     effort_limits: tuple[float, ...],
     hard_stops: bool,
     visuals: bool,
+    pedestal: bool = True,
 ) -> tuple[str, ...]:
     """The URDF around the six link inertials: 7 pieces, link j's inertial goes after piece j - 1.
 
@@ -152,7 +157,11 @@ def _frame(
     head.append(
         '  <link name="base">\n'
         + _inertial(LinkInertial(mass=1.0, com=(0.0, 0.0, 0.0), inertia=(1e-3, 1e-3, 1e-3, 0.0, 0.0, 0.0)))
-        + (_cylinder((0, 0, -_PEDESTAL_HEIGHT / 2), (0, 0, 0), _PEDESTAL_HEIGHT, "0.3 0.3 0.3 1") if visuals else "")
+        + (
+            _cylinder((0, 0, -_PEDESTAL_HEIGHT / 2), (0, 0, 0), _PEDESTAL_HEIGHT, "0.3 0.3 0.3 1")
+            if visuals and pedestal
+            else ""
+        )
         + "  </link>\n"
     )
     pieces = []

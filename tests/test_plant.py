@@ -159,18 +159,17 @@ def test_each_loaded_arm_is_simulated_with_its_own_links() -> None:
         plant.close()
 
 
-def test_the_plant_body_has_no_joint_limits_or_visuals_unless_rendering() -> None:
-    """PyBullet sees continuous joints (no limit constraint to solve) and loads visual shapes only for rendering."""
-    for visuals in (False, True):
-        plant = BulletPlant(PAPER_ARM, control_dt=DT, visuals=visuals)
-        try:
-            client = plant._client
-            for j in range(N_JOINTS):
-                lower, upper = client.getJointInfo(plant._body, j)[8:10]
-                assert lower > upper  # PyBullet's mark of a joint without limits
-            assert bool(client.getVisualShapeData(plant._body)) == visuals
-        finally:
-            plant.close()
+def test_the_plant_body_has_no_joint_limits_or_visuals() -> None:
+    """PyBullet sees continuous joints (no limit constraint to solve) and no visual shapes (the scene draws)."""
+    plant = BulletPlant(PAPER_ARM, control_dt=DT)
+    try:
+        client = plant._client
+        for j in range(N_JOINTS):
+            lower, upper = client.getJointInfo(plant._body, j)[8:10]
+            assert lower > upper  # PyBullet's mark of a joint without limits
+        assert not client.getVisualShapeData(plant._body)
+    finally:
+        plant.close()
 
 
 def test_a_randomized_reset_writes_no_file(monkeypatch: pytest.MonkeyPatch) -> None:
