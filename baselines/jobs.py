@@ -17,6 +17,7 @@ import json
 import multiprocessing
 import os
 import re
+import shutil
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
@@ -28,7 +29,7 @@ import numpy as np
 
 import puma_envs
 from baselines.evaluate import EpisodeRecord, run_episode
-from baselines.learned import load_policy, read_manifest
+from baselines.learned import MANIFEST, MODEL_ZIP, load_policy, read_manifest
 from baselines.metrics import episode_metrics
 from controllers.observation import ObservationLayout
 from controllers.pfc import PAPER_SMOOTHING, PFCDesign
@@ -347,6 +348,72 @@ def run_job(job: Job) -> dict[str, Any]:
     return summarize(job, run_job_record(job))
 
 
+BUNDLE_CACHE = "puma-envs-bundles"
+"""Directory (under the system's temporary directory) where a worker unpacks the model files it was sent."""
+
+
+def policy_bundle(job: Job) -> dict[str, bytes] | None:
+    """The files a worker on another machine needs to rebuild the job's policy, as bytes; None if none are needed.
+
+    A model directory sends its manifest and zip; an SB3 zip itself and its
+    ``vecnormalize.pkl``; a zoo run its zip and saved config. Keys are paths
+    relative to the policy's root; the first key is what the job's spec names.
+    """
+    policy = job.policy
+    if policy.is_model:
+        root = Path(policy.name)
+        names = [".", MANIFEST, MODEL_ZIP]
+    elif policy.kind == "sb3-zip":
+        root = Path(policy.name).parent
+        names = [Path(policy.name).name, Path(policy.name).name, "vecnormalize.pkl"]
+    elif policy.kind == "zoo":
+        from baselines.external import _zoo_files
+
+        root = Path(policy.name)
+        files = _zoo_files(root)
+        if files is None:
+            raise ValueError(f"{root}: not an rl-baselines3-zoo run folder any more")
+        zip_path, env_dir = files
+        env_name = env_dir.name
+        names = [".", zip_path.name] + [f"{env_name}/{n}" for n in ("config.yml", "args.yml", "vecnormalize.pkl")]
+    else:
+        return None
+    bundle = {"": names[0].encode()}  # what the spec names, relative to the root
+    for name in names[1:]:
+        path = root / name
+        if path.is_file():
+            bundle[name] = path.read_bytes()
+    return bundle
+
+
+def run_bundled_job(job: Job, bundle: dict[str, bytes] | None) -> dict[str, Any]:
+    """:func:`run_job` with the policy rebuilt from ``bundle`` (bytes), not from the driver's paths.
+
+    The files are unpacked once per worker machine under a directory named by their
+    hash; the record is the one the original job gives (same key, same numbers).
+    """
+    if bundle is None:
+        return run_job(job)
+    import tempfile
+
+    digest = hashlib.sha256(_canonical({k: hashlib.sha256(v).hexdigest() for k, v in bundle.items()}).encode())
+    root = Path(tempfile.gettempdir()) / BUNDLE_CACHE / digest.hexdigest()[:24]
+    if not root.exists():
+        staging = root.with_name(root.name + f".{os.getpid()}")
+        for name, data in bundle.items():
+            if name:
+                (staging / name).parent.mkdir(parents=True, exist_ok=True)
+                (staging / name).write_bytes(data)
+        try:
+            os.replace(staging, root)
+        except OSError:  # another worker got there first: its copy is the same bytes
+            shutil.rmtree(staging, ignore_errors=True)
+    local = dataclasses.replace(job.policy, name=str((root / bundle[""].decode()).resolve()))
+    policy = build_policy(dataclasses.replace(job, policy=local))
+    record = run_episode(policy, job.scenario, job.seed, job.env_id, dict(job.env_kwargs), job.policy.label or None)
+    return summarize(job, record)
+
+
 class ResultsFile:
     """An append-only JSON-lines file of job results, keyed by :attr:`Job.key`.
 
@@ -429,8 +496,23 @@ def _iter_ray(work: Callable[[Job], Any], jobs: list[Job], workers: int) -> Iter
             ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
         started = True
     try:
-        task = ray.remote(num_cpus=1)(work)
-        pending = {task.remote(job): job for job in jobs}
+        if work is run_job:
+            # A worker may run on a machine without the driver's files: policies travel as bytes
+            # through the object store, one copy per distinct policy.
+            task = ray.remote(num_cpus=1)(run_bundled_job)
+            refs: dict[str, Any] = {}
+            pending = {}
+            for job in jobs:
+                bundle = policy_bundle(job)
+                if bundle is None:
+                    pending[task.remote(job, None)] = job
+                    continue
+                if job.policy.name not in refs:
+                    refs[job.policy.name] = ray.put(bundle)
+                pending[task.remote(job, refs[job.policy.name])] = job
+        else:
+            plain = ray.remote(num_cpus=1)(work)
+            pending = {plain.remote(job): job for job in jobs}
         try:
             while pending:
                 done, _ = ray.wait(list(pending), num_returns=1)
