@@ -125,6 +125,27 @@ def _per_joint(name: str, value: float | Sequence[float]) -> np.ndarray:
 class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
     """Joint-space trajectory tracking with a PyBullet PUMA 560.
 
+    The environment card (the full version, with tables, is docs/environment.md):
+
+    - **Action space**: ``Box(float32, (6,))`` in physical units, symmetric.
+      ``"torque"``: joint torque (N m), bound ``torque_limits``. ``"outer_loop"``:
+      joint acceleration u (rad/s^2), bound ``accel_limits``, applied as
+      tau = A_hat(q) u + H_hat(q, qd) through the scenario's nominal model at the
+      measured state, then saturated at ``torque_limits``. Out-of-range actions are
+      clipped and flagged in ``info["clipped"]``; a non-finite or misshapen one raises.
+    - **Observation**: below.
+    - **Reward**: the sum of :data:`REWARD_TERMS`, each a weighted cost rate
+      integrated over the policy period (see :meth:`step`); every term is in
+      ``info["reward_<term>"]`` and sums to the reward.
+    - **Episode end**: ``truncated`` at the scenario's duration; ``terminated`` when
+      a joint is more than :data:`DIVERGENCE_MARGIN` rad past a limit, faster than
+      :data:`DIVERGENCE_SPEED` rad/s, or the state is not finite
+      (``info["termination_reason"]``).
+    - **Arguments**: below.
+    - **Version history**: v0, the first release. An id's version changes when its
+      behaviour changes (dynamics, observation, reward, termination or defaults);
+      a faster step with the same bits keeps it.
+
     Args:
         action_mode: One of :data:`ACTION_MODES`.
         scenario: A registered scenario name (``puma_envs.list_scenarios()``), a

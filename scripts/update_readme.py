@@ -1,4 +1,4 @@
-"""Copy generated results into README.md between their markers.
+"""Copy generated results into README.md and the docs/ pages, between their markers.
 
 - the comparison, ``docs/compare/compare.md`` (``puma-bench compare --out docs/compare``);
 - the speed tables, ``docs/perf/perf.md`` (``puma-bench perf --out docs/perf``);
@@ -8,13 +8,15 @@
   and the planted bugs caught (``scripts/planted_bugs.py``).
 
 Run after either command:  python scripts/update_readme.py
-The README's sections are then exactly what the commands produced
-(tests/test_readme.py checks that they agree).
+Each block goes wherever its markers are (README.md or a page under docs/), with its
+links made relative to that file; the sections are then exactly what the commands
+produced (tests/test_readme.py checks that they agree).
 """
 
 from __future__ import annotations
 
 import json
+import re
 import sys
 from pathlib import Path
 
@@ -138,35 +140,81 @@ def models_table(root: Path = ROOT) -> str:
     return "\n".join(rows)
 
 
+DOCUMENTS = ("README.md", "docs/*.md")
+"""Where markers may be: the README and the pages under docs/."""
+
+
+def documents(root: Path = ROOT) -> list[Path]:
+    """The files markers may be in."""
+    return [root / "README.md", *sorted((root / "docs").glob("*.md"))]
+
+
+def holder(begin: str, root: Path = ROOT) -> Path:
+    """The one document that holds a marker.
+
+    Raises:
+        ValueError: If none or several do.
+    """
+    found = [path for path in documents(root) if begin in path.read_text()]
+    if len(found) != 1:
+        raise ValueError(f"marker {begin} is in {len(found)} documents ({[str(p) for p in found]}); it must be in one")
+    return found[0]
+
+
+def relinked(block: str, document: Path, root: Path = ROOT) -> str:
+    """A block's root-relative links and images made relative to ``document``'s directory."""
+    if document.parent == root:
+        return block
+
+    def fix(match: re.Match[str]) -> str:
+        target = match.group(1)
+        if target.startswith("docs/"):
+            return f"]({target[len('docs/') :]})"
+        return f"](../{target})"
+
+    return re.sub(r"\]\((?!https?:|#|\.\./)([^)]+)\)", fix, block)
+
+
+def expected(begin: str, block: str, root: Path = ROOT) -> tuple[Path, str]:
+    """(the document holding ``begin``, the text that belongs between its markers)."""
+    document = holder(begin, root)
+    return document, relinked(block, document, root)
+
+
 def _replace(text: str, begin: str, end: str, block: str) -> str:
     head, rest = text.split(begin, 1)
     _, tail = rest.split(end, 1)
     return f"{head}{begin}\n{block}\n{end}{tail}"
 
 
+def sections() -> list[tuple[str, str, str]]:
+    """(begin marker, end marker, generated text) of every block."""
+    out = [
+        (BEGIN, END, generated_block()),
+        (PERF_BEGIN, PERF_END, perf_block()),
+        (THROUGHPUT_BEGIN, THROUGHPUT_END, throughput_block()),
+        (MUTATION_BEGIN, MUTATION_END, mutation_block()),
+        (VERDICT_BEGIN, VERDICT_END, verdict_block()),
+    ]
+    out += [(*paper_markers(slug), paper_block(slug)) for slug in PAPER_SECTIONS]
+    return out
+
+
 def main() -> int:
-    readme = ROOT / "README.md"
-    text = readme.read_text()
-    sections = (
-        (BEGIN, END, generated_block),
-        (PERF_BEGIN, PERF_END, perf_block),
-        (THROUGHPUT_BEGIN, THROUGHPUT_END, throughput_block),
-        (MUTATION_BEGIN, MUTATION_END, mutation_block),
-        (VERDICT_BEGIN, VERDICT_END, verdict_block),
-    )
-    for begin, end, _ in sections:
-        if begin not in text or end not in text:
-            print(f"README.md lacks the markers {begin} ... {end}", file=sys.stderr)
+    texts = {path: path.read_text() for path in documents()}
+    for begin, end, block in sections():
+        try:
+            document, text = expected(begin, block)
+        except ValueError as exc:
+            print(exc, file=sys.stderr)
             return 1
-    for begin, end, block in sections:
-        text = _replace(text, begin, end, block())
-    for slug in PAPER_SECTIONS:
-        begin, end = paper_markers(slug)
-        if begin not in text or end not in text:
-            print(f"README.md lacks the markers {begin} ... {end}", file=sys.stderr)
+        if end not in texts[document]:
+            print(f"{document} lacks the end marker {end}", file=sys.stderr)
             return 1
-        text = _replace(text, begin, end, paper_block(slug))
-    readme.write_text(text)
+        texts[document] = _replace(texts[document], begin, end, text)
+    for path, text in texts.items():
+        if path.read_text() != text:
+            path.write_text(text)
     return 0
 
 

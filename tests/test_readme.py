@@ -33,9 +33,9 @@ def _update_readme() -> ModuleType:
 def test_readme_section_is_the_generated_one(begin: str, end: str, block: str) -> None:
     """README.md between each pair of markers equals scripts/update_readme.py's block from the generated docs."""
     module = _update_readme()
-    text = (ROOT / "README.md").read_text()
-    inside = text.split(getattr(module, begin), 1)[1].split(getattr(module, end), 1)[0]
-    assert inside.strip() == getattr(module, block)(ROOT).strip()
+    document, wanted = module.expected(getattr(module, begin), getattr(module, block)(ROOT), ROOT)
+    inside = document.read_text().split(getattr(module, begin), 1)[1].split(getattr(module, end), 1)[0]
+    assert inside.strip() == wanted.strip()
 
 
 @pytest.mark.parametrize("slug", list(_update_readme().PAPER_SECTIONS))
@@ -43,5 +43,6 @@ def test_readme_paper_tables_are_the_generated_ones(slug: str) -> None:
     """Each paper table in README.md equals its section of docs/paper/paper.md (puma-bench paper)."""
     module = _update_readme()
     begin, end = module.paper_markers(slug)
-    inside = (ROOT / "README.md").read_text().split(begin, 1)[1].split(end, 1)[0]
-    assert inside.strip() == module.paper_block(slug, ROOT).strip()
+    document, wanted = module.expected(begin, module.paper_block(slug, ROOT), ROOT)
+    inside = document.read_text().split(begin, 1)[1].split(end, 1)[0]
+    assert inside.strip() == wanted.strip()

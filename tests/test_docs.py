@@ -1,0 +1,91 @@
+"""The docs say what the code does: tables equal the code's names and numbers, links resolve, the README is short."""
+
+from __future__ import annotations
+
+import inspect
+import re
+from pathlib import Path
+
+import numpy as np
+
+import puma_envs
+from controllers.registry import CONTROLLER_NAMES
+from puma_envs.constants import PEAK_TORQUES
+from puma_envs.env import DEFAULT_ACCEL_LIMIT, OBSERVATION_EXTRAS, PumaTrackingEnv
+
+ROOT = Path(__file__).resolve().parents[1]
+DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+
+
+def _section(path: Path, heading: str) -> str:
+    text = path.read_text()
+    start = text.index(heading) + len(heading)
+    level = heading.split()[0]
+    end = text.find(f"\n{level} ", start)
+    return text[start : end if end >= 0 else len(text)]
+
+
+def _first_column(table: str) -> set[str]:
+    names = set()
+    for line in table.splitlines():
+        if line.startswith("| `"):
+            names.update(re.findall(r"`([a-z_]+)`", line.split("|")[1]))
+    return names
+
+
+def test_the_observation_table_lists_the_env_layout() -> None:
+    """docs/environment.md's observation table names exactly the blocks of obs_slices (all extras on)."""
+    env = PumaTrackingEnv(observation_extras=OBSERVATION_EXTRAS)
+    documented = _first_column(_section(ROOT / "docs" / "environment.md", "### Observation"))
+    assert documented == set(env.obs_slices)
+    env.close()
+
+
+def test_the_action_table_gives_the_code_bounds() -> None:
+    """The documented peak torques and outer-loop bound are the constants the env uses."""
+    actions = _section(ROOT / "docs" / "environment.md", "### Actions")
+    listed = re.search(r"`PEAK_TORQUES` = \[([^\]]+)\]", actions)
+    assert listed is not None
+    np.testing.assert_array_equal([float(x) for x in listed.group(1).split(",")], PEAK_TORQUES)
+    assert f"default {DEFAULT_ACCEL_LIMIT:.0e}".replace("+0", "") in actions
+
+
+def test_the_arguments_table_lists_the_constructor() -> None:
+    """Every PumaTrackingEnv argument, and nothing else, has a row in the arguments table."""
+    documented = _first_column(_section(ROOT / "docs" / "environment.md", "### Arguments"))
+    params = [p for p in inspect.signature(PumaTrackingEnv.__init__).parameters if p != "self"]
+    assert documented == set(params)
+
+
+def test_the_scenario_page_names_every_scenario() -> None:
+    """docs/scenarios.md mentions every registered scenario by name."""
+    text = (ROOT / "docs" / "scenarios.md").read_text()
+    sweep_points = {s.name for family in puma_envs.SWEEPS.values() for s in family.values()}
+    missing = [name for name in puma_envs.SCENARIOS if f"`{name}`" not in text and name not in sweep_points]
+    assert not missing
+
+
+def test_the_baselines_page_names_every_controller() -> None:
+    """docs/baselines.md mentions every registered controller (controllers.registry.CONTROLLER_NAMES)."""
+    text = (ROOT / "docs" / "baselines.md").read_text()
+    assert [name for name in CONTROLLER_NAMES if f"`{name}`" not in text] == []
+
+
+def test_relative_links_resolve() -> None:
+    """Every relative link in the README and docs/ points at a file that exists."""
+    broken = []
+    for doc in DOCS:
+        for target in re.findall(r"\]\(([^)\s]+)\)", doc.read_text()):
+            if target.startswith(("http:", "https:", "#", "mailto:")):
+                continue
+            if not (doc.parent / target.split("#")[0]).exists():
+                broken.append(f"{doc.name}: {target}")
+    assert broken == []
+
+
+def test_the_readme_is_short_and_speaks_to_users() -> None:
+    """The README stays under 250 lines, and no user-facing page uses issue language."""
+    assert len((ROOT / "README.md").read_text().splitlines()) <= 250
+    for doc in DOCS:
+        text = doc.read_text().lower()
+        assert "issue asked" not in text and "the speed issue" not in text, doc.name
