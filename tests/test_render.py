@@ -95,14 +95,14 @@ def test_record_video_writes_a_headless_episode(tmp_path: Path) -> None:
     """Gymnasium's RecordVideo records an rgb_array episode to an MP4 file."""
     pytest.importorskip("moviepy")
     env = gym.make("PumaTrackingOuterLoop-v0", render_mode="rgb_array", action_repeat=50)
-    env = gym.wrappers.RecordVideo(env, str(tmp_path), episode_trigger=lambda _: True, disable_logger=True)
+    env = gym.wrappers.RecordVideo(env, str(tmp_path / "videos"), episode_trigger=lambda _: True, disable_logger=True)
     env.reset(seed=0)
     done = False
     while not done:
         _, _, terminated, truncated, _ = env.step(np.zeros(6))
         done = terminated or truncated
     env.close()
-    videos = list(tmp_path.glob("*.mp4"))
+    videos = list((tmp_path / "videos").glob("*.mp4"))
     assert videos and videos[0].stat().st_size > 1000
 
 
