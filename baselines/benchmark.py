@@ -20,7 +20,7 @@ import numpy as np
 import puma_envs
 from baselines.compare import ENV_ID, SUITES, report
 from baselines.evaluate import run_episode
-from baselines.jobs import Job, PolicySpec, ResultsFile, make_job, run_jobs, summarize
+from baselines.jobs import Job, PolicySpec, ResultsFile, job_failure, make_job, run_jobs, summarize
 from baselines.lock import exclusive
 
 DEFAULT_BASELINE = Path("docs/compare/records.jsonl")
@@ -117,7 +117,8 @@ def evaluate_policy(
 
     Raises:
         ValueError: If the spec, a suite or the label is not allowed.
-        baselines.evaluate.PolicyError: If the policy fails in an episode (records already written stay).
+        baselines.jobs.JobError: If the policy fails in an episode; the message names the policy, scenario,
+            seed and cause (records already written stay).
     """
     out = Path(out)
     with exclusive(out):
@@ -143,7 +144,11 @@ def _evaluate_locked(
         jobs = evaluation_jobs(spec, suites, env_id, env_kwargs)
         for job in jobs:
             if job.key not in results:
-                results.add(summarize(job, _run_callable(policy, job)))
+                try:
+                    record = _run_callable(policy, job)
+                except Exception as exc:
+                    raise job_failure(job, exc) from exc
+                results.add(summarize(job, record))
     else:
         spec = PolicySpec.external(policy, label)
         jobs = evaluation_jobs(spec, suites, env_id, env_kwargs)

@@ -36,7 +36,7 @@ class EpisodeRecord:
         reward: Reward per policy step, shape (T / action_repeat,).
         terminated: Whether the episode diverged.
         termination_reason: Why, if it did.
-        episode: The realized schedule (``info["episode"]`` at reset).
+        episode: The realized schedule (``info["schedule"]`` at reset).
         step_time: Mean time of the policy's ``predict`` call per policy step (s).
         step_time_median: Median time of that call (s): robust to the odd slow step.
     """
@@ -113,7 +113,7 @@ def run_episode(
     shape = tuple(env.action_space.shape or ())
     try:
         obs, info = env.reset(seed=seed)
-        summary = info["episode"]
+        summary = info["schedule"]
         rows: dict[str, list[np.ndarray]] = {k: [] for k in ("error", "true_error", "torque", "saturated", "clipped")}
         times: list[float] = []
         rewards: list[float] = []

@@ -26,8 +26,10 @@ import hashlib
 import importlib
 import importlib.util
 import io
+import os
 import pickle
 import re
+import sys
 import zipfile
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -110,6 +112,7 @@ def spec_digest(spec: str, kind: str) -> str:
     """A content hash of what the spec names: the factory's module source, or the model's files."""
     if kind == "factory":
         module = spec.split(":", 1)[0]
+        load_factory(spec)  # importable, with the working directory on the path
         found = importlib.util.find_spec(module)
         origin = Path(found.origin) if found is not None and found.origin else None
         return _sha256(spec.encode(), _read(origin) if origin else b"")
@@ -132,6 +135,9 @@ def load_factory(spec: str) -> Callable[[gym.Env], Any]:
         ValueError: If the module or the attribute is missing, or it is not callable.
     """
     module_name, attribute = spec.split(":", 1)
+    # As ``python -m`` does: a module in the working directory is importable.
+    if os.getcwd() not in sys.path and "" not in sys.path:
+        sys.path.insert(0, os.getcwd())
     try:
         module = importlib.import_module(module_name)
     except ImportError as exc:

@@ -465,9 +465,23 @@ def _one_thread_per_worker() -> None:
     os.environ.setdefault("MKL_NUM_THREADS", "1")
 
 
+class JobError(RuntimeError):
+    """A job failed; the message names its policy, scenario and seed, and the cause."""
+
+
+def job_failure(job: Job, exc: BaseException) -> JobError:
+    """The error that reports ``exc`` as the failure of ``job``."""
+    label = job.policy.label or job.policy.name
+    return JobError(f"job {label} on {job.scenario} seed {job.seed} failed: {type(exc).__name__}: {exc}")
+
+
 def _iter_serial(work: Callable[[Job], Any], jobs: list[Job]) -> Iterator[tuple[Job, Any]]:
     for job in jobs:
-        yield job, work(job)
+        try:
+            result = work(job)
+        except Exception as exc:
+            raise job_failure(job, exc) from exc
+        yield job, result
 
 
 def _iter_process(work: Callable[[Job], Any], jobs: list[Job], workers: int) -> Iterator[tuple[Job, Any]]:
@@ -477,7 +491,11 @@ def _iter_process(work: Callable[[Job], Any], jobs: list[Job], workers: int) -> 
         futures = {pool.submit(work, job): job for job in jobs}
         try:
             for future in as_completed(futures):
-                yield futures[future], future.result()
+                try:
+                    result = future.result()
+                except Exception as exc:
+                    raise job_failure(futures[future], exc) from exc
+                yield futures[future], result
         except BaseException:
             # A failed job (or a stopped consumer) ends the run: queued jobs never start.
             pool.shutdown(wait=True, cancel_futures=True)
@@ -486,6 +504,10 @@ def _iter_process(work: Callable[[Job], Any], jobs: list[Job], workers: int) -> 
 
 def _iter_ray(work: Callable[[Job], Any], jobs: list[Job], workers: int) -> Iterator[tuple[Job, Any]]:
     """Jobs as Ray tasks: on the cluster named by RAY_ADDRESS if set (or already connected), else a local one."""
+    if not os.environ.get("RAY_ADDRESS"):
+        # A local instance stays on loopback: without this, read when ray is first imported,
+        # Ray 2.60 advertises the machine's interface address (measured).
+        os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
     import ray
 
     started = False
@@ -516,7 +538,12 @@ def _iter_ray(work: Callable[[Job], Any], jobs: list[Job], workers: int) -> Iter
         try:
             while pending:
                 done, _ = ray.wait(list(pending), num_returns=1)
-                yield pending.pop(done[0]), ray.get(done[0])
+                job = pending.pop(done[0])
+                try:
+                    result = ray.get(done[0])
+                except Exception as exc:
+                    raise job_failure(job, exc) from exc
+                yield job, result
         except BaseException:
             for ref in pending:  # a failed job ends the run: the rest are cancelled
                 ray.cancel(ref, force=True)

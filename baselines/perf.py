@@ -23,14 +23,13 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-import pybullet
-from pybullet_utils import bullet_client
 
 import puma_envs
 from baselines.evaluate import EpisodeRecord
 from baselines.jobs import PolicySpec, make_job, run_job_record
 from baselines.report import markdown_table
 from controllers.registry import CONTROLLER_NAMES
+from puma_envs.bullet import connect, pybullet
 from puma_envs.constants import GRAVITY, N_JOINTS
 from puma_envs.env import PumaTrackingEnv
 
@@ -68,7 +67,7 @@ def bare_loop_rate(steps: int, q0: np.ndarray, hold: bool = True) -> float:
     URDF joint limits and PyBullet also solves their constraints (the reference
     of the old ``make speed``).
     """
-    client = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
+    client = connect()
     body = client.loadURDF(puma_envs.PUMA560_URDF, useFixedBase=True, flags=pybullet.URDF_USE_INERTIA_FROM_FILE)
     joints = list(range(N_JOINTS))
     client.setJointMotorControlArray(body, joints, pybullet.VELOCITY_CONTROL, forces=[0.0] * N_JOINTS)

@@ -448,7 +448,7 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
 
         Returns:
             The first observation and an info dict with ``scenario``,
-            ``scenario_hash``, ``episode_digest`` and ``episode`` (the realized
+            ``scenario_hash``, ``episode_digest`` and ``schedule`` (the realized
             schedule, JSON-ready).
         """
         options = options or {}
@@ -485,7 +485,7 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
             "scenario": scenario.name,
             "scenario_hash": scenario.hash,
             "episode_digest": summary["digest"],
-            "episode": summary,
+            "schedule": summary,
         }
         obs = self._observation()
         if self._inner_loop is not None:

@@ -22,9 +22,8 @@ from pathlib import Path
 
 import numpy as np
 import pinocchio
-import pybullet
-from pybullet_utils import bullet_client
 
+from puma_envs.bullet import bullet_client, connect, pybullet
 from puma_envs.constants import CONTROL_DT, GRAVITY, N_JOINTS
 from puma_envs.model import PAPER_ARM, ArmParameters, RigidBodyModel
 from puma_envs.urdf import build_urdf
@@ -80,7 +79,7 @@ class BulletPlant:
         self.control_dt = float(control_dt)
         self.substeps = int(substeps)
         self._physics_dt = self.control_dt / self.substeps
-        self._client = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
+        self._client = connect()
         self._client.setGravity(0.0, 0.0, -GRAVITY)
         # PyBullet caches loaded files by path, and every in-memory URDF has the
         # same kind of path (/proc/self/fd/N): without this a new arm would get
@@ -197,7 +196,7 @@ class BulletPlant:
         ever removed, so every id is fresh.
         """
         if self._diagnostics is None:
-            self._diagnostics = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
+            self._diagnostics = connect()
             self._diagnostics.setGravity(0.0, 0.0, -GRAVITY)
             self._diagnostics.setPhysicsEngineParameter(enableFileCaching=0)  # see __init__
         if self.arm not in self._diagnostic_bodies:

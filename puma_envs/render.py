@@ -18,9 +18,8 @@ import contextlib
 from dataclasses import dataclass
 
 import numpy as np
-import pybullet
-from pybullet_utils import bullet_client
 
+from puma_envs.bullet import connect, pybullet
 from puma_envs.constants import N_JOINTS
 from puma_envs.model import PAPER_ARM, ArmParameters
 from puma_envs.plant import load_body
@@ -76,7 +75,7 @@ class Scene:
         self, arm: ArmParameters = PAPER_ARM, gui: bool = False, ghost: bool = True, camera: Camera | None = None
     ) -> None:
         self.camera = camera or Camera()
-        self._client = bullet_client.BulletClient(connection_mode=pybullet.GUI if gui else pybullet.DIRECT)
+        self._client = connect(pybullet.GUI if gui else pybullet.DIRECT)
         client = self._client
         client.setPhysicsEngineParameter(enableFileCaching=0)  # see BulletPlant: in-memory URDFs share paths
         if gui:

@@ -2,6 +2,12 @@
 
 from __future__ import annotations
 
+import os
+
+# Read when ray is first imported: keeps every local Ray instance of the suite on 127.0.0.1
+# (without it Ray 2.60 advertises the machine's interface address, measured).
+os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
+
 import gymnasium as gym
 import numpy as np
 import pytest

@@ -79,10 +79,11 @@ def test_report_tables_come_from_the_records(tmp_path: Path) -> None:
 
 @pytest.mark.timeout(300)
 def test_ray_executor_gives_the_same_records_as_serial(tmp_path: Path) -> None:
-    """On a local Ray instance (ray.init(num_cpus=2), started by the test) the records equal the serial ones."""
+    """On a local Ray instance on loopback (started by the test) the records equal the serial ones."""
     ray = pytest.importorskip("ray")
     serial = run_jobs(_jobs(), ResultsFile(tmp_path / "a.jsonl"), "serial", progress=False)
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    assert {node["NodeManagerAddress"] for node in ray.nodes()} == {"127.0.0.1"}
     try:
         on_ray = run_jobs(_jobs(), ResultsFile(tmp_path / "b.jsonl"), "ray", workers=2, progress=False)
     finally:

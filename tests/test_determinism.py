@@ -57,9 +57,10 @@ def test_an_async_vector_env_computes_the_same_trace_in_every_copy(parent: np.nd
 
 @pytest.mark.timeout(300)
 def test_a_ray_worker_computes_the_same_trace(parent: np.ndarray) -> None:
-    """A Ray task on a local cluster (ray.init(num_cpus=2)) produces the parent's trace bit for bit."""
+    """A Ray task on a local instance on loopback produces the parent's trace bit for bit."""
     ray = pytest.importorskip("ray")
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    assert {node["NodeManagerAddress"] for node in ray.nodes()} == {"127.0.0.1"}
     try:
         remote = ray.remote(num_cpus=1)(trace)
         result = ray.get(remote.remote(NAME), timeout=240)

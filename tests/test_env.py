@@ -502,7 +502,7 @@ def test_reset_option_switches_scenario() -> None:
     _, info = env.reset(seed=1003, options={"scenario": "robustness"})
     assert info["scenario"] == "robustness" and env.unwrapped.scenario.name == "robustness"
     assert info["scenario_hash"] != default["scenario_hash"]
-    assert info["episode"]["mismatch"] and not default["episode"]["mismatch"]
+    assert info["schedule"]["mismatch"] and not default["schedule"]["mismatch"]
     assert env.unwrapped.plant.arm != env.unwrapped.nominal_model.arm  # the payload and friction are in the plant
     _, again = env.reset(seed=1003)  # the switch persists for later resets
     assert again["episode_digest"] == info["episode_digest"]
@@ -838,3 +838,25 @@ def test_the_measurement_is_the_true_state_plus_the_scheduled_offsets() -> None:
         )
         np.testing.assert_array_equal(obs[6:12], qd + schedule.velocity_noise[k])
     env.close()
+
+
+def test_reset_info_keeps_the_monitor_key_free() -> None:
+    """info["episode"] is SB3 Monitor's and RecordEpisodeStatistics' key: reset and step infos never use it."""
+    env = make(scenario="robustness")
+    _, info = env.reset(seed=1000)
+    assert "episode" not in info and info["schedule"]["scenario"] == "robustness"
+    _, _, _, _, info = env.step(np.zeros(6))
+    assert "episode" not in info
+    env.close()
+
+
+def test_importing_and_connecting_prints_nothing() -> None:
+    """A process that imports the package, makes an env and renders prints none of PyBullet's banner lines."""
+    code = (
+        "import gymnasium as gym, numpy as np, puma_envs\n"
+        "env = gym.make('PumaTrackingOuterLoop-v0', render_mode='rgb_array')\n"
+        "env.reset(seed=0); env.step(np.zeros(6)); env.render(); env.close()\n"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0
+    assert result.stdout == "" and "pybullet build time" not in result.stderr and "argv[0]" not in result.stderr

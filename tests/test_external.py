@@ -15,9 +15,8 @@ import pytest
 
 from baselines.benchmark import evaluate_policy, evaluation_jobs
 from baselines.cli import main as bench_main
-from baselines.evaluate import PolicyError
 from baselines.external import policy_kind
-from baselines.jobs import PolicySpec, ResultsFile, make_job, run_job
+from baselines.jobs import JobError, PolicySpec, ResultsFile, make_job, run_job
 
 ROOT = Path(__file__).resolve().parents[1]
 METRICS = ("overall_rms_error", "overall_max_error", "diverged", "episode_digest", "steps")
@@ -64,8 +63,9 @@ def test_a_failing_policy_is_named_with_its_episode_and_earlier_records_stay(
     tmp_path: Path, factory: str, message: str
 ) -> None:
     """A bad action or an exception stops the run with the policy, scenario and seed named; finished records stay."""
-    with pytest.raises(PolicyError, match=message) as info:
+    with pytest.raises(JobError, match=message) as info:
         evaluate_policy(f"tests.external_policies:{factory}", tmp_path, ["paper"], baseline=None)
+    assert f"job {factory} on paper-output-disturbance seed 0 failed: PolicyError" in str(info.value)
     assert f"policy '{factory}' on paper-output-disturbance seed 0, step 0" in str(info.value)
     assert [r["scenario"] for r in _paper_records(tmp_path)] == ["paper-tracking"]
 
@@ -177,7 +177,7 @@ def test_a_failed_job_stops_the_process_pool_before_the_queued_ones_run(tmp_path
     order = [j for j in failing if j.scenario == "paper-output-disturbance"] + good
     results = ResultsFile(tmp_path / "records.jsonl")
     started = time.monotonic()
-    with pytest.raises(PolicyError, match="paper-output-disturbance"):
+    with pytest.raises(JobError, match="job raises on paper-output-disturbance seed 0 failed"):
         run_jobs(order, results, "process", 1, progress=False)
     # 20 queued robustness episodes take ~3 s each on one worker; cancelled, none ran.
     assert len(results.records) <= 1 and time.monotonic() - started < 30

@@ -288,7 +288,7 @@ def test_a_scenario_gives_the_controllers_its_nominal_model() -> None:
     env = gym.make(OUTER, scenario="robustness-realistic")
     assert env.unwrapped.nominal_model.arm == realistic_arm()
     _, info = env.reset(seed=3000)
-    assert info["episode"]["nominal"] == [{"kind": "realistic_arm"}]
+    assert info["schedule"]["nominal"] == [{"kind": "realistic_arm"}]
     assert gym.make(OUTER).unwrapped.nominal_model.arm == PAPER_ARM
 
 

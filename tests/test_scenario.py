@@ -162,7 +162,7 @@ def test_scenario_file_written_by_hand_runs(tmp_path: Path) -> None:
     env = gym.make("PumaTrackingOuterLoop-v0", scenario=str(path))
     _, info = env.reset(seed=0)
     assert info["scenario"] == "mine"
-    assert 0.5 <= info["episode"]["mismatch"][0]["mass"] <= 1.0
+    assert 0.5 <= info["schedule"]["mismatch"][0]["mass"] <= 1.0
     steps = 0
     while True:
         _, _, terminated, truncated, _ = env.step(np.zeros(N_JOINTS))
@@ -197,7 +197,7 @@ def test_two_policies_see_the_same_schedule(name: str) -> None:
             obs, _, terminated, _, step_info = env.step(policy(obs))
             torques.append(step_info["disturbance_torque"].copy())
             assert not terminated
-        records.append((info["episode"], info["episode_digest"], np.array(torques)))
+        records.append((info["schedule"], info["episode_digest"], np.array(torques)))
         env.close()
     (summary_a, digest_a, torques_a), (summary_b, digest_b, torques_b) = records
     assert summary_a == summary_b and digest_a == digest_b

@@ -62,7 +62,7 @@ def test_the_zoo_residual_file_builds_puma_trains_env_bit_for_bit(tmp_path: Path
     for seed in (3, 4, 5, 6):  # the mix draws nominal and train episodes among these
         a, b = zoo.reset(seed=seed), ours.reset(seed=seed)
         np.testing.assert_array_equal(a[0], b[0])
-        assert a[1]["episode"] == b[1]["episode"]
+        assert a[1]["schedule"] == b[1]["schedule"]
         done = False
         while not done:
             action = rng.uniform(-1.2, 1.2, 6).astype(np.float32)
