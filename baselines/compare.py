@@ -48,8 +48,18 @@ ENV_ID = "PumaTrackingOuterLoop-v0"
 """Classical controllers run in outer-loop mode at the env defaults (PUMA peak torques, 1 kHz)."""
 
 
-def shipped_models(root: Path = Path("models")) -> list[Path]:
-    """Model directories under ``root`` that hold a manifest, sorted by name."""
+def shipped_models(root: Path | None = None) -> list[Path]:
+    """Model directories under ``root`` that hold a manifest, sorted by name.
+
+    By default ``models/`` in the working directory (a checkout), else the models
+    installed with the package (``puma_models``, the same directory in the wheel).
+    """
+    if root is None:
+        root = Path("models")
+        if not root.is_dir():
+            import puma_models
+
+            root = Path(puma_models.__file__).parent
     return sorted(p.parent for p in root.glob(f"*/{MANIFEST}"))
 
 

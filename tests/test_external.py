@@ -181,3 +181,33 @@ def test_a_failed_job_stops_the_process_pool_before_the_queued_ones_run(tmp_path
         run_jobs(order, results, "process", 1, progress=False)
     # 20 queued robustness episodes take ~3 s each on one worker; cancelled, none ran.
     assert len(results.records) <= 1 and time.monotonic() - started < 30
+
+
+def test_two_processes_cannot_write_into_one_directory(tmp_path: Path) -> None:
+    """A second process's compare into a directory another process holds exits 1 naming the holder's pid."""
+    holder = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "import sys, time; from baselines.lock import exclusive\n"
+            f"with exclusive({str(tmp_path)!r}):\n    print('held', flush=True); time.sleep(60)",
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
+    )
+    try:
+        assert holder.stdout is not None and holder.stdout.readline().strip() == "held"
+        second = subprocess.run(
+            [sys.executable, "-m", "baselines.cli", "compare", "--out", str(tmp_path), "--suites", "paper"],
+            capture_output=True,
+            text=True,
+            cwd=ROOT,
+            timeout=120,
+        )
+        assert second.returncode == 1
+        assert f"in use by another run (pid {holder.pid})" in second.stderr
+        assert not (tmp_path / "records.jsonl").exists()
+    finally:
+        holder.kill()
+        holder.wait()
