@@ -14,8 +14,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from baselines.benchmark import DEFAULT_BASELINE
-from baselines.compare import SUITES as COMPARE_SUITES
+from baselines.bench.benchmark import DEFAULT_BASELINE
+from baselines.bench.compare import SUITES as COMPARE_SUITES
 
 RUNTIME_ERRORS: tuple[type[BaseException], ...] = (ValueError, OSError, RuntimeError)
 """Failures while a command runs (a corrupt results file, a hash mismatch, a failing policy):
@@ -104,11 +104,11 @@ def main(argv: list[str] | None = None) -> int:
             parser.error("--seeds must be in [1, 999]: evaluation seeds start at 1000")
         if args.workers < 1:
             parser.error("--workers must be >= 1")
-        from baselines.gains import run as run_gains
+        from baselines.bench.gains import run as run_gains
 
         print(run_gains(args.out, seeds=tuple(range(args.seeds)), workers=args.workers))
     if args.command == "perf":
-        from baselines.perf import run as run_perf
+        from baselines.bench.perf import run as run_perf
 
         for name in ("repeats", "steps", "resets"):
             if getattr(args, name) < 1:
@@ -117,7 +117,7 @@ def main(argv: list[str] | None = None) -> int:
             parser.error("--rss-cycles must be >= 10 (memory is compared with the 10th cycle)")
         print(run_perf(args.out, args.repeats, args.steps, args.resets, args.rss_cycles))
     if args.command == "throughput":
-        from baselines.throughput import run as run_throughput
+        from baselines.bench.throughput import run as run_throughput
 
         if any(n < 1 for n in args.workers):
             parser.error("--workers must be positive")
@@ -128,12 +128,12 @@ def main(argv: list[str] | None = None) -> int:
         except ValueError as exc:
             parser.error(str(exc))
     if args.command == "compare":
-        from baselines.compare import run as run_compare
-        from baselines.compare import shipped_models
+        from baselines.bench.compare import run as run_compare
+        from baselines.bench.compare import shipped_models
 
         if args.workers < 1:
             parser.error("--workers must be >= 1")
-        from baselines.compare import comparison_jobs
+        from baselines.bench.compare import comparison_jobs
 
         models = shipped_models() if args.models is None else args.models
         try:
@@ -154,7 +154,7 @@ def main(argv: list[str] | None = None) -> int:
             parser.error("--robustness-seeds must be in [1, 20]")
         if args.workers < 1:
             parser.error("--workers must be >= 1")
-        from baselines.paper import run
+        from baselines.bench.paper import run
 
         run(args.out, args.robustness_seeds, lambda line: print(line, flush=True), args.executor, args.workers)
     return 0
@@ -174,7 +174,7 @@ def _json_object(parser: argparse.ArgumentParser, option: str, text: str) -> dic
 
 def _video(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
     import puma_envs
-    from baselines.video import VIDEO_FORMATS, episode_frames, policy_and_env, write_video
+    from baselines.bench.video import VIDEO_FORMATS, episode_frames, policy_and_env, write_video
 
     if len(args.policy) > 2:
         parser.error("--policy takes one policy, or two to compare side by side")
@@ -202,8 +202,8 @@ def _video(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
 
 def _evaluate(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
 
-    from baselines.benchmark import evaluate_policy, evaluation_jobs
-    from baselines.compare import ENV_ID
+    from baselines.bench.benchmark import evaluate_policy, evaluation_jobs
+    from baselines.bench.compare import ENV_ID
     from baselines.jobs import PolicySpec
 
     if args.workers < 1:

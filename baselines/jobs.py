@@ -29,7 +29,7 @@ import numpy as np
 
 import puma_envs
 from baselines.evaluate import EpisodeRecord, run_episode
-from baselines.learned import MANIFEST, MODEL_ZIP, load_policy, read_manifest
+from baselines.learning.learned import MANIFEST, MODEL_ZIP, load_policy, read_manifest
 from baselines.metrics import episode_metrics
 from controllers.observation import ObservationLayout
 from controllers.pfc import PAPER_SMOOTHING, PFCDesign
@@ -59,9 +59,9 @@ RECORD_CODE = (
     "baselines/evaluate.py",
     "baselines/metrics.py",
     "baselines/jobs.py",
-    "baselines/learned.py",
-    "baselines/stack.py",
-    "baselines/external.py",
+    "baselines/learning/learned.py",
+    "baselines/learning/stack.py",
+    "baselines/learning/external.py",
 )
 """What computes a job's record, relative to the repository root: the env, the controllers,
 the evaluator, the metrics, the job runner and the model loader (a package means all its
@@ -122,7 +122,7 @@ class PolicySpec:
         configuration_key: For a model, a hash of its manifest's configuration without the seed.
         residual_on: For a residual model, its classical base law (reports compare it with that law).
         kind: For a policy from outside (:func:`PolicySpec.external`), its spec kind
-            (``factory``, ``sb3-zip`` or ``zoo``; :data:`baselines.external.POLICY_KINDS`).
+            (``factory``, ``sb3-zip`` or ``zoo``; :data:`baselines.learning.external.POLICY_KINDS`).
     """
 
     name: str
@@ -136,12 +136,12 @@ class PolicySpec:
 
     @classmethod
     def external(cls, spec: str, label: str = "") -> PolicySpec:
-        """Any policy spec :func:`baselines.external.policy_kind` recognizes, keyed by its content digest.
+        """Any policy spec :func:`baselines.learning.external.policy_kind` recognizes, keyed by its content digest.
 
         Raises:
             ValueError: If the spec is none of the accepted kinds (the message lists them).
         """
-        from baselines.external import load_factory, policy_kind, spec_digest
+        from baselines.learning.external import load_factory, policy_kind, spec_digest
 
         kind = policy_kind(spec)
         if kind == "factory":
@@ -269,7 +269,7 @@ def build_policy(job: Job) -> Any:
     if job.policy.is_model:
         return load_policy(job.policy.name, name=job.policy.label)
     if job.policy.kind in ("sb3-zip", "zoo"):
-        from baselines.external import build_external
+        from baselines.learning.external import build_external
 
         return build_external(
             job.policy.kind, job.policy.name, None, job.policy.label, env_id=job.env_id, env_kwargs=dict(job.env_kwargs)
@@ -278,7 +278,7 @@ def build_policy(job: Job) -> Any:
     probe = gym.make(job.env_id, **{"scenario": job.scenario, **dict(job.env_kwargs)})
     try:
         if job.policy.kind == "factory":
-            from baselines.external import build_external
+            from baselines.learning.external import build_external
 
             return build_external("factory", job.policy.name, probe, job.policy.label)
         if job.policy.options:
@@ -367,7 +367,7 @@ def policy_bundle(job: Job) -> dict[str, bytes] | None:
         root = Path(policy.name).parent
         names = [Path(policy.name).name, Path(policy.name).name, "vecnormalize.pkl"]
     elif policy.kind == "zoo":
-        from baselines.external import _zoo_files
+        from baselines.learning.external import _zoo_files
 
         root = Path(policy.name)
         files = _zoo_files(root)

@@ -145,7 +145,7 @@ class ResidualAction(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
     """Learn a bounded correction on top of a classical controller.
 
     The one implementation of a residual's network view: ``puma-train``
-    (:meth:`baselines.stack.PolicyStack.network_env`), rl-baselines3-zoo's
+    (:meth:`baselines.learning.stack.PolicyStack.network_env`), rl-baselines3-zoo's
     ``env_wrapper`` and user code all build this wrapper. The wrapped env's
     action space becomes ``Box(-1, 1, (6,))``; an action a is clipped to it and
     applied as the residual ``scale * a`` (see :func:`residual_scale`) on top of

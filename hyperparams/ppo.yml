@@ -1,7 +1,7 @@
 # rl-baselines3-zoo hyperparameters for puma-envs (PPO), the settings puma-train uses.
 #   python -m rl_zoo3.train --algo ppo --env PumaTrackingTrain-v0 \
 #       --gym-packages puma_envs --conf-file hyperparams/ppo.yml
-# env_kwargs mirror baselines/train.py; tests/test_zoo.py checks they agree.
+# env_kwargs mirror baselines/learning/train.py; tests/test_zoo.py checks they agree.
 # Torque-mode entries rescale over the whole torque box (RescaleAction); puma-train
 # maps a unit action to ~4000 rad/s^2 per joint instead (TORQUE_ACCEL_SCALE), which
 # has no zoo wrapper: expect an exploring torque-mode agent to spin the wrist up.

@@ -1,7 +1,7 @@
 # rl-baselines3-zoo hyperparameters for puma-envs (SAC), the settings puma-train uses.
 #   python -m rl_zoo3.train --algo sac --env PumaTrackingOuterLoopTrain-v0 \
 #       --gym-packages puma_envs --conf-file hyperparams/sac.yml
-# env_kwargs mirror baselines/train.py (TRAIN_REWARD_WEIGHTS, a 10 ms policy
+# env_kwargs mirror baselines/learning/train.py (TRAIN_REWARD_WEIGHTS, a 10 ms policy
 # period, every observation extra); tests/test_zoo.py checks they agree.
 # Torque-mode entries rescale over the whole torque box (RescaleAction); puma-train
 # maps a unit action to ~4000 rad/s^2 per joint instead (TORQUE_ACCEL_SCALE), which

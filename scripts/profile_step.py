@@ -6,7 +6,7 @@ py-spy (``pip install py-spy``, part of the ``perf`` extra) samples the
 running loop from outside, so the profile is not slowed by instrumentation the
 way cProfile's is. Each row is the share of the loop's samples spent inside a
 function (inclusive) and, for the hot lines, the line itself (exclusive). The
-loop is ``baselines.perf.env_step_rate``: the arm held still, resets not timed.
+loop is ``baselines.bench.perf.env_step_rate``: the arm held still, resets not timed.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from pathlib import Path
 
 LOOP = """
 import sys, gymnasium as gym, puma_envs
-from baselines.perf import env_step_rate
+from baselines.bench.perf import env_step_rate
 env = gym.make(sys.argv[1], scenario="paper-tracking")
 for _ in range(int(sys.argv[2])):
     env_step_rate(env, 20000)

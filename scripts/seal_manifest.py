@@ -4,7 +4,7 @@ Usage: python scripts/seal_manifest.py models/*/
 
 For each directory the zip's bytes are checked against the manifest's
 ``sha256`` first; only then is the content hash (zip, stack, normalization;
-``baselines.learned.content_sha256``) written. A manifest that already has a
+``baselines.learning.learned.content_sha256``) written. A manifest that already has a
 different content hash is left alone and reported.
 """
 
@@ -15,7 +15,7 @@ import json
 import sys
 from pathlib import Path
 
-from baselines.learned import MANIFEST, MODEL_ZIP, content_sha256, read_manifest
+from baselines.learning.learned import MANIFEST, MODEL_ZIP, content_sha256, read_manifest
 
 
 def seal(directory: Path) -> str:

@@ -122,9 +122,9 @@ def test_paper_command_writes_tables_and_figures(tmp_path: Path) -> None:
     report = (tmp_path / "paper.md").read_text()
     assert "## Summary, ideal" in report and "pfc-robust" in report
     # The tables hold the metrics of the episodes: rerun one independently and find its row.
+    from baselines.bench.paper import ENV_ID, SETTINGS
     from baselines.evaluate import evaluate
     from baselines.metrics import episode_metrics
-    from baselines.paper import ENV_ID, SETTINGS
     from controllers.registry import make_policy
 
     record = evaluate(lambda env: make_policy("pfc", env), [("paper-tracking", 0)], ENV_ID, SETTINGS["ideal"])[0]
@@ -140,7 +140,7 @@ def test_paper_report_is_a_pure_function_of_the_records(tmp_path: Path, monkeypa
     """The paper's phases: jobs are data with distinct names, and the report reruns nothing and repeats itself."""
     import baselines.evaluate
     import baselines.jobs
-    from baselines.paper import paper_jobs, run_paper_jobs, write_report
+    from baselines.bench.paper import paper_jobs, run_paper_jobs, write_report
     from controllers.registry import CONTROLLER_NAMES
 
     jobs = paper_jobs(robustness_seeds=1)

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 import puma_envs
-from baselines.compare import ENV_ID, comparison_jobs, report
+from baselines.bench.compare import ENV_ID, comparison_jobs, report
 from baselines.jobs import PolicySpec, ResultsFile, make_job, run_jobs
 
 
@@ -131,7 +131,7 @@ def test_killed_compare_resumes_to_the_uninterrupted_tables(tmp_path: Path, sig:
 
 def test_throughput_reports_rates_and_ratios_from_its_own_timing(tmp_path: Path) -> None:
     """puma-bench throughput times the suite's jobs per worker count and writes the ratio to the first count."""
-    from baselines.throughput import run as run_throughput
+    from baselines.bench.throughput import run as run_throughput
 
     table = run_throughput(tmp_path, "paper", [1, 2], rounds=2)
     data = json.loads((tmp_path / "throughput.json").read_text())
@@ -175,7 +175,7 @@ def _manifest_dir(root: Path, name: str, seed: int, net: list[int]) -> Path:
 
 def test_seeds_of_one_configuration_are_grouped_and_a_mismatch_is_refused(tmp_path: Path) -> None:
     """x-s0 and x-s1 with equal settings form configuration x; a different setting under one name is an error."""
-    from baselines.compare import configurations
+    from baselines.bench.compare import configurations
 
     same = [_manifest_dir(tmp_path, f"x-s{s}", s, [64, 64]) for s in (0, 1)]
     jobs = comparison_jobs(same, ["paper"])
@@ -190,7 +190,7 @@ def test_seeds_of_one_configuration_are_grouped_and_a_mismatch_is_refused(tmp_pa
 
 def test_the_seed_table_is_computed_from_the_records() -> None:
     """The IQM and P(improvement) columns equal baselines.stats on the records' score matrices."""
-    from baselines.compare import score_matrix, seeds_table
+    from baselines.bench.compare import score_matrix, seeds_table
     from baselines.stats import iqm, probability_of_improvement
 
     pairs = puma_envs.evaluation_suite("robustness")
@@ -284,7 +284,7 @@ def _verdict_records(residual_scale: float, seeds: int) -> list[dict]:
 @pytest.mark.parametrize(("scale", "seeds", "verdict"), [(0.5, 3, "met"), (0.9, 3, "not met"), (0.5, 2, None)])
 def test_the_learning_verdict_is_computed_per_configuration(scale: float, seeds: int, verdict: str | None) -> None:
     """0.5x the best classical law with 3 seeds meets the robustness target, 0.9x does not, 2 seeds are not judged."""
-    from baselines.compare import learning_verdict
+    from baselines.bench.compare import learning_verdict
 
     text = learning_verdict(_verdict_records(scale, seeds))
     robust = [line for line in text.splitlines() if line.startswith("- Robustness target")]

@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 import puma_envs
+from baselines.bench.paper import SETTINGS
 from baselines.evaluate import evaluate
 from baselines.metrics import episode_metrics
-from baselines.paper import SETTINGS
 from controllers.ctc import PAPER_KP, PAPER_KV, ComputedTorqueGains
 from controllers.observation import ObservationLayout
 from controllers.pfc import PFCDesign, PFCGains, PFCLaw, _error_map, design_pfc, naive_lambda_raw, reference_step

@@ -13,10 +13,10 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from baselines.benchmark import evaluate_policy, evaluation_jobs
+from baselines.bench.benchmark import evaluate_policy, evaluation_jobs
 from baselines.cli import main as bench_main
-from baselines.external import policy_kind
 from baselines.jobs import JobError, PolicySpec, ResultsFile, make_job, run_job
+from baselines.learning.external import policy_kind
 
 ROOT = Path(__file__).resolve().parents[1]
 METRICS = ("overall_rms_error", "overall_max_error", "diverged", "episode_digest", "steps")
@@ -110,7 +110,7 @@ def test_a_zoo_run_rebuilds_its_env_and_wrappers(tmp_path: Path) -> None:
     assert result.returncode == 0, result.stderr[-2000:]
     run = tmp_path / "logs" / "sac" / "PumaTrackingOuterLoopTrain-v0_1"
     assert policy_kind(str(run)) == "zoo"
-    from baselines.external import load_zoo_run
+    from baselines.learning.external import load_zoo_run
     from controllers.residual import ResidualAction
 
     policy = load_zoo_run(run)
@@ -154,8 +154,8 @@ def test_a_factory_that_returns_no_policy_is_named(tmp_path: Path) -> None:
 
 def test_a_second_run_into_a_busy_directory_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """While one run holds --out, compare, evaluate and puma-train refuse it (exit 1), naming the holder's pid."""
+    from baselines.learning.train import main as train_main
     from baselines.lock import exclusive
-    from baselines.train import main as train_main
 
     with exclusive(tmp_path):
         assert bench_main(["compare", "--out", str(tmp_path), "--suites", "paper", "--executor", "serial"]) == 1

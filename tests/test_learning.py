@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 
 from baselines.evaluate import run_episode
-from baselines.learned import MODEL_ZIP, load_policy, read_manifest
-from baselines.train import main as train_main
+from baselines.learning.learned import MODEL_ZIP, load_policy, read_manifest
+from baselines.learning.train import main as train_main
 from controllers.registry import make_policy
 from puma_envs.constants import N_JOINTS
 
@@ -64,8 +64,8 @@ def test_each_algorithm_trains_and_its_model_reproduces_its_validation_return(
 @pytest.mark.parametrize("algo", ["sac", "td3", "ppo", "tqc", "crossq"])
 def test_a_zero_initialized_residual_starts_as_the_bare_law(tmp_path: Path, algo: str) -> None:
     """--residual-init zero: the new actor's deterministic action is exactly 0 for any observation."""
-    from baselines.learned import algorithm_class
-    from baselines.train import TrainConfig, hyperparameters, make_training_env, zero_initial_actor
+    from baselines.learning.learned import algorithm_class
+    from baselines.learning.train import TrainConfig, hyperparameters, make_training_env, zero_initial_actor
 
     config = TrainConfig(
         algo=algo,
@@ -138,7 +138,17 @@ def test_rerun_extends_and_a_changed_option_is_refused(tmp_path: Path, capsys: p
 def test_killed_training_resumes_from_its_checkpoint_to_the_requested_total(tmp_path: Path) -> None:
     """SIGKILL in the middle of puma-train, rerun the same command: it resumes and ends at the requested total."""
     out = tmp_path / "run"
-    command = [sys.executable, "-m", "baselines.train", "--algo", "sac", "--timesteps", "1500", "--out", str(out)]
+    command = [
+        sys.executable,
+        "-m",
+        "baselines.learning.train",
+        "--algo",
+        "sac",
+        "--timesteps",
+        "1500",
+        "--out",
+        str(out),
+    ]
     command += [*TINY, "--eval-every", "5000", "--checkpoint-every", "200"]
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
     first = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env)
@@ -193,7 +203,7 @@ def test_an_edited_stack_or_normalization_is_refused(tmp_path: Path, field: str)
 
 def test_the_residual_cost_is_a_rate_on_the_network_action_and_its_terms_sum() -> None:
     """ResidualCost subtracts w mean(a^2) policy_dt and reports it: info's reward terms still sum to the reward."""
-    from baselines.stack import NetworkActions, PolicyStack
+    from baselines.learning.stack import NetworkActions, PolicyStack
     from controllers.residual import ResidualCost
     from puma_envs.env import REWARD_TERMS
 
@@ -218,7 +228,7 @@ def test_the_residual_cost_is_a_rate_on_the_network_action_and_its_terms_sum() -
 
 def test_entropy_and_residual_cost_options_are_validated_and_recorded() -> None:
     """--ent-coef takes 'auto' or a positive number for entropy algorithms; --residual-cost needs a residual."""
-    from baselines.train import hyperparameters, parse_args
+    from baselines.learning.train import hyperparameters, parse_args
 
     base = ["--algo", "sac", "--timesteps", "10", "--out", "x", "--residual-on", "ctc"]
     config, _, _ = parse_args([*base, "--ent-coef", "0.001", "--residual-cost", "2.5"])
@@ -234,7 +244,7 @@ def test_entropy_and_residual_cost_options_are_validated_and_recorded() -> None:
 
 
 def _config(**changes: object) -> object:
-    from baselines.train import TrainConfig
+    from baselines.learning.train import TrainConfig
 
     values: dict = {
         "algo": "sac",
@@ -261,7 +271,7 @@ def test_policy_warmup_acts_with_the_initial_actor_and_actor_delay_freezes_it(tm
     """--warmup policy fills the buffer with the zero actor's small actions; --actor-delay moves only the critic."""
     import torch
 
-    from baselines.train import hyperparameters, make_training_env, training_class, zero_initial_actor
+    from baselines.learning.train import hyperparameters, make_training_env, training_class, zero_initial_actor
 
     config = _config(warmup="policy", actor_delay=10_000, target_std=0.05, ent_coef="auto_0.0001")
     venv = make_training_env(config, tmp_path)
@@ -285,8 +295,8 @@ def test_uniform_warmup_is_sb3s_and_the_actor_moves_after_its_delay(tmp_path: Pa
     """Without the options the class is SB3's own; after --actor-delay the actor trains."""
     import torch
 
-    from baselines.learned import algorithm_class
-    from baselines.train import hyperparameters, make_training_env, training_class
+    from baselines.learning.learned import algorithm_class
+    from baselines.learning.train import hyperparameters, make_training_env, training_class
 
     assert training_class(_config()) is algorithm_class("sac")
     config = _config(warmup="policy", actor_delay=150)
@@ -303,7 +313,7 @@ def test_uniform_warmup_is_sb3s_and_the_actor_moves_after_its_delay(tmp_path: Pa
 )
 def test_entropy_coefficients_parse(text: str, expected: object) -> None:
     """--ent-coef takes SB3's forms: 'auto', 'auto_X' and a fixed number."""
-    from baselines.train import parse_ent_coef
+    from baselines.learning.train import parse_ent_coef
 
     assert parse_ent_coef(text) == expected
 
@@ -311,7 +321,7 @@ def test_entropy_coefficients_parse(text: str, expected: object) -> None:
 @pytest.mark.parametrize("text", ["", "autox", "auto_", "auto_-1", "0", "-0.1", "nan", "inf", "auto_nan"])
 def test_bad_entropy_coefficients_are_refused(text: str) -> None:
     """A malformed --ent-coef is a ValueError naming the three allowed forms."""
-    from baselines.train import parse_ent_coef
+    from baselines.learning.train import parse_ent_coef
 
     with pytest.raises(ValueError, match="'auto', 'auto_X'"):
         parse_ent_coef(text)
@@ -345,7 +355,7 @@ def test_puma_train_refuses_inconsistent_learning_options(tmp_path: Path, extra:
 
 def test_the_physical_action_scale_reaches_every_acceleration_the_laws_command() -> None:
     """On held-out train episodes ctc and dob-ctc never command more than the pure learner's action scale."""
-    from baselines.action_scale import ACTION_SCALE_HEADROOM, commanded_accelerations, physical_action_scale
+    from baselines.learning.action_scale import ACTION_SCALE_HEADROOM, commanded_accelerations, physical_action_scale
 
     scale = physical_action_scale()
     assert np.all(scale > 0) and np.all(scale < 1e4)
@@ -365,7 +375,7 @@ def test_the_physical_action_scale_reaches_every_acceleration_the_laws_command()
 
 def test_stacks_with_acceleration_bounds_round_trip_and_map_actions() -> None:
     """residual_accel and network_accel survive the manifest's JSON and set the action scale in rad/s^2."""
-    from baselines.stack import PolicyStack
+    from baselines.learning.stack import PolicyStack
 
     accel = (6.4, 6.4, 6.4, 6.4, 6.4, 25.6)
     residual = PolicyStack("PumaTrackingOuterLoop-v0", {}, "dob-ctc", 0.25, None, accel)

@@ -192,7 +192,7 @@ def test_the_loop_inertia_centres_only_joints_the_payload_at_least_doubles() -> 
 
 def test_the_gain_rule_keeps_a_factor_two_from_instability() -> None:
     """choose() takes the best median among cells at most half the unstable margin of their row and the next."""
-    from baselines.gains import choose
+    from baselines.bench.gains import choose
 
     def cell(omega: float, margin: float, rms: float, peak: float) -> list[dict]:
         common = {"omega": omega, "margin": margin, "diverged": False}
@@ -214,7 +214,7 @@ def test_the_shipped_gains_are_the_rule_s_choice() -> None:
     import json
     from pathlib import Path
 
-    from baselines.gains import choose
+    from baselines.bench.gains import choose
     from controllers.observer import DOB_OMEGA, OBSERVER_MARGIN
 
     data = json.loads((Path(__file__).parent.parent / "docs" / "gains" / "gains.json").read_text())

@@ -17,7 +17,7 @@ from puma_envs.model import RigidBodyModel
 
 def test_perf_writes_medians_and_ratios_of_its_own_samples(tmp_path: Path) -> None:
     """perf.json holds the raw samples; each median, min, max and ratio is computed from them."""
-    from baselines.perf import BARE, BARE_FALLING, RESET_SCENARIOS, STEP_CASES, run
+    from baselines.bench.perf import BARE, BARE_FALLING, RESET_SCENARIOS, STEP_CASES, run
 
     text = run(tmp_path, repeats=2, steps=300, resets=3, rss_cycles=10)
     data = json.loads((tmp_path / "perf.json").read_text())

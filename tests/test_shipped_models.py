@@ -7,9 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from baselines.compare import shipped_models
+from baselines.bench.compare import shipped_models
 from baselines.evaluate import run_episode
-from baselines.learned import load_policy, read_manifest, sha256_of
+from baselines.learning.learned import load_policy, read_manifest, sha256_of
 
 ROOT = Path(__file__).resolve().parents[1]
 MODELS = shipped_models(ROOT / "models")

@@ -9,8 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from baselines.learned import load_policy, read_manifest
-from baselines.stack import ENV_ARGUMENTS, PolicyStack
+from baselines.learning.learned import load_policy, read_manifest
+from baselines.learning.stack import ENV_ARGUMENTS, PolicyStack
 from puma_envs.scenario import ScenarioError, resolve_scenario
 
 MODELS = Path(__file__).resolve().parents[1] / "models"

@@ -21,7 +21,7 @@ import numpy as np
 
 import puma_envs
 from baselines.jobs import CLASSICAL, Job, PolicySpec, ResultsFile, make_job, run_jobs
-from baselines.learned import MANIFEST
+from baselines.learning.learned import MANIFEST
 from baselines.report import markdown_table
 from controllers.registry import CONTROLLER_NAMES
 

@@ -6,7 +6,7 @@ A policy spec is one string (``puma-bench evaluate --policy SPEC``), one of
 - ``factory``: ``package.module:function``; the function takes the env and
   returns an object with SB3's ``predict``.
 - ``model``: a ``puma-train`` model directory (``manifest.json``), loaded by
-  :func:`baselines.learned.load_policy`.
+  :func:`baselines.learning.learned.load_policy`.
 - ``sb3-zip``: a bare SB3 zip, with a ``vecnormalize.pkl`` beside it if there is
   one; it acts in the env named by ``env_id`` and ``env_kwargs``.
 - ``zoo``: an rl-baselines3-zoo run folder (e.g. ``logs/sac/<env>_1``); its saved
@@ -38,7 +38,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from baselines.learned import ALGORITHMS, MANIFEST, ObservationNormalizer, algorithm_class, normalized_predict
+from baselines.learning.learned import ALGORITHMS, MANIFEST, ObservationNormalizer, algorithm_class, normalized_predict
 
 POLICY_KINDS = ("factory", "model", "sb3-zip", "zoo")
 """The kinds of policy spec :func:`policy_kind` recognizes."""

@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 import puma_envs
-from baselines.compare import CLASSICAL_ORDER, ENV_ID
+from baselines.bench.compare import CLASSICAL_ORDER, ENV_ID
 from baselines.jobs import Job, PolicySpec, ResultsFile, make_job, run_job, run_jobs
 from baselines.report import markdown_table
 

@@ -1,7 +1,7 @@
 """Learned policies behind SB3's ``predict``, on raw observations and raw actions.
 
 A model directory (``models/<name>/``) holds ``model.zip`` (SB3), ``manifest.json``
-(the :class:`~baselines.stack.PolicyStack`, the observation normalization, the
+(the :class:`~baselines.learning.stack.PolicyStack`, the observation normalization, the
 command, seed, versions and the validation returns) and a training curve.
 SB3 zips contain pickled Python objects, and unpickling runs code: the manifest
 records the zip's SHA-256, and :func:`load_policy` refuses a zip whose bytes
@@ -21,7 +21,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from baselines.stack import PolicyStack
+from baselines.learning.stack import PolicyStack
 from controllers.residual import to_raw_action
 
 ALGORITHMS = ("sac", "td3", "ppo", "tqc", "crossq")

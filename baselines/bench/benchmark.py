@@ -1,6 +1,6 @@
 """``puma-bench evaluate``: any policy on the standard suites, beside the shipped rows in the same tables.
 
-The policy is a spec (:mod:`baselines.external`) or, from Python, a factory
+The policy is a spec (:mod:`baselines.learning.external`) or, from Python, a factory
 callable. Its episodes are the same (scenario, seed) pairs ``puma-bench compare``
 runs, and its records have the same format; they go into ``OUT/records.jsonl``
 (resumable, like compare's), and ``OUT/compare.md`` holds the comparison tables
@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 import puma_envs
-from baselines.compare import ENV_ID, SUITES, report
+from baselines.bench.compare import ENV_ID, SUITES, report
 from baselines.evaluate import run_episode
 from baselines.jobs import Job, PolicySpec, ResultsFile, job_failure, make_job, run_jobs, summarize
 from baselines.lock import exclusive
@@ -100,7 +100,7 @@ def evaluate_policy(
     """Evaluate one policy on the standard suites; write records, tables and a summary into ``out``.
 
     Args:
-        policy: A spec string (:data:`baselines.external.SPEC_HELP`), or a callable that
+        policy: A spec string (:data:`baselines.learning.external.SPEC_HELP`), or a callable that
             takes the env and returns an object with SB3's ``predict`` (run in this process).
         out: Output directory; a rerun skips the episodes already recorded there.
         suites: Suites of :data:`puma_envs.EVALUATION_SUITES` (default: compare's).

@@ -2,7 +2,7 @@
 
 A :class:`PolicyStack` says how raw env observations become network inputs and
 how network outputs become raw env actions. ``puma-train`` builds its training
-envs from it and writes it into a model's manifest; :func:`baselines.learned.load_policy`
+envs from it and writes it into a model's manifest; :func:`baselines.learning.learned.load_policy`
 rebuilds exactly the same stack from the manifest, so a loaded model acts on
 raw observations and returns raw actions like any classical controller.
 """
@@ -55,7 +55,7 @@ class PolicyStack:
             or in torque mode its torque at the zero pose, diag(A_hat(0)) * this (N m).
         network_accel: Outer-loop mode without a residual: a network action of 1
             is this acceleration per joint (rad/s^2, e.g. from
-            :func:`~baselines.action_scale.physical_action_scale`); None maps
+            :func:`~baselines.learning.action_scale.physical_action_scale`); None maps
             [-1, 1] to the whole action box.
         torque_accel_scale: Torque mode without a residual: a network action of 1
             is min(torque bound, A_hat_jj(0) * this) N m on joint j, i.e. about

@@ -157,7 +157,7 @@ def run(
             f"`robustness` on training seeds {seeds[0]}-{seeds[-1]} (not the evaluation suite's), PUMA peak torques."
             " omega on joints 1-5, twice it on joint 6; K_O = min(0.5, kappa / rho) / dt per joint.",
             "",
-            f"Chosen by the rule (module `baselines.gains`): omega = {omega:g} rad/s, kappa = {margin:g}"
+            f"Chosen by the rule (module `baselines.bench.gains`): omega = {omega:g} rad/s, kappa = {margin:g}"
             f" (median RMS {_median_rms(records, omega, margin):.3g} rad). The package's defaults:"
             f" omega = {DOB_OMEGA[0]:g} rad/s, kappa = {OBSERVER_MARGIN:g}.",
             "",

@@ -16,7 +16,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from baselines.compare import ENV_ID
+from baselines.bench.compare import ENV_ID
 from controllers.registry import CONTROLLER_NAMES, make_policy
 
 VIDEO_FORMATS = (".gif", ".mp4")
@@ -32,7 +32,7 @@ def policy_and_env(
 
     Args:
         spec: A registered controller name (:data:`~controllers.registry.CONTROLLER_NAMES`)
-            or any spec :func:`baselines.external.policy_kind` accepts.
+            or any spec :func:`baselines.learning.external.policy_kind` accepts.
         scenario: Scenario name.
         ghost: Draw the reference ghost.
         env_kwargs: ``gym.make`` keyword arguments for a controller's or a factory's env
@@ -46,8 +46,8 @@ def policy_and_env(
     if spec in CONTROLLER_NAMES:
         env = gym.make(ENV_ID, scenario=scenario, **own)
         return make_policy(spec, env), env, spec
-    from baselines.external import build_external, policy_kind
-    from baselines.learned import load_policy
+    from baselines.learning.external import build_external, policy_kind
+    from baselines.learning.learned import load_policy
 
     kind = policy_kind(spec)
     if kind == "model":

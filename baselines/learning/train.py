@@ -34,9 +34,9 @@ from typing import Any
 import numpy as np
 
 import puma_envs
-from baselines.action_scale import physical_action_scale
 from baselines.evaluate import run_episode
-from baselines.learned import (
+from baselines.learning.action_scale import physical_action_scale
+from baselines.learning.learned import (
     ALGORITHMS,
     MANIFEST,
     MODEL_ZIP,
@@ -46,7 +46,7 @@ from baselines.learned import (
     content_sha256,
     sha256_of,
 )
-from baselines.stack import RESIDUAL_CHOICES, PolicyStack
+from baselines.learning.stack import RESIDUAL_CHOICES, PolicyStack
 from controllers.registry import STIFF_BASES, residual_budget_acceleration
 from controllers.residual import ResidualCost, residual_fractions
 from puma_envs.env import ACTION_MODES, MAX_ACTION_REPEAT, OBSERVATION_EXTRAS
@@ -70,7 +70,7 @@ well (the default weights give ~5e-4). Ratios between the terms are the default'
 
 TORQUE_ACCEL_SCALE = 4000.0
 """Torque-mode networks: one unit of action is ~this acceleration per joint (rad/s^2;
-see :class:`~baselines.stack.PolicyStack`). 4000 lets joint 5 hold a 3 kg payload
+see :class:`~baselines.learning.stack.PolicyStack`). 4000 lets joint 5 hold a 3 kg payload
 (2.9 N m) and keeps an exploring joint 6 near 0.16 N m."""
 
 ENV_IDS = {
@@ -258,7 +258,7 @@ def parse_args(argv: Sequence[str] | None) -> tuple[TrainConfig, Path, bool]:
         choices=ACTION_SCALES,
         default="box",
         help="outer-loop pure learners: a network action of 1 is the whole action box, or 'physics':"
-        " 1.5x the largest acceleration ctc commands per joint on train episodes (baselines.action_scale)",
+        " 1.5x the largest acceleration ctc commands per joint on train episodes (baselines.learning.action_scale)",
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
@@ -420,7 +420,7 @@ ACTION_SCALES = ("box", "physics")
 
 @functools.cache
 def _physical_scale() -> np.ndarray:
-    """:func:`~baselines.action_scale.physical_action_scale` with its defaults, measured once per process."""
+    """:func:`~baselines.learning.action_scale.physical_action_scale` with its defaults, measured once per process."""
     return physical_action_scale()
 
 

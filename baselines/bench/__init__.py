@@ -1,0 +1,1 @@
+"""The benchmarks: the paper reproduction, the comparison, ``evaluate``, videos, speed, throughput and gains."""
