@@ -89,3 +89,11 @@ def test_the_readme_is_short_and_speaks_to_users() -> None:
     for doc in DOCS:
         text = doc.read_text().lower()
         assert "issue asked" not in text and "the speed issue" not in text, doc.name
+
+
+def test_the_readme_examples_run() -> None:
+    """Every Python block in the README runs as written."""
+    blocks = re.findall(r"```python\n(.*?)```", (ROOT / "README.md").read_text(), re.S)
+    assert blocks
+    for block in blocks:
+        exec(compile(block, "README.md", "exec"), {})
