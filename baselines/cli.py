@@ -174,7 +174,7 @@ def _json_object(parser: argparse.ArgumentParser, option: str, text: str) -> dic
 
 def _video(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
     import puma_envs
-    from baselines.bench.video import VIDEO_FORMATS, episode_frames, policy_and_env, write_video
+    from baselines.bench.video import VIDEO_FORMATS, episode_frames, write_video
 
     if len(args.policy) > 2:
         parser.error("--policy takes one policy, or two to compare side by side")
@@ -185,11 +185,15 @@ def _video(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
     if not 1 <= args.fps <= 100:
         parser.error("--fps must be in [1, 100]")
     env_kwargs = _json_object(parser, "--env-kwargs", args.env_kwargs)
+    from baselines.learning.external import policy_kind
+    from controllers.registry import CONTROLLER_NAMES
+
     for spec in args.policy:
-        try:
-            policy_and_env(spec, args.scenario, env_kwargs=env_kwargs)[1].close()
-        except (ValueError, TypeError) as exc:
-            parser.error(str(exc))
+        if spec not in CONTROLLER_NAMES:
+            try:
+                policy_kind(spec)  # what the spec is; loading it is the run's business (exit 1 if it fails)
+            except ValueError as exc:
+                parser.error(f"{exc}; or a controller name, one of {list(CONTROLLER_NAMES)}")
     try:
         ghost = not args.no_ghost
         frames = episode_frames(args.policy, args.scenario, args.seed, args.fps, ghost, env_kwargs)

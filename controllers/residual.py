@@ -158,7 +158,8 @@ class ResidualAction(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
             default :data:`DEFAULT_RESIDUAL_FRACTION`. Unused with ``accel`` or ``budget``.
         accel: Residual bound per joint in rad/s^2 (see :func:`residual_scale`).
         budget: Residual bound as an error budget (rad) on the nominal arm
-            (:func:`~controllers.registry.residual_budget_acceleration`); not with ``accel``.
+            (:func:`~controllers.registry.residual_budget_acceleration`); outer-loop envs only,
+            not with ``accel``.
 
     Raises:
         ValueError: If an argument is not allowed (the message lists what is); the env is then untouched.
@@ -174,9 +175,14 @@ class ResidualAction(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
     ) -> None:
         if base not in RESIDUAL_BASES:
             raise ValueError(f"residual base must be one of {RESIDUAL_BASES}, got {base!r}")
+        fractions = residual_fractions(fraction)  # checked before anything is attached
         if budget is not None:
             if accel is not None:
                 raise ValueError("give the residual bound as accel or as budget, not both")
+            if getattr(env.unwrapped, "action_mode", None) != "outer_loop":
+                # In torque mode diag(A(0)) a reaches the arm as M(q)^-1 diag(A(0)) a: coupling and pose
+                # break the bound (up to ~2.9x, measured), so the budget is an outer-loop bound only.
+                raise ValueError("an error budget bounds an outer-loop residual; use an outer_loop env or accel=")
             accel = tuple(residual_budget_acceleration(base, budget).tolist())
         if accel is not None:
             bound = np.asarray(accel, dtype=np.float64)
@@ -188,7 +194,7 @@ class ResidualAction(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
         self.scale = scale
         self.base_name = base
         self.accel = None if accel is None else tuple(float(a) for a in accel)
-        self.fractions = residual_fractions(fraction)
+        self.fractions = fractions
         self.action_space = spaces.Box(-1.0, 1.0, (N_JOINTS,), dtype=np.float32)
 
     def step(self, action: Any) -> tuple[np.ndarray, Any, bool, bool, dict[str, Any]]:

@@ -211,3 +211,17 @@ def test_two_processes_cannot_write_into_one_directory(tmp_path: Path) -> None:
     finally:
         holder.kill()
         holder.wait()
+
+
+def test_a_zoo_config_with_tuples_reads_as_data(tmp_path: Path) -> None:
+    """rl-zoo3 saves eval'd tuples as !!python/tuple: they load as tuples; other Python tags are refused."""
+    from baselines.learning.external import _yaml_config
+
+    good = tmp_path / "config.yml"
+    head = "!!python/object/apply:collections.OrderedDict\n"
+    good.write_text(head + "- - - env_kwargs\n    - {preview_steps: !!python/tuple [10, 16]}\n")
+    assert _yaml_config(good)["env_kwargs"]["preview_steps"] == (10, 16)
+    bad = tmp_path / "bad.yml"
+    bad.write_text("!!python/object/apply:os.system ['echo hacked']\n")
+    with pytest.raises(ValueError, match="not a zoo config"):
+        _yaml_config(bad)

@@ -166,3 +166,15 @@ def test_puma_bench_video_refuses_bad_arguments() -> None:
         with pytest.raises(SystemExit) as exc:
             main(["video", *args])
         assert exc.value.code == 2
+
+
+def test_a_video_of_a_model_directory_runs_the_chosen_scenario() -> None:
+    """policy_and_env builds a model's own env on the requested scenario, rendering on."""
+    from baselines.bench.video import policy_and_env
+
+    _policy, env, label = policy_and_env(str(ROOT / "models" / "sac-residual-dob-ctc-budget-s0"), "robustness")
+    try:
+        assert env.unwrapped.scenario.name == "robustness" and env.unwrapped.render_mode == "rgb_array"
+        assert label == "sac-residual-dob-ctc-budget-s0"
+    finally:
+        env.close()

@@ -281,9 +281,9 @@ def test_an_error_budget_is_budget_times_the_base_laws_stiffness() -> None:
     np.testing.assert_allclose(residual_budget_acceleration("dob-ctc", 1e-3), 1e-3 * np.asarray(DOB_OMEGA) ** 2)
     env = ResidualAction(make(OUTER), "dob-ctc", budget=1e-3)
     np.testing.assert_array_equal(env.scale, residual_budget_acceleration("dob-ctc", 1e-3))
-    torque = ResidualAction(make("PumaTracking-v0"), "dob-ctc", budget=1e-3)
-    inertia = np.diag(torque.unwrapped.nominal_model.mass_matrix(np.zeros(N_JOINTS)))  # type: ignore[attr-defined]
-    np.testing.assert_allclose(torque.scale, inertia * residual_budget_acceleration("dob-ctc", 1e-3))
+    # In torque mode coupling and pose break the bound: the budget is refused there.
+    with pytest.raises(ValueError, match="outer-loop residual"):
+        ResidualAction(make("PumaTracking-v0"), "dob-ctc", budget=1e-3)
 
 
 @pytest.mark.parametrize(
@@ -296,6 +296,7 @@ def test_an_error_budget_is_budget_times_the_base_laws_stiffness() -> None:
         ({"base": "ctc", "budget": 1e-3, "accel": [1.0] * N_JOINTS}, "not both"),
         ({"base": "ctc", "accel": [1.0] * 5}, "6 positive finite"),
         ({"base": "ctc", "accel": [1.0, 1.0, 1.0, 1.0, 1.0, 0.0]}, "6 positive finite"),
+        ({"base": "ctc", "accel": [1.0] * 6, "fraction": 0.0}, "residual fraction"),
     ],
 )
 def test_a_bad_residual_bound_is_refused_and_leaves_the_env_alone(kwargs: dict, message: str) -> None:

@@ -54,7 +54,8 @@ def suite_summary(records: Sequence[dict[str, Any]], suite: str) -> dict[str, An
 
     Returns:
         ``episodes``, ``diverged``, ``median_rms_error`` (rad), ``iqm_rms_error`` (rad, a
-        diverged episode scoring pi rad) with its 95 % bootstrap ``iqm_ci``, and ``max_error`` (rad).
+        diverged episode scoring pi rad) with its 95 % bootstrap ``iqm_ci`` over episodes, and
+        ``max_error`` (rad).
     """
     from baselines.stats import iqm, stratified_bootstrap_ci
 
@@ -64,7 +65,8 @@ def suite_summary(records: Sequence[dict[str, Any]], suite: str) -> dict[str, An
     if not rows:
         return {"episodes": 0}
     scores = np.array([[np.pi if r["diverged"] else float(r["overall_rms_error"]) for r in rows]])
-    low, high = stratified_bootstrap_ci(scores, np.random.default_rng(SUMMARY_SEED))
+    # One policy: the interval resamples its episodes (each episode a run of one task).
+    low, high = stratified_bootstrap_ci(scores.T, np.random.default_rng(SUMMARY_SEED))
     return {
         "episodes": len(rows),
         "diverged": int(sum(bool(r["diverged"]) for r in rows)),
@@ -80,9 +82,11 @@ def _baseline_records(path: Path | None, suites: Sequence[str], label: str) -> l
     if path is None or not path.exists():
         return []
     wanted = {p for s in suites for p in puma_envs.evaluation_suite(s)}
-    return [
-        r for r in ResultsFile(path).records.values() if (r["scenario"], r["seed"]) in wanted and r["policy"] != label
-    ]
+    # Read only: the file may belong to a compare that is still appending (a cut last line is skipped).
+    data = path.read_bytes()
+    lines = data[: data.rfind(b"\n") + 1].splitlines()
+    records = [json.loads(line) for line in lines if line.strip()]
+    return [r for r in records if (r["scenario"], r["seed"]) in wanted and r["policy"] != label]
 
 
 def evaluate_policy(

@@ -35,8 +35,8 @@ def policy_and_env(
             or any spec :func:`baselines.learning.external.policy_kind` accepts.
         scenario: Scenario name.
         ghost: Draw the reference ghost.
-        env_kwargs: ``gym.make`` keyword arguments for a controller's or a factory's env
-            (a model or a zoo run brings its training-time env).
+        env_kwargs: ``gym.make`` keyword arguments for a controller's, a factory's or a bare
+            SB3 zip's env (a model directory or a zoo run brings its training-time env).
 
     Raises:
         ValueError: If the spec is neither (the message lists what is accepted).
@@ -58,7 +58,7 @@ def policy_and_env(
         label = spec.split(":", 1)[1]
         return build_external("factory", spec, env, label), env, label
     label = Path(spec).name.removesuffix(".zip")
-    policy = build_external(kind, spec, None, label, env_id=ENV_ID, env_kwargs={})
+    policy = build_external(kind, spec, None, label, env_id=ENV_ID, env_kwargs=dict(env_kwargs or {}))
     return policy, policy.make_env(scenario, **render), label
 
 
@@ -89,8 +89,10 @@ def episode_frames(
         raise ValueError(f"give one policy, or two to compare side by side; got {len(specs)}")
     if isinstance(fps, bool) or not isinstance(fps, int) or not 1 <= fps <= 100:
         raise ValueError(f"fps must be an integer in [1, 100], got {fps!r}")
-    runs = [policy_and_env(spec, scenario, ghost, env_kwargs) for spec in specs]
+    runs: list[tuple[Any, gym.Env, str]] = []
     try:
+        for spec in specs:
+            runs.append(policy_and_env(spec, scenario, ghost, env_kwargs))
         states = []
         for _policy, env, _ in runs:
             obs, _ = env.reset(seed=seed)

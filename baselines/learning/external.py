@@ -140,8 +140,8 @@ def load_factory(spec: str) -> Callable[[gym.Env], Any]:
         sys.path.insert(0, os.getcwd())
     try:
         module = importlib.import_module(module_name)
-    except ImportError as exc:
-        raise ValueError(f"policy {spec!r}: cannot import {module_name!r} ({exc})") from exc
+    except Exception as exc:  # the module is the user's: any failure while importing it is theirs to see
+        raise ValueError(f"policy {spec!r}: cannot import {module_name!r} ({type(exc).__name__}: {exc})") from exc
     factory = getattr(module, attribute, None)
     if not callable(factory):
         raise ValueError(f"policy {spec!r}: {module_name} has no callable {attribute!r}")
@@ -280,8 +280,15 @@ def _yaml_config(path: Path) -> dict[str, Any]:
         pairs = loader.construct_sequence(node.value[0], deep=True)  # type: ignore[index]
         return {str(k): v for k, v in pairs}
 
+    def as_tuple(loader: yaml.Loader, node: yaml.Node) -> tuple[Any, ...]:
+        return tuple(loader.construct_sequence(node, deep=True))  # type: ignore[arg-type]
+
     Loader.add_constructor("tag:yaml.org,2002:python/object/apply:collections.OrderedDict", ordered)
-    raw = yaml.load(path.read_text(), Loader=Loader)
+    Loader.add_constructor("tag:yaml.org,2002:python/tuple", as_tuple)
+    try:
+        raw = yaml.load(path.read_text(), Loader=Loader)
+    except yaml.YAMLError as exc:
+        raise ValueError(f"{path}: not a zoo config this loader reads as data ({exc})") from exc
     if not isinstance(raw, dict):
         raise ValueError(f"{path}: not a zoo config (a mapping), got {type(raw).__name__}")
     return raw

@@ -129,7 +129,10 @@ class PolicyStack:
 
     def make_env(self, scenario: str | None = None, **overrides: Any) -> gym.Env:
         """The raw env of this stack (inner loop attached for a residual), optionally on another scenario."""
-        env = self.raw_env(scenario) if not overrides else gym.make(self.env_id, **{**self.env_kwargs, **overrides})
+        kwargs = {**self.env_kwargs, **overrides}
+        if scenario is not None:
+            kwargs["scenario"] = scenario
+        env = gym.make(self.env_id, **kwargs)
         self.prepare_env(env)
         return env
 
@@ -144,12 +147,9 @@ class PolicyStack:
             return ResidualAction(env, self.residual_on, self.residual_fraction, self.residual_accel)
         return NetworkActions(env, self)
 
-    def raw_env(self, scenario: str | None = None) -> gym.Env:
+    def raw_env(self) -> gym.Env:
         """``gym.make`` of this stack's env id and kwargs, nothing attached."""
-        kwargs = dict(self.env_kwargs)
-        if scenario is not None:
-            kwargs["scenario"] = scenario
-        return gym.make(self.env_id, **kwargs)
+        return gym.make(self.env_id, **self.env_kwargs)
 
     def prepare_env(self, env: gym.Env) -> None:
         """Attach what must run inside the env every control period (a residual's classical law)."""

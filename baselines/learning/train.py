@@ -300,6 +300,8 @@ def parse_args(argv: Sequence[str] | None) -> tuple[TrainConfig, Path, bool]:
             parser.error("--residual-budget needs --residual-on")
         if args.residual_fraction is not None:
             parser.error("give --residual-budget or --residual-fraction, not both")
+        if args.action_mode != "outer_loop":
+            parser.error("--residual-budget bounds an outer-loop residual (--action-mode outer_loop)")
         try:
             residual_budget_acceleration(args.residual_on, args.residual_budget)
         except ValueError as exc:
