@@ -219,6 +219,13 @@ def _evaluate(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
     except ValueError as exc:
         parser.error(str(exc))
     baseline = None if args.baseline == "none" else Path(args.baseline)
+    if baseline is not None and not baseline.is_file():
+        # Outside a checkout there is no docs/compare: say so rather than show a table without the shipped rows.
+        print(
+            f"puma-bench evaluate: note: no baseline records at {baseline}; the tables hold this policy alone"
+            " (run puma-bench compare and pass its records.jsonl with --baseline)",
+            file=sys.stderr,
+        )
     try:
         summary = evaluate_policy(
             args.policy,

@@ -225,3 +225,11 @@ def test_a_zoo_config_with_tuples_reads_as_data(tmp_path: Path) -> None:
     bad.write_text("!!python/object/apply:os.system ['echo hacked']\n")
     with pytest.raises(ValueError, match="not a zoo config"):
         _yaml_config(bad)
+
+
+def test_a_missing_baseline_file_is_said_not_hidden(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Without the baseline records (e.g. outside a checkout) evaluate still runs and says the rows are missing."""
+    args = ["evaluate", "--policy", "tests.external_policies:make_ctc", "--out", str(tmp_path / "out")]
+    args += ["--suites", "paper", "--baseline", str(tmp_path / "absent.jsonl"), "--no-progress"]
+    assert bench_main(args) == 0
+    assert "no baseline records at" in capsys.readouterr().err
