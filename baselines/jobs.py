@@ -141,11 +141,9 @@ class PolicySpec:
         Raises:
             ValueError: If the spec is none of the accepted kinds (the message lists them).
         """
-        from baselines.learning.external import load_factory, policy_kind, spec_digest
+        from baselines.learning.external import policy_kind, spec_digest
 
         kind = policy_kind(spec)
-        if kind == "factory":
-            load_factory(spec)  # a missing module or function is refused now, not in the first episode
         if kind == "model":
             spec_ = cls.model(spec)
             return dataclasses.replace(spec_, label=label or spec_.label)
@@ -361,25 +359,15 @@ def policy_bundle(job: Job) -> dict[str, bytes] | None:
     """
     policy = job.policy
     if policy.is_model:
-        root = Path(policy.name)
-        names = [".", MANIFEST, MODEL_ZIP]
-    elif policy.kind == "sb3-zip":
-        root = Path(policy.name).parent
-        names = [Path(policy.name).name, Path(policy.name).name, "vecnormalize.pkl"]
-    elif policy.kind == "zoo":
-        from baselines.learning.external import _zoo_files
+        root, target, names = Path(policy.name), ".", [MANIFEST, MODEL_ZIP]
+    elif policy.kind in ("sb3-zip", "zoo"):
+        from baselines.learning.external import spec_files
 
-        root = Path(policy.name)
-        files = _zoo_files(root)
-        if files is None:
-            raise ValueError(f"{root}: not an rl-baselines3-zoo run folder any more")
-        zip_path, env_dir = files
-        env_name = env_dir.name
-        names = [".", zip_path.name] + [f"{env_name}/{n}" for n in ("config.yml", "args.yml", "vecnormalize.pkl")]
+        root, target, names = spec_files(policy.name, policy.kind)
     else:
         return None
-    bundle = {"": names[0].encode()}  # what the spec names, relative to the root
-    for name in names[1:]:
+    bundle = {"": target.encode()}  # what the spec names, relative to the root
+    for name in names:
         path = root / name
         if path.is_file():
             bundle[name] = path.read_bytes()
@@ -414,6 +402,28 @@ def run_bundled_job(job: Job, bundle: dict[str, bytes] | None) -> dict[str, Any]
     return summarize(job, record)
 
 
+def read_records(path: Path) -> tuple[dict[str, dict[str, Any]], int]:
+    """The whole records of a results file by job key, read only, and the length of the part they fill.
+
+    Everything after the last newline is a write cut short (by a kill, or by a run
+    still appending); it is left out.
+
+    Raises:
+        ValueError: Naming the file and line, if a whole line is not a result record.
+    """
+    data = path.read_bytes()
+    good = data.rfind(b"\n") + 1
+    records: dict[str, dict[str, Any]] = {}
+    for number, line in enumerate(data[:good].splitlines(), start=1):
+        if line.strip():
+            try:
+                record = json.loads(line)
+                records[record["key"]] = record
+            except (json.JSONDecodeError, KeyError, TypeError) as exc:
+                raise ValueError(f"{path}:{number}: not a result record ({exc}); move the file aside") from exc
+    return records, good
+
+
 class ResultsFile:
     """An append-only JSON-lines file of job results, keyed by :attr:`Job.key`.
 
@@ -430,16 +440,8 @@ class ResultsFile:
             self._load()
 
     def _load(self) -> None:
-        data = self.path.read_bytes()
-        good = data.rfind(b"\n") + 1  # everything after the last newline is a cut-off write
-        for number, line in enumerate(data[:good].splitlines(), start=1):
-            if line.strip():
-                try:
-                    record = json.loads(line)
-                    self.records[record["key"]] = record
-                except (json.JSONDecodeError, KeyError, TypeError) as exc:
-                    raise ValueError(f"{self.path}:{number}: not a result record ({exc}); move the file aside") from exc
-        if good < len(data):
+        self.records, good = read_records(self.path)
+        if good < self.path.stat().st_size:
             with open(self.path, "r+b") as f:
                 f.truncate(good)
 
@@ -581,6 +583,7 @@ def run_jobs(
     workers: int = 1,
     progress: bool = True,
     on_result: Callable[[dict[str, Any]], None] | None = None,
+    work: Callable[[Job], dict[str, Any]] = run_job,
 ) -> dict[str, dict[str, Any]]:
     """Run every job not yet in ``results``, appending each record as it finishes.
 
@@ -592,6 +595,8 @@ def run_jobs(
             (ignored when RAY_ADDRESS names an existing cluster).
         progress: Show a progress bar (episodes done, rate, ETA).
         on_result: Called with each new record.
+        work: What computes a record (default :func:`run_job`; anything else must pickle
+            for ``process`` and ``ray``).
 
     Returns:
         The records of ``jobs`` by key (old and new).
@@ -601,7 +606,7 @@ def run_jobs(
     """
     unique = {job.key: job for job in jobs}
     todo = [job for key, job in unique.items() if key not in results]
-    stream = execute(run_job, todo, executor, workers)
+    stream = execute(work, todo, executor, workers)
     bar = None
     if progress and todo:
         from tqdm import tqdm

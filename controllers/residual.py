@@ -19,6 +19,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from controllers.ctc import non_negative_number
 from controllers.policy import ControllerPolicy
 from controllers.registry import RESIDUAL_BASES, make_policy, residual_budget_acceleration
 from puma_envs.actuation import Actuator, applied_acceleration
@@ -48,6 +49,18 @@ def residual_fractions(fraction: float | Sequence[float]) -> np.ndarray:
     if not np.all((values >= 0.0) & (values <= 1.0)) or not values.any():
         raise ValueError(message)
     return values
+
+
+def residual_accelerations(name: str, value: Sequence[float]) -> np.ndarray:
+    """A per-joint acceleration bound: 6 positive finite numbers (rad/s^2), as floats.
+
+    Raises:
+        ValueError: Naming ``name``, if the value is not allowed.
+    """
+    accel = np.asarray(value, dtype=np.float64)
+    if accel.shape != (N_JOINTS,) or not np.all(np.isfinite(accel) & (accel > 0)):
+        raise ValueError(f"{name} must be {N_JOINTS} positive finite numbers (rad/s^2), got {value!r}")
+    return accel
 
 
 def home_inertia(env: gym.Env) -> np.ndarray:
@@ -185,9 +198,7 @@ class ResidualAction(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
                 raise ValueError("an error budget bounds an outer-loop residual; use an outer_loop env or accel=")
             accel = tuple(residual_budget_acceleration(base, budget).tolist())
         if accel is not None:
-            bound = np.asarray(accel, dtype=np.float64)
-            if bound.shape != (N_JOINTS,) or not np.all(np.isfinite(bound) & (bound > 0)):
-                raise ValueError(f"accel must be {N_JOINTS} positive finite numbers (rad/s^2), got {accel!r}")
+            residual_accelerations("accel", accel)
         scale = residual_scale(env, fraction, accel)
         super().__init__(env)
         self.inner_loop = attach_residual(env, base)
@@ -215,10 +226,9 @@ class ResidualCost(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray]):
     """
 
     def __init__(self, env: gym.Env, weight: float) -> None:
-        if not (isinstance(weight, (int, float)) and np.isfinite(weight) and weight >= 0):
-            raise ValueError(f"the residual cost weight must be a finite number >= 0, got {weight!r}")
+        checked = non_negative_number("the residual cost weight", weight)
         super().__init__(env)
-        self.weight = float(weight)
+        self.weight = checked
         base: Any = env.unwrapped
         self._dt = float(base.policy_dt)
         self._return = 0.0

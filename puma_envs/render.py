@@ -37,6 +37,9 @@ MOUNT_HALF_EXTENTS = (0.2, 0.2, 0.025)
 MOUNT_POST = 0.3
 """Length (m) of the post from the plate down to the base (joint 1's axis)."""
 
+_HIDDEN_Z = -50.0
+"""Height (m) a hidden ghost is moved to: far below the floor, out of the camera's view."""
+
 GHOST_RGBA = (0.25, 0.55, 1.0)
 """The reference ghost's colour."""
 
@@ -124,17 +127,20 @@ class Scene:
 
     def pose(self, q: np.ndarray, q_ref: np.ndarray | None = None) -> None:
         """Set the arm to ``q`` and the ghost to ``q_ref`` (rad, shape (6,)); a ghost without ``q_ref`` is hidden."""
-        client = self._client
-        for j in range(N_JOINTS):
-            client.resetJointState(self._arm, j, float(q[j]))
+        self._set_joints(self._arm, q)
         if self._ghost is not None:
-            shown = q_ref is not None
-            # Hidden below the floor when there is no reference to show.
-            client.resetBasePositionAndOrientation(self._ghost, [0.0, 0.0, 0.0 if shown else -50.0], [0, 0, 0, 1])
-            if shown:
-                assert q_ref is not None
-                for j in range(N_JOINTS):
-                    client.resetJointState(self._ghost, j, float(q_ref[j]))
+            self._show_ghost(q_ref is not None)
+            if q_ref is not None:
+                self._set_joints(self._ghost, q_ref)
+
+    def _set_joints(self, body: int, q: np.ndarray) -> None:
+        for j in range(N_JOINTS):
+            self._client.resetJointState(body, j, float(q[j]))
+
+    def _show_ghost(self, shown: bool) -> None:
+        """The ghost at the base, or out of sight far below the floor."""
+        assert self._ghost is not None  # called only for a scene with a ghost
+        self._client.resetBasePositionAndOrientation(self._ghost, [0.0, 0.0, 0.0 if shown else _HIDDEN_Z], [0, 0, 0, 1])
 
     def _draw(self) -> tuple[np.ndarray, np.ndarray]:
         c = self.camera
@@ -157,10 +163,10 @@ class Scene:
         in_front = (seg >= 0) & ((seg & ((1 << 24) - 1)) == self._ghost)
         if not in_front.any():
             return frame.copy()
-        position, orientation = self._client.getBasePositionAndOrientation(self._ghost)
-        self._client.resetBasePositionAndOrientation(self._ghost, [0.0, 0.0, -50.0], orientation)
+        # It is drawn, so it is shown: hide it for the view behind it, then put it back.
+        self._show_ghost(False)
         behind, _ = self._draw()
-        self._client.resetBasePositionAndOrientation(self._ghost, position, orientation)
+        self._show_ghost(True)
         blended = behind.astype(np.float64)
         blended[in_front] = GHOST_ALPHA * frame[in_front] + (1.0 - GHOST_ALPHA) * behind[in_front]
         return np.rint(blended).astype(np.uint8)

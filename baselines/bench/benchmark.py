@@ -10,6 +10,7 @@ beside them. ``OUT/summary.json`` holds, per suite, the numbers a leaderboard ne
 
 from __future__ import annotations
 
+import functools
 import json
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
@@ -20,7 +21,7 @@ import numpy as np
 import puma_envs
 from baselines.bench.compare import ENV_ID, SUITES, report
 from baselines.evaluate import run_episode
-from baselines.jobs import Job, PolicySpec, ResultsFile, job_failure, make_job, run_jobs, summarize
+from baselines.jobs import Job, PolicySpec, ResultsFile, make_job, read_records, run_jobs, summarize
 from baselines.lock import exclusive
 
 DEFAULT_BASELINE = Path("docs/compare/records.jsonl")
@@ -83,10 +84,8 @@ def _baseline_records(path: Path | None, suites: Sequence[str], label: str) -> l
         return []
     wanted = {p for s in suites for p in puma_envs.evaluation_suite(s)}
     # Read only: the file may belong to a compare that is still appending (a cut last line is skipped).
-    data = path.read_bytes()
-    lines = data[: data.rfind(b"\n") + 1].splitlines()
-    records = [json.loads(line) for line in lines if line.strip()]
-    return [r for r in records if (r["scenario"], r["seed"]) in wanted and r["policy"] != label]
+    records, _ = read_records(path)
+    return [r for r in records.values() if (r["scenario"], r["seed"]) in wanted and r["policy"] != label]
 
 
 def evaluate_policy(
@@ -126,48 +125,28 @@ def evaluate_policy(
     """
     out = Path(out)
     with exclusive(out):
-        return _evaluate_locked(policy, out, suites, label, env_id, env_kwargs, baseline, executor, workers, progress)
-
-
-def _evaluate_locked(
-    policy: str | Callable[[Any], Any],
-    out: Path,
-    suites: Sequence[str],
-    label: str,
-    env_id: str,
-    env_kwargs: Mapping[str, Any] | None,
-    baseline: Path | None,
-    executor: str,
-    workers: int,
-    progress: bool,
-) -> dict[str, Any]:
-    results = ResultsFile(out / "records.jsonl")
-    if callable(policy):
-        name = label or getattr(policy, "__qualname__", type(policy).__name__)
-        spec = PolicySpec(name=f"python:{name}", label=name, model_sha256=_source_digest(policy), kind="factory")
-        jobs = evaluation_jobs(spec, suites, env_id, env_kwargs)
-        for job in jobs:
-            if job.key not in results:
-                try:
-                    record = _run_callable(policy, job)
-                except Exception as exc:
-                    raise job_failure(job, exc) from exc
-                results.add(summarize(job, record))
-    else:
-        spec = PolicySpec.external(policy, label)
-        jobs = evaluation_jobs(spec, suites, env_id, env_kwargs)
-        run_jobs(jobs, results, executor, workers, progress)
-    mine = [results.records[job.key] for job in jobs]
-    report(_baseline_records(baseline, suites, spec.label) + mine, out)
-    summary = {
-        "policy": spec.label,
-        "spec": spec.name,
-        "kind": spec.kind or "model",
-        "content_sha256": spec.model_sha256,
-        "suites": {suite: suite_summary(mine, suite) for suite in suites},
-    }
-    (out / SUMMARY).write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
-    return summary
+        results = ResultsFile(out / "records.jsonl")
+        if callable(policy):
+            name = label or getattr(policy, "__qualname__", type(policy).__name__)
+            spec = PolicySpec(name=f"python:{name}", label=name, model_sha256=_source_digest(policy), kind="factory")
+            jobs = evaluation_jobs(spec, suites, env_id, env_kwargs)
+            # A Python object need not pickle: it runs in this process.
+            run_jobs(jobs, results, "serial", 1, progress, work=functools.partial(_run_callable, policy))
+        else:
+            spec = PolicySpec.external(policy, label)
+            jobs = evaluation_jobs(spec, suites, env_id, env_kwargs)
+            run_jobs(jobs, results, executor, workers, progress)
+        mine = [results.records[job.key] for job in jobs]
+        report(_baseline_records(baseline, suites, spec.label) + mine, out)
+        summary = {
+            "policy": spec.label,
+            "spec": spec.name,
+            "kind": spec.kind or "model",
+            "content_sha256": spec.model_sha256,
+            "suites": {suite: suite_summary(mine, suite) for suite in suites},
+        }
+        (out / SUMMARY).write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
+        return summary
 
 
 def _source_digest(factory: Callable[[Any], Any]) -> str:
@@ -181,8 +160,8 @@ def _source_digest(factory: Callable[[Any], Any]) -> str:
         return ""
 
 
-def _run_callable(factory: Callable[[Any], Any], job: Job) -> Any:
-    """One episode of a Python factory's policy, built fresh for the job's env."""
+def _run_callable(factory: Callable[[Any], Any], job: Job) -> dict[str, Any]:
+    """The record of one episode of a Python factory's policy, built fresh for the job's env."""
     import gymnasium as gym
 
     probe = gym.make(job.env_id, scenario=job.scenario, **dict(job.env_kwargs))
@@ -190,4 +169,6 @@ def _run_callable(factory: Callable[[Any], Any], job: Job) -> Any:
         policy = factory(probe)
     finally:
         probe.close()
-    return run_episode(policy, job.scenario, job.seed, job.env_id, dict(job.env_kwargs), job.policy.label)
+    return summarize(
+        job, run_episode(policy, job.scenario, job.seed, job.env_id, dict(job.env_kwargs), job.policy.label)
+    )

@@ -209,12 +209,25 @@ def _base_of(records: Sequence[dict[str, Any]], labels: Sequence[str]) -> str:
     return bases.pop() if len(bases) == 1 else ""
 
 
-def _config_summary(records: Sequence[dict[str, Any]], labels: Sequence[str]) -> dict[str, Any]:
-    """A configuration's numbers for the verdict, pooled over its seeds."""
+def _tracking_peak(records: Sequence[dict[str, Any]], policy: str) -> float:
+    """A policy's ``paper-tracking`` peak error (rad), NaN if it was not run."""
+    return _paper_value(records, policy, "paper-tracking", "overall_max_error")
+
+
+def _median_or_nan(rows_by_policy: dict[str, list[dict[str, Any]]], policy: str) -> float:
+    """A policy's median RMS error on a suite (rad), NaN if it was not run there."""
+    return _median_rms(rows_by_policy[policy]) if policy in rows_by_policy else float("nan")
+
+
+def _config_summary(
+    records: Sequence[dict[str, Any]],
+    labels: Sequence[str],
+    robust: dict[str, list[dict[str, Any]]],
+    general: dict[str, list[dict[str, Any]]],
+) -> dict[str, Any]:
+    """A configuration's numbers for the verdict, pooled over its seeds; ``robust``, ``general``: :func:`_by_policy`."""
     from baselines.stats import iqm, stratified_bootstrap_ci
 
-    robust = _by_policy(records, "robustness")
-    general = _by_policy(records, "generalization")
     summary: dict[str, Any] = {"labels": list(labels), "base": _base_of(records, labels)}
     if all(label in robust for label in labels):
         scores = score_matrix(records, labels, "robustness")
@@ -223,7 +236,7 @@ def _config_summary(records: Sequence[dict[str, Any]], labels: Sequence[str]) ->
         summary["ci"] = stratified_bootstrap_ci(scores, np.random.default_rng(REPORT_SEED))
         summary["diverged"] = sum(r["diverged"] for label in labels for r in robust[label])
     summary["diverged_generalization"] = sum(r["diverged"] for label in labels for r in general.get(label, []))
-    summary["peak"] = max(_paper_value(records, label, "paper-tracking", "overall_max_error") for label in labels)
+    summary["peak"] = max(_tracking_peak(records, label) for label in labels)
     summary["general"] = max(
         (_median_rms(general[label]) for label in labels if label in general), default=float("nan")
     )
@@ -238,11 +251,11 @@ def learning_verdict(records: Sequence[dict[str, Any]]) -> str:
     if best_c is None or not groups:
         return "No learned configuration was evaluated on the robustness suite."
     classical = _median_rms(robust[best_c])
-    summaries = {config: _config_summary(records, labels) for config, labels in groups.items()}
-    nominal_peak = _paper_value(records, NOMINAL_REFERENCE, "paper-tracking", "overall_max_error")
     general = _by_policy(records, "generalization")
-    nominal_general = _median_rms(general[NOMINAL_REFERENCE]) if NOMINAL_REFERENCE in general else float("nan")
-    pure_median = _median_rms(robust[PURE_REFERENCE]) if PURE_REFERENCE in robust else float("nan")
+    summaries = {config: _config_summary(records, labels, robust, general) for config, labels in groups.items()}
+    nominal_peak = _tracking_peak(records, NOMINAL_REFERENCE)
+    nominal_general = _median_or_nan(general, NOMINAL_REFERENCE)
+    pure_median = _median_or_nan(robust, PURE_REFERENCE)
     rows = []
     for config, sm in summaries.items():
         if "median" not in sm:
@@ -302,8 +315,8 @@ def learning_verdict(records: Sequence[dict[str, Any]]) -> str:
             f" {nominal_general:.3g}): **{'met' if nominal_ok else 'not met'}**."
         )
         if sm["base"]:
-            base_peak = _paper_value(records, sm["base"], "paper-tracking", "overall_max_error")
-            base_general = _median_rms(general[sm["base"]]) if sm["base"] in general else float("nan")
+            base_peak = _tracking_peak(records, sm["base"])
+            base_general = _median_or_nan(general, sm["base"])
             stretch_ok = sm["peak"] <= NOMINAL_STRETCH * base_peak and sm["general"] <= NOMINAL_STRETCH * base_general
             lines.append(
                 f"- Nominal stretch, within {NOMINAL_STRETCH:g}x its base law `{sm['base']}` ({base_peak:.3g} rad peak,"

@@ -108,6 +108,32 @@ def _read(path: Path) -> bytes:
     return path.read_bytes() if path.is_file() else b""
 
 
+def spec_files(spec: str, kind: str) -> tuple[Path, str, list[str]]:
+    """The files an SB3 zip or a zoo run consists of (what its digest and a Ray worker's copy cover).
+
+    Returns:
+        (root, what the spec names relative to the root, the files relative to the root;
+        optional ones, such as ``vecnormalize.pkl``, may be absent).
+
+    Raises:
+        ValueError: If ``kind`` is neither ``sb3-zip`` nor ``zoo``, or the zoo run is not one.
+    """
+    if kind == "sb3-zip":
+        path = Path(spec)
+        return path.parent, path.name, [path.name, VECNORMALIZE]
+    if kind == "zoo":
+        files = _zoo_files(Path(spec))
+        if files is None:
+            raise ValueError(f"{spec}: not an rl-baselines3-zoo run folder (needs <env>/config.yml, args.yml, a zip)")
+        zip_path, env_dir = files
+        return (
+            Path(spec),
+            ".",
+            [zip_path.name] + [f"{env_dir.name}/{n}" for n in ("config.yml", "args.yml", VECNORMALIZE)],
+        )
+    raise ValueError(f"no file list for a {kind!r} spec; kinds with one: sb3-zip, zoo")
+
+
 def spec_digest(spec: str, kind: str) -> str:
     """A content hash of what the spec names: the factory's module source, or the model's files."""
     if kind == "factory":
@@ -116,16 +142,8 @@ def spec_digest(spec: str, kind: str) -> str:
         found = importlib.util.find_spec(module)
         origin = Path(found.origin) if found is not None and found.origin else None
         return _sha256(spec.encode(), _read(origin) if origin else b"")
-    if kind == "sb3-zip":
-        path = Path(spec)
-        return _sha256(path.read_bytes(), _read(path.parent / VECNORMALIZE))
-    if kind == "zoo":
-        files = _zoo_files(Path(spec))
-        assert files is not None  # policy_kind said "zoo"
-        zip_path, env_dir = files
-        extra = [_read(env_dir / n) for n in ("config.yml", "args.yml", VECNORMALIZE)]
-        return _sha256(zip_path.read_bytes(), *extra)
-    raise ValueError(f"no digest for a {kind!r} spec; kinds with one: factory, sb3-zip, zoo")
+    root, _, names = spec_files(spec, kind)
+    return _sha256(*(_read(root / name) for name in names))
 
 
 def load_factory(spec: str) -> Callable[[gym.Env], Any]:

@@ -9,6 +9,7 @@ raw observations and returns raw actions like any classical controller.
 
 from __future__ import annotations
 
+import dataclasses
 import inspect
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -24,10 +25,10 @@ from controllers.residual import (
     ResidualAction,
     attach_residual,
     home_inertia,
+    residual_accelerations,
     residual_scale,
     to_raw_action,
 )
-from puma_envs.constants import N_JOINTS
 from puma_envs.env import PumaTrackingEnv
 
 RESIDUAL_CHOICES = TRAINABLE_BASES
@@ -87,14 +88,12 @@ class PolicyStack:
         ):
             if value is None:
                 continue
-            accel = np.asarray(value, dtype=float)
-            if (self.residual_on is not None) != residual or accel.shape != (N_JOINTS,):
+            if (self.residual_on is not None) != residual:
                 raise ValueError(
-                    f"{name} needs {'a' if residual else 'no'} residual_on and {N_JOINTS} positive numbers (rad/s^2),"
-                    f" got {value!r} with residual_on={self.residual_on!r}"
+                    f"{name} needs {'a' if residual else 'no'} residual_on, got {value!r} with"
+                    f" residual_on={self.residual_on!r}"
                 )
-            if not np.all(np.isfinite(accel) & (accel > 0)):
-                raise ValueError(f"{name} must be {N_JOINTS} positive finite numbers (rad/s^2), got {value!r}")
+            residual_accelerations(name, value)
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -103,8 +102,8 @@ class PolicyStack:
             "residual_on": self.residual_on,
             "residual_fraction": _jsonable(self.residual_fraction),
             "torque_accel_scale": self.torque_accel_scale,
-            "residual_accel": None if self.residual_accel is None else list(self.residual_accel),
-            "network_accel": None if self.network_accel is None else list(self.network_accel),
+            "residual_accel": _jsonable(self.residual_accel),
+            "network_accel": _jsonable(self.network_accel),
         }
 
     @classmethod
@@ -123,8 +122,8 @@ class PolicyStack:
             residual_on=raw.get("residual_on"),
             residual_fraction=_fraction(raw.get("residual_fraction", DEFAULT_RESIDUAL_FRACTION)),
             torque_accel_scale=None if raw.get("torque_accel_scale") is None else float(raw["torque_accel_scale"]),
-            residual_accel=None if raw.get("residual_accel") is None else tuple(map(float, raw["residual_accel"])),
-            network_accel=None if raw.get("network_accel") is None else tuple(map(float, raw["network_accel"])),
+            residual_accel=_floats(raw.get("residual_accel")),
+            network_accel=_floats(raw.get("network_accel")),
         )
 
     def make_env(self, scenario: str | None = None, **overrides: Any) -> gym.Env:
@@ -171,15 +170,7 @@ class PolicyStack:
         return (high + low) / 2.0, (high - low) / 2.0
 
 
-STACK_FIELDS = (
-    "env_id",
-    "env_kwargs",
-    "residual_on",
-    "residual_fraction",
-    "torque_accel_scale",
-    "residual_accel",
-    "network_accel",
-)
+STACK_FIELDS = tuple(f.name for f in dataclasses.fields(PolicyStack))
 """The keys of a manifest's ``stack`` entry."""
 
 
@@ -193,6 +184,11 @@ class NetworkActions(gym.ActionWrapper[np.ndarray, np.ndarray, np.ndarray]):
 
     def action(self, action: np.ndarray) -> np.ndarray:
         return to_raw_action(action, self._offset, self._scale)
+
+
+def _floats(raw: Any) -> tuple[float, ...] | None:
+    """A per-joint bound from JSON: a list of numbers, or None."""
+    return None if raw is None else tuple(float(x) for x in raw)
 
 
 def _fraction(raw: Any) -> float | tuple[float, ...]:

@@ -49,6 +49,7 @@ from baselines.learning.learned import (
 from baselines.learning.stack import RESIDUAL_CHOICES, PolicyStack
 from controllers.registry import STIFF_BASES, residual_budget_acceleration
 from controllers.residual import ResidualCost, residual_fractions
+from puma_envs.constants import N_JOINTS
 from puma_envs.env import ACTION_MODES, MAX_ACTION_REPEAT, OBSERVATION_EXTRAS
 from puma_envs.mix import ScenarioMix
 
@@ -430,7 +431,7 @@ WARMUPS = ("uniform", "policy")
 """What acts during ``learning_starts`` (``puma-train --warmup``)."""
 
 
-def gaussian_entropy(std: float, dims: int = 6) -> float:
+def gaussian_entropy(std: float, dims: int = N_JOINTS) -> float:
     """Differential entropy (nats) of an isotropic Gaussian with this std in ``dims`` dimensions."""
     return float(dims * (0.5 * np.log(2.0 * np.pi * np.e) + np.log(std)))
 
