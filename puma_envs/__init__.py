@@ -37,7 +37,12 @@ for every registered scenario, e.g. ``PumaTrackingPaperOutputDisturbance-v0``.""
 
 for _env_id, _kwargs in ENV_IDS.items():
     if _env_id not in registry:
-        register(id=_env_id, entry_point="puma_envs.env:PumaTrackingEnv", kwargs=dict(_kwargs))
+        register(
+            id=_env_id,
+            entry_point="puma_envs.env:PumaTrackingEnv",
+            vector_entry_point="puma_envs.vector:PumaTrackingVectorEnv",
+            kwargs=dict(_kwargs),
+        )
 
 __all__ = [
     "ACTION_MODES",

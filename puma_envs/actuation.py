@@ -7,6 +7,7 @@ classical base) compute it the same way.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -87,6 +88,11 @@ def actuate(actuator: Actuator, action: np.ndarray, q: np.ndarray, qd: np.ndarra
     if actuator.cannot_saturate:
         return Actuation(command, command, clipped, np.zeros(N_JOINTS, dtype=bool))
     tau = model.inverse_dynamics(q, qd, command) if actuator.linearize else command
+    return _saturate(actuator, command, tau, clipped)
+
+
+def _saturate(actuator: Actuator, command: np.ndarray, tau: np.ndarray, clipped: np.ndarray) -> Actuation:
+    """The actuation of torques tau (any leading shape), saturated at the torque limits element by element."""
     limits = actuator.torque_limits
     if limits is None:
         # A fresh array each call: callers keep infos, and shared objects bite.
@@ -118,3 +124,29 @@ def applied_acceleration(
     if actuator.linearize and not actuation.limited:
         return action
     return model.forward_dynamics(q, qd, actuation.torque)
+
+
+def actuate_batch(
+    actuator: Actuator,
+    actions: np.ndarray,
+    q: np.ndarray,
+    qd: np.ndarray,
+    models: Sequence[RigidBodyModel],
+) -> Actuation:
+    """:func:`actuate` for N arms at once, row r with ``models[r]``; every array has a leading axis of N.
+
+    Clipping and saturation run on (N, 6) arrays, element by element, and the
+    linearization calls each arm's model, so row r equals ``actuate`` on row r
+    bit for bit.
+    """
+    command = np.minimum(np.maximum(actions, actuator._action_low), actuator.action_bound)
+    clipped = command != actions
+    if actuator.cannot_saturate:
+        return Actuation(command, command, clipped, np.zeros(command.shape, dtype=bool))
+    if actuator.linearize:
+        tau = np.empty(command.shape)
+        for row, model in enumerate(models):
+            tau[row] = model.inverse_dynamics(q[row], qd[row], command[row])
+    else:
+        tau = command
+    return _saturate(actuator, command, tau, clipped)

@@ -31,6 +31,7 @@ from puma_envs.plant import BulletPlant
 from puma_envs.render import Scene
 from puma_envs.scenario import Episode, Scenario, resolve_scenario
 from puma_envs.spec import per_joint_array
+from puma_envs.sums import joint_sum
 
 ACTION_MODES = ("torque", "outer_loop")
 """``torque``: joint torques (N m). ``outer_loop``: joint accelerations u (rad/s^2),
@@ -320,7 +321,7 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         # diverged cannot cost more, which is what makes dying early never pay.
         self._tracking_bound = float(np.linalg.norm(upper - lower + DIVERGENCE_MARGIN + OUTPUT_AMPLITUDE.high))
         torque_bound = limits if limits is not None else np.full(N_JOINTS, UNSATURATED_TORQUE_BOUND)
-        self._effort_bound = float((torque_bound * torque_bound) @ self._effort_scale)
+        self._effort_bound = joint_sum(torque_bound * torque_bound * self._effort_scale)
         self._velocity_bound = 0.0
         self._inner_loop: InnerLoop | None = None
         self._episode: Episode | None = None
@@ -527,7 +528,7 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         """The plant picks up the payloads due before this control interval."""
         while self._payload_events and self._payload_events[0][0] == self._step:
             _, mass, offset = self._payload_events.pop(0)
-            self._plant.load_arm(self._plant.arm.with_payload(mass, offset))
+            self._plant.pick_up(mass, offset)
         self._next_event = self._payload_events[0][0] if self._payload_events else -1
 
     def _measure(self) -> None:
@@ -664,15 +665,15 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
             )
             terms["divergence"] -= float(self._n_steps - k + 1) * dt * bound
             return error
-        tracking = min(math.sqrt(error.dot(error)), self._tracking_bound)
+        tracking = min(math.sqrt(joint_sum(error * error)), self._tracking_bound)
         terms["tracking"] -= w["tracking"] * tracking * dt
         if w["velocity"]:
             # Skipped at weight 0: 0.0 - 0 * v * dt leaves the term at exactly 0.0 anyway.
             velocity_error = self._qd_true - self._ref_qd[k]
-            velocity = min(math.sqrt(velocity_error.dot(velocity_error)), self._velocity_bound)
+            velocity = min(math.sqrt(joint_sum(velocity_error * velocity_error)), self._velocity_bound)
             terms["velocity"] -= w["velocity"] * velocity * dt
         # Only an unsaturated outer loop can exceed the effort bound; the cap keeps the bound true.
-        effort = min(float((tau * tau).dot(self._effort_scale)), self._effort_bound)
+        effort = min(joint_sum(tau * tau * self._effort_scale), self._effort_bound)
         terms["effort"] -= w["effort"] * effort * dt
         return error
 
@@ -729,14 +730,7 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         return info
 
     def _divergence_reason(self) -> str:
-        if not np.isfinite(self._state_true).all():
-            return "non-finite joint state"
-        beyond = (self._q_true < self._q_low) | (self._q_true > self._q_high)
-        if beyond.any():
-            joints = (np.flatnonzero(beyond) + 1).tolist()
-            return f"joint(s) {joints} more than {DIVERGENCE_MARGIN:.3f} rad beyond their limits"
-        joints = (np.flatnonzero(np.abs(self._qd_true) > DIVERGENCE_SPEED) + 1).tolist()
-        return f"joint(s) {joints} faster than {DIVERGENCE_SPEED} rad/s"
+        return divergence_reason(self._state_true)
 
     def _safe_observation(self) -> np.ndarray:
         """The last observation of a diverged episode, made finite and in bounds (NaN -> 0, the rest clipped)."""
@@ -769,6 +763,19 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
             self._scene = None
 
 
+def divergence_reason(state: np.ndarray) -> str:
+    """Why a true state (q, qd), shape (12,), counts as diverged (``info["termination_reason"]``)."""
+    q, qd = state[:N_JOINTS], state[N_JOINTS:]
+    if not np.isfinite(state).all():
+        return "non-finite joint state"
+    beyond = (q < np.asarray(JOINT_LOWER) - DIVERGENCE_MARGIN) | (q > np.asarray(JOINT_UPPER) + DIVERGENCE_MARGIN)
+    if beyond.any():
+        joints = (np.flatnonzero(beyond) + 1).tolist()
+        return f"joint(s) {joints} more than {DIVERGENCE_MARGIN:.3f} rad beyond their limits"
+    joints = (np.flatnonzero(np.abs(qd) > DIVERGENCE_SPEED) + 1).tolist()
+    return f"joint(s) {joints} faster than {DIVERGENCE_SPEED} rad/s"
+
+
 def _count(name: str, value: int, maximum: int) -> int:
     """A whole number in [1, maximum], or a ValueError naming the range."""
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not 1 <= value <= maximum:
@@ -776,16 +783,22 @@ def _count(name: str, value: int, maximum: int) -> int:
     return int(value)
 
 
+def real_array(value: Any, shape: tuple[int, ...], name: str) -> np.ndarray:
+    """``value`` as float64 of ``shape``, or a ValueError saying what is wrong (finiteness is not checked)."""
+    if getattr(value, "dtype", None) is not None and value.dtype.kind not in "fiu":
+        raise ValueError(f"{name} must be real numbers of shape {shape}, got dtype {value.dtype}")
+    try:
+        checked = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be real numbers of shape {shape}, got {value!r}") from exc
+    if checked.shape != shape:
+        raise ValueError(f"{name} must have shape {shape}, got {checked.shape}")
+    return checked
+
+
 def _checked_action(action: Any) -> np.ndarray:
     """The action as float64 (6,), or a ValueError saying what is wrong with it."""
-    if getattr(action, "dtype", None) is not None and action.dtype.kind not in "fiu":
-        raise ValueError(f"action must hold {N_JOINTS} real numbers, got dtype {action.dtype}")
-    try:
-        checked = np.asarray(action, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"action must hold {N_JOINTS} real numbers, got {action!r}") from exc
-    if checked.shape != (N_JOINTS,):
-        raise ValueError(f"action must have shape ({N_JOINTS},), got {checked.shape}")
+    checked = real_array(action, (N_JOINTS,), "action")
     # On 6 Python floats: a quarter of the cost of np.isfinite(x).all().
     if not all(map(math.isfinite, checked.tolist())):
         raise ValueError(f"action must be finite, got {checked}")

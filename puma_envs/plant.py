@@ -18,6 +18,7 @@ import contextlib
 import functools
 import os
 import tempfile
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -159,6 +160,16 @@ class BulletPlant:
         self._q = self._state[:N_JOINTS]
         self._qd = self._state[N_JOINTS:]
 
+    def _adopt(self, state: np.ndarray) -> None:
+        """Take (q, qd), shape (12,), as read from this plant's body by a :class:`PlantBatch`."""
+        self._state = np.array(state)
+        self._q = self._state[:N_JOINTS]
+        self._qd = self._state[N_JOINTS:]
+
+    def pick_up(self, mass: float, offset: float) -> None:
+        """Reload the arm carrying ``mass`` kg at ``offset`` m along the tool axis; the joint state is kept."""
+        self.load_arm(self.arm.with_payload(mass, offset))
+
     def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
         """True joint angles (rad) and speeds (rad/s), each shape (6,).
 
@@ -217,3 +228,91 @@ class BulletPlant:
                     client.disconnect()
         self._client = None
         self._diagnostics = None
+
+
+class PlantBatch:
+    """Several plants, each in its own PyBullet client, stepped one control period together.
+
+    A client per arm rather than all arms in one: one client steps N bodies in
+    time that grows faster than N (measured, 16 arms: 11.9 us per arm against
+    9.8 us in 16 clients; 64 arms: 31.9 against 12.9), and a client of its own
+    keeps each arm's simulation exactly that of a single :class:`BulletPlant`.
+    The rigid-torque arithmetic of :meth:`BulletPlant.step` runs on (N, 6)
+    arrays (element by element, so every arm gets the bits it would get
+    alone); PyBullet and pinocchio are called per arm.
+
+    The plants' own cached states go stale while the batch steps them; the
+    batch holds the states and hands a plant its state (:meth:`pick_up`)
+    before anything reads it.
+    """
+
+    def __init__(self, plants: Sequence[BulletPlant]) -> None:
+        if not plants:
+            raise ValueError("a PlantBatch needs at least one plant")
+        if len({p.substeps for p in plants}) != 1:
+            raise ValueError("the plants of a PlantBatch must share substeps")
+        self.plants = list(plants)
+        self.substeps = self.plants[0].substeps
+        n = len(self.plants)
+        self._rotor_inertia = np.zeros((n, N_JOINTS))
+        self._kinds: list[str] = [""] * n
+        for arm in range(n):
+            self.refresh(arm)
+
+    def refresh(self, arm: int) -> None:
+        """Re-read plant ``arm``'s model after it (re)loaded its arm."""
+        plant = self.plants[arm]
+        if plant.model.has_friction:
+            kind = "friction"
+        elif plant._has_rotor_inertia:
+            kind = "rotor"
+        else:
+            kind = "rigid"
+        self._kinds[arm] = kind
+        # Zero for arms the ABA skips, so tau - Ia * qdd is tau exactly there.
+        self._rotor_inertia[arm] = plant._rotor_inertia if kind == "rotor" else 0.0
+
+    def pick_up(self, arm: int, state: np.ndarray, mass: float, offset: float) -> np.ndarray:
+        """Plant ``arm`` (true state ``state``, shape (12,)) picks up a payload; returns its state after the reload."""
+        plant = self.plants[arm]
+        plant._adopt(state)
+        plant.pick_up(mass, offset)
+        self.refresh(arm)
+        return plant.state_vector()
+
+    def step(self, arms: Sequence[int] | np.ndarray, state: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """Apply torques tau (N m, shape (n, 6)) to plants ``arms`` (true states ``state``, (n, 12)) for one period.
+
+        Returns:
+            The new true states, shape (n, 12), row r for plant ``arms[r]``.
+        """
+        plants = self.plants
+        for _ in range(self.substeps):
+            rows = []
+            for arm, forces in zip(arms, self._rigid_torques(arms, state, tau), strict=True):
+                plant = plants[arm]
+                plant._set_torques(forces=forces)
+                plant._step_simulation()
+                positions, speeds, _, _ = zip(*plant._get_joint_states(), strict=True)
+                rows.append(positions + speeds)
+            state = np.array(rows)
+        return state
+
+    def _rigid_torques(self, arms: Sequence[int] | np.ndarray, state: np.ndarray, tau: np.ndarray) -> list[list[float]]:
+        """:meth:`BulletPlant._rigid_torque` for every arm, as rows of Python floats."""
+        qdd = np.zeros(tau.shape)
+        frictional = []
+        for row, arm in enumerate(arms):
+            kind = self._kinds[arm]
+            if kind == "rotor":
+                qdd[row] = self.plants[arm]._aba(state[row, :N_JOINTS], state[row, N_JOINTS:], tau[row])
+            elif kind == "friction":
+                frictional.append((row, arm))
+        rigid = tau - self._rotor_inertia[arms] * qdd
+        for row, arm in frictional:
+            plant = self.plants[arm]
+            _, taken = plant.model.step_acceleration(
+                state[row, :N_JOINTS], state[row, N_JOINTS:], tau[row], plant._physics_dt
+            )
+            rigid[row] = tau[row] - taken
+        return rigid.tolist()
