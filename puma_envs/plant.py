@@ -20,6 +20,7 @@ import os
 import tempfile
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pinocchio
@@ -113,13 +114,15 @@ class BulletPlant:
         # The default velocity motors would otherwise brake every joint.
         client.setJointMotorControlArray(body, self._joints, pybullet.VELOCITY_CONTROL, forces=[0.0] * N_JOINTS)
         self._body = body
-        # Bind the per-step calls once: BulletClient builds a new partial on
-        # every attribute access, which costs more than the calls themselves.
+        # Bind the per-step calls once, to pybullet's own functions: BulletClient
+        # builds a new partial on every attribute access, and calling through its
+        # partial costs about 1.2 us per period more (measured, three calls).
+        server = client._client  # BulletClient's physicsClientId
         self._set_torques = functools.partial(
-            client.setJointMotorControlArray, body, self._joints, pybullet.TORQUE_CONTROL
+            pybullet.setJointMotorControlArray, body, self._joints, pybullet.TORQUE_CONTROL, physicsClientId=server
         )
-        self._step_simulation = client.stepSimulation
-        self._get_joint_states = functools.partial(client.getJointStates, body, self._joints)
+        self._step_simulation = functools.partial(pybullet.stepSimulation, physicsClientId=server)
+        self._get_joint_states = functools.partial(pybullet.getJointStates, body, self._joints, physicsClientId=server)
         self.arm = arm
         self._mirror = RigidBodyModel(arm)
         self._rotor_inertia = self._mirror.rotor_inertia
@@ -256,6 +259,7 @@ class PlantBatch:
         n = len(self.plants)
         self._rotor_inertia = np.zeros((n, N_JOINTS))
         self._kinds: list[str] = [""] * n
+        self._calls: list[tuple[Any, Any, Any]] = [(None, None, None)] * n
         for arm in range(n):
             self.refresh(arm)
 
@@ -269,6 +273,7 @@ class PlantBatch:
         else:
             kind = "rigid"
         self._kinds[arm] = kind
+        self._calls[arm] = (plant._set_torques, plant._step_simulation, plant._get_joint_states)
         # Zero for arms the ABA skips, so tau - Ia * qdd is tau exactly there.
         self._rotor_inertia[arm] = plant._rotor_inertia if kind == "rotor" else 0.0
 
@@ -286,14 +291,14 @@ class PlantBatch:
         Returns:
             The new true states, shape (n, 12), row r for plant ``arms[r]``.
         """
-        plants = self.plants
+        calls = self._calls
         for _ in range(self.substeps):
             rows = []
             for arm, forces in zip(arms, self._rigid_torques(arms, state, tau), strict=True):
-                plant = plants[arm]
-                plant._set_torques(forces=forces)
-                plant._step_simulation()
-                positions, speeds, _, _ = zip(*plant._get_joint_states(), strict=True)
+                set_torques, step_simulation, get_joint_states = calls[arm]
+                set_torques(forces=forces)
+                step_simulation()
+                positions, speeds, _, _ = zip(*get_joint_states(), strict=True)
                 rows.append(positions + speeds)
             state = np.array(rows)
         return state

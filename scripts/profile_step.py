@@ -6,7 +6,8 @@ py-spy (``pip install py-spy``, part of the ``perf`` extra) samples the
 running loop from outside, so the profile is not slowed by instrumentation the
 way cProfile's is. Each row is the share of the loop's samples spent inside a
 function (inclusive) and, for the hot lines, the line itself (exclusive). The
-loop is ``baselines.bench.perf.env_step_rate``: the arm held still, resets not timed.
+loop is ``baselines.bench.perf.env_step_rate`` (``vector_rate`` for the native
+vector env): the arms held still, resets not timed.
 """
 
 from __future__ import annotations
@@ -22,14 +23,28 @@ from pathlib import Path
 
 LOOP = """
 import sys, gymnasium as gym, puma_envs
-from baselines.bench.perf import env_step_rate
-env = gym.make(sys.argv[1], scenario="paper-tracking")
-for _ in range(int(sys.argv[2])):
-    env_step_rate(env, 20000)
+from baselines.bench.perf import env_step_rate, vector_rate
+arms = int(sys.argv[3])
+if arms:
+    env = gym.make_vec(sys.argv[1], num_envs=arms, scenario="paper-tracking").unwrapped
+    for _ in range(int(sys.argv[2])):
+        vector_rate(env, 20000 * arms)
+else:
+    env = gym.make(sys.argv[1], scenario="paper-tracking")
+    for _ in range(int(sys.argv[2])):
+        env_step_rate(env, 20000)
 """
 
+CASES = (
+    ("PumaTracking-v0", 0),
+    ("PumaTrackingOuterLoop-v0", 0),
+    ("PumaTracking-v0", 16),
+    ("PumaTrackingOuterLoop-v0", 16),
+)
+"""(env id, arms): a single env (0), or the native vector env with that many arms."""
 
-def profile(env_id: str, repeats: int, rate: int) -> Path:
+
+def profile(env_id: str, repeats: int, rate: int, arms: int = 0) -> Path:
     """Record a raw py-spy profile of the loop; returns the file."""
     exe = shutil.which("py-spy") or str(Path(sys.executable).with_name("py-spy"))
     tmp = Path(tempfile.mkdtemp())
@@ -50,6 +65,7 @@ def profile(env_id: str, repeats: int, rate: int) -> Path:
             str(script),
             env_id,
             str(repeats),
+            str(arms),
         ],
         check=True,
         capture_output=True,
@@ -71,13 +87,15 @@ def _with_source(frame: str) -> str:
     return f"{name} ({short}:{number}): {code}"
 
 
-def summarize(raw: Path, top: int = 18) -> tuple[int, list[tuple[str, float]], list[tuple[str, float]]]:
+def summarize(
+    raw: Path, top: int = 18, loop: str = "env_step_rate"
+) -> tuple[int, list[tuple[str, float]], list[tuple[str, float]]]:
     """(samples, inclusive share per function, exclusive share per line) of the step loop's samples."""
     total, inclusive, lines = 0, collections.Counter(), collections.Counter()
     for line in raw.read_text().splitlines():
         stack, count = line.rsplit(" ", 1)
         frames = stack.split(";")
-        if not any("env_step_rate" in f for f in frames) or any("reset" in f for f in frames):
+        if not any(loop in f for f in frames) or any("reset" in f for f in frames):
             continue
         n = int(count)
         total += n
@@ -95,9 +113,11 @@ def main() -> int:
     parser.add_argument("--rate", type=int, default=2000, help="py-spy samples per second")
     args = parser.parse_args()
     sections = ["# Where a step's time goes", "", f"Made by `python scripts/profile_step.py --out {args.out}`.", ""]
-    for env_id in ("PumaTracking-v0", "PumaTrackingOuterLoop-v0"):
-        total, functions, hot = summarize(profile(env_id, args.repeats, args.rate))
-        sections += [f"## {env_id} ({total} samples)", "", "| function (inclusive) | % of step loop |", "|---|---|"]
+    for env_id, arms in CASES:
+        loop = "vector_rate" if arms else "env_step_rate"
+        total, functions, hot = summarize(profile(env_id, args.repeats, args.rate, arms), loop=loop)
+        title = f"{env_id}, native vector env, {arms} arms" if arms else env_id
+        sections += [f"## {title} ({total} samples)", "", "| function (inclusive) | % of step loop |", "|---|---|"]
         sections += [f"| `{name}` | {pct:.1f} |" for name, pct in functions]
         sections += ["", "| line (exclusive) | % of step loop |", "|---|---|"]
         sections += [f"| `{name}` | {pct:.1f} |" for name, pct in hot]

@@ -19,7 +19,7 @@ def test_perf_writes_medians_and_ratios_of_its_own_samples(tmp_path: Path) -> No
     """perf.json holds the raw samples; each median, min, max and ratio is computed from them."""
     from baselines.bench.perf import BARE, BARE_FALLING, RESET_SCENARIOS, STEP_CASES, run
 
-    text = run(tmp_path, repeats=2, steps=300, resets=3, rss_cycles=10)
+    text = run(tmp_path, repeats=2, steps=300, resets=3, rss_cycles=10, vector_sizes=(2,), ppo_envs=2)
     data = json.loads((tmp_path / "perf.json").read_text())
     rates = data["step_rates"]
     assert set(rates) >= {BARE, BARE_FALLING, *(label for label, *_ in STEP_CASES)}
@@ -39,6 +39,13 @@ def test_perf_writes_medians_and_ratios_of_its_own_samples(tmp_path: Path) -> No
     assert len(data["paper_episode_s"]) == 6
     assert set(data["rss_mb"]) == {"10"}
     assert "| torque, nominal |" in text and (tmp_path / "perf.md").read_text().endswith(text + "\n")
+    vector = data["vector"]["torque, N=2"]
+    assert vector["rate"]["max"] >= vector["rate"]["median"] >= vector["rate"]["min"] > 0
+    assert vector["single"]["median"] > 0 and "| torque, N=2 |" in text
+    native, dummy = data["ppo"]["native"]["learn"]["samples"], data["ppo"]["dummy"]["learn"]["samples"]
+    ratio = f"{statistics.median([a / b for a, b in zip(native, dummy, strict=True)]):.2f}"
+    native_row = next(line for line in text.splitlines() if line.startswith("| native |"))
+    assert native_row.split(" | ")[2] == ratio
 
 
 @pytest.mark.parametrize("limits", [None, np.asarray(PEAK_TORQUES)])

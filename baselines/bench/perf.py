@@ -32,6 +32,7 @@ from controllers.registry import CONTROLLER_NAMES
 from puma_envs.bullet import connect, pybullet
 from puma_envs.constants import GRAVITY, N_JOINTS
 from puma_envs.env import PumaTrackingEnv
+from puma_envs.vector import PumaTrackingVectorEnv
 
 CONTROLLERS = CONTROLLER_NAMES
 PAPER_SCENARIOS = ("paper-tracking", "paper-output-disturbance", "paper-model-error")
@@ -124,6 +125,108 @@ def env_step_rate(env: gym.Env, steps: int) -> float:
     return steps / elapsed
 
 
+VECTOR_SIZES = (1, 4, 8, 16, 64)
+"""Arms per native vector env in the vector rows."""
+
+VECTOR_CASES = (
+    ("torque", "PumaTracking-v0", "torque, nominal"),
+    ("outer loop", "PumaTrackingOuterLoop-v0", "outer loop, nominal"),
+)
+"""(label, env id, the single-env row it is compared with)."""
+
+PPO_ENVS = 16
+"""Envs of the PPO throughput rows."""
+
+
+def _holding_actions(vector: PumaTrackingVectorEnv, obs: np.ndarray) -> np.ndarray:
+    if vector.action_mode == "outer_loop":
+        return np.zeros((vector.num_envs, N_JOINTS))
+    return np.array([env.nominal_model.gravity_torque(o[:N_JOINTS]) for env, o in zip(vector.envs, obs, strict=True)])
+
+
+def vector_rate(vector: PumaTrackingVectorEnv, periods: int) -> float:
+    """Arm-periods/s of the native vector env, every arm held (from a seeded reset; nothing resets while timed).
+
+    ``periods`` arm-periods in all, at least 200 steps, and never past the episode's end.
+    """
+    obs, _ = vector.reset(seed=0)
+    action = _holding_actions(vector, obs)
+    steps = min(max(200, periods // vector.num_envs), int(vector.envs[0]._n_steps) - 1)
+    tic = time.perf_counter()
+    for _ in range(steps):
+        vector.step(action)
+    return steps * vector.num_envs / (time.perf_counter() - tic)
+
+
+class _RolloutClock:
+    """An SB3 callback summing the wall time of rollout collection (the rest of ``learn`` is the update)."""
+
+    def __init__(self) -> None:
+        from stable_baselines3.common.callbacks import BaseCallback
+
+        clock = self
+
+        class Callback(BaseCallback):
+            def _on_rollout_start(self) -> None:
+                clock.started = time.perf_counter()
+
+            def _on_rollout_end(self) -> None:
+                clock.collecting += time.perf_counter() - clock.started
+
+            def _on_step(self) -> bool:
+                return True
+
+        self.started, self.collecting = 0.0, 0.0
+        self.callback = Callback()
+
+
+def ppo_rates(vec_env: str, n_envs: int = PPO_ENVS, rollouts: int = 1) -> dict[str, float]:
+    """Env-steps/s of ``puma-train``'s PPO (outer loop, its hyperparameters), overall and in rollout collection alone.
+
+    The env is built by ``make_training_env`` with ``--vec-env vec_env`` and
+    ``--n-envs n_envs``; ``learn`` runs ``rollouts`` rollouts and their updates.
+    The actor starts at zero with std e^-20 and the arms follow
+    ``paper-tracking`` (exact model): u = 0 holds every arm, so episodes run
+    their whole 2 s and the rates are the stepping cost. A fresh random PPO
+    policy on ``train`` diverges within a few steps, and resets (the same in
+    both paths) would be most of what is timed.
+    """
+    import tempfile
+
+    from baselines.learning.learned import algorithm_class
+    from baselines.learning.train import TrainConfig, hyperparameters, make_training_env, zero_initial_actor
+
+    config = TrainConfig(
+        algo="ppo",
+        action_mode="outer_loop",
+        residual_on=None,
+        residual_fraction=0.25,
+        timesteps=1,
+        seed=0,
+        action_repeat=10,
+        net=(256, 256),
+        eval_every=1,
+        validation_episodes=1,
+        checkpoint_every=1,
+        buffer_size=1,
+        learning_starts=0,
+        n_envs=n_envs,
+        vec_env=vec_env,
+    )
+    with tempfile.TemporaryDirectory() as tmp:
+        venv = make_training_env(config, Path(tmp), scenario="paper-tracking")
+        params = hyperparameters(config)
+        model = algorithm_class("ppo")("MlpPolicy", venv, **params)
+        zero_initial_actor(model, log_std=-20.0)
+        steps = rollouts * params["n_steps"] * n_envs
+        clock = _RolloutClock()
+        tic = time.perf_counter()
+        model.learn(steps, callback=clock.callback)
+        elapsed = time.perf_counter() - tic
+        venv.close()
+    return {"learn": steps / elapsed, "rollout": steps / clock.collecting}
+
+
 def reacher_rate(steps: int) -> float | None:
     """Steps/s of Gymnasium's MuJoCo ``Reacher-v5`` with zero actions, or None without MuJoCo."""
     try:
@@ -204,7 +307,13 @@ def _summary(samples: Sequence[float]) -> dict[str, float]:
 
 
 def measure(
-    repeats: int = 5, steps: int = 5000, resets: int = 30, rss_cycles: int = 1000, log: Callable[[str], None] = print
+    repeats: int = 5,
+    steps: int = 5000,
+    resets: int = 30,
+    rss_cycles: int = 1000,
+    log: Callable[[str], None] = print,
+    vector_sizes: Sequence[int] = VECTOR_SIZES,
+    ppo_envs: int = PPO_ENVS,
 ) -> dict[str, Any]:
     """Run every measurement; returns the JSON-ready results (samples and summaries)."""
     q0 = _start_pose()
@@ -214,6 +323,14 @@ def measure(
     }
     rates: dict[str, list[float]] = {BARE: [], BARE_FALLING: [], **{label: [] for label in envs}, "Reacher-v5": []}
     ratios: dict[str, list[float]] = {label: [] for label in rates if label != BARE}
+    vectors = {
+        (label, n): PumaTrackingVectorEnv(n, action_mode=_puma(envs[single]).action_mode, scenario="paper-tracking")
+        for label, _, single in VECTOR_CASES
+        for n in vector_sizes
+    }
+    vector_rates: dict[str, dict[str, list[float]]] = {
+        f"{label}, N={n}": {"rate": [], "single": [], "bare": [], "reacher": []} for label, n in vectors
+    }
     for r in range(repeats):
         log(f"perf: step rates, repetition {r + 1}/{repeats}")
         bare = bare_loop_rate(steps, q0)
@@ -230,8 +347,26 @@ def measure(
         if reacher is not None:
             rates["Reacher-v5"].append(reacher)
             ratios["Reacher-v5"].append(reacher / bare)
+        for (label, n), vector in vectors.items():
+            rate = vector_rate(vector, steps)
+            single = dict((c[0], c[2]) for c in VECTOR_CASES)[label]
+            row = vector_rates[f"{label}, N={n}"]
+            row["rate"].append(rate)
+            row["single"].append(rate / rates[single][-1])
+            row["bare"].append(rate / bare)
+            if reacher is not None:
+                row["reacher"].append(rate / reacher)
     for env in envs.values():
         env.close()
+    for vector in vectors.values():
+        vector.close()
+    log(f"perf: PPO at {ppo_envs} envs, native and DummyVecEnv")
+    ppo: dict[str, dict[str, list[float]]] = {v: {"learn": [], "rollout": []} for v in ("native", "dummy")}
+    for _ in range(max(1, repeats // 2)):
+        for vec_env, samples in ppo.items():
+            measured = ppo_rates(vec_env, ppo_envs)
+            for key in samples:
+                samples[key].append(measured[key])
     log("perf: resets")
     reset = {s: reset_times(s, resets) for s in RESET_SCENARIOS}
     nominal = statistics.median(reset[RESET_SCENARIOS[0]])
@@ -254,6 +389,15 @@ def measure(
             if samples
         },
         "reacher_v5": "measured" if rates["Reacher-v5"] else "MuJoCo not installed",
+        "vector": {
+            label: {key: _summary(values) for key, values in row.items() if values}
+            for label, row in vector_rates.items()
+        },
+        "ppo_envs": ppo_envs,
+        "ppo": {
+            vec_env: {key: {**_summary(values), "samples": values} for key, values in row.items()}
+            for vec_env, row in ppo.items()
+        },
         "reset_ms": {
             s: {**_summary([t * 1e3 for t in ts]), "ratio_to_nominal": statistics.median(ts) / nominal}
             for s, ts in reset.items()
@@ -280,6 +424,34 @@ def report(results: dict[str, Any]) -> str:
         )
     header = ["loop", "steps/s (median)", "min–max", "× bare loop, arm held (control periods)"]
     step_table = markdown_table(header, rows)
+    vector_rows = []
+    for label, row in results["vector"].items():
+        cells = [label, row["rate"]["median"], f"{row['rate']['min']:.0f}–{row['rate']['max']:.0f}"]
+        for key in ("single", "bare", "reacher"):
+            ratio = row.get(key)
+            cells.append("–" if ratio is None else f"{ratio['median']:.2f} ({ratio['min']:.2f}–{ratio['max']:.2f})")
+        vector_rows.append(cells)
+    vector_header = [
+        "native vector env",
+        "arm-periods/s (median)",
+        "min–max",
+        "× single env",
+        "× bare loop",
+        "× Reacher-v5",
+    ]
+    vector_table = markdown_table(vector_header, vector_rows)
+    ppo = results["ppo"]
+    ppo_rows = []
+    for vec_env, row in ppo.items():
+        cells = [vec_env]
+        for key in ("learn", "rollout"):
+            native_vs_dummy = [
+                a / b for a, b in zip(ppo["native"][key]["samples"], ppo["dummy"][key]["samples"], strict=True)
+            ]
+            cells += [row[key]["median"], f"{statistics.median(native_vs_dummy):.2f}" if vec_env == "native" else "1"]
+        ppo_rows.append(cells)
+    ppo_header = ["PPO env", "env-steps/s, learn()", "× DummyVecEnv", "env-steps/s, rollouts only", "× DummyVecEnv"]
+    ppo_table = markdown_table(ppo_header, ppo_rows)
     reset_rows = [
         [s, r["median"], f"{r['min']:.2f}–{r['max']:.2f}", r["ratio_to_nominal"]]
         for s, r in results["reset_ms"].items()
@@ -300,6 +472,17 @@ def report(results: dict[str, Any]) -> str:
             "",
             step_table,
             "",
+            "The native vector env (`gym.make_vec(id, num_envs=N)`), the same repetitions: arm-periods per second"
+            " (N arms times steps), each ratio against the row measured in the same repetition.",
+            "",
+            vector_table,
+            "",
+            f"`puma-train`'s PPO (outer loop, 256×256, `action_repeat=10`) on {results['ppo_envs']} envs,"
+            " one rollout of 512 steps per env and its update, through `NativeVecEnv` or SB3's `DummyVecEnv`"
+            " of single envs:",
+            "",
+            ppo_table,
+            "",
             "Reset time, one env, seeded resets:",
             "",
             reset_table,
@@ -318,10 +501,18 @@ def report(results: dict[str, Any]) -> str:
     )
 
 
-def run(out: Path, repeats: int = 5, steps: int = 5000, resets: int = 30, rss_cycles: int = 1000) -> str:
+def run(
+    out: Path,
+    repeats: int = 5,
+    steps: int = 5000,
+    resets: int = 30,
+    rss_cycles: int = 1000,
+    vector_sizes: Sequence[int] = VECTOR_SIZES,
+    ppo_envs: int = PPO_ENVS,
+) -> str:
     """Measure, write ``perf.json`` and ``perf.md`` into ``out``; return the Markdown."""
     out.mkdir(parents=True, exist_ok=True)
-    results = measure(repeats, steps, resets, rss_cycles)
+    results = measure(repeats, steps, resets, rss_cycles, vector_sizes=vector_sizes, ppo_envs=ppo_envs)
     (out / "perf.json").write_text(json.dumps(results, indent=2) + "\n")
     text = report(results)
     (out / "perf.md").write_text(f"# puma-bench perf\n\nMade by `puma-bench perf --out {out}`.\n\n{text}\n")

@@ -31,6 +31,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 
 import puma_envs
@@ -52,6 +53,7 @@ from controllers.residual import ResidualCost, residual_fractions
 from puma_envs.constants import N_JOINTS
 from puma_envs.env import ACTION_MODES, MAX_ACTION_REPEAT, OBSERVATION_EXTRAS
 from puma_envs.mix import ScenarioMix
+from puma_envs.vector import MAX_NUM_ENVS
 
 TRAIN_SCENARIO = "train"
 NOMINAL_SCENARIO = "train-nominal"
@@ -113,6 +115,20 @@ class TrainConfig:
     actor_delay: int = 0
     target_std: float | None = None
     action_scale: str = "box"
+    n_envs: int | None = None
+    vec_env: str = "auto"
+
+    @property
+    def envs(self) -> int:
+        """Training envs stepped side by side: ``n_envs``, or the algorithm's default (:func:`n_training_envs`)."""
+        return self.n_envs if self.n_envs is not None else n_training_envs(self.algo)
+
+    @property
+    def native(self) -> bool:
+        """Whether training steps the native vector env (``vec_env``; ``auto``: if it can, from NATIVE_MIN_ENVS on)."""
+        if self.vec_env == "dummy":
+            return False
+        return self.vec_env == "native" or (native_vector_reason(self) is None and self.envs >= NATIVE_MIN_ENVS)
 
     def stack(self) -> PolicyStack:
         kwargs: dict[str, Any] = {
@@ -171,6 +187,10 @@ class TrainConfig:
             args += ["--actor-delay", str(self.actor_delay)]
         if self.action_scale != "box":
             args += ["--action-scale", self.action_scale]
+        if self.n_envs is not None:
+            args += ["--n-envs", str(self.n_envs)]
+        if self.vec_env != "auto":
+            args += ["--vec-env", self.vec_env]
         return shlex.join(args)
 
     def validation_pairs(self) -> list[tuple[str, int]]:
@@ -261,12 +281,28 @@ def parse_args(argv: Sequence[str] | None) -> tuple[TrainConfig, Path, bool]:
         help="outer-loop pure learners: a network action of 1 is the whole action box, or 'physics':"
         " 1.5x the largest acceleration ctc commands per joint on train episodes (baselines.learning.action_scale)",
     )
+    parser.add_argument(
+        "--n-envs",
+        type=int,
+        default=None,
+        help=f"training envs stepped side by side, 1-{MAX_NUM_ENVS}; default 4 for PPO, 1 otherwise",
+    )
+    parser.add_argument(
+        "--vec-env",
+        choices=VEC_ENVS,
+        default="auto",
+        help="how the envs are stepped: 'native' (puma_envs' vector env, one batch), 'dummy' (SB3's DummyVecEnv"
+        " of single envs, needed by residual stacks and --nominal-fraction) or 'auto' (native whenever it can"
+        f" and there are at least {NATIVE_MIN_ENVS} envs)",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
+    if args.n_envs is not None and not 1 <= args.n_envs <= MAX_NUM_ENVS:
+        parser.error(f"--n-envs must be in [1, {MAX_NUM_ENVS}], got {args.n_envs}")
     if args.timesteps < 1:
         parser.error("--timesteps must be >= 1")
     # Env i of a vector is seeded seed + i: every one must stay below the validation seeds.
-    max_seed = MAX_TRAIN_SEED - (n_training_envs(args.algo) - 1)
+    max_seed = MAX_TRAIN_SEED - ((args.n_envs or n_training_envs(args.algo)) - 1)
     if not 0 <= args.seed <= max_seed:
         parser.error(
             f"--seed must be in [0, {max_seed}] for {args.algo} (seeds from 900 are validation and evaluation)"
@@ -353,7 +389,11 @@ def parse_args(argv: Sequence[str] | None) -> tuple[TrainConfig, Path, bool]:
         actor_delay=args.actor_delay,
         target_std=args.target_std,
         action_scale=args.action_scale,
+        n_envs=args.n_envs,
+        vec_env=args.vec_env,
     )
+    if config.vec_env == "native" and (reason := native_vector_reason(config)) is not None:
+        parser.error(f"--vec-env native: {reason}; use --vec-env dummy or auto")
     return config, args.out, not args.no_progress
 
 
@@ -380,17 +420,71 @@ def n_training_envs(algo: str) -> int:
     return 4 if algo == "ppo" else 1
 
 
-def make_training_env(config: TrainConfig, out: Path, resumes: int = 0) -> Any:
-    """The vectorized training env (one env for off-policy, four for PPO), not yet normalized.
+VEC_ENVS = ("auto", "native", "dummy")
+"""How ``puma-train`` steps its envs (``--vec-env``)."""
 
-    A resumed run seeds its envs with ``seed + RESUME_SEED_STRIDE * resumes``, so it
-    draws new episodes instead of replaying the first ones (never a validation seed).
+NATIVE_MIN_ENVS = 8
+"""``--vec-env auto`` uses the native vector env from this many envs on: below it the
+batch saves less than it costs (``puma-bench perf``, docs/performance.md)."""
+
+MONITOR_KEYWORDS = ("return_tracking", "return_effort", "return_divergence")
+"""Info keys the training monitor logs per episode."""
+
+NATIVE_MONITOR = "monitor_vec"
+"""The native vector env's monitor file (every env's episodes; ``monitor_0`` holds env 0's of a DummyVecEnv)."""
+
+
+def native_vector_reason(config: TrainConfig) -> str | None:
+    """Why this config cannot train on the native vector env, or None if it can.
+
+    The native env runs the bare arms: an inner loop per arm (a residual's
+    law) and per-env wrappers that change episodes or rewards are single-env.
     """
-    from stable_baselines3.common.monitor import Monitor
-    from stable_baselines3.common.vec_env import DummyVecEnv
+    if config.residual_on is not None:
+        return "a residual stack runs its classical law inside each single env"
+    if config.nominal_fraction > 0:
+        return "--nominal-fraction mixes scenarios per single env (ScenarioMix)"
+    return None
+
+
+def make_training_env(config: TrainConfig, out: Path, resumes: int = 0, scenario: str | None = None) -> Any:
+    """The vectorized training env (:attr:`TrainConfig.envs` of them), not yet normalized.
+
+    Native (:attr:`TrainConfig.native`): the arms of one
+    :class:`~puma_envs.vector.PumaTrackingVectorEnv` behind
+    :class:`~baselines.learning.vec_env.NativeVecEnv`; otherwise SB3's
+    ``DummyVecEnv`` of single envs. Both give the same observations, rewards
+    and dones. A resumed run seeds its envs with ``seed + RESUME_SEED_STRIDE *
+    resumes``, so it draws new episodes instead of replaying the first ones
+    (never a validation seed). ``scenario`` replaces the training scenario
+    (benchmarks do; training never does).
+    """
+    from stable_baselines3.common.monitor import Monitor, ResultsWriter
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
 
     stack = config.stack()
-    n_envs = n_training_envs(config.algo)
+    if scenario is not None:
+        stack = dataclasses.replace(stack, env_kwargs={**stack.env_kwargs, "scenario": scenario})
+    n_envs = config.envs
+    seed = config.seed + RESUME_SEED_STRIDE * resumes
+    if config.native:
+        from baselines.learning.vec_env import NativeVecEnv
+
+        vector: Any = gym.make_vec(
+            stack.env_id, num_envs=n_envs, vectorization_mode="vector_entry_point", **stack.env_kwargs
+        ).unwrapped
+        action_map = stack.action_map(vector.envs[0])
+        native = NativeVecEnv(vector, action_map, info_keys=MONITOR_KEYWORDS)
+        native.seed(seed)
+        monitored = VecMonitor(native, info_keywords=MONITOR_KEYWORDS)
+        # VecMonitor would truncate its file; a resumed run appends, as Monitor does below.
+        monitored.results_writer = ResultsWriter(
+            str(out / NATIVE_MONITOR),
+            header={"t_start": monitored.t_start, "env_id": stack.env_id},
+            extra_keys=MONITOR_KEYWORDS,
+            override_existing=False,
+        )
+        return monitored
 
     def build(index: int) -> Any:
         def thunk() -> Any:
@@ -400,14 +494,13 @@ def make_training_env(config: TrainConfig, out: Path, resumes: int = 0) -> Any:
             env = stack.network_env(env)
             if config.residual_cost > 0:
                 env = ResidualCost(env, config.residual_cost)
-            keywords = ("return_tracking", "return_effort", "return_divergence")
             monitor = str(out / f"monitor_{index}") if index == 0 else None
-            return Monitor(env, monitor, info_keywords=keywords, override_existing=False)
+            return Monitor(env, monitor, info_keywords=MONITOR_KEYWORDS, override_existing=False)
 
         return thunk
 
     venv = DummyVecEnv([build(i) for i in range(n_envs)])
-    venv.seed(config.seed + RESUME_SEED_STRIDE * resumes)
+    venv.seed(seed)
     return venv
 
 
@@ -816,13 +909,16 @@ def plot_training_curve(directory: Path) -> None:
     manifest = json.loads((directory / MANIFEST).read_text())
     history = manifest["history"]
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.4))
-    monitor = directory / "monitor_0.monitor.csv"
+    # A native run monitors every env; a DummyVecEnv run env 0, while the others step alongside it.
+    every = directory / f"{NATIVE_MONITOR}.monitor.csv"
+    monitor = every if every.exists() else directory / "monitor_0.monitor.csv"
     if monitor.exists() and monitor.read_text().count("\n") > 2:  # two header lines, then episodes
         rows = np.genfromtxt(monitor, delimiter=",", skip_header=2, usecols=(0, 1), ndmin=2)
         if rows.size:
-            # Only env 0 of the vector is monitored; the others step alongside it.
-            steps = np.cumsum(rows[:, 1]) * n_training_envs(manifest["algorithm"])
-            ax1.plot(steps, rows[:, 0], ".", ms=2, alpha=0.4, label="training episodes (env 0)")
+            n_envs = 1 if every.exists() else TrainConfig.from_json(manifest["config"]).envs
+            steps = np.cumsum(rows[:, 1]) * n_envs
+            label = "training episodes (all envs)" if every.exists() else "training episodes (env 0)"
+            ax1.plot(steps, rows[:, 0], ".", ms=2, alpha=0.4, label=label)
     ax1.plot([h["timesteps"] for h in history], [h["mean_return"] for h in history], "o-", label="validation (mean)")
     ax1.axvline(manifest["selected_at_timesteps"], color="k", ls=":", label="shipped checkpoint")
     ax1.set_ylabel("return (training reward weights)")

@@ -1,0 +1,131 @@
+"""SB3 on the native vector env: NativeVecEnv acts as DummyVecEnv of the same single envs; PPO learns the same."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+import puma_envs  # noqa: F401  (registers the environments)
+from baselines.learning.vec_env import NativeVecEnv, unbatch_infos
+from puma_envs.vector import PumaTrackingVectorEnv
+from tests.test_learning import _config
+
+
+def _pairs(values: Any, expected: Any, where: str) -> None:
+    a, e = np.asarray(values), np.asarray(expected)
+    assert a.shape == e.shape and a.tobytes() == e.astype(a.dtype).tobytes(), where
+
+
+def test_native_vec_env_steps_as_dummy_vec_env_with_same_step_autoreset() -> None:
+    """Observations, rewards, dones, terminal observations, truncation flags and infos equal DummyVecEnv's."""
+    kwargs = {"scenario": "paper-output-disturbance", "action_repeat": 9}
+    n = 3
+    dummy = DummyVecEnv([lambda: gym.make("PumaTrackingOuterLoop-v0", **kwargs) for _ in range(n)])
+    native = NativeVecEnv(PumaTrackingVectorEnv(n, action_mode="outer_loop", **kwargs))
+    for venv in (dummy, native):
+        venv.seed(21)
+    _pairs(native.reset(), dummy.reset(), "reset")
+    for i in range(n):
+        assert native.reset_infos[i]["episode_digest"] == dummy.reset_infos[i]["episode_digest"]
+    rng = np.random.default_rng(0)
+    high = native.action_space.high
+    dones_seen = [0, 0]
+    for t in range(700):
+        # Arm 2 is pushed hard enough to diverge now and then; arms 0 and 1 run to their time limit.
+        actions = (rng.uniform(-1, 1, (n, 6)) * 2.0 + np.array([0.0, 0.0, 0.6])[:, None] * high).astype(np.float32)
+        d_obs, d_rew, d_done, d_infos = dummy.step(actions)
+        n_obs, n_rew, n_done, n_infos = native.step(actions)
+        _pairs(n_obs, d_obs, f"step {t}: observations")
+        _pairs(n_rew, d_rew, f"step {t}: rewards")
+        _pairs(n_done, d_done, f"step {t}: dones")
+        for i in range(n):
+            assert n_infos[i].keys() == d_infos[i].keys(), f"step {t}, env {i}"
+            for key, value in d_infos[i].items():
+                if key not in ("trace", "reward_terms", "termination_reason"):
+                    _pairs(n_infos[i][key], value, f"step {t}, env {i}: {key}")
+            if d_done[i]:
+                dones_seen[int(d_infos[i]["TimeLimit.truncated"])] += 1
+                assert native.reset_infos[i]["episode_digest"] == dummy.reset_infos[i]["episode_digest"]
+    assert dones_seen[0] >= 1 and dones_seen[1] >= 2, dones_seen
+    native.close()
+    dummy.close()
+
+
+def test_ppo_through_the_native_adapter_learns_exactly_what_it_learns_through_dummy_vec_env(tmp_path: Path) -> None:
+    """Two PPO rollouts and updates on 4 envs, same seeds: every weight equal, via NativeVecEnv or DummyVecEnv."""
+    import torch
+
+    from baselines.learning.learned import algorithm_class
+    from baselines.learning.train import hyperparameters, make_training_env
+
+    weights = []
+    for vec_env in ("native", "dummy"):
+        config = _config(
+            algo="ppo",
+            action_mode="torque",
+            residual_on=None,
+            residual_budget=None,
+            residual_init="default",
+            n_envs=4,
+            vec_env=vec_env,
+        )
+        venv = make_training_env(config, tmp_path / vec_env)
+        is_native = "NativeVecEnv" in repr(type(venv.venv)) if hasattr(venv, "venv") else False
+        assert is_native == (vec_env == "native")
+        params = {**hyperparameters(config), "n_steps": 128, "batch_size": 128}
+        model = algorithm_class("ppo")("MlpPolicy", venv, **params)
+        model.learn(2 * 128 * 4)
+        weights.append({k: v.clone() for k, v in model.policy.state_dict().items()})
+        venv.close()
+    assert weights[0].keys() == weights[1].keys()
+    assert all(torch.equal(weights[0][k], weights[1][k]) for k in weights[0])
+
+
+def test_unbatch_infos_gives_each_env_only_its_own_keys() -> None:
+    """A batched info becomes one dict per env with exactly the keys whose mask is set, nested dicts included."""
+    infos = {
+        "a": np.array([1.0, 2.0]),
+        "_a": np.array([True, False]),
+        "d": {"x": np.array([3, 4]), "_x": np.array([True, True])},
+        "_d": np.array([False, True]),
+    }
+    assert unbatch_infos(infos, 2) == [{"a": 1.0}, {"d": {"x": 4}}]
+    assert unbatch_infos(infos, 2, keys=("d",)) == [{}, {"d": {"x": 4}}]
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--vec-env", "native", "--residual-on", "ctc"], "residual stack"),
+        (["--vec-env", "native", "--nominal-fraction", "0.2"], "nominal-fraction"),
+        (["--n-envs", "0"], "--n-envs must be in"),
+        (["--n-envs", "2000"], "--n-envs must be in"),
+    ],
+)
+def test_puma_train_refuses_what_the_native_env_cannot_run(
+    extra: list[str], message: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """--vec-env native with a residual or a scenario mix, or an --n-envs out of range, is a usage error naming why."""
+    from baselines.learning.train import parse_args
+
+    with pytest.raises(SystemExit) as exc:
+        parse_args(["--algo", "ppo", "--timesteps", "10", "--out", "x", *extra])
+    assert exc.value.code == 2
+    assert message in capsys.readouterr().err
+
+
+def test_auto_picks_native_only_where_it_runs_and_pays() -> None:
+    """--vec-env auto: native for a pure learner from NATIVE_MIN_ENVS envs on; DummyVecEnv below or for a residual."""
+    from baselines.learning.train import NATIVE_MIN_ENVS
+
+    base = {"residual_on": None, "residual_budget": None, "residual_init": "default"}
+    assert not _config(algo="ppo", **base).native  # PPO's default 4 envs: the single envs are as fast
+    assert not _config(algo="sac", **base).native  # one env
+    assert _config(algo="ppo", n_envs=NATIVE_MIN_ENVS, **base).native
+    assert not _config(algo="ppo", n_envs=16).native  # a residual stack
+    assert _config(algo="sac", n_envs=1, vec_env="native", **base).native
