@@ -140,7 +140,7 @@ def actuate_batch(
     bit for bit.
     """
     command = np.minimum(np.maximum(actions, actuator._action_low), actuator.action_bound)
-    clipped = command != actions
+    clipped = actions != command
     if actuator.cannot_saturate:
         return Actuation(command, command, clipped, np.zeros(command.shape, dtype=bool))
     if actuator.linearize:

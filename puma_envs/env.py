@@ -31,7 +31,6 @@ from puma_envs.plant import BulletPlant
 from puma_envs.render import Scene
 from puma_envs.scenario import Episode, Scenario, resolve_scenario
 from puma_envs.spec import per_joint_array
-from puma_envs.sums import joint_sum
 
 ACTION_MODES = ("torque", "outer_loop")
 """``torque``: joint torques (N m). ``outer_loop``: joint accelerations u (rad/s^2),
@@ -321,7 +320,7 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         # diverged cannot cost more, which is what makes dying early never pay.
         self._tracking_bound = float(np.linalg.norm(upper - lower + DIVERGENCE_MARGIN + OUTPUT_AMPLITUDE.high))
         torque_bound = limits if limits is not None else np.full(N_JOINTS, UNSATURATED_TORQUE_BOUND)
-        self._effort_bound = joint_sum(torque_bound * torque_bound * self._effort_scale)
+        self._effort_bound = float((torque_bound * torque_bound) @ self._effort_scale)
         self._velocity_bound = 0.0
         self._inner_loop: InnerLoop | None = None
         self._episode: Episode | None = None
@@ -665,15 +664,15 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
             )
             terms["divergence"] -= float(self._n_steps - k + 1) * dt * bound
             return error
-        tracking = min(math.sqrt(joint_sum(error * error)), self._tracking_bound)
+        tracking = min(math.sqrt(error.dot(error)), self._tracking_bound)
         terms["tracking"] -= w["tracking"] * tracking * dt
         if w["velocity"]:
             # Skipped at weight 0: 0.0 - 0 * v * dt leaves the term at exactly 0.0 anyway.
             velocity_error = self._qd_true - self._ref_qd[k]
-            velocity = min(math.sqrt(joint_sum(velocity_error * velocity_error)), self._velocity_bound)
+            velocity = min(math.sqrt(velocity_error.dot(velocity_error)), self._velocity_bound)
             terms["velocity"] -= w["velocity"] * velocity * dt
         # Only an unsaturated outer loop can exceed the effort bound; the cap keeps the bound true.
-        effort = min(joint_sum(tau * tau * self._effort_scale), self._effort_bound)
+        effort = min(float((tau * tau).dot(self._effort_scale)), self._effort_bound)
         terms["effort"] -= w["effort"] * effort * dt
         return error
 

@@ -1,36 +1,24 @@
-"""Sums over the six joints in one fixed order, for one arm and for a batch of arms.
+"""Row-wise dot products that give, row by row, the bits of ``ndarray.dot`` on one row.
 
-``x.dot(y)`` goes to the BLAS, whose summation order (and use of fused
-multiply-adds) depends on the library and the CPU: on six numbers the result
-differs from a left-to-right sum in the last bit for about 40 % of inputs
-(measured on OpenBLAS 0.3.31, Haswell kernel). The cost terms are summed here
-instead, left to right in IEEE double arithmetic, so a reward is the same on
-every machine, and an arm of :class:`~puma_envs.vector.PumaTrackingVectorEnv`
-gets the same bits as a single env.
+The single env's cost terms are dot products of (6,) arrays (``e.dot(e)``), which
+numpy hands to the BLAS. The BLAS's summation order (and its use of fused
+multiply-adds) depends on the library and the CPU: on six numbers, a
+left-to-right sum differs from it in the last bit for about 40 % of inputs
+(measured on OpenBLAS 0.3.31, Haswell kernel). So the vector env cannot sum
+rows its own way and keep the single env's bits. A stacked ``matmul`` of
+(N, 1, 6) by (N, 6, 1) runs numpy's vector-dot loop, the same BLAS dot, once
+per row, in one call; ``tests/test_vector.py`` checks the bits against
+``ndarray.dot`` on the machine that runs the tests.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from puma_envs.constants import N_JOINTS
 
-
-def joint_sum(x: np.ndarray) -> float:
-    """x[0] + x[1] + ... + x[5], left to right, for x of shape (6,)."""
-    a, b, c, d, e, f = x.tolist()  # six Python floats: cheaper than any numpy reduction of six
-    return a + b + c + d + e + f
-
-
-def joint_sums(x: np.ndarray) -> np.ndarray:
-    """Row by row the same sum as :func:`joint_sum`, for x of shape (N, 6); returns shape (N,).
-
-    numpy reduces a row of fewer than eight numbers left to right (its pairwise
-    summation starts below eight elements with a plain loop from -0.0, which
-    adds nothing), so one ``add.reduce`` gives the left-to-right sums.
-    ``tests/test_vector.py`` checks this against :func:`joint_sum` bit for bit,
-    in case a numpy release changes it.
-    """
-    if x.shape[-1] != N_JOINTS:
-        raise ValueError(f"joint_sums sums rows of {N_JOINTS} numbers, got shape {x.shape}")
-    return np.add.reduce(x, axis=1)
+def row_dots(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a[r].dot(b[r])`` for every row r, as shape (N,); a is (N, k), b is (N, k) or (k,) (the same for every row)."""
+    if a.ndim != 2 or b.shape not in (a.shape, a.shape[1:]):
+        raise ValueError(f"row_dots takes (N, k) and (N, k) or (k,) arrays, got {a.shape} and {b.shape}")
+    # (N, 1, k) @ (k, 1), or @ (N, k, 1): one (1, k) x (k, 1) product per row.
+    return np.matmul(a[:, None, :], b[..., None])[:, 0, 0]

@@ -1,7 +1,8 @@
 """Copy generated results into README.md and the docs/ pages, between their markers.
 
 - the comparison, ``docs/compare/compare.md`` (``puma-bench compare --out docs/compare``);
-- the speed tables, ``docs/perf/perf.md`` (``puma-bench perf --out docs/perf``);
+- the speed tables, ``docs/perf/perf.md`` and the README's speed table from ``docs/perf/perf.json``
+  (``puma-bench perf --out docs/perf``);
 - the paper reproduction's tables, ``docs/paper/paper.md`` (``puma-bench paper --out docs/paper``);
 - the parallel throughput, ``docs/throughput/throughput.md`` (``puma-bench throughput --out docs/throughput``);
 - the mutation counts, ``docs/mutation/*.md`` (``mutmut run`` and ``scripts/mutation_summary.py``)
@@ -17,6 +18,7 @@ from __future__ import annotations
 
 import json
 import re
+import statistics
 import sys
 from pathlib import Path
 
@@ -26,6 +28,11 @@ PERF_BEGIN, PERF_END = "<!-- perf:begin (scripts/update_readme.py) -->", "<!-- p
 THROUGHPUT_BEGIN, THROUGHPUT_END = "<!-- throughput:begin (scripts/update_readme.py) -->", "<!-- throughput:end -->"
 MUTATION_BEGIN, MUTATION_END = "<!-- mutation:begin (scripts/update_readme.py) -->", "<!-- mutation:end -->"
 VERDICT_BEGIN, VERDICT_END = "<!-- verdict:begin (scripts/update_readme.py) -->", "<!-- verdict:end -->"
+SPEED_BEGIN, SPEED_END = "<!-- speed:begin (scripts/update_readme.py) -->", "<!-- speed:end -->"
+TARGETS_BEGIN = "<!-- vector-targets:begin (scripts/update_readme.py) -->"
+TARGETS_END = "<!-- vector-targets:end -->"
+SPEED_ARMS = (16, 64)
+"""The native vector env sizes of the README's speed table."""
 
 
 def generated_block(root: Path = ROOT) -> str:
@@ -66,6 +73,72 @@ def perf_block(root: Path = ROOT) -> str:
     """The README block: perf.md without its title."""
     lines = (root / "docs" / "perf" / "perf.md").read_text().splitlines()[1:]
     return "\n".join(lines).strip()
+
+
+def speed_block(root: Path = ROOT) -> str:
+    """The README's speed table, from docs/perf/perf.json: single env, native vector env, Reacher-v5, bare loop."""
+    data = json.loads((root / "docs" / "perf" / "perf.json").read_text())
+    rates, vector = data["step_rates"], data["vector"]
+
+    def median_ratio(a: list[float], b: list[float]) -> str:
+        return f"{statistics.median(x / y for x, y in zip(a, b, strict=True)):.2f}"
+
+    reacher = rates.get("Reacher-v5", {}).get("samples")
+    rows = ["| loop, one core | arm-periods/s | × single env | × Reacher-v5 |", "|---|---|---|---|"]
+    for mode, single in (("torque", "torque, nominal"), ("outer loop", "outer loop, nominal")):
+        samples = rates[single]["samples"]
+        versus = median_ratio(samples, reacher) if reacher else "–"
+        rows.append(f"| single env, {mode} (`gym.make`) | {rates[single]['median']:.0f} | 1 | {versus} |")
+        for n in SPEED_ARMS:
+            row = vector[f"{mode}, N={n}"]
+            versus = f"{row['reacher']['median']:.2f}" if "reacher" in row else "–"
+            rows.append(
+                f"| native vector env, {mode}, N = {n} | {row['rate']['median']:.0f} | {row['single']['median']:.2f}"
+                f" | {versus} |"
+            )
+    if reacher:
+        rows.append(f"| Reacher-v5 (MuJoCo) | {rates['Reacher-v5']['median']:.0f} | | 1 |")
+    bare = "bare PyBullet loop, arm held"
+    rows.append(f"| bare PyBullet loop (the plant's 3 calls, nothing else) | {rates[bare]['median']:.0f} | | |")
+    ppo = data["ppo"]
+    ratio = median_ratio(ppo["native"]["learn"]["samples"], ppo["dummy"]["learn"]["samples"])
+    rollout = median_ratio(ppo["native"]["rollout"]["samples"], ppo["dummy"]["rollout"]["samples"])
+    note = (
+        f"`puma-train`'s PPO on {data['ppo_envs']} envs: {ppo['native']['learn']['median']:.0f} env-steps/s through"
+        f" the native env, {ratio}× `DummyVecEnv` ({rollout}× in rollout collection alone)."
+    )
+    return "\n".join([*rows, "", note])
+
+
+VECTOR_TARGETS = (
+    ("torque, N=16 vs the single env", "torque, N=16", "single", 2.0),
+    ("torque, N=16 vs Reacher-v5", "torque, N=16", "reacher", 1.8),
+    ("outer loop, N=16 vs the single env", "outer loop, N=16", "single", 1.8),
+    ("stretch: torque, N=16 vs the bare PyBullet loop, per arm", "torque, N=16", "bare", 0.75),
+)
+"""(target, vector row, ratio key, required ratio) of the native vector env's targets."""
+
+PPO_TARGET = 1.5
+"""PPO env-steps/s through NativeVecEnv over DummyVecEnv, required."""
+
+
+def vector_targets_block(root: Path = ROOT) -> str:
+    """docs/performance.md's target table, from docs/perf/perf.json: each ratio, its target, met or not."""
+    data = json.loads((root / "docs" / "perf" / "perf.json").read_text())
+    rows = ["| target | measured (median) | required | status |", "|---|---|---|---|"]
+
+    def row(label: str, value: float, required: float) -> str:
+        return f"| {label} | {value:.2f}× | ≥ {required:.2f}× | {'met' if value >= required else '**not met**'} |"
+
+    for label, key, ratio, required in VECTOR_TARGETS:
+        summary = data["vector"][key].get(ratio)
+        if summary is not None:
+            rows.append(row(label, summary["median"], required))
+    ppo = data["ppo"]
+    native, dummy = ppo["native"]["learn"]["samples"], ppo["dummy"]["learn"]["samples"]
+    value = statistics.median(a / b for a, b in zip(native, dummy, strict=True))
+    rows.append(row(f"PPO env-steps/s, {data['ppo_envs']} envs, NativeVecEnv vs DummyVecEnv", value, PPO_TARGET))
+    return "\n".join(rows)
 
 
 def throughput_block(root: Path = ROOT) -> str:
@@ -195,6 +268,8 @@ def sections() -> list[tuple[str, str, str]]:
         (THROUGHPUT_BEGIN, THROUGHPUT_END, throughput_block()),
         (MUTATION_BEGIN, MUTATION_END, mutation_block()),
         (VERDICT_BEGIN, VERDICT_END, verdict_block()),
+        (SPEED_BEGIN, SPEED_END, speed_block()),
+        (TARGETS_BEGIN, TARGETS_END, vector_targets_block()),
     ]
     out += [(*paper_markers(slug), paper_block(slug)) for slug in PAPER_SECTIONS]
     return out

@@ -14,7 +14,7 @@ from puma_envs.disturbance import PayloadPickup
 from puma_envs.env import OBSERVATION_EXTRAS, PumaTrackingEnv
 from puma_envs.scenario import PAPER_REFERENCE, Scenario
 from puma_envs.spec import Uniform
-from puma_envs.sums import joint_sum, joint_sums
+from puma_envs.sums import row_dots
 from puma_envs.vector import MAX_NUM_ENVS, PumaTrackingVectorEnv
 from tests.golden_traces import CASES, GOLDEN, STEPS
 from tests.golden_traces import _actions as golden_actions
@@ -336,12 +336,13 @@ def test_bad_calls_raise_and_change_nothing() -> None:
 
 
 @pytest.mark.parametrize("n", [1, 2, 7, 16, 64, 1024])
-def test_batched_joint_sums_equal_the_single_env_sums_bit_for_bit(n: int) -> None:
-    """joint_sums on (N, 6) rows, contiguous or strided views, equals the left-to-right joint_sum of each row."""
+def test_row_dots_equal_ndarray_dot_bit_for_bit(n: int) -> None:
+    """row_dots on (N, 6) rows, contiguous or strided, per-row or shared right side, equals ndarray.dot per row."""
     rng = np.random.default_rng(n)
     x = rng.standard_normal((n, 12)) * 10.0 ** rng.uniform(-8.0, 3.0, (n, 1))
+    scale = rng.uniform(1e-4, 1.0, 6)
     for view in (x[:, :6], x[:, 6:], np.ascontiguousarray(x[:, 3:9])):
-        expected = np.array([joint_sum(row) for row in view])
-        _same(joint_sums(view), expected, f"N={n}")
-        # The BLAS order would not do: it differs in the last bit for many rows.
-        assert joint_sum(view[0]) == ((((view[0, 0] + view[0, 1]) + view[0, 2]) + view[0, 3]) + view[0, 4]) + view[0, 5]
+        _same(row_dots(view, view), np.array([row.dot(row) for row in view]), f"N={n}, squares")
+        _same(row_dots(view, scale), np.array([row.dot(scale) for row in view]), f"N={n}, shared scale")
+    with pytest.raises(ValueError, match="row_dots takes"):
+        row_dots(x, scale)
