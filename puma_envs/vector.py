@@ -65,6 +65,12 @@ class PumaTrackingVectorEnv(VectorEnv, EzPickle):
       rows after its last period are zero (``SyncVectorEnv`` cannot batch such
       traces at all).
     - Inner loops (a residual policy's classical law) are single-env only.
+
+    Attributes:
+        envs: The arms' single envs. They sample and lay out each episode and
+            own the plants; read their configuration from them (``scenario``,
+            ``nominal_model``, spaces), not their step state (``time``, the
+            plant's joint state), which the batch advances instead.
     """
 
     metadata = {  # noqa: RUF012 (VectorEnv's own attribute)
@@ -268,7 +274,8 @@ class PumaTrackingVectorEnv(VectorEnv, EzPickle):
                 reset_infos = self._add_info(reset_infos, self._reset_arm(int(arm), None, {}), int(arm))
             arms = np.flatnonzero(~resetting)
             infos = self._step_arms(arms, actions[arms], rewards, terminated, truncated) if arms.size else {}
-            infos = self._merge(infos, reset_infos)
+            # Disjoint arms and disjoint keys (reset infos are episode metadata): one dict holds both.
+            infos.update(reset_infos)
         else:
             infos = self._step_arms(self._arange, actions, rewards, terminated, truncated)
         self._autoreset = terminated | truncated
@@ -546,13 +553,6 @@ class PumaTrackingVectorEnv(VectorEnv, EzPickle):
             out[key] = table
             out[f"_{key}"] = mask
         return out
-
-    @staticmethod
-    def _merge(infos: dict[str, Any], reset_infos: dict[str, Any]) -> dict[str, Any]:
-        """Step infos and reset infos of disjoint arms in one dict (keys never collide: reset infos are metadata)."""
-        merged = dict(infos)
-        merged.update(reset_infos)
-        return merged
 
     # -- rendering and teardown ----------------------------------------------------------------
     def render(self) -> tuple[np.ndarray, ...] | None:

@@ -346,3 +346,41 @@ def test_row_dots_equal_ndarray_dot_bit_for_bit(n: int) -> None:
         _same(row_dots(view, scale), np.array([row.dot(scale) for row in view]), f"N={n}, shared scale")
     with pytest.raises(ValueError, match="row_dots takes"):
         row_dots(x, scale)
+
+
+def test_a_scenario_option_switches_every_arm_and_longer_episodes_fit() -> None:
+    """reset(options={"scenario": ...}) to a longer scenario gives every arm the single env's episode of it."""
+    vector = PumaTrackingVectorEnv(2)
+    single = PumaTrackingEnv()
+    vector.reset(seed=3)
+    obs, info = vector.reset(seed=3, options={"scenario": "generalization"})
+    expected, expected_info = single.reset(seed=4, options={"scenario": "generalization"})
+    _same(obs[1], expected, "arm 1 after the switch")
+    assert info["scenario"][1] == "generalization" and info["episode_digest"][1] == expected_info["episode_digest"]
+    hold = np.array([env.nominal_model.gravity_torque(o[:6]) for env, o in zip(vector.envs, obs, strict=True)])
+    for _ in range(2500):  # past paper-tracking's 2000 periods: the tables grew
+        result = vector.step(hold)
+        single_result = single.step(hold[1])
+        _same(result[0][1], single_result[0], "arm 1")
+    vector.close()
+    single.close()
+
+
+def test_gymnasium_vector_wrappers_work_on_the_native_env() -> None:
+    """Gymnasium's RecordEpisodeStatistics counts each arm's episodes and returns, next-step autoreset included."""
+    vector = gym.wrappers.vector.RecordEpisodeStatistics(gym.make_vec("PumaTracking-v0", num_envs=2, action_repeat=50))
+    obs, _ = vector.reset(seed=0)
+    hold = np.array(
+        [env.nominal_model.gravity_torque(o[:6]) for env, o in zip(vector.unwrapped.envs, obs, strict=True)]
+    )
+    total = np.zeros(2)
+    finished = []
+    for _ in range(41):  # 2000 periods / 50 = 40 steps, then the reset step
+        obs, reward, _, _, info = vector.step(hold)
+        total += reward
+        if "episode" in info:
+            finished.append((info["_episode"].copy(), info["episode"]["r"].copy(), info["episode"]["l"].copy()))
+    assert len(finished) == 1 and finished[0][0].all()
+    np.testing.assert_allclose(finished[0][1], total, rtol=1e-6)
+    assert finished[0][2].tolist() == [40, 40]
+    vector.close()
