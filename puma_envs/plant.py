@@ -236,10 +236,10 @@ class BulletPlant:
 class PlantBatch:
     """Several plants, each in its own PyBullet client, stepped one control period together.
 
-    A client per arm rather than all arms in one: one client steps N bodies in
-    time that grows faster than N (measured, 16 arms: 11.9 us per arm against
-    9.8 us in 16 clients; 64 arms: 31.9 against 12.9), and a client of its own
-    keeps each arm's simulation exactly that of a single :class:`BulletPlant`.
+    A client per arm rather than all arms in one: in one client, stepSimulation
+    takes time that grows faster than the number of bodies (docs/performance.md
+    has the measurement), and a client of its own keeps each arm's simulation
+    exactly that of a single :class:`BulletPlant`.
     The rigid-torque arithmetic of :meth:`BulletPlant.step` runs on (N, 6)
     arrays (element by element, so every arm gets the bits it would get
     alone); PyBullet and pinocchio are called per arm.

@@ -60,11 +60,12 @@ class PumaTrackingVectorEnv(VectorEnv, EzPickle):
       reset observation, reward 0, not terminated, not truncated and the reset info.
     - ``info`` is what ``SyncVectorEnv`` builds from the single envs' infos: each
       key an array over arms with a ``_key`` mask of the arms that have it. With
-      ``action_repeat > 1``, ``info["trace"]`` arrays have shape
-      (N, action_repeat, ...); when some arm's episode ends inside the step, its
-      rows after its last period are zero (``SyncVectorEnv`` cannot batch such
-      traces at all).
-    - Inner loops (a residual policy's classical law) are single-env only.
+      ``action_repeat > 1``, ``info["trace"]`` arrays have shape (N, P, ...), P
+      the periods the longest-running arm ran this step; an arm that ended
+      earlier has zeros after its last period (``SyncVectorEnv`` cannot batch
+      traces of different lengths at all).
+    - Inner loops (a residual policy's classical law) are single-env only: an
+      arm given one is refused at reset.
 
     Attributes:
         envs: The arms' single envs. They sample and lay out each episode and
@@ -154,8 +155,7 @@ class PumaTrackingVectorEnv(VectorEnv, EzPickle):
         self._returns = np.zeros((n, len(REWARD_TERMS)))
         self._observation_rows = np.zeros((n, first.obs_slices[next(reversed(first.obs_slices))].stop))
         self._has_events = np.zeros(n, dtype=bool)
-        self._every_arm = np.ones(n, dtype=bool)
-        self._every_arm.flags.writeable = False  # shared by every info key of every step
+        self._every_arm = np.ones(n, dtype=bool)  # copied into every info key's mask
         self._autoreset = np.zeros(n, dtype=bool)
         self._started = False
 
@@ -176,7 +176,7 @@ class PumaTrackingVectorEnv(VectorEnv, EzPickle):
         infos: dict[str, Any] = {}
         for arm in np.flatnonzero(mask):
             infos = self._add_info(infos, self._reset_arm(int(arm), seeds[arm], options), int(arm))
-        self._autoreset[mask] = False
+            self._autoreset[arm] = False  # arm by arm: a failure part-way leaves the others' flags right
         self._started = True
         return self._observation_rows.copy(), infos
 
@@ -208,6 +208,11 @@ class PumaTrackingVectorEnv(VectorEnv, EzPickle):
     def _reset_arm(self, arm: int, seed: int | None, options: dict[str, Any]) -> dict[str, Any]:
         """Arm ``arm``'s single env resets itself; the batch takes over its episode. Returns the reset info."""
         env = self.envs[arm]
+        if env._inner_loop is not None:
+            raise ValueError(
+                f"arm {arm} has an inner loop (set_inner_loop): the vector env runs bare arms only;"
+                " run residual policies on single envs"
+            )
         obs, info = env.reset(seed=seed, options=options or None)
         self._plants.refresh(arm)
         self._adopt_episode(arm, env)
@@ -262,7 +267,7 @@ class PumaTrackingVectorEnv(VectorEnv, EzPickle):
         """
         if not self._started:
             raise RuntimeError("call reset() before step()")
-        actions = self._checked_actions(actions)
+        actions = self._checked_actions(actions, ~self._autoreset)
         n = self.num_envs
         rewards = np.zeros(n)
         terminated = np.zeros(n, dtype=bool)
@@ -281,11 +286,15 @@ class PumaTrackingVectorEnv(VectorEnv, EzPickle):
         self._autoreset = terminated | truncated
         return self._observation_rows.copy(), rewards, terminated, truncated, infos
 
-    def _checked_actions(self, actions: Any) -> np.ndarray:
-        """The actions as float64 (N, 6), or a ValueError saying what is wrong with them."""
+    def _checked_actions(self, actions: Any, stepping: np.ndarray) -> np.ndarray:
+        """The actions as float64 (N, 6), or a ValueError saying what is wrong with them.
+
+        Only the arms that step must have finite actions: a resetting arm's is ignored, as in ``SyncVectorEnv``.
+        """
         checked = real_array(actions, (self.num_envs, N_JOINTS), "actions")
-        if not np.isfinite(checked).all():
-            bad = np.flatnonzero(~np.isfinite(checked).all(axis=1)).tolist()
+        finite = np.isfinite(checked).all(axis=1)
+        if not finite[stepping].all():
+            bad = np.flatnonzero(stepping & ~finite).tolist()
             raise ValueError(f"actions must be finite; arm(s) {bad} are not")
         return checked
 
@@ -498,7 +507,7 @@ class PumaTrackingVectorEnv(VectorEnv, EzPickle):
     ) -> dict[str, Any]:
         """The step's infos in ``SyncVectorEnv``'s layout (zeros and a False mask for arms not stepped).
 
-        Every key shares one read-only mask array.
+        Every key gets a mask array of its own, as ``SyncVectorEnv`` gives: code that merges infos writes to them.
         """
         n = self.num_envs
         if every:
@@ -506,7 +515,6 @@ class PumaTrackingVectorEnv(VectorEnv, EzPickle):
         else:
             mask = np.zeros(n, dtype=bool)
             mask[arms] = True
-            mask.flags.writeable = False
 
         def spread(values: np.ndarray) -> np.ndarray:
             if every:
@@ -518,19 +526,21 @@ class PumaTrackingVectorEnv(VectorEnv, EzPickle):
         infos: dict[str, Any] = {}
         for key in _PERIOD_KEYS:
             infos[key] = spread(last[key])
-            infos[f"_{key}"] = mask
+            infos[f"_{key}"] = mask.copy()
         rewards = spread(terms)
         returns = spread(self._returns[arms])
         nested: dict[str, Any] = {}
         for index, name in enumerate(REWARD_TERMS):
             nested[name] = infos[f"reward_{name}"] = rewards[:, index]
             infos[f"return_{name}"] = returns[:, index]
-            nested[f"_{name}"] = infos[f"_reward_{name}"] = infos[f"_return_{name}"] = mask
+            nested[f"_{name}"] = mask.copy()
+            infos[f"_reward_{name}"] = mask.copy()
+            infos[f"_return_{name}"] = mask.copy()
         infos["reward_terms"] = nested
-        infos["_reward_terms"] = mask
+        infos["_reward_terms"] = mask.copy()
         if trace is not None:
             infos["trace"] = self._trace_infos(arms, trace, mask)
-            infos["_trace"] = mask
+            infos["_trace"] = mask.copy()
         if diverged.any():
             reasons = np.full(n, None, dtype=object)
             reason_mask = np.zeros(n, dtype=bool)
@@ -551,7 +561,7 @@ class PumaTrackingVectorEnv(VectorEnv, EzPickle):
             for index, (rows, values) in enumerate(periods):
                 table[arms[rows], index] = values
             out[key] = table
-            out[f"_{key}"] = mask
+            out[f"_{key}"] = mask.copy()
         return out
 
     # -- rendering and teardown ----------------------------------------------------------------

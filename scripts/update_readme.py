@@ -105,7 +105,8 @@ def speed_block(root: Path = ROOT) -> str:
     rollout = median_ratio(ppo["native"]["rollout"]["samples"], ppo["dummy"]["rollout"]["samples"])
     note = (
         f"`puma-train`'s PPO on {data['ppo_envs']} envs: {ppo['native']['learn']['median']:.0f} env-steps/s through"
-        f" the native env, {ratio}× `DummyVecEnv` ({rollout}× in rollout collection alone)."
+        f" the native env, {ratio}× `DummyVecEnv` ({rollout}× in rollout collection alone). Memory:"
+        f" {data['vector_rss_mb_per_arm']:.0f} MB per arm, about what as many single envs take."
     )
     return "\n".join([*rows, "", note])
 

@@ -151,3 +151,26 @@ def test_puma_train_on_the_native_env_trains_resumes_and_logs_every_env(tmp_path
     assert lines[: len(first)] == first and len(lines) > len(first)
     assert not (tmp_path / "monitor_0.monitor.csv").exists()
     assert (tmp_path / "training_curve.png").stat().st_size > 1000
+
+
+def test_native_vec_env_takes_seeds_and_options_and_refuses_calls_that_would_leave_the_batch() -> None:
+    """seed() and set_options() reach every arm; per-env options, env_method and set_attr are refused, naming why."""
+    from puma_envs.env import PumaTrackingEnv
+
+    native = NativeVecEnv(PumaTrackingVectorEnv(2))
+    native.seed(5)
+    native.set_options({"scenario": "train"})
+    obs = native.reset()
+    single = PumaTrackingEnv()
+    expected, _ = single.reset(seed=6, options={"scenario": "train"})
+    _pairs(obs[1], expected, "arm 1: seed 5 + 1 on train")
+    native.set_options([{}, {"scenario": "robustness"}])
+    with pytest.raises(ValueError, match="same options"):
+        native.reset()
+    with pytest.raises(AttributeError, match="cannot call 'reset'"):
+        native.env_method("reset")
+    with pytest.raises(AttributeError, match="cannot set"):
+        native.set_attr("scenario", "train")
+    assert native.get_attr("render_mode") == [None, None]
+    native.close()
+    single.close()

@@ -165,6 +165,26 @@ def test_randomized_arms_with_mixed_terminations_match_single_envs(
     assert terminations >= 2, "the actions were meant to make some arms diverge"
 
 
+def test_unsaturated_substepped_arms_with_velocity_cost_payloads_and_no_preview_match_single_envs() -> None:
+    """torque_limits=None, 2 substeps, a velocity weight, no preview, payloads, action_repeat 7 and divergences."""
+    terminations, _ = run_against_single_envs(
+        "PumaTrackingOuterLoop-v0",
+        4,
+        300,
+        seed=4,
+        scale=1.0,
+        drift=0.05,
+        scenario=_payload_scenario(),
+        action_repeat=7,
+        torque_limits=None,
+        substeps=2,
+        reward_weights={"velocity": 0.3},
+        preview_steps=(),
+        observation_extras=OBSERVATION_EXTRAS,
+    )
+    assert terminations >= 1
+
+
 def test_truncations_and_next_step_autoreset_match_single_envs() -> None:
     """Episodes that end by time (short control period count) autoreset on the next step, as single envs."""
     _, truncations = run_against_single_envs(
@@ -221,14 +241,24 @@ def test_reset_seeds_each_arm_as_sync_vector_env_does() -> None:
         assert actual_info.keys() == expected_info.keys()
         for key in ("scenario", "scenario_hash", "_episode_digest"):
             _same(actual_info[key], expected_info[key], key)
+    expected, _ = sync.reset(seed=4)
+    actual, _ = native.reset(seed=4)
     for _ in range(20):
         actions = _actions("PumaTracking-v0", rng, 3, 1.0)
         results = sync.step(actions), native.step(actions)
-        _same(results[1][0][[0, 2]], results[0][0][[0, 2]], "observations")
+        _same(results[1][0], results[0][0], "observations")
+        _same(results[1][1], results[0][1], "rewards")
         assert results[1][4].keys() == results[0][4].keys()
         for key, value in results[0][4].items():
-            if key != "reward_terms":
-                _same(results[1][4][key][[0, 2]], value[[0, 2]], key)
+            if isinstance(value, dict):
+                assert value.keys() == results[1][4][key].keys()
+                for name, nested in value.items():
+                    _same(results[1][4][key][name], nested, f"{key}/{name}")
+            else:
+                _same(results[1][4][key], value, key)
+        # Masks are arrays of their own, as SyncVectorEnv's: merging code may write to them.
+        masks = [v for k, v in results[1][4].items() if k.startswith("_")]
+        assert len({id(m) for m in masks}) == len(masks) and all(m.flags.writeable for m in masks)
     sync.close()
     native.close()
 
@@ -252,6 +282,33 @@ def test_reset_mask_resets_only_the_marked_arms() -> None:
         _same(a[[0, 2]], b[[0, 2]], "arms not reset")
     for env in (vector, reference, single):
         env.close()
+
+
+def test_reset_mask_on_an_arm_waiting_for_its_autoreset_cancels_it() -> None:
+    """An arm whose episode ended and that is reset by reset_mask steps normally next, without a second reset."""
+    vector = PumaTrackingVectorEnv(2, action_repeat=500)
+    obs, _ = vector.reset(seed=0)
+    hold = np.array([env.nominal_model.gravity_torque(o[:6]) for env, o in zip(vector.envs, obs, strict=True)])
+    for _ in range(4):  # 2000 periods: both episodes end
+        *_, truncated, _ = vector.step(hold)
+    assert truncated.all()
+    vector.reset(seed=[7, None], options={"reset_mask": np.array([True, False])})
+    _, reward, _, _, info = vector.step(hold)
+    assert reward[0] != 0.0  # arm 0 stepped its new episode
+    assert reward[1] == 0.0 and info["_schedule"].tolist() == [False, True]  # arm 1 took its pending autoreset
+    vector.close()
+
+
+def test_an_arm_with_an_inner_loop_is_refused() -> None:
+    """An arm given an inner loop (a residual's law) makes reset raise, naming the arm, instead of ignoring the law."""
+    from controllers.residual import attach_residual
+
+    vector = PumaTrackingVectorEnv(2, action_mode="outer_loop")
+    vector.reset(seed=0)
+    attach_residual(vector.envs[1], "ctc")
+    with pytest.raises(ValueError, match="arm 1 has an inner loop"):
+        vector.reset(seed=0)
+    vector.close()
 
 
 @pytest.mark.parametrize("env_id", sorted(puma_envs.ENV_IDS))

@@ -316,6 +316,9 @@ def measure(
     ppo_envs: int = PPO_ENVS,
 ) -> dict[str, Any]:
     """Run every measurement; returns the JSON-ready results (samples and summaries)."""
+    # First, while the process holds no more than one env at a time: memory is a high-water mark.
+    log(f"perf: {rss_cycles} make/reset/close cycles")
+    rss = rss_after_cycles((10, rss_cycles))
     q0 = _start_pose()
     envs = {
         label: gym.make(env_id, scenario=scenario, action_repeat=repeat)
@@ -323,11 +326,16 @@ def measure(
     }
     rates: dict[str, list[float]] = {BARE: [], BARE_FALLING: [], **{label: [] for label in envs}, "Reacher-v5": []}
     ratios: dict[str, list[float]] = {label: [] for label in rates if label != BARE}
+    before = _rss_bytes()
     vectors = {
         (label, n): PumaTrackingVectorEnv(n, action_mode=_puma(envs[single]).action_mode, scenario="paper-tracking")
         for label, _, single in VECTOR_CASES
         for n in vector_sizes
     }
+    for vector in vectors.values():
+        vector.reset(seed=0)
+    # What the arms of every vector env hold together, per arm (a PyBullet client, a plant, its tables).
+    per_arm = (_rss_bytes() - before) / sum(n for _, n in vectors) / 2**20
     vector_rates: dict[str, dict[str, list[float]]] = {
         f"{label}, N={n}": {"rate": [], "single": [], "bare": [], "reacher": []} for label, n in vectors
     }
@@ -374,8 +382,6 @@ def measure(
     costs = {name: controller_cost(name) for name in CONTROLLERS}
     log("perf: paper episodes")
     walls = {f"{name} / {s}": paper_wall_time(name, s) for name in ("ctc-paper", "pfc") for s in PAPER_SCENARIOS}
-    log(f"perf: {rss_cycles} make/reset/close cycles")
-    rss = rss_after_cycles((10, rss_cycles))
     return {
         "repeats": repeats,
         "steps": steps,
@@ -405,6 +411,7 @@ def measure(
         "controller_us": costs,
         "paper_episode_s": walls,
         "rss_mb": {str(k): v / 2**20 for k, v in rss.items()},
+        "vector_rss_mb_per_arm": per_arm,
     }
 
 
@@ -496,7 +503,8 @@ def report(results: dict[str, Any]) -> str:
             wall_table,
             "",
             f"Resident memory after {first} make/reset/close cycles: {rss[first]:.1f} MB;"
-            f" after {last}: {rss[last]:.1f} MB.",
+            f" after {last}: {rss[last]:.1f} MB. The native vector envs above:"
+            f" {results['vector_rss_mb_per_arm']:.1f} MB per arm.",
         ]
     )
 

@@ -5,8 +5,8 @@ the same step (the returned observation of a finished arm is already its next
 episode's first, the last one is in ``info["terminal_observation"]``), infos as
 a list of dicts, ``seed()`` before ``reset()``. :class:`NativeVecEnv` gives
 exactly what ``DummyVecEnv`` of the same single envs gives, bit for bit in
-observations, rewards and dones (``tests/test_learning.py`` trains PPO both
-ways and compares the weights).
+observations, rewards and dones (``tests/test_native_training.py`` trains PPO
+both ways and compares the weights).
 """
 
 from __future__ import annotations
@@ -131,9 +131,10 @@ class NativeVecEnv(VecEnv):
     def env_method(
         self, method_name: str, *method_args: Any, indices: VecEnvIndices = None, **method_kwargs: Any
     ) -> list[Any]:
-        return [
-            getattr(self.vector.envs[i], method_name)(*method_args, **method_kwargs) for i in self._get_indices(indices)
-        ]
+        raise AttributeError(
+            f"NativeVecEnv cannot call {method_name!r} on its arms: the batch holds their step state, and a call"
+            " on one arm's env (a reset, an inner loop) would take it out of the batch; use DummyVecEnv"
+        )
 
     def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
         return [False for _ in self._get_indices(indices)]
