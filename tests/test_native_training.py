@@ -132,12 +132,12 @@ def test_auto_picks_native_only_where_it_runs_and_pays() -> None:
 
 
 def test_puma_train_on_the_native_env_trains_resumes_and_logs_every_env(tmp_path: Path) -> None:
-    """puma-train --n-envs 8 (native by default): trains, resumes to a larger --timesteps, monitors all envs."""
+    """puma-train --n-envs 8 --vec-env native: trains, resumes to a larger --timesteps, monitors every env."""
     from baselines.learning.learned import read_manifest
     from baselines.learning.train import NATIVE_MONITOR
     from baselines.learning.train import main as train_main
 
-    args = ["--algo", "ppo", "--action-mode", "torque", "--n-envs", "8", "--out", str(tmp_path)]
+    args = ["--algo", "ppo", "--action-mode", "torque", "--n-envs", "8", "--vec-env", "native", "--out", str(tmp_path)]
     # One PPO rollout is 512 steps x 8 envs = 4096 steps.
     tiny = ["--net", "16,16", "--validation-episodes", "1", "--no-progress", "--eval-every", "4096"]
     assert train_main([*args, "--timesteps", "4096", *tiny, "--checkpoint-every", "4096"]) == 0
@@ -145,7 +145,7 @@ def test_puma_train_on_the_native_env_trains_resumes_and_logs_every_env(tmp_path
     assert train_main([*args, "--timesteps", "8192", *tiny, "--checkpoint-every", "4096"]) == 0
     manifest = read_manifest(tmp_path)
     assert manifest["total_timesteps"] >= 8192 and manifest["resumes"] == 1
-    assert manifest["config"]["n_envs"] == 8 and "--n-envs 8" in manifest["command"]
+    assert manifest["config"]["n_envs"] == 8 and "--n-envs 8 --vec-env native" in manifest["command"]
     lines = (tmp_path / f"{NATIVE_MONITOR}.monitor.csv").read_text().splitlines()
     # The resumed run appended to the same file; episodes of several envs are in it.
     assert lines[: len(first)] == first and len(lines) > len(first)

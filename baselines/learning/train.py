@@ -423,9 +423,10 @@ def n_training_envs(algo: str) -> int:
 VEC_ENVS = ("auto", "native", "dummy")
 """How ``puma-train`` steps its envs (``--vec-env``)."""
 
-NATIVE_MIN_ENVS = 8
-"""``--vec-env auto`` uses the native vector env from this many envs on: below it the
-batch saves less than it costs (``puma-bench perf``, docs/performance.md)."""
+NATIVE_MIN_ENVS = 16
+"""``--vec-env auto`` uses the native vector env from this many envs on, where PPO
+through it measured faster than through DummyVecEnv (``puma-bench perf``,
+docs/performance.md); with fewer arms the batch saves about what it costs."""
 
 MONITOR_KEYWORDS = ("return_tracking", "return_effort", "return_divergence")
 """Info keys the training monitor logs per episode."""
