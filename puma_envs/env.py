@@ -75,6 +75,10 @@ DIVERGENCE_MARGIN = np.pi
 DIVERGENCE_SPEED = 500.0
 """... or a joint spins faster than this (rad/s), or the state is not finite."""
 
+# The divergence bounds of the joint angles (rad).
+_Q_LOW = np.asarray(JOINT_LOWER) - DIVERGENCE_MARGIN
+_Q_HIGH = np.asarray(JOINT_UPPER) + DIVERGENCE_MARGIN
+
 OBS_ACCEL_BOUND = 1e6
 """Bound of the reference-acceleration entries of the observation space (rad/s^2)."""
 
@@ -311,11 +315,10 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         self._nominal = RigidBodyModel(self._scenario.nominal_arm)
         self._effort_scale = 1.0 / np.asarray(PEAK_TORQUES) ** 2 / N_JOINTS
         lower, upper = np.asarray(JOINT_LOWER), np.asarray(JOINT_UPPER)
-        self._q_low, self._q_high = lower - DIVERGENCE_MARGIN, upper + DIVERGENCE_MARGIN
         speed = np.full(N_JOINTS, DIVERGENCE_SPEED)
         # Bounds of the (q, qd) state as Python floats (see _within_bounds).
-        self._state_low = np.concatenate([self._q_low, -speed]).tolist()
-        self._state_high = np.concatenate([self._q_high, speed]).tolist()
+        self._state_low = np.concatenate([_Q_LOW, -speed]).tolist()
+        self._state_high = np.concatenate([_Q_HIGH, speed]).tolist()
         # Per-period bounds of the cost terms (see step): a state that has not
         # diverged cannot cost more, which is what makes dying early never pay.
         self._tracking_bound = float(np.linalg.norm(upper - lower + DIVERGENCE_MARGIN + OUTPUT_AMPLITUDE.high))
@@ -525,10 +528,9 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
 
     def _apply_payload_events(self) -> None:
         """The plant picks up the payloads due before this control interval."""
-        while self._payload_events and self._payload_events[0][0] == self._step:
-            _, mass, offset = self._payload_events.pop(0)
+        due, self._next_event = due_payloads(self._payload_events, self._step)
+        for mass, offset in due:
             self._plant.pick_up(mass, offset)
-        self._next_event = self._payload_events[0][0] if self._payload_events else -1
 
     def _measure(self) -> None:
         """Read the plant; form the controlled output y and the measurement."""
@@ -763,12 +765,25 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
             self._scene = None
 
 
+def due_payloads(events: list[tuple[int, float, float]], step: int) -> tuple[list[tuple[float, float]], int]:
+    """Take the payload events due at control period ``step`` off the front of ``events`` (sorted, in place).
+
+    Returns:
+        The (mass kg, offset m) of each, in order, and the step of the next event (-1: none left).
+    """
+    due = []
+    while events and events[0][0] == step:
+        _, mass, offset = events.pop(0)
+        due.append((mass, offset))
+    return due, events[0][0] if events else -1
+
+
 def divergence_reason(state: np.ndarray) -> str:
     """Why a true state (q, qd), shape (12,), counts as diverged (``info["termination_reason"]``)."""
     q, qd = state[:N_JOINTS], state[N_JOINTS:]
     if not np.isfinite(state).all():
         return "non-finite joint state"
-    beyond = (q < np.asarray(JOINT_LOWER) - DIVERGENCE_MARGIN) | (q > np.asarray(JOINT_UPPER) + DIVERGENCE_MARGIN)
+    beyond = (q < _Q_LOW) | (q > _Q_HIGH)
     if beyond.any():
         joints = (np.flatnonzero(beyond) + 1).tolist()
         return f"joint(s) {joints} more than {DIVERGENCE_MARGIN:.3f} rad beyond their limits"

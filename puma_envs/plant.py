@@ -140,19 +140,19 @@ class BulletPlant:
     def step(self, tau: np.ndarray) -> None:
         """Apply joint torques tau (N m, shape (6,)) for one control period."""
         for _ in range(self.substeps):
-            self._set_torques(forces=self._rigid_torque(tau))
+            self._set_torques(forces=self._rigid_torque(self._q, self._qd, tau))
             self._step_simulation()
             self._read_state()
 
-    def _rigid_torque(self, tau: np.ndarray) -> list[float]:
-        """What PyBullet's rigid links must receive for the full arm's acceleration (see the module doc)."""
+    def _rigid_torque(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> list[float]:
+        """What PyBullet's rigid links must receive at (q, qd) for the full arm's acceleration (see the module doc)."""
         mirror = self._mirror
         if mirror.has_friction:
-            _, taken = mirror.step_acceleration(self._q, self._qd, tau, self._physics_dt)
+            _, taken = mirror.step_acceleration(q, qd, tau, self._physics_dt)
             return (tau - taken).tolist()
         if self._has_rotor_inertia:
             # step_acceleration without friction, inlined: the hot path's largest cost after PyBullet.
-            qdd = self._aba(self._q, self._qd, tau)
+            qdd = self._aba(q, qd, tau)
             return (tau - self._rotor_inertia * qdd).tolist()
         return tau.tolist()
 
@@ -315,9 +315,5 @@ class PlantBatch:
                 frictional.append((row, arm))
         rigid = tau - self._rotor_inertia[arms] * qdd
         for row, arm in frictional:
-            plant = self.plants[arm]
-            _, taken = plant.model.step_acceleration(
-                state[row, :N_JOINTS], state[row, N_JOINTS:], tau[row], plant._physics_dt
-            )
-            rigid[row] = tau[row] - taken
+            rigid[row] = self.plants[arm]._rigid_torque(state[row, :N_JOINTS], state[row, N_JOINTS:], tau[row])
         return rigid.tolist()

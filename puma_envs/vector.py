@@ -26,7 +26,7 @@ from gymnasium.vector.utils import batch_space
 
 from puma_envs.actuation import actuate_batch
 from puma_envs.constants import N_JOINTS
-from puma_envs.env import REWARD_TERMS, PumaTrackingEnv, divergence_reason, real_array
+from puma_envs.env import REWARD_TERMS, PumaTrackingEnv, divergence_reason, due_payloads, real_array
 from puma_envs.plant import PlantBatch
 from puma_envs.render import Scene
 from puma_envs.sums import row_dots
@@ -149,12 +149,10 @@ class PumaTrackingVectorEnv(VectorEnv, EzPickle):
         self._nominal = [env.nominal_model for env in self.envs]
         self._state = np.zeros((n, 2 * N_JOINTS))
         self._measurement = np.zeros((n, 2 * N_JOINTS))
-        self._y = np.zeros((n, N_JOINTS))
         self._error_integral = np.zeros((n, N_JOINTS))
         self._previous_action = np.zeros((n, N_JOINTS))
         self._returns = np.zeros((n, len(REWARD_TERMS)))
-        self._observation_rows = np.zeros((n, first.obs_slices[next(reversed(first.obs_slices))].stop))
-        self._has_events = np.zeros(n, dtype=bool)
+        self._observation_rows = np.zeros((n, self._obs_low.shape[0]))
         self._every_arm = np.ones(n, dtype=bool)  # copied into every info key's mask
         self._autoreset = np.zeros(n, dtype=bool)
         self._started = False
@@ -241,11 +239,9 @@ class PumaTrackingVectorEnv(VectorEnv, EzPickle):
         self._has_measurement_offset[arm] = env._has_measurement_offset
         self._events[arm] = list(env._payload_events)
         self._next_event[arm] = env._next_event
-        self._has_events[arm] = bool(self._events[arm])
         self._nominal[arm] = env.nominal_model
         self._state[arm] = env.plant.state_vector()
         self._measurement[arm] = env._measurement
-        self._y[arm] = env._y
         self._error_integral[arm] = 0.0
         self._previous_action[arm] = 0.0
         self._returns[arm] = 0.0
@@ -380,12 +376,11 @@ class PumaTrackingVectorEnv(VectorEnv, EzPickle):
         disturbance = row[:, self._input_at]
         applied = _offset(tau, disturbance, self._has_input, select)
         state = self._state[select]
-        if self._has_events.any():
-            due = np.flatnonzero(k == self._next_event[select])
-            if due.size:
-                state = state.copy()
-                for r in due:
-                    state[r] = self._pick_up(int(arms[r]), state[r])
+        due = np.flatnonzero(k == self._next_event[select])  # -1: no event left, never a period
+        if due.size:
+            state = state.copy()
+            for r in due:
+                state[r] = self._pick_up(int(arms[r]), state[r])
         state = self._plants.step(arms, state, applied)
         k = k + 1
         self._k[select] = k
@@ -393,7 +388,6 @@ class PumaTrackingVectorEnv(VectorEnv, EzPickle):
         q = state[:, :N_JOINTS]
         y = _offset(q, row[:, self._output_at], self._has_output, select)
         measurement = _offset(state, row[:, self._offset_at], self._has_measurement_offset, select)
-        self._y[select] = y
         self._measurement[select] = measurement
         # Not diverged: angles within the limits' margin, speeds within the bound. NaN compares False.
         within = ((self._state_low <= state) & (state <= self._state_high)).all(axis=1)
@@ -419,12 +413,9 @@ class PumaTrackingVectorEnv(VectorEnv, EzPickle):
 
     def _pick_up(self, arm: int, state: np.ndarray) -> np.ndarray:
         """Arm ``arm`` picks up the payloads due now; returns its true state after the reload."""
-        events, k = self._events[arm], self._k[arm]
-        while events and events[0][0] == k:
-            _, mass, offset = events.pop(0)
+        due, self._next_event[arm] = due_payloads(self._events[arm], int(self._k[arm]))
+        for mass, offset in due:
             state = self._plants.pick_up(arm, state, mass, offset)
-        self._next_event[arm] = events[0][0] if events else -1
-        self._has_events[arm] = bool(events)
         return state
 
     def _charge(self, terms: np.ndarray, rows: slice | np.ndarray, period: dict[str, Any]) -> None:

@@ -75,19 +75,21 @@ def perf_block(root: Path = ROOT) -> str:
     return "\n".join(lines).strip()
 
 
+def _median_ratio(a: list[float], b: list[float]) -> float:
+    """The median of a[i] / b[i]: ratios of runs made in the same repetition."""
+    return statistics.median(x / y for x, y in zip(a, b, strict=True))
+
+
 def speed_block(root: Path = ROOT) -> str:
     """The README's speed table, from docs/perf/perf.json: single env, native vector env, Reacher-v5, bare loop."""
     data = json.loads((root / "docs" / "perf" / "perf.json").read_text())
     rates, vector = data["step_rates"], data["vector"]
 
-    def median_ratio(a: list[float], b: list[float]) -> str:
-        return f"{statistics.median(x / y for x, y in zip(a, b, strict=True)):.2f}"
-
     reacher = rates.get("Reacher-v5", {}).get("samples")
     rows = ["| loop, one core | arm-periods/s | × single env | × Reacher-v5 |", "|---|---|---|---|"]
     for mode, single in (("torque", "torque, nominal"), ("outer loop", "outer loop, nominal")):
         samples = rates[single]["samples"]
-        versus = median_ratio(samples, reacher) if reacher else "–"
+        versus = f"{_median_ratio(samples, reacher):.2f}" if reacher else "–"
         rows.append(f"| single env, {mode} (`gym.make`) | {rates[single]['median']:.0f} | 1 | {versus} |")
         for n in SPEED_ARMS:
             row = vector[f"{mode}, N={n}"]
@@ -101,8 +103,8 @@ def speed_block(root: Path = ROOT) -> str:
     bare = "bare PyBullet loop, arm held"
     rows.append(f"| bare PyBullet loop (the plant's 3 calls, nothing else) | {rates[bare]['median']:.0f} | | |")
     ppo = data["ppo"]
-    ratio = median_ratio(ppo["native"]["learn"]["samples"], ppo["dummy"]["learn"]["samples"])
-    rollout = median_ratio(ppo["native"]["rollout"]["samples"], ppo["dummy"]["rollout"]["samples"])
+    ratio = f"{_median_ratio(ppo['native']['learn']['samples'], ppo['dummy']['learn']['samples']):.2f}"
+    rollout = f"{_median_ratio(ppo['native']['rollout']['samples'], ppo['dummy']['rollout']['samples']):.2f}"
     note = (
         f"`puma-train`'s PPO on {data['ppo_envs']} envs: {ppo['native']['learn']['median']:.0f} env-steps/s through"
         f" the native env, {ratio}× `DummyVecEnv` ({rollout}× in rollout collection alone). Memory:"
@@ -136,8 +138,7 @@ def vector_targets_block(root: Path = ROOT) -> str:
         if summary is not None:
             rows.append(row(label, summary["median"], required))
     ppo = data["ppo"]
-    native, dummy = ppo["native"]["learn"]["samples"], ppo["dummy"]["learn"]["samples"]
-    value = statistics.median(a / b for a, b in zip(native, dummy, strict=True))
+    value = _median_ratio(ppo["native"]["learn"]["samples"], ppo["dummy"]["learn"]["samples"])
     rows.append(row(f"PPO env-steps/s, {data['ppo_envs']} envs, NativeVecEnv vs DummyVecEnv", value, PPO_TARGET))
     return "\n".join(rows)
 

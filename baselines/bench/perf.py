@@ -139,9 +139,7 @@ PPO_ENVS = 16
 
 
 def _holding_actions(vector: PumaTrackingVectorEnv, obs: np.ndarray) -> np.ndarray:
-    if vector.action_mode == "outer_loop":
-        return np.zeros((vector.num_envs, N_JOINTS))
-    return np.array([env.nominal_model.gravity_torque(o[:N_JOINTS]) for env, o in zip(vector.envs, obs, strict=True)])
+    return np.array([_holding_action(env, o) for env, o in zip(vector.envs, obs, strict=True)])
 
 
 def vector_rate(vector: PumaTrackingVectorEnv, periods: int) -> float:
@@ -449,13 +447,16 @@ def report(results: dict[str, Any]) -> str:
     vector_table = markdown_table(vector_header, vector_rows)
     ppo = results["ppo"]
     ppo_rows = []
+    native_vs_dummy = {
+        key: statistics.median(
+            a / b for a, b in zip(ppo["native"][key]["samples"], ppo["dummy"][key]["samples"], strict=True)
+        )
+        for key in ("learn", "rollout")
+    }
     for vec_env, row in ppo.items():
         cells = [vec_env]
-        for key in ("learn", "rollout"):
-            native_vs_dummy = [
-                a / b for a, b in zip(ppo["native"][key]["samples"], ppo["dummy"][key]["samples"], strict=True)
-            ]
-            cells += [row[key]["median"], f"{statistics.median(native_vs_dummy):.2f}" if vec_env == "native" else "1"]
+        for key, ratio in native_vs_dummy.items():
+            cells += [row[key]["median"], f"{ratio:.2f}" if vec_env == "native" else "1"]
         ppo_rows.append(cells)
     ppo_header = ["PPO env", "env-steps/s, learn()", "× DummyVecEnv", "env-steps/s, rollouts only", "× DummyVecEnv"]
     ppo_table = markdown_table(ppo_header, ppo_rows)

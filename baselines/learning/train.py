@@ -301,12 +301,6 @@ def parse_args(argv: Sequence[str] | None) -> tuple[TrainConfig, Path, bool]:
         parser.error(f"--n-envs must be in [1, {MAX_NUM_ENVS}], got {args.n_envs}")
     if args.timesteps < 1:
         parser.error("--timesteps must be >= 1")
-    # Env i of a vector is seeded seed + i: every one must stay below the validation seeds.
-    max_seed = MAX_TRAIN_SEED - ((args.n_envs or n_training_envs(args.algo)) - 1)
-    if not 0 <= args.seed <= max_seed:
-        parser.error(
-            f"--seed must be in [0, {max_seed}] for {args.algo} (seeds from 900 are validation and evaluation)"
-        )
     if args.residual_fraction is not None and args.residual_on is None:
         parser.error("--residual-fraction needs --residual-on")
     if args.residual_init != "default" and args.residual_on is None and args.action_scale == "box":
@@ -392,6 +386,12 @@ def parse_args(argv: Sequence[str] | None) -> tuple[TrainConfig, Path, bool]:
         n_envs=args.n_envs,
         vec_env=args.vec_env,
     )
+    # Env i of a vector is seeded seed + i: every one must stay below the validation seeds.
+    max_seed = MAX_TRAIN_SEED - (config.envs - 1)
+    if not 0 <= config.seed <= max_seed:
+        parser.error(
+            f"--seed must be in [0, {max_seed}] for {args.algo} (seeds from 900 are validation and evaluation)"
+        )
     if config.vec_env == "native" and (reason := native_vector_reason(config)) is not None:
         parser.error(f"--vec-env native: {reason}; use --vec-env dummy or auto")
     return config, args.out, not args.no_progress
