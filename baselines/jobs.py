@@ -62,9 +62,10 @@ RECORD_CODE = (
     "baselines/learning/learned.py",
     "baselines/learning/stack.py",
     "baselines/learning/external.py",
+    "baselines/learning/exported.py",
 )
 """What computes a job's record, relative to the repository root: the env, the controllers,
-the evaluator, the metrics, the job runner and the model loader (a package means all its
+the evaluator, the metrics, the job runner, the model loader and its fixed-order network (a package means all its
 ``.py`` files and the URDF asset)."""
 
 

@@ -48,8 +48,10 @@ import numpy as np
 import pinocchio as pin
 
 from controllers.ctc import PUMA_RATED_PAYLOAD, loop_inertia, non_negative_number, positive_per_joint
+from puma_envs import numerics
 from puma_envs.constants import FRICTION_SMOOTHING_SPEED, N_JOINTS, PAYLOAD_OFFSET
 from puma_envs.model import ArmParameters, RigidBodyModel
+from puma_envs.numerics import dot, matmul, matvec
 
 ADAPTIVE_OMEGA: tuple[float, ...] = (60.0, 60.0, 60.0, 60.0, 60.0, 120.0)
 """Per-joint bandwidth (rad/s) of the error dynamics: Lambda = omega and
@@ -145,7 +147,7 @@ def pseudo_inertia(theta: np.ndarray) -> np.ndarray:
     m, hx, hy, hz, ixx, ixy, iyy, ixz, iyz, izz = np.asarray(theta, dtype=float)
     inertia = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
     out = np.empty((4, 4))
-    out[:3, :3] = 0.5 * np.trace(inertia) * np.eye(3) - inertia
+    out[:3, :3] = 0.5 * (ixx + iyy + izz) * np.eye(3) - inertia
     out[:3, 3] = out[3, :3] = np.array([hx, hy, hz])
     out[3, 3] = m
     return out
@@ -154,7 +156,7 @@ def pseudo_inertia(theta: np.ndarray) -> np.ndarray:
 def dynamic_parameters(J: np.ndarray) -> np.ndarray:
     """The inverse of :func:`pseudo_inertia`: the ten dynamic parameters of J, shape (10,)."""
     sigma = J[:3, :3]
-    inertia = np.trace(sigma) * np.eye(3) - sigma
+    inertia = (sigma[0, 0] + sigma[1, 1] + sigma[2, 2]) * np.eye(3) - sigma
     h = J[:3, 3]
     return np.array(
         [
@@ -190,17 +192,16 @@ def pseudo_inertia_gradient(y: np.ndarray) -> np.ndarray:
 
 def project_psd(J: np.ndarray) -> np.ndarray:
     """The nearest (Frobenius) positive semi-definite matrix: negative eigenvalues set to 0."""
-    try:
-        np.linalg.cholesky(J)  # the common case: already positive definite, no eigendecomposition
+    # Fixed-order factorizations (puma_envs.numerics): LAPACK's rounding depends on the CPU.
+    if numerics.is_positive_definite(J):  # the common case: no eigendecomposition
         return J
-    except np.linalg.LinAlgError:
-        w, v = np.linalg.eigh(0.5 * (J + J.T))
-        return (v * np.maximum(w, 0.0)) @ v.T
+    w, v = numerics.symmetric_eigen(0.5 * (J + J.T))
+    return matmul(v * np.maximum(w, 0.0), v.T)
 
 
 def is_physically_consistent(theta: np.ndarray, tol: float = 1e-12) -> bool:
     """Whether ten dynamic parameters belong to a real rigid body (pseudo-inertia >= 0)."""
-    return bool(np.linalg.eigvalsh(pseudo_inertia(theta)).min() >= -tol)
+    return bool(numerics.symmetric_eigen(pseudo_inertia(theta))[0].min() >= -tol)
 
 
 # -- gain design -----------------------------------------------------------------------------
@@ -287,17 +288,19 @@ def design_adaptation(
             - pin.computeJointTorqueRegressor(pm, data, q, zero, zero)
         )
         # The law's K_D = (A_hat + F) diag(omega).
-        KD_inv = np.linalg.inv((model.mass_matrix(q) + np.diag(extra)) * np.asarray(omega, dtype=float)[None, :])
+        # Fixed-order linear algebra (puma_envs.numerics): these gains decide every action.
+        KD_inv = numerics.inv((model.mass_matrix(q) + np.diag(extra)) * np.asarray(omega, dtype=float)[None, :])
+
+        def rate_of(c: np.ndarray, KD_inv: np.ndarray = KD_inv) -> float:
+            return float(dot(c, matvec(KD_inv, c)))
+
         for k in range(5):
-            c = Y[:, 10 * k : 10 * k + 10] @ theta[10 * k : 10 * k + 10]
-            s_links[k] += c @ KD_inv @ c
-        c = Y[:, 50:] @ payload
-        s_payload += c @ KD_inv @ c
+            s_links[k] += rate_of(matvec(Y[:, 10 * k : 10 * k + 10], theta[10 * k : 10 * k + 10]))
+        s_payload += rate_of(matvec(Y[:, 50:], payload))
         for n, (i, j) in enumerate(basis):
             E = np.zeros((4, 4))
             E[i, j] = E[j, i] = 1.0
-            c = Y[:, 50:] @ dynamic_parameters(E)
-            s_j6[n] += c @ KD_inv @ c
+            s_j6[n] += rate_of(matvec(Y[:, 50:], dynamic_parameters(E)))
         s_viscous += DESIGN_SPEED**2 * np.diag(KD_inv)
         s_coulomb += np.diag(KD_inv)  # tanh(DESIGN_SPEED / v0) = 1 to machine precision
     n_poses = len(DESIGN_POSES)
@@ -314,9 +317,9 @@ def design_adaptation(
         row[i] += 2.0
         row[j] += 2.0
         rows.append(row)
-    x, *_ = np.linalg.lstsq(np.array(rows), np.log(s_j6[excited] / rate), rcond=None)
-    d = np.exp(x)
-    rates = np.array([s_j6[n] / (d[i] * d[j]) ** 2 for n, (i, j) in enumerate(basis)])
+    x = matvec(numerics.pinv(np.array(rows)), numerics.log(s_j6[excited] / rate))
+    d = numerics.exp(x)
+    rates = np.array([s_j6[n] / ((d[i] * d[j]) * (d[i] * d[j])) for n, (i, j) in enumerate(basis)])
     gamma6 = rate / rates.max()
     return AdaptationDesign(
         d, float(gamma6), rate / s_links, rate / s_viscous, rate / s_coulomb, float(rate / s_payload)
@@ -469,12 +472,13 @@ class AdaptiveComputedTorqueLaw:
         # K_D s = (A_nominal(q) + F) omega s, as the fast path folds it.
         inertia = pin.computeJointTorqueRegressor(model, data, q, self._zero, ks).copy()
         inertia -= pin.computeJointTorqueRegressor(model, data, q, self._zero, self._zero)
-        damping = inertia @ self._theta_nominal + (self._rotor + self._loop_inertia) * ks
+        # Products in a fixed order (puma_envs.numerics): the BLAS's rounding depends on the CPU.
+        damping = matvec(inertia, self._theta_nominal) + (self._rotor + self._loop_inertia) * ks
         coulomb, tanh = self._coulomb(qd_d)
         friction = self._viscous_hat * qd_d + coulomb * tanh
-        tau = Y @ theta + self._rotor * qdd_r + friction - damping
+        tau = matvec(Y, theta) + self._rotor * qdd_r + friction - damping
         if self._adapting:
-            self._adapt(Y @ basis, None if self._point else Y[:, 50:], qd_d, tanh, s)
+            self._adapt(matmul(Y, basis), None if self._point else Y[:, 50:], qd_d, tanh, s)
         return tau
 
     def _slotine_li(
@@ -512,7 +516,7 @@ class AdaptiveComputedTorqueLaw:
         if self._adapting:
             s_dz = self._dead_zone(s)
             if s_dz.any():  # inside the dead zone nothing moves
-                step = self._payload_step * float(unit @ s_dz)
+                step = self._payload_step * float(dot(unit, s_dz))
                 self._payload_mass = max(0.0, self._payload_mass - step)
                 if self.gains.adapt_friction:
                     self._adapt_friction(qd_d, tanh, s_dz)
@@ -520,7 +524,7 @@ class AdaptiveComputedTorqueLaw:
 
     def _coulomb(self, qd_d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The estimated Coulomb magnitude for the direction of q_d' (N m), and tanh(q_d' / v0), its regressor."""
-        tanh = np.tanh(qd_d * self._inv_smoothing)
+        tanh = numerics.tanh(qd_d * self._inv_smoothing)
         return np.where(tanh >= 0.0, self._coulomb_hat_pos, self._coulomb_hat_neg), tanh
 
     def _dead_zone(self, s: np.ndarray) -> np.ndarray:
@@ -581,13 +585,14 @@ class AdaptiveComputedTorqueLaw:
         design, dt = self.design, self.dt
         if Y6 is None:
             # The payload's mass alone; m >= 0 keeps link 6 physical (a point mass adds a PSD term).
-            self.payload_mass = max(0.0, self.payload_mass - dt * design.gamma_payload * float(Yb[:, 6] @ s))
+            self.payload_mass = max(0.0, self.payload_mass - dt * design.gamma_payload * float(dot(Yb[:, 6], s)))
         else:
             # Link 6 in J'' = D J D: y' theta = <G, J> = <D^-1 G D^-1, J''>.
-            G = pseudo_inertia_gradient(Y6.T @ s)
+            G = pseudo_inertia_gradient(matvec(Y6.T, s))
             step = (dt * design.gamma_link6) * (self._d_inv[:, None] * G * self._d_inv[None, :])
             self._J6_scaled = project_psd(self._J6_scaled - step)
         if self.gains.adapt_link_scales:
-            self.scales = np.clip(self.scales - dt * design.gamma_scale * (Yb[:, :5].T @ s), SCALE_MIN, SCALE_MAX)
+            step = dt * design.gamma_scale * matvec(Yb[:, :5].T, s)
+            self.scales = np.clip(self.scales - step, SCALE_MIN, SCALE_MAX)
         if self.gains.adapt_friction:
             self._adapt_friction(qd_d, tanh, s)

@@ -37,6 +37,7 @@ import pinocchio as pin
 from controllers.ctc import LOOP_DESIGN_POSE, PUMA_RATED_PAYLOAD, loop_inertia, non_negative_number, positive_per_joint
 from puma_envs.constants import N_JOINTS
 from puma_envs.model import ArmParameters, RigidBodyModel, symmetric_from_upper
+from puma_envs.numerics import matvec
 
 DOB_OMEGA: tuple[float, ...] = (80.0, 80.0, 80.0, 80.0, 80.0, 160.0)
 """Per-joint bandwidth (rad/s) of the computed-torque loop, Kp = omega^2, Kv = 2 omega;
@@ -129,7 +130,7 @@ class MomentumObserver:
             # Close the previous period with the torque last reported for it.
             applied = self._applied if self._applied is not None else self._zero
             self._residual = self._residual + (
-                self.mass_matrix @ (qd - self._qd) - self.dt * (applied - self.bias + self.estimate)
+                matvec(self.mass_matrix, qd - self._qd) - self.dt * (applied - self.bias + self.estimate)
             )
             self.estimate = self.gain * self._residual
         model, data = self._model, self._data
@@ -232,7 +233,8 @@ class DisturbanceObserverLaw:
         # On an exact plant r tracks the loop inertia's share F q'' with the observer's lag;
         # feeding F forward through the same lag cancels it, so the loop inertia changes
         # the response to disturbances, not to the reference.
-        tau = observer.mass_matrix @ u + observer.bias - r - self._extra * (qdd_d - self._lagged_reference)
+        # A fixed-order product (puma_envs.numerics): the BLAS's rounding depends on the CPU.
+        tau = matvec(observer.mass_matrix, u) + observer.bias - r - self._extra * (qdd_d - self._lagged_reference)
         if self._friction:
             # The model's friction, compensated at the reference speed; the observer is told
             # it is spent on friction, so it estimates only the friction the model gets wrong.

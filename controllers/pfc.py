@@ -38,13 +38,16 @@ k_u above 0.97 for lambda >= 0.1 and destabilizes the loop (see
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from itertools import pairwise
 
 import numpy as np
 
+from puma_envs import numerics
 from puma_envs.constants import CONTROL_DT, N_JOINTS
+from puma_envs.numerics import dot, integer_power, matmul, matvec, total
 
 PAPER_COINCIDENCE = (10, 16, 32)
 """Coincidence points h_j (samples); the paper uses three, these are the ones docs/pfc.md designs with."""
@@ -69,15 +72,17 @@ def _zoh(a0: float, a1: float, ts: float) -> tuple[np.ndarray, np.ndarray]:
     aug = np.zeros((3, 3))
     aug[:2, :2], aug[:2, 2] = a * ts, b * ts
     # exp(aug) by scaling and squaring of a Taylor series (aug is tiny and 3x3).
-    squarings = max(0, int(np.ceil(np.log2(max(np.abs(aug).sum(axis=0).max(), 1e-300)))) + 4)
+    # Every product in a fixed order (puma_envs.numerics), so the gains have the same bits on every CPU.
+    one_norm = float(np.max(total(np.abs(aug).T)))
+    squarings = max(0, math.ceil(math.log2(max(one_norm, 1e-300))) + 4)
     x = aug / 2.0**squarings
-    term, total = np.eye(3), np.eye(3)
+    term, series = np.eye(3), np.eye(3)
     for k in range(1, 18):
-        term = term @ x / k
-        total = total + term
+        term = matmul(term, x) / k
+        series = series + term
     for _ in range(squarings):
-        total = total @ total
-    return total[:2, :2], total[:2, 2]
+        series = matmul(series, series)
+    return series[:2, :2], series[:2, 2]
 
 
 @dataclass(frozen=True)
@@ -185,22 +190,25 @@ def design_pfc(design: PFCDesign = PFCDesign(), lambda_raw: float | None = None)
     def forced(k: int, horizon: int) -> float:
         x = np.zeros(2)
         for i in range(horizon):
-            x = F @ x + G * float(i) ** (k - 1)
-        return float(C @ x)
+            x = matvec(F, x) + G * float(i ** (k - 1))
+        return float(dot(C, x))
 
+    # Fixed-order linear algebra throughout (puma_envs.numerics): LAPACK's and the BLAS's rounding
+    # depends on the CPU, and these gains decide every action.
     Y = np.array([[forced(k, hj) for k in range(1, design.n_base + 1)] for hj in h])
     g = np.zeros(design.n_base)
     g[0] = 1.0  # only the step base function is non-zero at i = 0
-    sensitivity = float(g @ np.linalg.inv(Y.T @ Y) @ g)
+    normal = matmul(Y.T, Y)
+    sensitivity = float(dot(g, matvec(numerics.inv(normal), g)))
     if lambda_raw is None:
         lambda_raw = design.smoothing / sensitivity
-    m_inv = np.linalg.inv(Y.T @ Y + lambda_raw * np.outer(g, g))
-    w = g @ m_inv @ Y.T
-    alpha = float(np.exp(-3.0 / design.cltr_steps))
-    k0 = float(np.sum(w * (1.0 - alpha**h)))
-    free = np.array([C @ np.linalg.matrix_power(F, int(hj)) for hj in h])
-    Vx = -np.sum(w[:, None] * (free - C), axis=0)
-    k_u = float(lambda_raw * g @ m_inv @ g)
+    m_inv = numerics.inv(normal + lambda_raw * np.outer(g, g))
+    w = matvec(Y, matvec(m_inv.T, g))  # g' M^-1 Y'
+    alpha = math.exp(-3.0 / design.cltr_steps)
+    k0 = float(dot(w, 1.0 - np.array([integer_power(alpha, int(hj)) for hj in h])))
+    free = np.array([matvec(numerics.matrix_power(F, int(hj)).T, C) for hj in h])
+    Vx = -total((w[:, None] * (free - C)).T)
+    k_u = float(lambda_raw * dot(g, matvec(m_inv, g)))
     return PFCGains(
         design=design,
         F=F,
@@ -219,7 +227,8 @@ def design_pfc(design: PFCDesign = PFCDesign(), lambda_raw: float | None = None)
 
 def naive_lambda_raw(smoothing: float, gains: PFCGains) -> float:
     """The naive SI weight lambda * mean_j y_B1(h_j)^2 (for comparison only; it destabilizes)."""
-    return float(smoothing * np.mean(gains.Y[:, 0] ** 2))
+    column = gains.Y[:, 0]
+    return float(smoothing * float(dot(column, column)) / len(column))
 
 
 def _error_map(window: int, degree: int, horizons: np.ndarray) -> np.ndarray:
@@ -231,10 +240,11 @@ def _error_map(window: int, degree: int, horizons: np.ndarray) -> np.ndarray:
     if degree == 0:
         return np.zeros((len(horizons), window))
     i = np.arange(-(window - 1), 1, dtype=float)
-    basis = np.stack([i**m for m in range(1, degree + 1)], axis=1)  # (window, degree)
-    fit = np.linalg.pinv(basis)  # (degree, window): coefficients from samples
-    powers = np.stack([horizons.astype(float) ** m for m in range(1, degree + 1)], axis=1)  # (n_h, degree)
-    return powers @ fit
+    basis = np.stack([integer_power(i, m) for m in range(1, degree + 1)], axis=1)  # (window, degree)
+    fit = numerics.pinv(basis)  # (degree, window): coefficients from samples
+    h = horizons.astype(float)
+    powers = np.stack([integer_power(h, m) for m in range(1, degree + 1)], axis=1)  # (n_h, degree)
+    return matmul(powers, fit)
 
 
 def reference_step(
@@ -256,10 +266,11 @@ def reference_step(
     ym, ydm, v_prev = state[0], state[1], state[2]
     errors = np.append(state[4:], y - ym)  # drop the oldest, append e(n)
     e = errors[-1]
-    de = gains.error_map @ (errors - e)  # predicted error growth at each h_j
+    de = matvec(gains.error_map, errors - e)  # predicted error growth at each h_j
     dc = c_ahead - c
-    v = gains.k0 * (c - y) + gains.w @ (dc - de) + gains.Vx @ np.array([ym, ydm]) + gains.k_u * v_prev
-    x_next = gains.F @ np.array([ym, ydm]) + gains.G * v
+    model = np.array([ym, ydm])
+    v = gains.k0 * (c - y) + float(dot(gains.w, dc - de)) + float(dot(gains.Vx, model)) + gains.k_u * v_prev
+    x_next = matvec(gains.F, model) + gains.G * v
     return np.concatenate([x_next, [v], errors]), v - a0 * y - a1 * yd
 
 
@@ -342,7 +353,7 @@ class PFCLaw:
         buffer[n + 1] = parts["qd"]
         buffer[n + 2] = parts["q_ref"]
         buffer[n + 3 :] = parts["preview"][self._rows]
-        out = self._matrix @ buffer
+        out = matmul(self._matrix, buffer)  # fixed order: the BLAS's rounding depends on the CPU
         buffer[:n] = out[:n]
         u = out[n]
         self._driven = u

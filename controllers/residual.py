@@ -26,6 +26,7 @@ from puma_envs.actuation import Actuator, applied_acceleration
 from puma_envs.constants import N_JOINTS, PEAK_TORQUES
 from puma_envs.env import DEFAULT_ACCEL_LIMIT
 from puma_envs.model import RigidBodyModel
+from puma_envs.numerics import total
 from puma_envs.spec import per_joint_array
 
 DEFAULT_RESIDUAL_FRACTION = 0.25
@@ -240,7 +241,7 @@ class ResidualCost(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray]):
     def step(self, action: Any) -> Any:
         obs, reward, terminated, truncated, info = self.env.step(action)
         a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
-        cost = -self.weight * float(np.mean(a * a)) * self._dt
+        cost = -self.weight * (float(total(a * a)) / a.size) * self._dt  # a fixed-order sum (puma_envs.numerics)
         self._return += cost
         info = {**info, "reward_residual": cost, "return_residual": self._return}
         return obs, float(reward) + cost, terminated, truncated, info

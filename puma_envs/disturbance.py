@@ -21,6 +21,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from puma_envs import numerics
 from puma_envs.constants import N_JOINTS, PAYLOAD_OFFSET
 from puma_envs.spec import (
     Bounds,
@@ -239,7 +240,8 @@ class TorqueSine:
         amplitude = draw_joints(self.amplitude, rng)
         frequency, phase = draw(self.frequency, rng), draw(self.phase, rng)
         window = schedule.window(start, duration, measurement=False)
-        wave = np.sin(2.0 * np.pi * frequency * (schedule.times(window) - start) + phase)
+        # math's sine (puma_envs.numerics): numpy's rounds by instruction set.
+        wave = numerics.sin(2.0 * np.pi * frequency * (schedule.times(window) - start) + phase)
         schedule.input_torque[window] += wave[:, None] * amplitude
         return {
             "kind": self.kind,

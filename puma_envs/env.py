@@ -27,6 +27,7 @@ from puma_envs.actuation import Actuation, Actuator, actuate
 from puma_envs.constants import CONTROL_DT, JOINT_LOWER, JOINT_UPPER, N_JOINTS, PEAK_TORQUES
 from puma_envs.disturbance import OUTPUT_AMPLITUDE
 from puma_envs.model import RigidBodyModel
+from puma_envs.numerics import dot, norm
 from puma_envs.plant import BulletPlant
 from puma_envs.render import Scene
 from puma_envs.scenario import Episode, Scenario, resolve_scenario
@@ -321,9 +322,9 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         self._state_high = np.concatenate([_Q_HIGH, speed]).tolist()
         # Per-period bounds of the cost terms (see step): a state that has not
         # diverged cannot cost more, which is what makes dying early never pay.
-        self._tracking_bound = float(np.linalg.norm(upper - lower + DIVERGENCE_MARGIN + OUTPUT_AMPLITUDE.high))
+        self._tracking_bound = norm(upper - lower + DIVERGENCE_MARGIN + OUTPUT_AMPLITUDE.high)
         torque_bound = limits if limits is not None else np.full(N_JOINTS, UNSATURATED_TORQUE_BOUND)
-        self._effort_bound = float((torque_bound * torque_bound) @ self._effort_scale)
+        self._effort_bound = float(dot(torque_bound * torque_bound, self._effort_scale))
         self._velocity_bound = 0.0
         self._inner_loop: InnerLoop | None = None
         self._episode: Episode | None = None
@@ -509,7 +510,7 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         self._ref_q = q[steps]
         self._ref_qd = qd[steps]
         self._ref_preview = np.hstack(preview) if preview else np.zeros((len(steps), 0))
-        self._velocity_bound = float(np.linalg.norm(DIVERGENCE_SPEED + np.max(np.abs(qd[steps]), axis=0)))
+        self._velocity_bound = norm(DIVERGENCE_SPEED + np.max(np.abs(qd[steps]), axis=0))
 
     def _precompute_disturbances(self, episode: Episode) -> None:
         """Lay the schedule out for the hot path: one add per step, skipped when zero."""
@@ -667,15 +668,16 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
             )
             terms["divergence"] -= float(self._n_steps - k + 1) * dt * bound
             return error
-        tracking = min(math.sqrt(error.dot(error)), self._tracking_bound)
+        # Fixed-order sums (puma_envs.numerics): ndarray.dot's BLAS rounds by CPU.
+        tracking = min(math.sqrt(dot(error, error)), self._tracking_bound)
         terms["tracking"] -= w["tracking"] * tracking * dt
         if w["velocity"]:
             # Skipped at weight 0: 0.0 - 0 * v * dt leaves the term at exactly 0.0 anyway.
             velocity_error = self._qd_true - self._ref_qd[k]
-            velocity = min(math.sqrt(velocity_error.dot(velocity_error)), self._velocity_bound)
+            velocity = min(math.sqrt(dot(velocity_error, velocity_error)), self._velocity_bound)
             terms["velocity"] -= w["velocity"] * velocity * dt
         # Only an unsaturated outer loop can exceed the effort bound; the cap keeps the bound true.
-        effort = min(float((tau * tau).dot(self._effort_scale)), self._effort_bound)
+        effort = min(float(dot(tau * tau, self._effort_scale)), self._effort_bound)
         terms["effort"] -= w["effort"] * effort * dt
         return error
 

@@ -27,6 +27,7 @@ from puma_envs.constants import (
     ROTOR_INERTIA,
     LinkInertial,
 )
+from puma_envs.numerics import tanh
 from puma_envs.urdf import build_urdf
 
 
@@ -247,7 +248,8 @@ class RigidBodyModel:
         """Friction torque and its slope d/d(qd), sharing one tanh."""
         coulomb = np.where(qd >= 0.0, self._coulomb_pos, self._coulomb_neg)
         v0 = FRICTION_SMOOTHING_SPEED
-        t = np.tanh(qd / v0)
+        # math's tanh, element by element: numpy's rounds by instruction set (puma_envs.numerics).
+        t = tanh(qd / v0)
         # 1 - tanh^2 = sech^2 without cosh's overflow at high speed.
         return self._viscous * qd + coulomb * t, self._viscous + coulomb / v0 * (1.0 - t * t)
 

@@ -12,6 +12,7 @@ from typing import Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
+from puma_envs import numerics
 from puma_envs.constants import JOINT_LOWER, JOINT_UPPER, N_JOINTS
 from puma_envs.spec import (
     Bounds,
@@ -64,9 +65,12 @@ def _trapezoid(tau: np.ndarray, blend: float) -> tuple[np.ndarray, np.ndarray, n
     x = np.where(mirrored, 1.0 - tau, tau)
     in_blend = x < blend
     xb = np.clip(x / blend, 0.0, 1.0)
-    s = np.where(in_blend, v * blend * (xb**3 - 0.5 * xb**4), v * blend / 2.0 + v * (x - blend))
-    sd = np.where(in_blend, v * (3.0 * xb**2 - 2.0 * xb**3), v)
-    sdd = np.where(in_blend, (v / blend) * (6.0 * xb - 6.0 * xb**2), 0.0)
+    # Powers as products: numpy's power ufunc rounds differently by instruction set.
+    xb2 = xb * xb
+    xb3 = xb2 * xb
+    s = np.where(in_blend, v * blend * (xb3 - 0.5 * (xb2 * xb2)), v * blend / 2.0 + v * (x - blend))
+    sd = np.where(in_blend, v * (3.0 * xb2 - 2.0 * xb3), v)
+    sdd = np.where(in_blend, (v / blend) * (6.0 * xb - 6.0 * xb2), 0.0)
     s = np.where(mirrored, 1.0 - s, s)
     sdd = np.where(mirrored, -sdd, sdd)
     return s, sd, sdd
@@ -74,8 +78,10 @@ def _trapezoid(tau: np.ndarray, blend: float) -> tuple[np.ndarray, np.ndarray, n
 
 def _quintic(tau: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Normalized rest-to-rest quintic s = 10 tau^3 - 15 tau^4 + 6 tau^5."""
-    s = tau**3 * (10.0 - 15.0 * tau + 6.0 * tau**2)
-    sd = 30.0 * tau**2 * (1.0 - tau) ** 2
+    tau2 = tau * tau
+    rest = (1.0 - tau) * (1.0 - tau)
+    s = tau2 * tau * (10.0 - 15.0 * tau + 6.0 * tau2)
+    sd = 30.0 * tau2 * rest
     sdd = 60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau)
     return s, sd, sdd
 
@@ -131,7 +137,7 @@ class PointToPoint:
         delta = np.asarray(self.target) - np.asarray(self.start)
         q = np.asarray(self.start) + s[:, None] * delta
         qd = np.where(moving, sd[:, None] * delta / duration, 0.0)
-        qdd = np.where(moving, sdd[:, None] * delta / duration**2, 0.0)
+        qdd = np.where(moving, sdd[:, None] * delta / (duration * duration), 0.0)
         return q, qd, qdd
 
 
@@ -199,11 +205,15 @@ class MultiSine:
         a = np.asarray(self.amplitudes)[None]
         omega = 2.0 * np.pi * np.asarray(self.frequencies)[None, :, None]
         phase = omega * t + np.asarray(self.phases)[None]
-        s = np.sum(a * (np.sin(phase) - np.sin(np.asarray(self.phases))[None]), axis=1)
-        sd = np.sum(a * omega * np.cos(phase), axis=1)
-        sdd = np.sum(-a * omega**2 * np.sin(phase), axis=1)
+        # math's sin and cos, and sums over the frequencies in a fixed order (puma_envs.numerics):
+        # numpy's own sin, cos and axis sums round by instruction set.
+        sine = numerics.sin(phase)
+        s = numerics.total(np.moveaxis(a * (sine - numerics.sin(np.asarray(self.phases))[None]), 1, -1))
+        sd = numerics.total(np.moveaxis(a * omega * numerics.cos(phase), 1, -1))
+        sdd = numerics.total(np.moveaxis(-a * (omega * omega) * sine, 1, -1))
         w, wd, wdd = _smoothstep5(t[:, 0, 0] / self.ramp_duration)
-        w, wd, wdd = w[:, None], wd[:, None] / self.ramp_duration, wdd[:, None] / self.ramp_duration**2
+        ramp = self.ramp_duration
+        w, wd, wdd = w[:, None], wd[:, None] / ramp, wdd[:, None] / (ramp * ramp)
         q = np.asarray(self.offset) + w * s
         qd = wd * s + w * sd
         qdd = wdd * s + 2.0 * wd * sd + w * sdd

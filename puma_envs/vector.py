@@ -27,9 +27,9 @@ from gymnasium.vector.utils import batch_space
 from puma_envs.actuation import actuate_batch
 from puma_envs.constants import N_JOINTS
 from puma_envs.env import REWARD_TERMS, PumaTrackingEnv, divergence_reason, due_payloads, real_array
+from puma_envs.numerics import dot
 from puma_envs.plant import PlantBatch
 from puma_envs.render import Scene
-from puma_envs.sums import row_dots
 
 VECTOR_RENDER_MODES = (None, "rgb_array")
 """Render modes of the vector env (a GUI window per arm is not offered)."""
@@ -426,16 +426,16 @@ class PumaTrackingVectorEnv(VectorEnv, EzPickle):
         w, dt = self.reward_weights, self.control_dt
         diverged, any_diverged = period["diverged"], period["any_diverged"]
         error = period["error"]
-        tracking = np.minimum(np.sqrt(row_dots(error, error)), self._tracking_bound)
+        tracking = np.minimum(np.sqrt(dot(error, error)), self._tracking_bound)
         charged = [(_TRACKING, w["tracking"] * tracking * dt)]
         if w["velocity"]:
             select = period["select"]
             velocity_error = period["state"][:, N_JOINTS:] - period["row"][:, N_JOINTS : 2 * N_JOINTS]
             velocity_bound = self._velocity_bound[select]
-            velocity = np.minimum(np.sqrt(row_dots(velocity_error, velocity_error)), velocity_bound)
+            velocity = np.minimum(np.sqrt(dot(velocity_error, velocity_error)), velocity_bound)
             charged.append((_VELOCITY, w["velocity"] * velocity * dt))
         tau = period["torque"]
-        effort = np.minimum(row_dots(tau * tau, self._effort_scale), self._effort_bound)
+        effort = np.minimum(dot(tau * tau, self._effort_scale), self._effort_bound)
         charged.append((_EFFORT, w["effort"] * effort * dt))
         for term, cost in charged:
             # A diverged period charges only the divergence term (x - 0.0 is x, bit for bit).

@@ -162,15 +162,15 @@ BUGS: tuple[Bug, ...] = (
     Bug(
         "PFC reference trajectory without the 3",
         "controllers/pfc.py",
-        "alpha = float(np.exp(-3.0 / design.cltr_steps))",
-        "alpha = float(np.exp(-1.0 / design.cltr_steps))",
+        "alpha = math.exp(-3.0 / design.cltr_steps)",
+        "alpha = math.exp(-1.0 / design.cltr_steps)",
         "the paper's eq. 14 as printed (63 % instead of 95 % in CLTR)",
     ),
     Bug(
         "PFC anchors the error fit at the oldest sample",
         "controllers/pfc.py",
-        "de = gains.error_map @ (errors - e)  # predicted error growth at each h_j",
-        "de = gains.error_map @ (errors - errors[0])  # predicted error growth at each h_j",
+        "de = matvec(gains.error_map, errors - e)  # predicted error growth at each h_j",
+        "de = matvec(gains.error_map, errors - errors[0])  # predicted error growth at each h_j",
         "eq. 16's extrapolation anchored at the wrong sample",
     ),
     Bug(
@@ -211,8 +211,8 @@ BUGS: tuple[Bug, ...] = (
     Bug(
         "sine disturbance in rad/s instead of Hz",
         "puma_envs/disturbance.py",
-        "wave = np.sin(2.0 * np.pi * frequency * (schedule.times(window) - start) + phase)",
-        "wave = np.sin(frequency * (schedule.times(window) - start) + phase)",
+        "wave = numerics.sin(2.0 * np.pi * frequency * (schedule.times(window) - start) + phase)",
+        "wave = numerics.sin(frequency * (schedule.times(window) - start) + phase)",
         "a unit slip in the torque sine",
     ),
     Bug(

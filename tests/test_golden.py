@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tests.golden_traces import CASES, GOLDEN, trace
+from tests.golden_traces import ALL_CASES, GOLDEN, trace
 
 
-@pytest.mark.parametrize("name", sorted(CASES))
+@pytest.mark.parametrize("name", sorted(ALL_CASES))
 def test_trajectory_is_bit_identical_to_its_golden_trace(name: str) -> None:
     """Observations and rewards of a fixed (scenario, seed, actions) run equal the recorded ones bit for bit."""
     expected = np.load(GOLDEN)[name]

@@ -14,7 +14,6 @@ from puma_envs.disturbance import PayloadPickup
 from puma_envs.env import OBSERVATION_EXTRAS, PumaTrackingEnv
 from puma_envs.scenario import PAPER_REFERENCE, Scenario
 from puma_envs.spec import Uniform
-from puma_envs.sums import row_dots
 from puma_envs.vector import MAX_NUM_ENVS, PumaTrackingVectorEnv
 from tests.golden_traces import CASES, GOLDEN, STEPS
 from tests.golden_traces import _actions as golden_actions
@@ -390,19 +389,6 @@ def test_bad_calls_raise_and_change_nothing() -> None:
         _same(vector.step(hold)[0], reference.step(hold)[0], "after the bad calls")
     vector.close()
     reference.close()
-
-
-@pytest.mark.parametrize("n", [1, 2, 7, 16, 64, 1024])
-def test_row_dots_equal_ndarray_dot_bit_for_bit(n: int) -> None:
-    """row_dots on (N, 6) rows, contiguous or strided, per-row or shared right side, equals ndarray.dot per row."""
-    rng = np.random.default_rng(n)
-    x = rng.standard_normal((n, 12)) * 10.0 ** rng.uniform(-8.0, 3.0, (n, 1))
-    scale = rng.uniform(1e-4, 1.0, 6)
-    for view in (x[:, :6], x[:, 6:], np.ascontiguousarray(x[:, 3:9])):
-        _same(row_dots(view, view), np.array([row.dot(row) for row in view]), f"N={n}, squares")
-        _same(row_dots(view, scale), np.array([row.dot(scale) for row in view]), f"N={n}, shared scale")
-    with pytest.raises(ValueError, match="row_dots takes"):
-        row_dots(x, scale)
 
 
 def test_a_scenario_option_switches_every_arm_and_longer_episodes_fit() -> None:

@@ -38,6 +38,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from baselines.learning.exported import fixed_order
 from baselines.learning.learned import ALGORITHMS, MANIFEST, ObservationNormalizer, algorithm_class, normalized_predict
 
 POLICY_KINDS = ("factory", "model", "sb3-zip", "zoo")
@@ -266,7 +267,7 @@ def load_sb3_zip(
     """
     path = Path(path)
     data = path.read_bytes()
-    model = algorithm_class(zip_algorithm(data, str(path))).load(io.BytesIO(data), device="cpu")
+    model = fixed_order(algorithm_class(zip_algorithm(data, str(path))).load(io.BytesIO(data), device="cpu"))
     wrap = _rescale_if_unit(model, env_id, dict(env_kwargs or {}))
     return SB3Policy(
         model, env_id, dict(env_kwargs or {}), wrap, _normalizer(path.parent / VECNORMALIZE), name or path.stem
@@ -342,7 +343,7 @@ def load_zoo_run(folder: str | Path, name: str | None = None) -> SB3Policy:
     algo = str(args.get("algo", "")) or zip_algorithm(data, str(zip_path))
     if algo not in ALGORITHMS:
         raise ValueError(f"{folder}: algorithm {algo!r}; loadable algorithms are {ALGORITHMS}")
-    model = algorithm_class(algo).load(io.BytesIO(data), device="cpu")
+    model = fixed_order(algorithm_class(algo).load(io.BytesIO(data), device="cpu"))
     label = name or f"{folder.parent.name}-{folder.name}"
     return SB3Policy(model, env_id, env_kwargs, wrap, _normalizer(env_dir / VECNORMALIZE), label)
 

@@ -21,6 +21,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from baselines.learning.exported import fixed_order
 from baselines.learning.stack import PolicyStack
 from controllers.residual import to_raw_action
 
@@ -237,7 +238,8 @@ def load_policy(directory: str | Path, name: str | None = None) -> LearnedPolicy
     manifest = read_manifest(directory)
     data = verified_model_bytes(directory)
     cls = algorithm_class(manifest["algorithm"])
-    model = cls.load(io.BytesIO(data), device="cpu")
+    # Evaluated by a fixed-order float64 pass where the network allows (the same actions on every CPU).
+    model = fixed_order(cls.load(io.BytesIO(data), device="cpu"))
     raw_norm = manifest.get("normalization")
     normalizer = ObservationNormalizer.from_json(raw_norm) if raw_norm else None
     return LearnedPolicy(model, PolicyStack.from_json(manifest["stack"]), normalizer, name or directory.name)

@@ -37,6 +37,7 @@ import numpy as np
 import puma_envs
 from baselines.evaluate import run_episode
 from baselines.learning.action_scale import physical_action_scale
+from baselines.learning.exported import evaluation_setup, fixed_order, numerics_of
 from baselines.learning.learned import (
     ALGORITHMS,
     MANIFEST,
@@ -632,14 +633,15 @@ def hyperparameters(config: TrainConfig) -> dict[str, Any]:
     return {**common, "n_steps": 512, "batch_size": 256, "gae_lambda": 0.95, "ent_coef": 0.0}
 
 
-def _versions() -> dict[str, str]:
-    out = {"python": platform.python_version()}
+def _versions() -> dict[str, Any]:
+    out: dict[str, Any] = {"python": platform.python_version()}
     for dist in ("puma-envs", "numpy", "torch", "stable-baselines3", "sb3-contrib", "gymnasium", "pybullet", "pin"):
         try:
             out[dist] = metadata.version(dist)
         except metadata.PackageNotFoundError:
             out[dist] = "not installed"
     out["git_commit"] = _git_commit()
+    out["numerics"] = evaluation_setup()
     return out
 
 
@@ -669,18 +671,36 @@ def _write_json(path: Path, data: Any) -> None:
     os.replace(tmp, path)
 
 
+VALIDATION_PREFIX_STEPS = 50
+"""Policy steps whose summed reward :func:`validate` also records: a replay check for models
+whose every validation episode diverges (their whole returns amplify any change)."""
+
+
 def validate(policy: LearnedPolicy, pairs: list[tuple[str, int]]) -> dict[str, Any]:
     """Returns and RMS errors of a policy on the validation pairs (the loader's path, so reproducible).
 
     ``rms_error`` is the RMS over time of the error norm, sqrt(mean_t ||e(t)||^2) (rad),
-    sqrt(6) times the per-joint RMS the comparison tables report.
+    sqrt(6) times the per-joint RMS the comparison tables report; ``diverged`` says which
+    episodes terminated, and ``prefix_returns`` sums each episode's first
+    :data:`VALIDATION_PREFIX_STEPS` rewards.
     """
-    returns, rms = [], []
+    returns, rms, diverged, prefix = [], [], [], []
     for scenario, seed in pairs:
         record = run_episode(policy, scenario, seed)
         returns.append(float(np.sum(record.reward)))
+        prefix.append(float(np.sum(record.reward[:VALIDATION_PREFIX_STEPS])))
         rms.append(float(np.sqrt(np.mean(np.sum(record.error**2, axis=1)))))
-    return {"pairs": [list(p) for p in pairs], "returns": returns, "rms_error": rms}
+        diverged.append(bool(record.terminated))
+    return {
+        "pairs": [list(p) for p in pairs],
+        "returns": returns,
+        "rms_error": rms,
+        # A diverged (chaotic) episode amplifies any last-bit change; tests pin a pair that did not diverge.
+        "diverged": diverged,
+        "prefix_steps": VALIDATION_PREFIX_STEPS,
+        "prefix_returns": prefix,
+        "numerics": numerics_of(policy.model),
+    }
 
 
 class Trainer:
@@ -777,7 +797,8 @@ class Trainer:
     # -- validation --------------------------------------------------------------------
     def _validate(self, model: Any, venv: Any) -> None:
         normalizer = ObservationNormalizer.from_vec_normalize(venv)
-        policy = LearnedPolicy(model, self.stack, normalizer, name="validation")
+        # Validated as it will be evaluated: by the fixed-order pass, not by torch (baselines.learning.exported).
+        policy = LearnedPolicy(fixed_order(model), self.stack, normalizer, name="validation")
         result = validate(policy, self.config.validation_pairs())
         mean_return = float(np.mean(result["returns"]))
         entry = {
