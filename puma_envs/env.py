@@ -147,9 +147,15 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
       :data:`DIVERGENCE_SPEED` rad/s, or the state is not finite
       (``info["termination_reason"]``).
     - **Arguments**: below.
+    - **Reproducibility**: the same (scenario, seed, actions) gives the same bits
+      on any x86-64 CPU with AVX2 and FMA, for the same package versions and C
+      library: every number the step and the scenarios decide with is computed in
+      a fixed order (:mod:`puma_envs.numerics`), never by the BLAS or numpy's
+      SIMD-dispatched functions. docs/reliability.md says what is identical where.
     - **Version history**: v0, the first release. An id's version changes when its
       behaviour changes (dynamics, observation, reward, termination or defaults);
-      a faster step with the same bits keeps it.
+      a faster step with the same bits keeps it, and a change of rounding alone
+      (the last bits) is listed in the CHANGELOG.
 
     Args:
         action_mode: One of :data:`ACTION_MODES`.

@@ -8,6 +8,7 @@ Model mismatch is simply two different parameter sets.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -219,6 +220,7 @@ class RigidBodyModel:
             arm.coulomb_friction if arm.coulomb_friction_negative is None else arm.coulomb_friction_negative
         )
         self.has_friction = arm.has_friction
+        self._friction_rows = (self._viscous.tolist(), self._coulomb_pos.tolist(), self._coulomb_neg.tolist())
         # A second model whose armature carries the implicit friction terms, so
         # the public methods keep the true rotor inertia.
         self._implicit = pin.Model(self._model) if self.has_friction else None
@@ -245,13 +247,25 @@ class RigidBodyModel:
         return np.triu(upper) + np.triu(upper, 1).T
 
     def _friction(self, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Friction torque and its slope d/d(qd), sharing one tanh."""
-        coulomb = np.where(qd >= 0.0, self._coulomb_pos, self._coulomb_neg)
+        """Friction torque and its slope d/d(qd), sharing one tanh.
+
+        math's tanh, not numpy's, whose rounding depends on the instruction set
+        (:mod:`puma_envs.numerics`); on Python floats for one joint vector (the
+        plant's hot path), with the array path's operations in the same order.
+        """
         v0 = FRICTION_SMOOTHING_SPEED
-        # math's tanh, element by element: numpy's rounds by instruction set (puma_envs.numerics).
-        t = tanh(qd / v0)
-        # 1 - tanh^2 = sech^2 without cosh's overflow at high speed.
-        return self._viscous * qd + coulomb * t, self._viscous + coulomb / v0 * (1.0 - t * t)
+        if qd.ndim != 1:
+            coulomb = np.where(qd >= 0.0, self._coulomb_pos, self._coulomb_neg)
+            t = tanh(qd / v0)
+            # 1 - tanh^2 = sech^2 without cosh's overflow at high speed.
+            return self._viscous * qd + coulomb * t, self._viscous + coulomb / v0 * (1.0 - t * t)
+        force, slope = [], []
+        for v, b, positive, negative in zip(qd.tolist(), *self._friction_rows, strict=True):
+            c = positive if v >= 0.0 else negative
+            t = math.tanh(v / v0)
+            force.append(b * v + c * t)
+            slope.append(b + c / v0 * (1.0 - t * t))
+        return np.array(force), np.array(slope)
 
     def friction_torque(self, qd: np.ndarray) -> np.ndarray:
         """Friction torque opposing motion, B qd + Tc tanh(qd / v0) (N m), shape (6,)."""
