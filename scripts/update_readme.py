@@ -5,6 +5,8 @@
   (``puma-bench perf --out docs/perf``);
 - the paper reproduction's tables, ``docs/paper/paper.md`` (``puma-bench paper --out docs/paper``);
 - the parallel throughput, ``docs/throughput/throughput.md`` (``puma-bench throughput --out docs/throughput``);
+- the benchmark on other CPUs' code paths, ``docs/cpu/cpu.md``
+  (``python scripts/cpu_configurations.py --out results/cpu --write docs/cpu/cpu.md``);
 - the mutation counts, ``docs/mutation/*.md`` (``mutmut run`` and ``scripts/mutation_summary.py``)
   and the planted bugs caught (``scripts/planted_bugs.py``).
 
@@ -27,6 +29,7 @@ BEGIN, END = "<!-- compare:begin (scripts/update_readme.py) -->", "<!-- compare:
 PERF_BEGIN, PERF_END = "<!-- perf:begin (scripts/update_readme.py) -->", "<!-- perf:end -->"
 THROUGHPUT_BEGIN, THROUGHPUT_END = "<!-- throughput:begin (scripts/update_readme.py) -->", "<!-- throughput:end -->"
 MUTATION_BEGIN, MUTATION_END = "<!-- mutation:begin (scripts/update_readme.py) -->", "<!-- mutation:end -->"
+CPU_BEGIN, CPU_END = "<!-- cpu:begin (scripts/update_readme.py) -->", "<!-- cpu:end -->"
 VERDICT_BEGIN, VERDICT_END = "<!-- verdict:begin (scripts/update_readme.py) -->", "<!-- verdict:end -->"
 SPEED_BEGIN, SPEED_END = "<!-- speed:begin (scripts/update_readme.py) -->", "<!-- speed:end -->"
 TARGETS_BEGIN = "<!-- vector-targets:begin (scripts/update_readme.py) -->"
@@ -146,6 +149,12 @@ def vector_targets_block(root: Path = ROOT) -> str:
 def throughput_block(root: Path = ROOT) -> str:
     """The README block: throughput.md as ``puma-bench throughput`` wrote it."""
     return (root / "docs" / "throughput" / "throughput.md").read_text().strip()
+
+
+def cpu_block(root: Path = ROOT) -> str:
+    """The reliability page's block: the benchmark on other CPUs' code paths (scripts/cpu_configurations.py)."""
+    text = (root / "docs" / "cpu" / "cpu.md").read_text().strip()
+    return text.split("\n", 1)[1].strip()  # without the page's own title
 
 
 def mutation_block(root: Path = ROOT) -> str:
@@ -269,6 +278,7 @@ def sections() -> list[tuple[str, str, str]]:
         (PERF_BEGIN, PERF_END, perf_block()),
         (THROUGHPUT_BEGIN, THROUGHPUT_END, throughput_block()),
         (MUTATION_BEGIN, MUTATION_END, mutation_block()),
+        (CPU_BEGIN, CPU_END, cpu_block()),
         (VERDICT_BEGIN, VERDICT_END, verdict_block()),
         (SPEED_BEGIN, SPEED_END, speed_block()),
         (TARGETS_BEGIN, TARGETS_END, vector_targets_block()),

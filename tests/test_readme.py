@@ -26,11 +26,12 @@ def _update_readme() -> ModuleType:
         ("PERF_BEGIN", "PERF_END", "perf_block"),  # docs/perf/perf.md (puma-bench perf)
         ("THROUGHPUT_BEGIN", "THROUGHPUT_END", "throughput_block"),  # docs/throughput (puma-bench throughput)
         ("MUTATION_BEGIN", "MUTATION_END", "mutation_block"),  # docs/mutation (scripts/mutation_summary.py)
+        ("CPU_BEGIN", "CPU_END", "cpu_block"),  # docs/cpu (scripts/cpu_configurations.py)
         ("VERDICT_BEGIN", "VERDICT_END", "verdict_block"),  # the headline: docs/compare's verdict sections
         ("SPEED_BEGIN", "SPEED_END", "speed_block"),  # the README's speed table: docs/perf/perf.json
         ("TARGETS_BEGIN", "TARGETS_END", "vector_targets_block"),  # docs/performance.md: the vector env's targets
     ],
-    ids=["compare", "perf", "throughput", "mutation", "verdict", "speed", "vector-targets"],
+    ids=["compare", "perf", "throughput", "mutation", "cpu", "verdict", "speed", "vector-targets"],
 )
 def test_readme_section_is_the_generated_one(begin: str, end: str, block: str) -> None:
     """README.md between each pair of markers equals scripts/update_readme.py's block from the generated docs."""
