@@ -262,9 +262,9 @@ class RigidBodyModel:
         force, slope = [], []
         for v, b, positive, negative in zip(qd.tolist(), *self._friction_rows, strict=True):
             c = positive if v >= 0.0 else negative
-            t = math.tanh(v / v0)
-            force.append(b * v + c * t)
-            slope.append(b + c / v0 * (1.0 - t * t))
+            th = math.tanh(v / v0)
+            force.append(b * v + c * th)
+            slope.append(b + c / v0 * (1.0 - th * th))
         return np.array(force), np.array(slope)
 
     def friction_torque(self, qd: np.ndarray) -> np.ndarray:

@@ -28,10 +28,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
 _accumulate = np.add.accumulate
+_JOINT_VECTOR = (6,)
 
 
 def total(x: np.ndarray) -> np.ndarray:
@@ -42,8 +44,17 @@ def total(x: np.ndarray) -> np.ndarray:
     return _accumulate(x, axis=-1)[..., -1]
 
 
-def dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Sum over the last axis of ``a * b``, left to right (broadcasting); shape of the leading axes."""
+def dot(a: np.ndarray, b: np.ndarray) -> Any:
+    """Sum over the last axis of ``a * b``, left to right (broadcasting); shape of the leading axes.
+
+    Two joint vectors (shape (6,) each) give a Python float, computed on Python
+    floats in the same order (the env's hot path: a third of the cost, the same
+    bits); anything else gives an array (0-d for two vectors).
+    """
+    if a.shape == b.shape == _JOINT_VECTOR:
+        x0, x1, x2, x3, x4, x5 = a.tolist()
+        y0, y1, y2, y3, y4, y5 = b.tolist()
+        return x0 * y0 + x1 * y1 + x2 * y2 + x3 * y3 + x4 * y4 + x5 * y5
     return _accumulate(a * b, axis=-1)[..., -1]
 
 

@@ -62,7 +62,11 @@ def _run(name: str, out: Path, workers: int) -> dict:
         if done.returncode != 0:
             raise SystemExit(f"{name}: puma-bench {command} failed:\n{done.stderr.decode()[-3000:]}")
     setup = subprocess.run(
-        [sys.executable, "-c", "import json; from puma_envs.numerics import numeric_setup as s; print(json.dumps(s()))"],
+        [
+            sys.executable,
+            "-c",
+            "import json; from puma_envs.numerics import numeric_setup as s; print(json.dumps(s()))",
+        ],
         env=env,
         cwd=ROOT,
         capture_output=True,
