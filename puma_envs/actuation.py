@@ -13,7 +13,6 @@ from typing import NamedTuple
 
 import numpy as np
 
-from puma_envs.constants import N_JOINTS
 from puma_envs.model import RigidBodyModel
 
 
@@ -70,24 +69,39 @@ class Actuation(NamedTuple):
         return bool(self.clipped.any() or self.saturated.any())
 
 
-def actuate(actuator: Actuator, action: np.ndarray, q: np.ndarray, qd: np.ndarray, model: RigidBodyModel) -> Actuation:
-    """Clip the action, linearize it in outer-loop mode, saturate the torque.
+def actuate(
+    actuator: Actuator,
+    action: np.ndarray,
+    q: np.ndarray,
+    qd: np.ndarray,
+    model: RigidBodyModel | Sequence[RigidBodyModel],
+) -> Actuation:
+    """Clip the action, linearize it in outer-loop mode, saturate the torque: one arm or a batch.
 
     Args:
         actuator: The bounds and the action mode.
-        action: The commanded action, shape (6,), finite.
-        q: Measured joint angles (rad), shape (6,), used by the linearizer.
-        qd: Measured joint speeds (rad/s), shape (6,).
-        model: The nominal model of the linearizer.
+        action: The commanded action, shape (6,), or (N, 6) for N arms; finite.
+        q: Measured joint angles (rad), the action's shape, used by the linearizer.
+        qd: Measured joint speeds (rad/s).
+        model: The nominal model of the linearizer; for a batch, one per row.
 
     Returns:
-        The clipped command, the saturated torque and which joints were limited.
+        The clipped command, the saturated torque and which joints were limited;
+        row r of a batch has the bits of the arm alone (element-by-element
+        arithmetic, each arm's model called on its row).
     """
     command = np.minimum(np.maximum(action, actuator._action_low), actuator.action_bound)
     clipped = command != action
     if actuator.cannot_saturate:
-        return Actuation(command, command, clipped, np.zeros(N_JOINTS, dtype=bool))
-    tau = model.inverse_dynamics(q, qd, command) if actuator.linearize else command
+        return Actuation(command, command, clipped, np.zeros(command.shape, dtype=bool))
+    if not actuator.linearize:
+        tau = command
+    elif command.ndim == 1:
+        tau = model.inverse_dynamics(q, qd, command)  # type: ignore[union-attr]
+    else:
+        tau = np.empty(command.shape)
+        for row, arm_model in enumerate(model):  # type: ignore[arg-type]
+            tau[row] = arm_model.inverse_dynamics(q[row], qd[row], command[row])
     return _saturate(actuator, command, tau, clipped)
 
 
@@ -124,29 +138,3 @@ def applied_acceleration(
     if actuator.linearize and not actuation.limited:
         return action
     return model.forward_dynamics(q, qd, actuation.torque)
-
-
-def actuate_batch(
-    actuator: Actuator,
-    actions: np.ndarray,
-    q: np.ndarray,
-    qd: np.ndarray,
-    models: Sequence[RigidBodyModel],
-) -> Actuation:
-    """:func:`actuate` for N arms at once, row r with ``models[r]``; every array has a leading axis of N.
-
-    Clipping and saturation run on (N, 6) arrays, element by element, and the
-    linearization calls each arm's model, so row r equals ``actuate`` on row r
-    bit for bit.
-    """
-    command = np.minimum(np.maximum(actions, actuator._action_low), actuator.action_bound)
-    clipped = actions != command
-    if actuator.cannot_saturate:
-        return Actuation(command, command, clipped, np.zeros(command.shape, dtype=bool))
-    if actuator.linearize:
-        tau = np.empty(command.shape)
-        for row, model in enumerate(models):
-            tau[row] = model.inverse_dynamics(q[row], qd[row], command[row])
-    else:
-        tau = command
-    return _saturate(actuator, command, tau, clipped)

@@ -11,93 +11,57 @@ Gymnasium's ``EzPickle`` (pickling by constructor arguments).
 from __future__ import annotations
 
 import math
-import operator
-import os
-import sys
 from collections.abc import Mapping, Sequence
-from itertools import pairwise
 from typing import Any, Protocol, SupportsFloat
 
 import gymnasium as gym
 import numpy as np
-from gymnasium import spaces
 from gymnasium.utils import EzPickle
 
+from puma_envs import stages
 from puma_envs.actuation import Actuation, Actuator, actuate
-from puma_envs.constants import CONTROL_DT, JOINT_LOWER, JOINT_UPPER, N_JOINTS, PEAK_TORQUES
-from puma_envs.disturbance import OUTPUT_AMPLITUDE
+from puma_envs.config import (
+    ACTION_MODES,
+    DEFAULT_ACCEL_LIMIT,
+    DEFAULT_PREVIEW_STEPS,
+    DEFAULT_REWARD_WEIGHTS,
+    DIVERGENCE_MARGIN,
+    DIVERGENCE_SPEED,
+    MAX_ACTION_REPEAT,
+    OBSERVATION_EXTRAS,
+    RENDER_MODES,
+    REWARD_TERMS,
+    UNSATURATED_TORQUE_BOUND,
+    EnvConfig,
+)
+from puma_envs.constants import CONTROL_DT, N_JOINTS, PEAK_TORQUES
 from puma_envs.model import RigidBodyModel
-from puma_envs.numerics import dot, norm
 from puma_envs.plant import BulletPlant
 from puma_envs.render import Scene
 from puma_envs.scenario import Episode, Scenario, resolve_scenario
-from puma_envs.spec import per_joint_array
+from puma_envs.stages import divergence_reason, due_payloads
+from puma_envs.tables import EMPTY_TABLES, EpisodeTables, lay_out
 
-ACTION_MODES = ("torque", "outer_loop")
-"""``torque``: joint torques (N m). ``outer_loop``: joint accelerations u (rad/s^2),
-applied as tau = A_hat(q) u + H_hat(q, qd) with the nominal model and the
-*measured* state."""
-
-RENDER_MODES = (None, "human", "rgb_array")
-
-REWARD_TERMS = ("tracking", "velocity", "effort", "divergence")
-"""Names of the reward terms; ``info["reward_terms"]`` holds one value for each."""
-
-DEFAULT_REWARD_WEIGHTS: dict[str, float] = {
-    "tracking": 1.0,
-    "velocity": 0.0,
-    "effort": 1e-3,
-    "divergence": 1.0,
-}
-"""Default weights of :data:`REWARD_TERMS` (see :meth:`PumaTrackingEnv.step`)."""
-
-DEFAULT_PREVIEW_STEPS = (10, 16, 32)
-"""Default reference preview (control periods ahead): the paper PFC's coincidence points."""
-
-OBSERVATION_EXTRAS = ("tracking_error", "error_integral", "previous_action")
-"""Opt-in observation blocks, appended after ``time`` in this order (see
-:class:`PumaTrackingEnv`): ``tracking_error`` (measured q - q_ref, qd - qd_ref and
-preview - q), ``error_integral`` (time integral of measured q - q_ref since
-reset) and ``previous_action`` (the last action given to ``step``, clipped to the box)."""
-
-DEFAULT_ACCEL_LIMIT = 1e4
-"""Default outer-loop action bound (rad/s^2, every joint). Wide enough for eq. 18's
-response to the paper's output step (``PAPER_OUTPUT_STEP`` times the largest
-Table 4 position gain, 18000 1/s^2, is 3600 rad/s^2)."""
-
-UNSATURATED_TORQUE_BOUND = 1e6
-"""Torque action bound (N m) when ``torque_limits=None``: effectively no saturation,
-but a finite box as RL libraries require. It also caps the effort term."""
-
-DIVERGENCE_MARGIN = np.pi
-"""The episode terminates when a joint is this far (rad) beyond its limits in
-:data:`~puma_envs.constants.JOINT_LIMITS` ..."""
-
-DIVERGENCE_SPEED = 500.0
-"""... or a joint spins faster than this (rad/s), or the state is not finite."""
-
-# The divergence bounds of the joint angles (rad).
-_Q_LOW = np.asarray(JOINT_LOWER) - DIVERGENCE_MARGIN
-_Q_HIGH = np.asarray(JOINT_UPPER) + DIVERGENCE_MARGIN
-
-OBS_ACCEL_BOUND = 1e6
-"""Bound of the reference-acceleration entries of the observation space (rad/s^2)."""
-
-OBS_TIME_BOUND = 1e6
-"""Bound of the time entry of the observation space (s)."""
-
-OBS_INTEGRAL_BOUND = 1e6
-"""Bound of the ``error_integral`` entries of the observation space (rad s)."""
-
-_MAX_SUBSTEPS = 100
-_MAX_CONTROL_DT = 0.1
-_MAX_PREVIEW = 10_000
-MAX_ACTION_REPEAT = 1000
-"""Largest ``action_repeat`` (control periods per policy action)."""
+__all__ = [  # the env's names, and the configuration's that users import from here
+    "ACTION_MODES",
+    "DEFAULT_ACCEL_LIMIT",
+    "DEFAULT_PREVIEW_STEPS",
+    "DEFAULT_REWARD_WEIGHTS",
+    "DIVERGENCE_MARGIN",
+    "DIVERGENCE_SPEED",
+    "MAX_ACTION_REPEAT",
+    "OBSERVATION_EXTRAS",
+    "RENDER_MODES",
+    "REWARD_TERMS",
+    "UNSATURATED_TORQUE_BOUND",
+    "InnerLoop",
+    "PumaTrackingEnv",
+    "divergence_reason",
+    "due_payloads",
+    "real_array",
+]
 
 _FLAT_REWARD_KEYS = tuple((name, f"reward_{name}", f"return_{name}") for name in REWARD_TERMS)
-
-_TRACE_KEYS = ("error", "true_error", "torque", "disturbance_torque", "clipped", "saturated", "time")
 
 
 class InnerLoop(Protocol):
@@ -116,15 +80,6 @@ class InnerLoop(Protocol):
     def command(self, observation: np.ndarray, action: np.ndarray) -> np.ndarray:
         """The action to apply this control period, shape (6,), in the env's action units."""
         ...
-
-
-def _per_joint(name: str, value: float | Sequence[float]) -> np.ndarray:
-    """A positive finite bound per joint from a scalar or 6 numbers."""
-    message = f"{name} must be a positive finite number or {N_JOINTS} of them, got {value!r}"
-    arr = per_joint_array(value, message)
-    if not np.all(arr > 0.0):
-        raise ValueError(message)
-    return arr
 
 
 class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
@@ -232,118 +187,51 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         )
         # Validate everything before building anything, so a bad call leaves no
         # half-made physics server behind.
-        if action_mode not in ACTION_MODES:
-            raise ValueError(f"action_mode must be one of {ACTION_MODES}, got {action_mode!r}")
-        if render_mode not in RENDER_MODES:
-            raise ValueError(f"render_mode must be one of {RENDER_MODES}, got {render_mode!r}")
-        if not isinstance(render_ghost, (bool, np.bool_)):
-            raise ValueError(f"render_ghost must be True or False, got {render_ghost!r}")
-        if render_mode == "human" and sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
-            # PyBullet's GUI calls exit() when it finds no X server; fail politely instead.
-            raise ValueError("render_mode='human' needs a display (DISPLAY is not set); use 'rgb_array' or None")
-        if isinstance(control_dt, bool) or not isinstance(control_dt, (int, float, np.integer, np.floating)):
-            raise ValueError(f"control_dt must be a number of seconds in (0, {_MAX_CONTROL_DT}], got {control_dt!r}")
-        if not (np.isfinite(control_dt) and 0.0 < control_dt <= _MAX_CONTROL_DT):
-            raise ValueError(f"control_dt must be in (0, {_MAX_CONTROL_DT}] s, got {control_dt!r}")
-        substeps = _count("substeps", substeps, _MAX_SUBSTEPS)
-        action_repeat = _count("action_repeat", action_repeat, MAX_ACTION_REPEAT)
-        valid_type = isinstance(preview_steps, Sequence) and not isinstance(preview_steps, (str, bytes))
-        if valid_type and all(isinstance(k, (int, np.integer)) and not isinstance(k, bool) for k in preview_steps):
-            preview = tuple(int(k) for k in preview_steps)
-        else:
-            preview = None
-        if (
-            preview is None
-            or any(k < 1 or k > _MAX_PREVIEW for k in preview)
-            or any(b <= a for a, b in pairwise(preview))
-        ):
-            raise ValueError(
-                f"preview_steps must be strictly increasing integers in [1, {_MAX_PREVIEW}], got {preview_steps!r}"
-            )
-        if (
-            isinstance(observation_extras, (str, bytes))
-            or not isinstance(observation_extras, Sequence)
-            or any(x not in OBSERVATION_EXTRAS for x in observation_extras)
-            or len(set(observation_extras)) != len(observation_extras)
-        ):
-            raise ValueError(
-                f"observation_extras must be a list of distinct names from {OBSERVATION_EXTRAS},"
-                f" got {observation_extras!r}"
-            )
-        extras = tuple(x for x in OBSERVATION_EXTRAS if x in observation_extras)
-        weights = dict(DEFAULT_REWARD_WEIGHTS)
-        if reward_weights is not None and not isinstance(reward_weights, Mapping):
-            raise ValueError(f"reward_weights must be a mapping from {REWARD_TERMS} to weights, got {reward_weights!r}")
-        for key, value in (reward_weights or {}).items():
-            if key not in REWARD_TERMS:
-                raise ValueError(f"unknown reward term {key!r}; allowed terms: {REWARD_TERMS}")
-            if (
-                isinstance(value, bool)
-                or not isinstance(value, (int, float, np.integer, np.floating))
-                or not (np.isfinite(value) and value >= 0)
-            ):
-                raise ValueError(f"reward weight {key!r} must be a finite number >= 0, got {value!r}")
-            weights[key] = float(value)
-        limits = None if torque_limits is None else _per_joint("torque_limits", torque_limits)
-        accel = _per_joint("accel_limits", accel_limits)
-        self._scenario = resolve_scenario(scenario)
-
-        self.action_mode = action_mode
-        self.render_mode = render_mode
-        self.control_dt = float(control_dt)
-        self.action_repeat = action_repeat
-        self.preview_steps = preview
-        self.observation_extras = extras
-        self.reward_weights = weights
-        self.torque_limits = limits
-
-        bound = (
-            accel
-            if action_mode == "outer_loop"
-            else (limits if limits is not None else np.full(N_JOINTS, UNSATURATED_TORQUE_BOUND))
+        config = EnvConfig(
+            action_mode=action_mode,
+            control_dt=control_dt,
+            substeps=substeps,
+            action_repeat=action_repeat,
+            torque_limits=torque_limits,
+            accel_limits=accel_limits,
+            preview_steps=preview_steps,
+            observation_extras=observation_extras,
+            reward_weights={} if reward_weights is None else reward_weights,
+            render_mode=render_mode,
+            render_ghost=render_ghost,
         )
+        self._scenario = resolve_scenario(scenario)
+        self.config = config
+        self.action_mode = config.action_mode
+        self.render_mode = config.render_mode
+        self.render_ghost = config.render_ghost
+        self.control_dt = config.control_dt
+        self.action_repeat = config.action_repeat
+        self.preview_steps = config.preview_steps
+        self.observation_extras = config.observation_extras
+        self.reward_weights = config.reward_weights
+        self.torque_limits = config.saturation
+        self.obs_slices = config.obs_slices
         # float32 as SB3 asks; its bounds are rounded towards zero so that every
-        # action inside the box passes the float64 clip below unchanged.
-        box_high = np.nextafter(bound.astype(np.float32), np.float32(0.0))
-        self.action_space = spaces.Box(-box_high, box_high, dtype=np.float32)
-        self.actuator = Actuator(action_bound=bound, torque_limits=limits, linearize=action_mode == "outer_loop")
-        self.obs_slices = self._layout(len(preview), extras)
-        self._extra_blocks = [getattr(self, f"_{name}_block") for name in extras]
-        self._error_integral_observed = "error_integral" in extras
-        self._previous_action_observed = "previous_action" in extras
-        self.observation_space = self._observation_box(self.obs_slices, bound)
-        self._observation_box_low = self.observation_space.low
-        self._observation_box_high = self.observation_space.high
-
-        self._plant = BulletPlant(control_dt=self.control_dt, substeps=substeps)
-        self.render_ghost = bool(render_ghost)
+        # action inside the box passes the float64 clip unchanged.
+        self.action_space = config.action_space()
+        self.observation_space = config.observation_space()
+        self.actuator = Actuator(
+            action_bound=config.action_bound, torque_limits=config.saturation, linearize=config.linearize
+        )
+        self._observation_low, self._observation_high = self.observation_space.low, self.observation_space.high
+        self._error_integral_observed = "error_integral" in config.observation_extras
+        self._previous_action_observed = "previous_action" in config.observation_extras
+        self._velocity_observed = config.reward_weights["velocity"] != 0.0
+        self._plant = BulletPlant(control_dt=config.control_dt, substeps=config.substeps)
         # The human GUI opens with the env; an rgb_array scene at the first frame.
-        self._scene: Scene | None = Scene(gui=True, ghost=self.render_ghost) if render_mode == "human" else None
+        self._scene: Scene | None = Scene(gui=True, ghost=config.render_ghost) if render_mode == "human" else None
         self._nominal = RigidBodyModel(self._scenario.nominal_arm)
-        self._effort_scale = 1.0 / np.asarray(PEAK_TORQUES) ** 2 / N_JOINTS
-        lower, upper = np.asarray(JOINT_LOWER), np.asarray(JOINT_UPPER)
-        speed = np.full(N_JOINTS, DIVERGENCE_SPEED)
-        # Bounds of the (q, qd) state as Python floats (see _within_bounds).
-        self._state_low = np.concatenate([_Q_LOW, -speed]).tolist()
-        self._state_high = np.concatenate([_Q_HIGH, speed]).tolist()
-        # Per-period bounds of the cost terms (see step): a state that has not
-        # diverged cannot cost more, which is what makes dying early never pay.
-        self._tracking_bound = norm(upper - lower + DIVERGENCE_MARGIN + OUTPUT_AMPLITUDE.high)
-        torque_bound = limits if limits is not None else np.full(N_JOINTS, UNSATURATED_TORQUE_BOUND)
-        self._effort_bound = float(dot(torque_bound * torque_bound, self._effort_scale))
-        self._velocity_bound = 0.0
         self._inner_loop: InnerLoop | None = None
         self._episode: Episode | None = None
+        self._tables: EpisodeTables = EMPTY_TABLES
         self._step = 0
-        self._n_steps = 0
         self._done = True
-        # The episode's tables, laid out by reset() for the hot path (row k = control period k).
-        empty = np.zeros((1, N_JOINTS))
-        self._ref_rows = np.zeros((1, self.obs_slices["time"].stop - 2 * N_JOINTS))
-        self._ref_q, self._ref_qd, self._ref_preview = empty, empty, np.zeros((1, N_JOINTS * len(preview)))
-        self._input_torque, self._output_offset = empty, empty
-        self._measurement_offset = np.zeros((1, 2 * N_JOINTS))
-        self._has_input = self._has_output = self._has_measurement_offset = False
         self._payload_events: list[tuple[int, float, float]] = []
         self._next_event = -1
         # What the last control period measured (see _measure).
@@ -353,53 +241,6 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         self._error_integral = np.zeros(N_JOINTS)
         self._previous_action = np.zeros(N_JOINTS)
         self._returns = dict.fromkeys(REWARD_TERMS, 0.0)
-
-    # -- layout ---------------------------------------------------------------------
-    @staticmethod
-    def _layout(n_preview: int, extras: Sequence[str] = ()) -> dict[str, slice]:
-        sizes = {
-            "q": N_JOINTS,
-            "qd": N_JOINTS,
-            "q_ref": N_JOINTS,
-            "qd_ref": N_JOINTS,
-            "qdd_ref": N_JOINTS,
-            "preview": N_JOINTS * n_preview,
-            "time": 1,
-        }
-        extra_sizes = {
-            "tracking_error": N_JOINTS * (2 + n_preview),
-            "error_integral": N_JOINTS,
-            "previous_action": N_JOINTS,
-        }
-        sizes.update({name: extra_sizes[name] for name in extras})
-        out, start = {}, 0
-        for name, size in sizes.items():
-            out[name] = slice(start, start + size)
-            start += size
-        return out
-
-    @staticmethod
-    def _observation_box(layout: dict[str, slice], action_bound: np.ndarray) -> spaces.Box:
-        """Finite bounds that hold any observation of a non-diverged episode."""
-        reach = np.maximum(np.abs(JOINT_LOWER), np.abs(JOINT_UPPER)) + 2.0 * DIVERGENCE_MARGIN
-        n_preview = (layout["preview"].stop - layout["preview"].start) // N_JOINTS
-        speed = np.full(N_JOINTS, 2.0 * DIVERGENCE_SPEED)
-        blocks = {
-            "q": reach,
-            "qd": speed,
-            "q_ref": reach,
-            "qd_ref": speed,
-            "qdd_ref": np.full(N_JOINTS, OBS_ACCEL_BOUND),
-            "preview": np.tile(reach, n_preview),
-            "time": [OBS_TIME_BOUND],
-            "tracking_error": np.concatenate([2.0 * reach, 2.0 * speed, np.tile(2.0 * reach, n_preview)]),
-            "error_integral": np.full(N_JOINTS, OBS_INTEGRAL_BOUND),
-            "previous_action": action_bound,
-        }
-        high = np.concatenate([blocks[name] for name in layout])
-        low = -high
-        low[layout["time"]] = 0.0
-        return spaces.Box(low, high, dtype=np.float64)
 
     @property
     def scenario(self) -> Scenario:
@@ -480,9 +321,9 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         if episode.nominal != self._nominal.arm:
             self._nominal = RigidBodyModel(episode.nominal)
         self._episode = episode
-        self._n_steps = episode.schedule.n_steps
-        self._precompute_reference(episode)
-        self._precompute_disturbances(episode)
+        tables = self._tables = lay_out(episode, self.config)
+        self._payload_events = list(tables.payload_events)
+        self._next_event = self._payload_events[0][0] if self._payload_events else -1
         self._step = 0
         self._done = False
         self._error_integral = np.zeros(N_JOINTS)
@@ -504,34 +345,20 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
             self.render()
         return obs, info
 
-    def _precompute_reference(self, episode: Episode) -> None:
-        """Sample the reference for the whole episode once, with preview rows."""
-        horizon = self._n_steps + (self.preview_steps[-1] if self.preview_steps else 0)
-        t = np.arange(horizon + 1) * self.control_dt
-        q, qd, qdd = episode.reference.sample(t)
-        steps = np.arange(self._n_steps + 1)
-        preview = [q[steps + k] for k in self.preview_steps]
-        # One row per step: everything the observation needs besides the measurement.
-        self._ref_rows = np.hstack([q[steps], qd[steps], qdd[steps], *preview, t[steps, None]])
-        self._ref_q = q[steps]
-        self._ref_qd = qd[steps]
-        self._ref_preview = np.hstack(preview) if preview else np.zeros((len(steps), 0))
-        self._velocity_bound = norm(DIVERGENCE_SPEED + np.max(np.abs(qd[steps]), axis=0))
+    @property
+    def tables(self) -> EpisodeTables:
+        """The current episode's per-period tables (:class:`~puma_envs.tables.EpisodeTables`)."""
+        return self._tables
 
-    def _precompute_disturbances(self, episode: Episode) -> None:
-        """Lay the schedule out for the hot path: one add per step, skipped when zero."""
-        schedule = episode.schedule
-        self._input_torque = schedule.input_torque
-        self._has_input = bool(np.any(schedule.input_torque))
-        self._output_offset = schedule.output_offset
-        self._has_output = bool(np.any(schedule.output_offset))
-        # The measurement of (q, qd): output offset and noise on q, noise on qd.
-        self._measurement_offset = np.hstack(
-            [schedule.output_offset + schedule.position_noise, schedule.velocity_noise]
-        )
-        self._has_measurement_offset = bool(np.any(self._measurement_offset))
-        self._payload_events = list(schedule.payload_events)
-        self._next_event = self._payload_events[0][0] if self._payload_events else -1
+    @property
+    def measurement(self) -> np.ndarray:
+        """The last measured (q, qd), shape (12,): the true state plus output offset and sensor noise."""
+        return self._measurement
+
+    @property
+    def inner_loop(self) -> InnerLoop | None:
+        """The law run every control period (:meth:`set_inner_loop`), or None."""
+        return self._inner_loop
 
     def _apply_payload_events(self) -> None:
         """The plant picks up the payloads due before this control interval."""
@@ -541,37 +368,24 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
 
     def _measure(self) -> None:
         """Read the plant; form the controlled output y and the measurement."""
-        k = self._step
+        k, tables = self._step, self._tables
         self._state_true = self._plant.state_vector()
         self._q_true, self._qd_true = self._plant.joint_state()
-        self._y = self._q_true + self._output_offset[k] if self._has_output else self._q_true
-        if self._has_measurement_offset:
-            self._measurement = self._state_true + self._measurement_offset[k]
-        else:
-            self._measurement = self._state_true
+        self._y = stages.with_offset(self._q_true, tables.output_offset[k], tables.has_output)
+        self._measurement = stages.with_offset(
+            self._state_true, tables.measurement_offset[k], tables.has_measurement_offset
+        )
         self._q_meas = self._measurement[:N_JOINTS]
         self._qd_meas = self._measurement[N_JOINTS:]
 
     def _observation(self) -> np.ndarray:
-        if not self._extra_blocks:
-            return np.concatenate((self._measurement, self._ref_rows[self._step]))
-        return np.concatenate([self._measurement, self._ref_rows[self._step], *(b() for b in self._extra_blocks)])
-
-    def _tracking_error_block(self) -> np.ndarray:
-        k = self._step
-        return np.concatenate(
-            [
-                self._q_meas - self._ref_q[k],
-                self._qd_meas - self._ref_qd[k],
-                self._ref_preview[k] - np.tile(self._q_meas, len(self.preview_steps)),
-            ]
+        return stages.observation(
+            self.config,
+            self._measurement,
+            self._tables.ref_rows[self._step],
+            self._error_integral,
+            self._previous_action,
         )
-
-    def _error_integral_block(self) -> np.ndarray:
-        return self._error_integral
-
-    def _previous_action_block(self) -> np.ndarray:
-        return self._previous_action
 
     # -- the step -------------------------------------------------------------------------
     def step(self, action: np.ndarray) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
@@ -609,7 +423,7 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
             raise RuntimeError("the episode is over (or never started): call reset() first")
         action = _checked_action(action)
         terms = dict.fromkeys(REWARD_TERMS, 0.0)
-        trace: dict[str, list[Any]] | None = {k: [] for k in _TRACE_KEYS} if self.action_repeat > 1 else None
+        trace: dict[str, list[Any]] | None = {k: [] for k in stages.PERIOD_KEYS} if self.action_repeat > 1 else None
         for _ in range(self.action_repeat):
             actuation = self._actuate(action)
             disturbance = self._simulate(actuation.torque)
@@ -620,10 +434,10 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
             if diverged:
                 break
             self._integrate_error()
-            if self._step >= self._n_steps:
+            if self._step >= self._tables.n_steps:
                 break  # an episode that ends inside a policy period makes its last step shorter
         self._remember(action)
-        truncated = self._step >= self._n_steps and not diverged
+        truncated = self._step >= self._tables.n_steps and not diverged
         self._done = diverged or truncated
         info = self._step_info(actuation, disturbance, error, terms, trace)
         # Left to right, as written: Python 3.12's sum() of floats compensates its rounding.
@@ -643,67 +457,51 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
 
     def _simulate(self, tau: np.ndarray) -> np.ndarray:
         """Add the scheduled input disturbance, pick up payloads, step the plant, measure."""
-        disturbance = self._input_torque[self._step]
+        tables = self._tables
+        disturbance = tables.input_torque[self._step]
         if self._step == self._next_event:
             self._apply_payload_events()
-        self._plant.step(tau + disturbance if self._has_input else tau)
+        self._plant.step(stages.with_offset(tau, disturbance, tables.has_input))
         self._step += 1
         self._measure()
         return disturbance
 
     def _within_bounds(self) -> bool:
-        """Not diverged: angles within the limits' margin, speeds within the bound. NaN compares False."""
-        # On 12 Python floats rather than numpy arrays: the same comparisons at half the cost.
-        state = self._state_true.tolist()
-        low, high = self._state_low, self._state_high
-        return all(map(operator.le, low, state)) and all(map(operator.le, state, high))
+        """Not diverged (:func:`~puma_envs.stages.within_bounds`)."""
+        return bool(stages.within_bounds(self.config, self._state_true))
 
     def _charge(self, terms: dict[str, float], tau: np.ndarray, diverged: bool) -> np.ndarray:
         """Accumulate one control period's weighted, time-integrated cost terms; returns the error y - q_ref."""
-        k = self._step
-        error = self._y - self._ref_q[k]
-        w, dt = self.reward_weights, self.control_dt
+        k, tables = self._step, self._tables
+        error = self._y - tables.ref_q[k]
         if diverged:
-            # A diverged state has no meaningful error: charge this period and
-            # every period left at the bound of any period's cost.
-            bound = (
-                w["tracking"] * self._tracking_bound
-                + w["velocity"] * self._velocity_bound
-                + w["effort"] * self._effort_bound
-                + w["divergence"]
-            )
-            terms["divergence"] -= float(self._n_steps - k + 1) * dt * bound
+            terms["divergence"] -= stages.divergence_cost(self.config, tables.velocity_bound, tables.n_steps - k)
             return error
-        # Fixed-order sums (puma_envs.numerics): ndarray.dot's BLAS rounds by CPU.
-        tracking = min(math.sqrt(dot(error, error)), self._tracking_bound)
-        terms["tracking"] -= w["tracking"] * tracking * dt
-        if w["velocity"]:
+        velocity_error = self._qd_true - tables.ref_qd[k] if self._velocity_observed else None
+        tracking, velocity, effort = stages.period_costs(self.config, error, velocity_error, tau, tables.velocity_bound)
+        terms["tracking"] -= tracking
+        if velocity_error is not None:
             # Skipped at weight 0: 0.0 - 0 * v * dt leaves the term at exactly 0.0 anyway.
-            velocity_error = self._qd_true - self._ref_qd[k]
-            velocity = min(math.sqrt(dot(velocity_error, velocity_error)), self._velocity_bound)
-            terms["velocity"] -= w["velocity"] * velocity * dt
-        # Only an unsaturated outer loop can exceed the effort bound; the cap keeps the bound true.
-        effort = min(float(dot(tau * tau, self._effort_scale)), self._effort_bound)
-        terms["effort"] -= w["effort"] * effort * dt
+            terms["velocity"] -= velocity
+        terms["effort"] -= effort
         return error
 
     def _integrate_error(self) -> None:
         """Advance the ``error_integral`` observation block by one period (when it is observed)."""
         if self._error_integral_observed:
-            self._error_integral = self._error_integral + (self._q_meas - self._ref_q[self._step]) * self.control_dt
+            q_ref = self._tables.ref_q[self._step]
+            self._error_integral = stages.integrated_error(self.config, self._error_integral, self._q_meas, q_ref)
 
     def _remember(self, action: np.ndarray) -> None:
-        """Keep the action for the ``previous_action`` block, clipped to the box the observation space promises."""
+        """Keep the action for the ``previous_action`` block (an inner loop's own action is inside the box already)."""
         if self._previous_action_observed:
-            # An inner loop's own action, e.g. a residual, is already inside the box.
-            bound = self.actuator.action_bound
-            self._previous_action = np.minimum(np.maximum(action, -bound), bound)
+            self._previous_action = stages.held_action(self.config, action)
 
     def _period_info(self, actuation: Actuation, disturbance: np.ndarray, error: np.ndarray) -> dict[str, Any]:
         """What one control period did, as the info keys report it."""
         return {
             "error": error,
-            "true_error": self._q_true - self._ref_q[self._step],
+            "true_error": self._q_true - self._tables.ref_q[self._step],
             "torque": actuation.torque,
             "disturbance_torque": disturbance,
             "clipped": actuation.clipped,
@@ -744,8 +542,7 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
 
     def _safe_observation(self) -> np.ndarray:
         """The last observation of a diverged episode, made finite and in bounds (NaN -> 0, the rest clipped)."""
-        obs = np.nan_to_num(self._observation(), nan=0.0)
-        return np.clip(obs, self._observation_box_low, self._observation_box_high)
+        return stages.safe_observation(self._observation_low, self._observation_high, self._observation())
 
     # -- rendering and teardown ----------------------------------------------------------
     def render(self) -> np.ndarray | None:
@@ -761,7 +558,7 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         if self._scene is None:
             self._scene = Scene(ghost=self.render_ghost)
         q, _ = self._plant.joint_state()
-        q_ref = self._ref_q[self._step] if self._episode is not None and self.render_ghost else None
+        q_ref = self._tables.ref_q[self._step] if self._episode is not None and self.render_ghost else None
         self._scene.pose(q, q_ref)
         return self._scene.rgb() if self.render_mode == "rgb_array" else None
 
@@ -771,39 +568,6 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         if self._scene is not None:
             self._scene.close()
             self._scene = None
-
-
-def due_payloads(events: list[tuple[int, float, float]], step: int) -> tuple[list[tuple[float, float]], int]:
-    """Take the payload events due at control period ``step`` off the front of ``events`` (sorted, in place).
-
-    Returns:
-        The (mass kg, offset m) of each, in order, and the step of the next event (-1: none left).
-    """
-    due = []
-    while events and events[0][0] == step:
-        _, mass, offset = events.pop(0)
-        due.append((mass, offset))
-    return due, events[0][0] if events else -1
-
-
-def divergence_reason(state: np.ndarray) -> str:
-    """Why a true state (q, qd), shape (12,), counts as diverged (``info["termination_reason"]``)."""
-    q, qd = state[:N_JOINTS], state[N_JOINTS:]
-    if not np.isfinite(state).all():
-        return "non-finite joint state"
-    beyond = (q < _Q_LOW) | (q > _Q_HIGH)
-    if beyond.any():
-        joints = (np.flatnonzero(beyond) + 1).tolist()
-        return f"joint(s) {joints} more than {DIVERGENCE_MARGIN:.3f} rad beyond their limits"
-    joints = (np.flatnonzero(np.abs(qd) > DIVERGENCE_SPEED) + 1).tolist()
-    return f"joint(s) {joints} faster than {DIVERGENCE_SPEED} rad/s"
-
-
-def _count(name: str, value: int, maximum: int) -> int:
-    """A whole number in [1, maximum], or a ValueError naming the range."""
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not 1 <= value <= maximum:
-        raise ValueError(f"{name} must be an integer in [1, {maximum}], got {value!r}")
-    return int(value)
 
 
 def real_array(value: Any, shape: tuple[int, ...], name: str) -> np.ndarray:

@@ -24,12 +24,14 @@ from gymnasium.utils import EzPickle
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from puma_envs.actuation import actuate_batch
+from puma_envs import stages
+from puma_envs.actuation import actuate
+from puma_envs.config import REWARD_TERMS
 from puma_envs.constants import N_JOINTS
-from puma_envs.env import REWARD_TERMS, PumaTrackingEnv, divergence_reason, due_payloads, real_array
-from puma_envs.numerics import dot
+from puma_envs.env import PumaTrackingEnv, real_array
 from puma_envs.plant import PlantBatch
 from puma_envs.render import Scene
+from puma_envs.stages import PERIOD_KEYS, divergence_reason, due_payloads
 
 VECTOR_RENDER_MODES = (None, "rgb_array")
 """Render modes of the vector env (a GUI window per arm is not offered)."""
@@ -38,7 +40,6 @@ MAX_NUM_ENVS = 1024
 """Most arms one vector env runs (each holds a PyBullet client)."""
 
 _TRACKING, _VELOCITY, _EFFORT, _DIVERGENCE = range(len(REWARD_TERMS))
-_PERIOD_KEYS = ("error", "true_error", "torque", "disturbance_torque", "clipped", "saturated", "time")
 
 
 class PumaTrackingVectorEnv(VectorEnv, EzPickle):
@@ -102,30 +103,26 @@ class PumaTrackingVectorEnv(VectorEnv, EzPickle):
                 env.close()
             raise
         first = self.envs[0]
+        # Every arm was built from the same arguments, so from one config: the batch shares it.
+        config = self.config = first.config
         n = self.num_envs = int(num_envs)
         self.render_mode = render_mode
-        self.render_ghost = first.render_ghost
+        self.render_ghost = config.render_ghost
         self.single_action_space = first.action_space
         self.single_observation_space = first.observation_space
         self.action_space = batch_space(self.single_action_space, n)
         self.observation_space = batch_space(self.single_observation_space, n)
-        self.action_mode = first.action_mode
-        self.control_dt = first.control_dt
-        self.action_repeat = first.action_repeat
-        self.obs_slices = first.obs_slices
-        self.reward_weights = first.reward_weights
+        self.action_mode = config.action_mode
+        self.control_dt = config.control_dt
+        self.action_repeat = config.action_repeat
+        self.obs_slices = config.obs_slices
+        self.reward_weights = config.reward_weights
         self._actuator = first.actuator
-        self._extras = first.observation_extras
-        self._n_preview = len(first.preview_steps)
-        self._integrate = "error_integral" in self._extras
-        self._remember_action = "previous_action" in self._extras
-        self._effort_scale = first._effort_scale
-        self._tracking_bound = first._tracking_bound
-        self._effort_bound = first._effort_bound
-        self._state_low = np.asarray(first._state_low)
-        self._state_high = np.asarray(first._state_high)
-        self._obs_low = first._observation_box_low
-        self._obs_high = first._observation_box_high
+        self._integrate = "error_integral" in config.observation_extras
+        self._remember_action = "previous_action" in config.observation_extras
+        self._velocity_charged = config.reward_weights["velocity"] != 0.0
+        box = config.observation_space()
+        self._obs_low, self._obs_high = box.low, box.high
         self._plants = PlantBatch([env.plant for env in self.envs])
         self._scenes: list[Scene | None] = [None] * n
         self._arange = np.arange(n)
@@ -139,7 +136,7 @@ class PumaTrackingVectorEnv(VectorEnv, EzPickle):
         # One wide table per arm, row k holding everything period k reads after its step:
         # the reference row of the observation, then the input torque of period k-1 (so
         # one gather serves a whole period), the output offset and the measurement offset.
-        self._ref_width = first._ref_rows.shape[1]
+        self._ref_width = config.obs_slices["time"].stop - 2 * N_JOINTS
         self._input_at = slice(self._ref_width, self._ref_width + N_JOINTS)
         self._output_at = slice(self._ref_width + N_JOINTS, self._ref_width + 2 * N_JOINTS)
         self._offset_at = slice(self._ref_width + 2 * N_JOINTS, self._ref_width + 4 * N_JOINTS)
@@ -206,7 +203,7 @@ class PumaTrackingVectorEnv(VectorEnv, EzPickle):
     def _reset_arm(self, arm: int, seed: int | None, options: dict[str, Any]) -> dict[str, Any]:
         """Arm ``arm``'s single env resets itself; the batch takes over its episode. Returns the reset info."""
         env = self.envs[arm]
-        if env._inner_loop is not None:
+        if env.inner_loop is not None:
             raise ValueError(
                 f"arm {arm} has an inner loop (set_inner_loop): the vector env runs bare arms only;"
                 " run residual policies on single envs"
@@ -219,7 +216,8 @@ class PumaTrackingVectorEnv(VectorEnv, EzPickle):
 
     def _adopt_episode(self, arm: int, env: PumaTrackingEnv) -> None:
         """Copy the tables ``env.reset`` laid out into row ``arm`` of the batch's tables."""
-        length = env._ref_rows.shape[0]  # n_steps + 1: periods 0..n_steps
+        tables = env.tables
+        length = tables.ref_rows.shape[0]  # n_steps + 1: periods 0..n_steps
         if length > self._table.shape[1]:
             # The table only ever grows: an episode longer than any before.
             grown = np.zeros((self.num_envs, length, self._table.shape[2]))
@@ -227,21 +225,21 @@ class PumaTrackingVectorEnv(VectorEnv, EzPickle):
             self._table = grown
         table = self._table[arm]
         table[:] = 0.0
-        table[:length, : self._ref_width] = env._ref_rows
-        table[1:length, self._input_at] = env._input_torque[: length - 1]
-        table[:length, self._output_at] = env._output_offset[:length]
-        table[:length, self._offset_at] = env._measurement_offset[:length]
+        table[:length, : self._ref_width] = tables.ref_rows
+        table[1:length, self._input_at] = tables.input_torque[: length - 1]
+        table[:length, self._output_at] = tables.output_offset[:length]
+        table[:length, self._offset_at] = tables.measurement_offset[:length]
         self._k[arm] = 0
-        self._n_steps[arm] = env._n_steps
-        self._velocity_bound[arm] = env._velocity_bound
-        self._has_input[arm] = env._has_input
-        self._has_output[arm] = env._has_output
-        self._has_measurement_offset[arm] = env._has_measurement_offset
-        self._events[arm] = list(env._payload_events)
-        self._next_event[arm] = env._next_event
+        self._n_steps[arm] = tables.n_steps
+        self._velocity_bound[arm] = tables.velocity_bound
+        self._has_input[arm] = tables.has_input
+        self._has_output[arm] = tables.has_output
+        self._has_measurement_offset[arm] = tables.has_measurement_offset
+        self._events[arm] = list(tables.payload_events)
+        self._next_event[arm] = self._events[arm][0][0] if self._events[arm] else -1
         self._nominal[arm] = env.nominal_model
         self._state[arm] = env.plant.state_vector()
-        self._measurement[arm] = env._measurement
+        self._measurement[arm] = env.measurement
         self._error_integral[arm] = 0.0
         self._previous_action[arm] = 0.0
         self._returns[arm] = 0.0
@@ -320,7 +318,7 @@ class PumaTrackingVectorEnv(VectorEnv, EzPickle):
             diverged = last["diverged"]
         else:
             # Arms end at different periods: each period runs the arms still going.
-            last, trace = {}, {key: [] for key in _PERIOD_KEYS}
+            last, trace = {}, {key: [] for key in PERIOD_KEYS}
             rows = np.arange(n)
             for _ in range(self.action_repeat):
                 going = arms[rows]
@@ -328,7 +326,7 @@ class PumaTrackingVectorEnv(VectorEnv, EzPickle):
                 self._charge(terms, rows, period)
                 self._integrate_error(going, going, period)
                 diverged[rows] = period["diverged"]
-                for key in _PERIOD_KEYS:
+                for key in PERIOD_KEYS:
                     trace[key].append((rows, period[key]))
                     if key not in last:
                         last[key] = np.zeros((n, *period[key].shape[1:]), dtype=period[key].dtype)
@@ -339,8 +337,7 @@ class PumaTrackingVectorEnv(VectorEnv, EzPickle):
                     break
                 rows = rows[running]
         if self._remember_action:
-            bound = self._actuator.action_bound
-            self._previous_action[select] = np.minimum(np.maximum(actions, -bound), bound)
+            self._previous_action[select] = stages.held_action(self.config, actions)
         k = self._k[select]
         self._returns[select] += terms
         reward = 0.0 + terms[:, _TRACKING]
@@ -363,7 +360,7 @@ class PumaTrackingVectorEnv(VectorEnv, EzPickle):
         """
         k = self._k[select]
         measurement = self._measurement[select]
-        actuation = actuate_batch(
+        actuation = actuate(
             self._actuator,
             actions,
             measurement[:, :N_JOINTS],
@@ -374,7 +371,7 @@ class PumaTrackingVectorEnv(VectorEnv, EzPickle):
         # Everything this period reads from the episode tables, in one gather.
         row = self._table[arms, k + 1]
         disturbance = row[:, self._input_at]
-        applied = _offset(tau, disturbance, self._has_input, select)
+        applied = stages.with_offset(tau, disturbance, self._has_input[select])
         state = self._state[select]
         due = np.flatnonzero(k == self._next_event[select])  # -1: no event left, never a period
         if due.size:
@@ -386,11 +383,10 @@ class PumaTrackingVectorEnv(VectorEnv, EzPickle):
         self._k[select] = k
         self._state[select] = state
         q = state[:, :N_JOINTS]
-        y = _offset(q, row[:, self._output_at], self._has_output, select)
-        measurement = _offset(state, row[:, self._offset_at], self._has_measurement_offset, select)
+        y = stages.with_offset(q, row[:, self._output_at], self._has_output[select])
+        measurement = stages.with_offset(state, row[:, self._offset_at], self._has_measurement_offset[select])
         self._measurement[select] = measurement
-        # Not diverged: angles within the limits' margin, speeds within the bound. NaN compares False.
-        within = ((self._state_low <= state) & (state <= self._state_high)).all(axis=1)
+        within = stages.within_bounds(self.config, state)
         any_diverged = not within.all()
         ref_q = row[:, :N_JOINTS]
         return {
@@ -419,46 +415,41 @@ class PumaTrackingVectorEnv(VectorEnv, EzPickle):
         return state
 
     def _charge(self, terms: np.ndarray, rows: slice | np.ndarray, period: dict[str, Any]) -> None:
-        """Add one period's weighted, time-integrated cost terms to ``terms[rows]`` (see ``PumaTrackingEnv.step``).
-
-        The same operations as the single env's, in the same order, on (N,) arrays.
-        """
-        w, dt = self.reward_weights, self.control_dt
+        """Add one period's costs (:mod:`puma_envs.stages`, as the single env does) to ``terms[rows]``."""
         diverged, any_diverged = period["diverged"], period["any_diverged"]
-        error = period["error"]
-        tracking = np.minimum(np.sqrt(dot(error, error)), self._tracking_bound)
-        charged = [(_TRACKING, w["tracking"] * tracking * dt)]
-        if w["velocity"]:
-            select = period["select"]
-            velocity_error = period["state"][:, N_JOINTS:] - period["row"][:, N_JOINTS : 2 * N_JOINTS]
-            velocity_bound = self._velocity_bound[select]
-            velocity = np.minimum(np.sqrt(dot(velocity_error, velocity_error)), velocity_bound)
-            charged.append((_VELOCITY, w["velocity"] * velocity * dt))
-        tau = period["torque"]
-        effort = np.minimum(dot(tau * tau, self._effort_scale), self._effort_bound)
-        charged.append((_EFFORT, w["effort"] * effort * dt))
+        select = period["select"]
+        velocity_bound = self._velocity_bound[select]
+        velocity_error = (
+            period["state"][:, N_JOINTS:] - period["row"][:, N_JOINTS : 2 * N_JOINTS]
+            if self._velocity_charged
+            else None
+        )
+        tracking, velocity, effort = stages.period_costs(
+            self.config, period["error"], velocity_error, period["torque"], velocity_bound
+        )
+        charged = [(_TRACKING, tracking), (_EFFORT, effort)]
+        if velocity_error is not None:
+            charged.insert(1, (_VELOCITY, velocity))
         for term, cost in charged:
             # A diverged period charges only the divergence term (x - 0.0 is x, bit for bit).
             terms[rows, term] -= np.where(diverged, 0.0, cost) if any_diverged else cost
         if any_diverged:
             hit = np.flatnonzero(diverged)
             arms, k = period["arms"][hit], period["k"][hit]
-            bound = (
-                w["tracking"] * self._tracking_bound
-                + w["velocity"] * self._velocity_bound[arms]
-                + w["effort"] * self._effort_bound
-                + w["divergence"]
-            )
-            left = (self._n_steps[arms] - k + 1).astype(np.float64)
+            left = (self._n_steps[arms] - k).astype(np.float64)
             rows_hit = hit if isinstance(rows, slice) else rows[hit]
-            terms[rows_hit, _DIVERGENCE] -= left * dt * bound
+            terms[rows_hit, _DIVERGENCE] -= stages.divergence_cost(self.config, self._velocity_bound[arms], left)
 
     def _integrate_error(self, select: slice | np.ndarray, arms: np.ndarray, period: dict[str, Any]) -> None:
         """Advance the ``error_integral`` block of the arms that did not diverge (when it is observed)."""
         if not self._integrate:
             return
-        error = period["measurement"][:, :N_JOINTS] - period["row"][:, :N_JOINTS]
-        integral = self._error_integral[select] + error * self.control_dt
+        integral = stages.integrated_error(
+            self.config,
+            self._error_integral[select],
+            period["measurement"][:, :N_JOINTS],
+            period["row"][:, :N_JOINTS],
+        )
         keep = period["diverged"]
         if period["any_diverged"]:
             integral[keep] = self._error_integral[select][keep]
@@ -466,25 +457,12 @@ class PumaTrackingVectorEnv(VectorEnv, EzPickle):
 
     def _observe(self, select: slice | np.ndarray, rows: np.ndarray, diverged: np.ndarray) -> np.ndarray:
         """Observations of the ``select``ed arms from their reference rows; a diverged arm's finite and in bounds."""
-        measurement = self._measurement[select]
-        blocks = [measurement, rows]
-        for name in self._extras:
-            if name == "tracking_error":
-                q = measurement[:, :N_JOINTS]
-                preview = rows[:, 3 * N_JOINTS : 3 * N_JOINTS + N_JOINTS * self._n_preview]
-                blocks += [
-                    q - rows[:, :N_JOINTS],
-                    measurement[:, N_JOINTS:] - rows[:, N_JOINTS : 2 * N_JOINTS],
-                    preview - np.tile(q, (1, self._n_preview)),
-                ]
-            elif name == "error_integral":
-                blocks.append(self._error_integral[select])
-            else:
-                blocks.append(self._previous_action[select])
-        obs = np.concatenate(blocks, axis=1)
+        obs = stages.observation(
+            self.config, self._measurement[select], rows, self._error_integral[select], self._previous_action[select]
+        )
         if diverged.any():
             hit = np.flatnonzero(diverged)
-            obs[hit] = np.clip(np.nan_to_num(obs[hit], nan=0.0), self._obs_low, self._obs_high)
+            obs[hit] = stages.safe_observation(self._obs_low, self._obs_high, obs[hit])
         return obs
 
     def _step_infos(
@@ -515,7 +493,7 @@ class PumaTrackingVectorEnv(VectorEnv, EzPickle):
             return out
 
         infos: dict[str, Any] = {}
-        for key in _PERIOD_KEYS:
+        for key in PERIOD_KEYS:
             infos[key] = spread(last[key])
             infos[f"_{key}"] = mask.copy()
         rewards = spread(terms)
@@ -579,17 +557,3 @@ class PumaTrackingVectorEnv(VectorEnv, EzPickle):
             if scene is not None:
                 scene.close()
         self._scenes = [None] * self.num_envs
-
-
-def _offset(values: np.ndarray, offsets: np.ndarray, has: np.ndarray, select: slice | np.ndarray) -> np.ndarray:
-    """values + offsets on the rows whose arm has an offset (``has[select]``), the other rows untouched.
-
-    Untouched rather than plus zero, so a -0.0 stays -0.0 as in the single env.
-    """
-    has = has[select]
-    count = int(np.count_nonzero(has))  # one reduction, where all() and any() would be two
-    if count == has.size:
-        return values + offsets
-    if count:
-        return np.where(has[:, None], values + offsets, values)
-    return values

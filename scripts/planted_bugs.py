@@ -106,22 +106,22 @@ BUGS: tuple[Bug, ...] = (
     Bug(
         "reward tracks the true angle, not the output",
         "puma_envs/env.py",
-        "error = self._y - self._ref_q[k]",
-        "error = self._q_true - self._ref_q[k]",
+        "error = self._y - tables.ref_q[k]",
+        "error = self._q_true - tables.ref_q[k]",
         "output disturbances stop costing anything",
     ),
     Bug(
         "preview one period early",
-        "puma_envs/env.py",
-        "preview = [q[steps + k] for k in self.preview_steps]",
-        "preview = [q[steps + k - 1] for k in self.preview_steps]",
+        "puma_envs/tables.py",
+        "preview = [q[steps + k] for k in preview_steps]",
+        "preview = [q[steps + k - 1] for k in preview_steps]",
         "off-by-one in the reference preview",
     ),
     Bug(
         "divergence charge one period short",
-        "puma_envs/env.py",
-        'terms["divergence"] -= float(self._n_steps - k + 1) * dt * bound',
-        'terms["divergence"] -= float(self._n_steps - k) * dt * bound',
+        "puma_envs/stages.py",
+        "return (periods_left + 1.0) * config.control_dt * bound",
+        "return periods_left * config.control_dt * bound",
         "dying on the last period would pay",
     ),
     Bug(
@@ -134,8 +134,8 @@ BUGS: tuple[Bug, ...] = (
     Bug(
         "measurement offset one period late",
         "puma_envs/env.py",
-        "self._measurement = self._state_true + self._measurement_offset[k]",
-        "self._measurement = self._state_true + self._measurement_offset[k - 1]",
+        "self._state_true, tables.measurement_offset[k], tables.has_measurement_offset",
+        "self._state_true, tables.measurement_offset[k - 1], tables.has_measurement_offset",
         "sensor noise and output steps start one period late",
     ),
     Bug(
@@ -175,16 +175,16 @@ BUGS: tuple[Bug, ...] = (
     ),
     Bug(
         "effort normalized by the peak torque, not its square",
-        "puma_envs/env.py",
-        "self._effort_scale = 1.0 / np.asarray(PEAK_TORQUES) ** 2 / N_JOINTS",
-        "self._effort_scale = 1.0 / np.asarray(PEAK_TORQUES) / N_JOINTS",
+        "puma_envs/config.py",
+        "effort_scale = 1.0 / np.asarray(PEAK_TORQUES) ** 2 / N_JOINTS",
+        "effort_scale = 1.0 / np.asarray(PEAK_TORQUES) / N_JOINTS",
         "the effort term's units change with the joint",
     ),
     Bug(
         "error integral of the true angle",
         "puma_envs/env.py",
-        "self._error_integral = self._error_integral + (self._q_meas - self._ref_q[self._step]) * self.control_dt",
-        "self._error_integral = self._error_integral + (self._q_true - self._ref_q[self._step]) * self.control_dt",
+        "self._error_integral = stages.integrated_error(self.config, self._error_integral, self._q_meas, q_ref)",
+        "self._error_integral = stages.integrated_error(self.config, self._error_integral, self._q_true, q_ref)",
         "the error_integral observation leaks the hidden true state",
     ),
     Bug(

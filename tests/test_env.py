@@ -603,7 +603,7 @@ def test_the_divergence_charge_is_every_period_left_at_the_cost_bound() -> None:
     env = make(torque_limits=None, reward_weights=weights)
     env.reset(seed=0)
     base = env.unwrapped
-    n, dt = base._n_steps, base.control_dt
+    n, dt = base.tables.n_steps, base.control_dt
     kick = np.zeros(6)
     kick[5] = 1e5  # the 4e-5 kg m^2 wrist: beyond DIVERGENCE_SPEED within a period
     terminated, k = False, 0
@@ -788,18 +788,19 @@ def test_a_pickled_env_is_rebuilt_with_every_constructor_argument() -> None:
 
 def test_counts_and_bounds_accept_their_documented_edges() -> None:
     """Closed ends are allowed (action_repeat 1000, control_dt 0.1 s, preview 1 and 10000); limits must be > 0."""
-    from puma_envs.env import _MAX_CONTROL_DT, _MAX_PREVIEW, MAX_ACTION_REPEAT, PumaTrackingEnv
+    from puma_envs.config import MAX_ACTION_REPEAT, MAX_CONTROL_DT, MAX_PREVIEW
+    from puma_envs.env import PumaTrackingEnv
 
     PumaTrackingEnv(action_repeat=MAX_ACTION_REPEAT).close()
     PumaTrackingEnv(torque_limits=0.5, accel_limits=0.5).close()
-    PumaTrackingEnv(control_dt=_MAX_CONTROL_DT).close()
-    PumaTrackingEnv(preview_steps=(1, _MAX_PREVIEW)).close()
+    PumaTrackingEnv(control_dt=MAX_CONTROL_DT).close()
+    PumaTrackingEnv(preview_steps=(1, MAX_PREVIEW)).close()
     for bad in (
         {"torque_limits": 0.0},
         {"accel_limits": 0.0},
         {"action_repeat": MAX_ACTION_REPEAT + 1},
-        {"control_dt": _MAX_CONTROL_DT * 1.001},
-        {"preview_steps": (1, _MAX_PREVIEW + 1)},
+        {"control_dt": MAX_CONTROL_DT * 1.001},
+        {"preview_steps": (1, MAX_PREVIEW + 1)},
         {"preview_steps": (10, 10)},  # strictly increasing: a repeat is refused
     ):
         with pytest.raises(ValueError):

@@ -82,7 +82,7 @@ def _divergence_cost_per_period(env: gym.Env) -> float:
     base._measure()
     _, reward, terminated, _, info = env.step(np.zeros(N_JOINTS))
     assert terminated and reward == info["reward_terms"]["divergence"]
-    return -reward / (base._n_steps - base._step + 1) / base.control_dt
+    return -reward / (base.tables.n_steps - base._step + 1) / base.control_dt
 
 
 @pytest.mark.parametrize("torque_limits", ["default", None])

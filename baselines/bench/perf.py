@@ -149,7 +149,7 @@ def vector_rate(vector: PumaTrackingVectorEnv, periods: int) -> float:
     """
     obs, _ = vector.reset(seed=0)
     action = _holding_actions(vector, obs)
-    steps = min(max(200, periods // vector.num_envs), int(vector.envs[0]._n_steps) - 1)
+    steps = min(max(200, periods // vector.num_envs), int(vector.envs[0].tables.n_steps) - 1)
     tic = time.perf_counter()
     for _ in range(steps):
         vector.step(action)

@@ -1,0 +1,191 @@
+"""The stages of a control period, written once for one arm and for N arms.
+
+Each function takes an arm's arrays ((6,), (12,), (obs_dim,)) or a batch's
+((N, 6), (N, 12), (N, obs_dim)) and gives the same bits for row i of a batch
+as for that arm alone: the arithmetic is element by element or a fixed-order
+sum over the last axis (:mod:`puma_envs.numerics`). The single env
+(:class:`~puma_envs.env.PumaTrackingEnv`) runs them on one arm, the native
+vector env (:class:`~puma_envs.vector.PumaTrackingVectorEnv`) on its batch.
+On one arm a few primitives take Python floats (``math.sqrt``, ``min``, the
+bounds check) where numpy's small-array overhead would cost more than the
+arithmetic; the operations and their order are the same.
+"""
+
+from __future__ import annotations
+
+import math
+import operator
+from typing import Any
+
+import numpy as np
+
+from puma_envs.config import DIVERGENCE_MARGIN, DIVERGENCE_SPEED, Q_HIGH, Q_LOW, EnvConfig
+from puma_envs.constants import N_JOINTS
+from puma_envs.numerics import dot
+
+PERIOD_KEYS = ("error", "true_error", "torque", "disturbance_torque", "clipped", "saturated", "time")
+"""What one control period reports in ``info`` (and, per period, in ``info["trace"]``)."""
+
+
+def _sqrt(x: Any) -> Any:
+    return math.sqrt(x) if type(x) is float else np.sqrt(x)
+
+
+def _capped(x: Any, bound: Any) -> Any:
+    # min(x, b) is np.minimum(x, b) for every x but NaN second; x comes first here, so NaN propagates in both.
+    return min(x, bound) if type(x) is float else np.minimum(x, bound)
+
+
+def with_offset(values: np.ndarray, offsets: np.ndarray, has: Any) -> np.ndarray:
+    """values + offsets where the episode has that offset at all (``has``: a bool, or (N,) for a batch's rows).
+
+    The other rows are left as they are rather than given + 0, so a -0.0 stays -0.0.
+    """
+    if type(has) is bool:
+        return values + offsets if has else values
+    count = int(np.count_nonzero(has))  # one reduction, where all() and any() would be two
+    if count == has.size:
+        return values + offsets
+    if count:
+        return np.where(has[:, None], values + offsets, values)
+    return values
+
+
+def within_bounds(config: EnvConfig, state: np.ndarray) -> Any:
+    """Not diverged: angles within the limits' margin and speeds within the bound; NaN compares False.
+
+    Args:
+        state: True (q, qd), shape (12,) or (N, 12).
+
+    Returns:
+        A bool for one arm, shape (N,) for a batch.
+    """
+    if state.ndim == 1:
+        # On 12 Python floats: the same comparisons at a fraction of numpy's cost.
+        values = state.tolist()
+        return all(map(operator.le, config.state_low, values)) and all(map(operator.le, values, config.state_high))
+    low, high = config.state_bounds
+    return ((low <= state) & (state <= high)).all(axis=1)
+
+
+def period_costs(
+    config: EnvConfig, error: np.ndarray, velocity_error: np.ndarray | None, tau: np.ndarray, velocity_bound: Any
+) -> tuple[Any, Any, Any]:
+    """One period's weighted, time-integrated costs (tracking, velocity, effort), each w c dt >= 0.
+
+    Args:
+        error: y - q_ref (rad), shape (6,) or (N, 6).
+        velocity_error: qd - qd_ref (rad/s), or None when the velocity weight is 0 (its cost is then 0).
+        tau: Applied actuator torque (N m).
+        velocity_bound: The episode's velocity-cost bound, a float or shape (N,).
+
+    Returns:
+        Floats for one arm, shape (N,) arrays for a batch (the velocity cost 0.0 when skipped).
+    """
+    w, dt = config.reward_weights, config.control_dt
+    tracking = _capped(_sqrt(dot(error, error)), config.tracking_bound)
+    velocity: Any = 0.0
+    if velocity_error is not None:
+        velocity = w["velocity"] * _capped(_sqrt(dot(velocity_error, velocity_error)), velocity_bound) * dt
+    # Only an unsaturated outer loop can exceed the effort bound; the cap keeps the bound true.
+    effort = _capped(dot(tau * tau, config.effort_scale), config.effort_bound)
+    return w["tracking"] * tracking * dt, velocity, w["effort"] * effort * dt
+
+
+def divergence_cost(config: EnvConfig, velocity_bound: Any, periods_left: Any) -> Any:
+    """The charge of a diverging period: (periods left + 1) dt times the bound of any period's weighted cost.
+
+    A diverged state has no meaningful error, so it pays this period and every
+    period left at the bound (joint range + margin + output offset; speed bound;
+    saturation) plus the divergence weight: dying early never pays.
+
+    Args:
+        velocity_bound: The episode's velocity-cost bound (float or (N,)).
+        periods_left: Periods of the episode after this one, n_steps - k (int or (N,) floats).
+    """
+    w = config.reward_weights
+    bound = (
+        w["tracking"] * config.tracking_bound
+        + w["velocity"] * velocity_bound
+        + w["effort"] * config.effort_bound
+        + w["divergence"]
+    )
+    return (periods_left + 1.0) * config.control_dt * bound
+
+
+def observation(
+    config: EnvConfig,
+    measurement: np.ndarray,
+    ref_row: np.ndarray,
+    error_integral: np.ndarray,
+    previous_action: np.ndarray,
+) -> np.ndarray:
+    """The observation: measurement, reference row, then the extras (:data:`~puma_envs.config.OBSERVATION_EXTRAS`).
+
+    Args:
+        measurement: Measured (q, qd), shape (12,) or (N, 12).
+        ref_row: The period's reference row (``EpisodeTables.ref_rows``), (width,) or (N, width).
+        error_integral: Integral of measured q - q_ref since reset (rad s).
+        previous_action: The last action, clipped to the box.
+    """
+    extras = config.observation_extras
+    if not extras:
+        return np.concatenate((measurement, ref_row), axis=-1)
+    blocks = [measurement, ref_row]
+    for name in extras:
+        if name == "tracking_error":
+            q = measurement[..., :N_JOINTS]
+            n_preview = len(config.preview_steps)
+            preview = ref_row[..., 3 * N_JOINTS : 3 * N_JOINTS + N_JOINTS * n_preview]
+            blocks += [
+                q - ref_row[..., :N_JOINTS],
+                measurement[..., N_JOINTS:] - ref_row[..., N_JOINTS : 2 * N_JOINTS],
+                preview - np.tile(q, (1,) * (q.ndim - 1) + (n_preview,)),
+            ]
+        elif name == "error_integral":
+            blocks.append(error_integral)
+        else:
+            blocks.append(previous_action)
+    return np.concatenate(blocks, axis=-1)
+
+
+def safe_observation(low: np.ndarray, high: np.ndarray, obs: np.ndarray) -> np.ndarray:
+    """A diverged episode's last observation made finite and in the box: NaN -> 0, the rest clipped."""
+    return np.clip(np.nan_to_num(obs, nan=0.0), low, high)
+
+
+def held_action(config: EnvConfig, action: np.ndarray) -> np.ndarray:
+    """The action as the ``previous_action`` block shows it: clipped to the box the observation space promises."""
+    bound = config.action_bound
+    return np.minimum(np.maximum(action, -bound), bound)
+
+
+def integrated_error(config: EnvConfig, integral: np.ndarray, q_measured: np.ndarray, q_ref: np.ndarray) -> np.ndarray:
+    """The ``error_integral`` block one period on: integral + (measured q - q_ref) dt."""
+    return integral + (q_measured - q_ref) * config.control_dt
+
+
+def divergence_reason(state: np.ndarray) -> str:
+    """Why a true state (q, qd), shape (12,), counts as diverged (``info["termination_reason"]``)."""
+    q, qd = state[:N_JOINTS], state[N_JOINTS:]
+    if not np.isfinite(state).all():
+        return "non-finite joint state"
+    beyond = (q < Q_LOW) | (q > Q_HIGH)
+    if beyond.any():
+        joints = (np.flatnonzero(beyond) + 1).tolist()
+        return f"joint(s) {joints} more than {DIVERGENCE_MARGIN:.3f} rad beyond their limits"
+    joints = (np.flatnonzero(np.abs(qd) > DIVERGENCE_SPEED) + 1).tolist()
+    return f"joint(s) {joints} faster than {DIVERGENCE_SPEED} rad/s"
+
+
+def due_payloads(events: list[tuple[int, float, float]], step: int) -> tuple[list[tuple[float, float]], int]:
+    """Take the payload events due at control period ``step`` off the front of ``events`` (sorted, in place).
+
+    Returns:
+        The (mass kg, offset m) of each, in order, and the step of the next event (-1: none left).
+    """
+    due = []
+    while events and events[0][0] == step:
+        _, mass, offset = events.pop(0)
+        due.append((mass, offset))
+    return due, events[0][0] if events else -1
