@@ -440,8 +440,7 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         truncated = self._step >= self._tables.n_steps and not diverged
         self._done = diverged or truncated
         info = self._step_info(actuation, disturbance, error, terms, trace)
-        # Left to right, as written: Python 3.12's sum() of floats compensates its rounding.
-        reward = 0.0 + terms["tracking"] + terms["velocity"] + terms["effort"] + terms["divergence"]
+        reward = stages.total_reward(terms["tracking"], terms["velocity"], terms["effort"], terms["divergence"])
         if self.render_mode == "human":
             self.render()  # Gymnasium's convention: the window follows every step
         if diverged:

@@ -92,6 +92,14 @@ def period_costs(
     return w["tracking"] * tracking * dt, velocity, w["effort"] * effort * dt
 
 
+def total_reward(tracking: Any, velocity: Any, effort: Any, divergence: Any) -> Any:
+    """The reward from its terms (floats, or (N,) arrays), added left to right as written.
+
+    Not ``sum()``: from Python 3.12 it compensates float rounding, so the bits would depend on the Python.
+    """
+    return 0.0 + tracking + velocity + effort + divergence
+
+
 def divergence_cost(config: EnvConfig, velocity_bound: Any, periods_left: Any) -> Any:
     """The charge of a diverging period: (periods left + 1) dt times the bound of any period's weighted cost.
 

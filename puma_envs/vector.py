@@ -340,11 +340,9 @@ class PumaTrackingVectorEnv(VectorEnv, EzPickle):
             self._previous_action[select] = stages.held_action(self.config, actions)
         k = self._k[select]
         self._returns[select] += terms
-        reward = 0.0 + terms[:, _TRACKING]
-        reward += terms[:, _VELOCITY]
-        reward += terms[:, _EFFORT]
-        reward += terms[:, _DIVERGENCE]
-        rewards[select] = reward
+        rewards[select] = stages.total_reward(
+            terms[:, _TRACKING], terms[:, _VELOCITY], terms[:, _EFFORT], terms[:, _DIVERGENCE]
+        )
         terminated[select] = diverged
         truncated[select] = (k >= self._n_steps[select]) & ~diverged
         # One period: its gathered rows are the observation's; otherwise arms stopped at different periods.

@@ -244,7 +244,7 @@ def test_entropy_and_residual_cost_options_are_validated_and_recorded() -> None:
 
 
 def _config(**changes: object) -> object:
-    from baselines.learning.train import TrainConfig
+    from baselines.learning.config import TrainConfig
 
     values: dict = {
         "algo": "sac",
@@ -313,7 +313,7 @@ def test_uniform_warmup_is_sb3s_and_the_actor_moves_after_its_delay(tmp_path: Pa
 )
 def test_entropy_coefficients_parse(text: str, expected: object) -> None:
     """--ent-coef takes SB3's forms: 'auto', 'auto_X' and a fixed number."""
-    from baselines.learning.train import parse_ent_coef
+    from baselines.learning.config import parse_ent_coef
 
     assert parse_ent_coef(text) == expected
 
@@ -321,7 +321,7 @@ def test_entropy_coefficients_parse(text: str, expected: object) -> None:
 @pytest.mark.parametrize("text", ["", "autox", "auto_", "auto_-1", "0", "-0.1", "nan", "inf", "auto_nan"])
 def test_bad_entropy_coefficients_are_refused(text: str) -> None:
     """A malformed --ent-coef is a ValueError naming the three allowed forms."""
-    from baselines.learning.train import parse_ent_coef
+    from baselines.learning.config import parse_ent_coef
 
     with pytest.raises(ValueError, match="'auto', 'auto_X'"):
         parse_ent_coef(text)

@@ -121,7 +121,7 @@ def test_puma_train_refuses_what_the_native_env_cannot_run(
 
 def test_auto_picks_native_only_where_it_runs_and_pays() -> None:
     """--vec-env auto: native for a pure learner from NATIVE_MIN_ENVS envs on; DummyVecEnv below or for a residual."""
-    from baselines.learning.train import NATIVE_MIN_ENVS
+    from baselines.learning.config import NATIVE_MIN_ENVS
 
     base = {"residual_on": None, "residual_budget": None, "residual_init": "default"}
     assert not _config(algo="ppo", **base).native  # PPO's default 4 envs: the single envs are as fast

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 import puma_envs
-from baselines.learning.train import TRAIN_REWARD_WEIGHTS
+from baselines.learning.config import TRAIN_REWARD_WEIGHTS
 from puma_envs.env import OBSERVATION_EXTRAS
 
 yaml = pytest.importorskip("yaml")

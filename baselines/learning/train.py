@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import functools
 import json
 import os
 import platform
@@ -26,7 +25,6 @@ import subprocess
 import sys
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -34,12 +32,17 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-import puma_envs
 from baselines.evaluate import run_episode
-from baselines.learning.action_scale import physical_action_scale
+from baselines.learning.config import (
+    ENTROPY_ALGORITHMS,
+    NOMINAL_SCENARIO,
+    TRAIN_SCENARIO,
+    TrainConfig,
+    add_arguments,
+    from_arguments,
+)
 from baselines.learning.exported import evaluation_setup, fixed_order, numerics_of
 from baselines.learning.learned import (
-    ALGORITHMS,
     MANIFEST,
     MODEL_ZIP,
     LearnedPolicy,
@@ -48,405 +51,39 @@ from baselines.learning.learned import (
     content_sha256,
     sha256_of,
 )
-from baselines.learning.stack import RESIDUAL_CHOICES, PolicyStack
-from controllers.registry import STIFF_BASES, residual_budget_acceleration
-from controllers.residual import ResidualCost, residual_fractions
+from controllers.residual import ResidualCost
 from puma_envs.constants import N_JOINTS
-from puma_envs.env import ACTION_MODES, MAX_ACTION_REPEAT, OBSERVATION_EXTRAS
 from puma_envs.mix import ScenarioMix
-from puma_envs.vector import MAX_NUM_ENVS
-
-TRAIN_SCENARIO = "train"
-NOMINAL_SCENARIO = "train-nominal"
-VALIDATION_SEEDS = tuple(range(900, 920))
-"""Seeds of the ``train`` scenario held out for validation during training: disjoint
-from the training seeds (below 900) and from the evaluation suites (1000 and up)."""
-
-MAX_TRAIN_SEED = 899
 
 RESUME_SEED_STRIDE = 100_000
 """Env seed offset per resume (see :func:`make_training_env`)."""
 
-TRAIN_REWARD_WEIGHTS = {"tracking": 100.0, "velocity": 0.0, "effort": 0.1, "divergence": 100.0}
-"""The env's default weights x 100: with a 10 ms policy period a 0.05 rad error
-then costs ~0.05 per step, a scale SAC's entropy tuning and the critics handle
-well (the default weights give ~5e-4). Ratios between the terms are the default's."""
-
-TORQUE_ACCEL_SCALE = 4000.0
-"""Torque-mode networks: one unit of action is ~this acceleration per joint (rad/s^2;
-see :class:`~baselines.learning.stack.PolicyStack`). 4000 lets joint 5 hold a 3 kg payload
-(2.9 N m) and keeps an exploring joint 6 near 0.16 N m."""
-
-ENV_IDS = {
-    mode: next(env_id for env_id, kwargs in puma_envs.ENV_IDS.items() if kwargs == {"action_mode": mode})
-    for mode in ACTION_MODES
-}
-"""The base env id of each action mode (the scenario is passed as a keyword)."""
 CHECKPOINT = "checkpoint"
 BEST = "best"
 BEST_JSON = "best.json"
 
 
-@dataclass(frozen=True)
-class TrainConfig:
-    """One training run; equal configs resume each other.
-
-    Attributes: as the ``puma-train`` options of the same names.
-    """
-
-    algo: str
-    action_mode: str
-    residual_on: str | None
-    residual_fraction: float | tuple[float, ...]
-    timesteps: int
-    seed: int
-    action_repeat: int
-    net: tuple[int, ...]
-    eval_every: int
-    validation_episodes: int
-    checkpoint_every: int
-    buffer_size: int
-    learning_starts: int
-    nominal_fraction: float = 0.0
-    residual_init: str = "default"
-    residual_cost: float = 0.0
-    ent_coef: str | float = "auto"
-    residual_budget: float | None = None
-    warmup: str = "uniform"
-    actor_delay: int = 0
-    target_std: float | None = None
-    action_scale: str = "box"
-    n_envs: int | None = None
-    vec_env: str = "auto"
-
-    @property
-    def envs(self) -> int:
-        """Training envs stepped side by side: ``n_envs``, or the algorithm's default (:func:`n_training_envs`)."""
-        return self.n_envs if self.n_envs is not None else n_training_envs(self.algo)
-
-    @property
-    def native(self) -> bool:
-        """Whether training steps the native vector env (``vec_env``; ``auto``: if it can, from NATIVE_MIN_ENVS on)."""
-        if self.vec_env == "dummy":
-            return False
-        return self.vec_env == "native" or (native_vector_reason(self) is None and self.envs >= NATIVE_MIN_ENVS)
-
-    def stack(self) -> PolicyStack:
-        kwargs: dict[str, Any] = {
-            "scenario": TRAIN_SCENARIO,
-            "action_repeat": self.action_repeat,
-            "observation_extras": OBSERVATION_EXTRAS,
-            "reward_weights": dict(TRAIN_REWARD_WEIGHTS),
-        }
-        torque_scale = TORQUE_ACCEL_SCALE if self.action_mode == "torque" and self.residual_on is None else None
-        accel = None
-        if self.residual_on is not None and self.residual_budget is not None:
-            accel = tuple(residual_budget_acceleration(self.residual_on, self.residual_budget).tolist())
-        network = None
-        if self.action_scale == "physics":
-            network = tuple(_physical_scale().tolist())
-        return PolicyStack(
-            ENV_IDS[self.action_mode], kwargs, self.residual_on, self.residual_fraction, torque_scale, accel, network
-        )
-
-    def to_json(self) -> dict[str, Any]:
-        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.__dict__.items()}
-
-    @classmethod
-    def from_json(cls, raw: dict[str, Any]) -> TrainConfig:
-        """Back from :meth:`to_json` (lists become tuples again)."""
-        values: dict[str, Any] = {k: (tuple(v) if isinstance(v, list) else v) for k, v in raw.items()}
-        return cls(**values)
-
-    def command(self, out: Path) -> str:
-        """The ``puma-train`` command of this config, every option explicit."""
-        args = ["puma-train", "--algo", self.algo, "--action-mode", self.action_mode]
-        if self.residual_on is not None:
-            args += ["--residual-on", self.residual_on]
-            if self.residual_budget is not None:
-                args += ["--residual-budget", repr(self.residual_budget)]
-            else:
-                fraction = self.residual_fraction
-                text = ",".join(map(repr, fraction)) if isinstance(fraction, tuple) else repr(fraction)
-                args += ["--residual-fraction", text]
-        args += ["--timesteps", str(self.timesteps), "--seed", str(self.seed), "--out", str(out)]
-        args += ["--action-repeat", str(self.action_repeat), "--net", ",".join(map(str, self.net))]
-        args += ["--eval-every", str(self.eval_every), "--validation-episodes", str(self.validation_episodes)]
-        args += ["--checkpoint-every", str(self.checkpoint_every), "--buffer-size", str(self.buffer_size)]
-        args += ["--learning-starts", str(self.learning_starts), "--nominal-fraction", repr(self.nominal_fraction)]
-        if self.residual_init != "default":
-            args += ["--residual-init", self.residual_init]
-        if self.residual_cost:
-            args += ["--residual-cost", repr(self.residual_cost)]
-        if self.ent_coef != "auto":
-            args += ["--ent-coef", self.ent_coef if isinstance(self.ent_coef, str) else repr(self.ent_coef)]
-        if self.target_std is not None:
-            args += ["--target-std", repr(self.target_std)]
-        if self.warmup != "uniform":
-            args += ["--warmup", self.warmup]
-        if self.actor_delay:
-            args += ["--actor-delay", str(self.actor_delay)]
-        if self.action_scale != "box":
-            args += ["--action-scale", self.action_scale]
-        if self.n_envs is not None:
-            args += ["--n-envs", str(self.n_envs)]
-        if self.vec_env != "auto":
-            args += ["--vec-env", self.vec_env]
-        return shlex.join(args)
-
-    def validation_pairs(self) -> list[tuple[str, int]]:
-        """Validation episodes: ``train`` seeds, plus nominal ones in proportion when training mixes them in."""
-        pairs = [(TRAIN_SCENARIO, s) for s in VALIDATION_SEEDS[: self.validation_episodes]]
-        if self.nominal_fraction > 0:
-            n = max(1, round(self.validation_episodes * self.nominal_fraction))
-            pairs += [(NOMINAL_SCENARIO, s) for s in VALIDATION_SEEDS[:n]]
-        return pairs
-
-
 def parse_args(argv: Sequence[str] | None) -> tuple[TrainConfig, Path, bool]:
+    """``puma-train``'s options: a checked :class:`~baselines.learning.config.TrainConfig`, the output, progress."""
     parser = argparse.ArgumentParser(
         prog="puma-train", description="Train an SB3 agent on the puma-envs train scenario"
     )
-    parser.add_argument("--algo", choices=ALGORITHMS, required=True)
-    parser.add_argument("--action-mode", choices=sorted(ENV_IDS), default="outer_loop")
-    parser.add_argument("--residual-on", choices=RESIDUAL_CHOICES, default=None, help="learn a residual on this law")
-    parser.add_argument(
-        "--residual-fraction",
-        default=None,
-        help="residual bound as a fraction of peak torque: one number, or 6 comma-separated (one per joint);"
-        " default 0.25",
-    )
-    parser.add_argument("--timesteps", type=int, required=True, help="total policy steps (env.step calls)")
-    parser.add_argument("--seed", type=int, default=0, help=f"training seed, 0-{MAX_TRAIN_SEED}")
     parser.add_argument("--out", type=Path, required=True, help="output directory (rerun to resume)")
-    parser.add_argument("--action-repeat", type=int, default=10, help="control periods per action (1 ms each)")
-    parser.add_argument("--net", default="256,256", help="hidden layer sizes, comma-separated")
-    parser.add_argument("--eval-every", type=int, default=20_000, help="policy steps between validations")
-    parser.add_argument("--validation-episodes", type=int, default=5, help=f"1-{len(VALIDATION_SEEDS)}")
-    parser.add_argument("--checkpoint-every", type=int, default=25_000, help="policy steps between checkpoints")
-    parser.add_argument("--buffer-size", type=int, default=300_000, help="replay buffer (SAC, TD3)")
-    parser.add_argument("--learning-starts", type=int, default=5_000, help="random steps first (SAC, TD3)")
-    parser.add_argument(
-        "--nominal-fraction",
-        type=float,
-        default=0.0,
-        help=f"share of training episodes drawn from {NOMINAL_SCENARIO} instead of {TRAIN_SCENARIO}, [0, 1)",
-    )
-    parser.add_argument(
-        "--residual-init",
-        choices=RESIDUAL_INITS,
-        default="default",
-        help="zero: the actor's mean starts at exactly 0 with a small spread, so a residual starts off"
-        " (a pure learner starts with no outer-loop acceleration: the nominal linearizer alone)",
-    )
-    parser.add_argument(
-        "--residual-cost",
-        type=float,
-        default=0.0,
-        help="reward cost w * mean(a^2) per second on the network's residual action a in [-1, 1]^6",
-    )
-    parser.add_argument(
-        "--residual-budget",
-        type=float,
-        default=None,
-        help="residual bound as an error budget (rad): budget * K_P of the base law per joint (rad/s^2), so no"
-        f" residual moves the nominal arm more than the budget; bases {list(STIFF_BASES)}",
-    )
-    parser.add_argument(
-        "--ent-coef",
-        default="auto",
-        help="SAC/TQC/CrossQ entropy coefficient: 'auto' (tuned from 1), 'auto_X' (tuned from X) or a fixed number",
-    )
-    parser.add_argument(
-        "--target-std",
-        type=float,
-        default=None,
-        help="SAC/TQC/CrossQ: tune the entropy to that of a Gaussian with this std per action (in [-1, 1] units)",
-    )
-    parser.add_argument(
-        "--warmup",
-        choices=WARMUPS,
-        default="uniform",
-        help="the first --learning-starts steps: uniform random actions (SB3) or the initial policy's own",
-    )
-    parser.add_argument(
-        "--actor-delay",
-        type=int,
-        default=0,
-        help="SAC/TQC/CrossQ: critic-only updates (actor and entropy frozen) until this many steps",
-    )
-    parser.add_argument(
-        "--action-scale",
-        choices=ACTION_SCALES,
-        default="box",
-        help="outer-loop pure learners: a network action of 1 is the whole action box, or 'physics':"
-        " 1.5x the largest acceleration ctc commands per joint on train episodes (baselines.learning.action_scale)",
-    )
-    parser.add_argument(
-        "--n-envs",
-        type=int,
-        default=None,
-        help=f"training envs stepped side by side, 1-{MAX_NUM_ENVS}; default 4 for PPO, 1 otherwise",
-    )
-    parser.add_argument(
-        "--vec-env",
-        choices=VEC_ENVS,
-        default="auto",
-        help="how the envs are stepped: 'native' (puma_envs' vector env, one batch), 'dummy' (SB3's DummyVecEnv"
-        " of single envs, needed by residual stacks and --nominal-fraction) or 'auto' (native whenever it can"
-        f" and there are at least {NATIVE_MIN_ENVS} envs)",
-    )
+    add_arguments(parser)
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
-    if args.n_envs is not None and not 1 <= args.n_envs <= MAX_NUM_ENVS:
-        parser.error(f"--n-envs must be in [1, {MAX_NUM_ENVS}], got {args.n_envs}")
-    if args.timesteps < 1:
-        parser.error("--timesteps must be >= 1")
-    if args.residual_fraction is not None and args.residual_on is None:
-        parser.error("--residual-fraction needs --residual-on")
-    if args.residual_init != "default" and args.residual_on is None and args.action_scale == "box":
-        parser.error("--residual-init needs --residual-on or --action-scale physics")
-    if args.residual_cost != 0.0 and args.residual_on is None:
-        parser.error("--residual-cost needs --residual-on")
-    if not (np.isfinite(args.residual_cost) and args.residual_cost >= 0.0):
-        parser.error(f"--residual-cost must be a finite number >= 0, got {args.residual_cost}")
-    entropy_options = args.ent_coef != "auto" or args.target_std is not None or args.actor_delay != 0
-    if entropy_options and args.algo not in ENTROPY_ALGORITHMS:
-        parser.error(f"--ent-coef, --target-std and --actor-delay apply to {list(ENTROPY_ALGORITHMS)}, not {args.algo}")
     try:
-        ent_coef = parse_ent_coef(args.ent_coef)
+        config = from_arguments(args)
     except ValueError as exc:
-        parser.error(f"--ent-coef: {exc}")
-    if args.target_std is not None and not (np.isfinite(args.target_std) and 0.0 < args.target_std <= 1.0):
-        parser.error(f"--target-std must be in (0, 1], got {args.target_std}")
-    if args.target_std is not None and not isinstance(ent_coef, str):
-        parser.error("--target-std needs a tuned entropy coefficient (--ent-coef auto or auto_X)")
-    if args.actor_delay < 0:
-        parser.error("--actor-delay must be >= 0")
-    if args.warmup == "policy" and args.algo not in OFF_POLICY:
-        parser.error(f"--warmup applies to {list(OFF_POLICY)}, not {args.algo}")
-    if args.action_scale != "box" and (args.residual_on is not None or args.action_mode != "outer_loop"):
-        parser.error("--action-scale physics applies to outer_loop pure learners (no --residual-on)")
-    if args.residual_budget is not None:
-        if args.residual_on is None:
-            parser.error("--residual-budget needs --residual-on")
-        if args.residual_fraction is not None:
-            parser.error("give --residual-budget or --residual-fraction, not both")
-        if args.action_mode != "outer_loop":
-            parser.error("--residual-budget bounds an outer-loop residual (--action-mode outer_loop)")
-        try:
-            residual_budget_acceleration(args.residual_on, args.residual_budget)
-        except ValueError as exc:
-            parser.error(f"--residual-budget: {exc}")
-    try:
-        parts = [float(x) for x in (args.residual_fraction or "0.25").split(",")]
-        fraction: float | tuple[float, ...] = parts[0] if len(parts) == 1 else tuple(parts)
-        residual_fractions(fraction)
-    except ValueError as exc:
-        parser.error(f"--residual-fraction: {exc}")
-    if not 0.0 <= args.nominal_fraction < 1.0:
-        parser.error("--nominal-fraction must be in [0, 1)")
-    if not 1 <= args.validation_episodes <= len(VALIDATION_SEEDS):
-        parser.error(f"--validation-episodes must be in [1, {len(VALIDATION_SEEDS)}]")
-    for name in ("action_repeat", "eval_every", "checkpoint_every", "buffer_size"):
-        if getattr(args, name) < 1:
-            parser.error(f"--{name.replace('_', '-')} must be >= 1")
-    if args.action_repeat > MAX_ACTION_REPEAT:
-        parser.error(f"--action-repeat must be in [1, {MAX_ACTION_REPEAT}]")
-    if args.learning_starts < 0:
-        parser.error("--learning-starts must be >= 0")
-    try:
-        net = tuple(int(x) for x in args.net.split(","))
-    except ValueError:
-        parser.error(f"--net must be comma-separated positive integers, got {args.net!r}")
-    if not net or any(n < 1 for n in net):
-        parser.error(f"--net must be comma-separated positive integers, got {args.net!r}")
-    config = TrainConfig(
-        algo=args.algo,
-        action_mode=args.action_mode,
-        residual_on=args.residual_on,
-        residual_fraction=fraction,
-        timesteps=args.timesteps,
-        seed=args.seed,
-        action_repeat=args.action_repeat,
-        net=net,
-        eval_every=args.eval_every,
-        validation_episodes=args.validation_episodes,
-        checkpoint_every=args.checkpoint_every,
-        buffer_size=args.buffer_size,
-        learning_starts=args.learning_starts,
-        nominal_fraction=float(args.nominal_fraction),
-        residual_init=args.residual_init,
-        residual_cost=float(args.residual_cost),
-        ent_coef=ent_coef,
-        residual_budget=args.residual_budget,
-        warmup=args.warmup,
-        actor_delay=args.actor_delay,
-        target_std=args.target_std,
-        action_scale=args.action_scale,
-        n_envs=args.n_envs,
-        vec_env=args.vec_env,
-    )
-    # Env i of a vector is seeded seed + i: every one must stay below the validation seeds.
-    max_seed = MAX_TRAIN_SEED - (config.envs - 1)
-    if not 0 <= config.seed <= max_seed:
-        parser.error(
-            f"--seed must be in [0, {max_seed}] for {args.algo} (seeds from 900 are validation and evaluation)"
-        )
-    if config.vec_env == "native" and (reason := native_vector_reason(config)) is not None:
-        parser.error(f"--vec-env native: {reason}; use --vec-env dummy or auto")
+        parser.error(str(exc))
     return config, args.out, not args.no_progress
 
-
-def parse_ent_coef(text: str) -> str | float:
-    """An entropy coefficient option: 'auto', 'auto_X' with X > 0, or a number > 0.
-
-    Raises:
-        ValueError: For anything else (the message says what is allowed).
-    """
-    message = f"must be 'auto', 'auto_X' (tuned, starting at X > 0) or a number > 0; got {text!r}"
-    if text == "auto":
-        return text
-    try:
-        value = float(text[len("auto_") :] if text.startswith("auto_") else text)
-    except ValueError:
-        raise ValueError(message) from None
-    if not (np.isfinite(value) and value > 0.0):
-        raise ValueError(message)
-    return f"auto_{value!r}" if text.startswith("auto_") else value
-
-
-def n_training_envs(algo: str) -> int:
-    """Envs stepped side by side in training: four for PPO (on-policy batches), one otherwise."""
-    return 4 if algo == "ppo" else 1
-
-
-VEC_ENVS = ("auto", "native", "dummy")
-"""How ``puma-train`` steps its envs (``--vec-env``)."""
-
-NATIVE_MIN_ENVS = 16
-"""``--vec-env auto`` uses the native vector env from this many envs on, where PPO
-through it measured faster than through DummyVecEnv (``puma-bench perf``,
-docs/performance.md); with fewer arms the batch saves about what it costs."""
 
 MONITOR_KEYWORDS = ("return_tracking", "return_effort", "return_divergence")
 """Info keys the training monitor logs per episode."""
 
 NATIVE_MONITOR = "monitor_vec"
 """The native vector env's monitor file (every env's episodes; ``monitor_0`` holds env 0's of a DummyVecEnv)."""
-
-
-def native_vector_reason(config: TrainConfig) -> str | None:
-    """Why this config cannot train on the native vector env, or None if it can.
-
-    The native env runs the bare arms: an inner loop per arm (a residual's
-    law) and per-env wrappers that change episodes or rewards are single-env.
-    """
-    if config.residual_on is not None:
-        return "a residual stack runs its classical law inside each single env"
-    if config.nominal_fraction > 0:
-        return "--nominal-fraction mixes scenarios per single env (ScenarioMix)"
-    return None
 
 
 def make_training_env(config: TrainConfig, out: Path, resumes: int = 0, scenario: str | None = None) -> Any:
@@ -506,26 +143,6 @@ def make_training_env(config: TrainConfig, out: Path, resumes: int = 0, scenario
     return venv
 
 
-ENTROPY_ALGORITHMS = ("sac", "tqc", "crossq")
-"""Algorithms with an entropy coefficient (``--ent-coef``)."""
-
-OFF_POLICY = (*ENTROPY_ALGORITHMS, "td3")
-"""Algorithms with a replay buffer and ``learning_starts``."""
-
-ACTION_SCALES = ("box", "physics")
-"""How a pure outer-loop learner's action is scaled (``puma-train --action-scale``)."""
-
-
-@functools.cache
-def _physical_scale() -> np.ndarray:
-    """:func:`~baselines.learning.action_scale.physical_action_scale` with its defaults, measured once per process."""
-    return physical_action_scale()
-
-
-WARMUPS = ("uniform", "policy")
-"""What acts during ``learning_starts`` (``puma-train --warmup``)."""
-
-
 def gaussian_entropy(std: float, dims: int = N_JOINTS) -> float:
     """Differential entropy (nats) of an isotropic Gaussian with this std in ``dims`` dimensions."""
     return float(dims * (0.5 * np.log(2.0 * np.pi * np.e) + np.log(std)))
@@ -567,9 +184,6 @@ def training_class(config: TrainConfig) -> Any:
     WarmStarted.__name__ = WarmStarted.__qualname__ = f"WarmStarted{base.__name__}"
     return WarmStarted
 
-
-RESIDUAL_INITS = ("default", "zero")
-"""Initial actors ``puma-train --residual-init`` offers."""
 
 ZERO_INIT_LOG_STD = -3.0
 """Initial log-std of a zero-initialized actor (std 0.05 in the [-1, 1] action box): exploration

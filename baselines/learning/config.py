@@ -1,0 +1,447 @@
+"""``puma-train``'s configuration: :class:`TrainConfig`, each option declared once, checked once.
+
+Every field carries its command-line option in its metadata (:func:`option`):
+the help text, the choices, how a string from the command line becomes the
+value and how the value is written back. ``puma-train``'s parser
+(:func:`add_arguments`), the recorded command (:meth:`TrainConfig.command`)
+and the cross-option rules (:meth:`TrainConfig.__post_init__`) all read them,
+so a config built in code is checked exactly as the command line is, and
+raises the same message.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import functools
+import shlex
+from collections.abc import Callable, Sequence
+from dataclasses import MISSING, dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import puma_envs
+from baselines.learning.action_scale import physical_action_scale
+from baselines.learning.learned import ALGORITHMS
+from baselines.learning.stack import RESIDUAL_CHOICES, PolicyStack
+from controllers.registry import STIFF_BASES, residual_budget_acceleration
+from controllers.residual import residual_fractions
+from puma_envs.config import ACTION_MODES, MAX_ACTION_REPEAT, OBSERVATION_EXTRAS
+from puma_envs.vector import MAX_NUM_ENVS
+
+TRAIN_SCENARIO = "train"
+NOMINAL_SCENARIO = "train-nominal"
+VALIDATION_SEEDS = tuple(range(900, 920))
+"""Seeds of the ``train`` scenario held out for validation during training: disjoint
+from the training seeds (below 900) and from the evaluation suites (1000 and up)."""
+
+MAX_TRAIN_SEED = 899
+
+TRAIN_REWARD_WEIGHTS = {"tracking": 100.0, "velocity": 0.0, "effort": 0.1, "divergence": 100.0}
+"""The env's default weights x 100: with a 10 ms policy period a 0.05 rad error
+then costs ~0.05 per step, a scale SAC's entropy tuning and the critics handle
+well (the default weights give ~5e-4). Ratios between the terms are the default's."""
+
+TORQUE_ACCEL_SCALE = 4000.0
+"""Torque-mode networks: one unit of action is ~this acceleration per joint (rad/s^2;
+see :class:`~baselines.learning.stack.PolicyStack`). 4000 lets joint 5 hold a 3 kg payload
+(2.9 N m) and keeps an exploring joint 6 near 0.16 N m."""
+
+ENV_IDS = {
+    mode: next(env_id for env_id, kwargs in puma_envs.ENV_IDS.items() if kwargs == {"action_mode": mode})
+    for mode in ACTION_MODES
+}
+"""The base env id of each action mode (the scenario is passed as a keyword)."""
+
+ENTROPY_ALGORITHMS = ("sac", "tqc", "crossq")
+"""Algorithms with an entropy coefficient (``--ent-coef``)."""
+
+OFF_POLICY = (*ENTROPY_ALGORITHMS, "td3")
+"""Algorithms with a replay buffer and ``learning_starts``."""
+
+ACTION_SCALES = ("box", "physics")
+"""How a pure outer-loop learner's action is scaled (``puma-train --action-scale``)."""
+
+WARMUPS = ("uniform", "policy")
+"""What acts during ``learning_starts`` (``puma-train --warmup``)."""
+
+RESIDUAL_INITS = ("default", "zero")
+"""Initial actors ``puma-train --residual-init`` offers."""
+
+VEC_ENVS = ("auto", "native", "dummy")
+"""How ``puma-train`` steps its envs (``--vec-env``)."""
+
+NATIVE_MIN_ENVS = 16
+"""``--vec-env auto`` uses the native vector env from this many envs on, where PPO
+through it measured faster than through DummyVecEnv (``puma-bench perf``,
+docs/performance.md); with fewer arms the batch saves about what it costs."""
+
+DEFAULT_RESIDUAL_FRACTION = 0.25
+"""A residual's default bound, as a fraction of each joint's peak torque."""
+
+
+def parse_ent_coef(text: str) -> str | float:
+    """An entropy coefficient option: 'auto', 'auto_X' with X > 0, or a number > 0.
+
+    Raises:
+        ValueError: For anything else (the message says what is allowed).
+    """
+    message = f"must be 'auto', 'auto_X' (tuned, starting at X > 0) or a number > 0; got {text!r}"
+    if text == "auto":
+        return text
+    try:
+        value = float(text[len("auto_") :] if text.startswith("auto_") else text)
+    except ValueError:
+        raise ValueError(message) from None
+    if not (np.isfinite(value) and value > 0.0):
+        raise ValueError(message)
+    return f"auto_{value!r}" if text.startswith("auto_") else value
+
+
+def _parse_net(text: str) -> tuple[int, ...]:
+    try:
+        return tuple(int(x) for x in text.split(","))
+    except ValueError:
+        raise ValueError(f"--net must be comma-separated positive integers, got {text!r}") from None
+
+
+def _parse_fraction(text: str) -> float | tuple[float, ...]:
+    try:
+        parts = [float(x) for x in text.split(",")]
+    except ValueError:
+        raise ValueError(f"--residual-fraction: one number or 6 comma-separated ones, got {text!r}") from None
+    return parts[0] if len(parts) == 1 else tuple(parts)
+
+
+def _join(values: Any) -> str:
+    return ",".join(map(repr if isinstance(values[0], float) else str, values))
+
+
+def _write(value: Any) -> str:
+    if isinstance(value, tuple):
+        return _join(value)
+    return repr(value) if isinstance(value, float) else str(value)
+
+
+def option(
+    default: Any = MISSING,
+    *,
+    help: str,
+    choices: Sequence[str] | None = None,
+    kind: Callable[[str], Any] = str,
+) -> Any:
+    """A :class:`TrainConfig` field and its ``puma-train`` option (``--field-name``).
+
+    Args:
+        default: The field's default (none: the option is required).
+        help: The option's help text.
+        choices: The values allowed, if a fixed list.
+        kind: How the command line's string becomes the value (int, float, a parser); it raises
+            ``ValueError`` with the message the user sees.
+    """
+    return field(default=default, metadata={"help": help, "choices": choices, "kind": kind})
+
+
+def n_training_envs(algo: str) -> int:
+    """Envs stepped side by side in training: four for PPO (on-policy batches), one otherwise."""
+    return 4 if algo == "ppo" else 1
+
+
+@functools.cache
+def _physical_scale() -> np.ndarray:
+    """:func:`~baselines.learning.action_scale.physical_action_scale` with its defaults, measured once per process."""
+    return physical_action_scale()
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """One training run; equal configs resume each other.
+
+    Each field is the ``puma-train`` option of the same name (``--field-name``);
+    its help text is in the field's metadata. Construction checks every option
+    and every rule between options, and raises a ``ValueError`` whose message is
+    the one ``puma-train`` prints.
+    """
+
+    algo: str = option(help="the SB3 algorithm", choices=ALGORITHMS)
+    timesteps: int = option(help="total policy steps (env.step calls)", kind=int)
+    action_mode: str = option("outer_loop", help="the env's action", choices=sorted(ENV_IDS))
+    residual_on: str | None = option(None, help="learn a residual on this law", choices=RESIDUAL_CHOICES)
+    residual_fraction: float | tuple[float, ...] = option(
+        DEFAULT_RESIDUAL_FRACTION,
+        help="residual bound as a fraction of peak torque: one number, or 6 comma-separated (one per joint)",
+        kind=_parse_fraction,
+    )
+    seed: int = option(0, help=f"training seed, 0-{MAX_TRAIN_SEED}", kind=int)
+    action_repeat: int = option(10, help="control periods per action (1 ms each)", kind=int)
+    net: tuple[int, ...] = option((256, 256), help="hidden layer sizes, comma-separated", kind=_parse_net)
+    eval_every: int = option(20_000, help="policy steps between validations", kind=int)
+    validation_episodes: int = option(5, help=f"1-{len(VALIDATION_SEEDS)}", kind=int)
+    checkpoint_every: int = option(25_000, help="policy steps between checkpoints", kind=int)
+    buffer_size: int = option(300_000, help="replay buffer (SAC, TD3)", kind=int)
+    learning_starts: int = option(5_000, help="random steps first (SAC, TD3)", kind=int)
+    nominal_fraction: float = option(
+        0.0,
+        help=f"share of training episodes drawn from {NOMINAL_SCENARIO} instead of {TRAIN_SCENARIO}, [0, 1)",
+        kind=float,
+    )
+    residual_init: str = option(
+        "default",
+        help="zero: the actor's mean starts at exactly 0 with a small spread, so a residual starts off"
+        " (a pure learner starts with no outer-loop acceleration: the nominal linearizer alone)",
+        choices=RESIDUAL_INITS,
+    )
+    residual_cost: float = option(
+        0.0, help="reward cost w * mean(a^2) per second on the network's residual action a in [-1, 1]^6", kind=float
+    )
+    ent_coef: str | float = option(
+        "auto",
+        help="SAC/TQC/CrossQ entropy coefficient: 'auto' (tuned from 1), 'auto_X' (tuned from X) or a fixed number",
+        kind=parse_ent_coef,
+    )
+    residual_budget: float | None = option(
+        None,
+        help="residual bound as an error budget (rad): budget * K_P of the base law per joint (rad/s^2), so no"
+        f" residual moves the nominal arm more than the budget; bases {list(STIFF_BASES)}",
+        kind=float,
+    )
+    warmup: str = option(
+        "uniform",
+        help="the first --learning-starts steps: uniform random actions (SB3) or the initial policy's own",
+        choices=WARMUPS,
+    )
+    actor_delay: int = option(
+        0, help="SAC/TQC/CrossQ: critic-only updates (actor and entropy frozen) until this many steps", kind=int
+    )
+    target_std: float | None = option(
+        None,
+        help="SAC/TQC/CrossQ: tune the entropy to that of a Gaussian with this std per action (in [-1, 1] units)",
+        kind=float,
+    )
+    action_scale: str = option(
+        "box",
+        help="outer-loop pure learners: a network action of 1 is the whole action box, or 'physics':"
+        " 1.5x the largest acceleration ctc commands per joint on train episodes (baselines.learning.action_scale)",
+        choices=ACTION_SCALES,
+    )
+    n_envs: int | None = option(
+        None, help=f"training envs stepped side by side, 1-{MAX_NUM_ENVS}; default 4 for PPO, 1 otherwise", kind=int
+    )
+    vec_env: str = option(
+        "auto",
+        help="how the envs are stepped: 'native' (puma_envs' vector env, one batch), 'dummy' (SB3's DummyVecEnv"
+        " of single envs, needed by residual stacks and --nominal-fraction) or 'auto' (native whenever it can"
+        f" and there are at least {NATIVE_MIN_ENVS} envs)",
+        choices=VEC_ENVS,
+    )
+
+    def __post_init__(self) -> None:
+        # Strings, as a command line gives them, become values; then every option and rule is checked.
+        for spec in fields(self):
+            value = getattr(self, spec.name)
+            if isinstance(value, str) and spec.metadata["kind"] is not str:
+                object.__setattr__(self, spec.name, _convert(spec, value))
+            elif isinstance(value, list):
+                object.__setattr__(self, spec.name, tuple(value))
+        for spec in fields(self):
+            choices = spec.metadata["choices"]
+            value = getattr(self, spec.name)
+            if choices is not None and value is not None and value not in choices:
+                raise ValueError(f"--{_flag(spec.name)} must be one of {list(choices)}, got {value!r}")
+        for rule in _RULES:
+            rule(self)
+
+    @property
+    def envs(self) -> int:
+        """Training envs stepped side by side: ``n_envs``, or the algorithm's default (:func:`n_training_envs`)."""
+        return self.n_envs if self.n_envs is not None else n_training_envs(self.algo)
+
+    @property
+    def native(self) -> bool:
+        """Whether training steps the native vector env (``vec_env``; ``auto``: if it can, from NATIVE_MIN_ENVS on)."""
+        if self.vec_env == "dummy":
+            return False
+        return self.vec_env == "native" or (native_vector_reason(self) is None and self.envs >= NATIVE_MIN_ENVS)
+
+    def stack(self) -> PolicyStack:
+        """The env, residual and action mapping this config trains in."""
+        kwargs: dict[str, Any] = {
+            "scenario": TRAIN_SCENARIO,
+            "action_repeat": self.action_repeat,
+            "observation_extras": OBSERVATION_EXTRAS,
+            "reward_weights": dict(TRAIN_REWARD_WEIGHTS),
+        }
+        torque_scale = TORQUE_ACCEL_SCALE if self.action_mode == "torque" and self.residual_on is None else None
+        accel = None
+        if self.residual_on is not None and self.residual_budget is not None:
+            accel = tuple(residual_budget_acceleration(self.residual_on, self.residual_budget).tolist())
+        network = None
+        if self.action_scale == "physics":
+            network = tuple(_physical_scale().tolist())
+        return PolicyStack(
+            ENV_IDS[self.action_mode], kwargs, self.residual_on, self.residual_fraction, torque_scale, accel, network
+        )
+
+    def to_json(self) -> dict[str, Any]:
+        return {spec.name: _json(getattr(self, spec.name)) for spec in fields(self)}
+
+    @classmethod
+    def from_json(cls, raw: dict[str, Any]) -> TrainConfig:
+        """Back from :meth:`to_json` (lists become tuples again)."""
+        values: dict[str, Any] = {k: (tuple(v) if isinstance(v, list) else v) for k, v in raw.items()}
+        return cls(**values)
+
+    def command(self, out: Path) -> str:
+        """The ``puma-train`` command of this config: every option that has a value, explicit."""
+        args = ["puma-train"]
+        for spec in fields(self):
+            value = getattr(self, spec.name)
+            if value is not None:
+                args += [f"--{_flag(spec.name)}", _write(value)]
+        return shlex.join([*args, "--out", str(out)])
+
+    def validation_pairs(self) -> list[tuple[str, int]]:
+        """Validation episodes: ``train`` seeds, plus nominal ones in proportion when training mixes them in."""
+        pairs = [(TRAIN_SCENARIO, s) for s in VALIDATION_SEEDS[: self.validation_episodes]]
+        if self.nominal_fraction > 0:
+            n = max(1, round(self.validation_episodes * self.nominal_fraction))
+            pairs += [(NOMINAL_SCENARIO, s) for s in VALIDATION_SEEDS[:n]]
+        return pairs
+
+
+def _flag(name: str) -> str:
+    return name.replace("_", "-")
+
+
+def _json(value: Any) -> Any:
+    return list(value) if isinstance(value, tuple) else value
+
+
+def _convert(spec: dataclasses.Field[Any], text: str) -> Any:
+    try:
+        return spec.metadata["kind"](text)
+    except ValueError as exc:
+        message = str(exc)
+        flag = f"--{_flag(spec.name)}"
+        raise ValueError(message if message.startswith(flag) else f"{flag}: {message}") from None
+
+
+def native_vector_reason(config: TrainConfig) -> str | None:
+    """Why this config cannot train on the native vector env, or None if it can.
+
+    The native env runs the bare arms: an inner loop per arm (a residual's
+    law) and per-env wrappers that change episodes or rewards are single-env.
+    """
+    if config.residual_on is not None:
+        return "a residual stack runs its classical law inside each single env"
+    if config.nominal_fraction > 0:
+        return "--nominal-fraction mixes scenarios per single env (ScenarioMix)"
+    return None
+
+
+# -- the rules between options, each raising the message puma-train prints ---------------------------
+
+
+def _whole(name: str, value: Any, low: int, high: int | None = None) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low or (high and value > high):
+        allowed = f"in [{low}, {high}]" if high is not None else f">= {low}"
+        raise ValueError(f"--{_flag(name)} must be {allowed}, got {value!r}")
+
+
+def _counts(c: TrainConfig) -> None:
+    _whole("timesteps", c.timesteps, 1)
+    _whole("action_repeat", c.action_repeat, 1, MAX_ACTION_REPEAT)
+    for name in ("eval_every", "checkpoint_every", "buffer_size"):
+        _whole(name, getattr(c, name), 1)
+    _whole("learning_starts", c.learning_starts, 0)
+    _whole("actor_delay", c.actor_delay, 0)
+    _whole("validation_episodes", c.validation_episodes, 1, len(VALIDATION_SEEDS))
+    if c.n_envs is not None:
+        _whole("n_envs", c.n_envs, 1, MAX_NUM_ENVS)
+    if not c.net or any(isinstance(n, bool) or not isinstance(n, int) or n < 1 for n in c.net):
+        raise ValueError(f"--net must be comma-separated positive integers, got {_write(c.net)!r}")
+    # Env i of a vector is seeded seed + i: every one must stay below the validation seeds.
+    max_seed = MAX_TRAIN_SEED - (c.envs - 1)
+    if isinstance(c.seed, bool) or not isinstance(c.seed, int) or not 0 <= c.seed <= max_seed:
+        raise ValueError(
+            f"--seed must be in [0, {max_seed}] for {c.algo} (seeds from 900 are validation and evaluation)"
+        )
+
+
+def _residual(c: TrainConfig) -> None:
+    given_fraction = c.residual_fraction != DEFAULT_RESIDUAL_FRACTION
+    if given_fraction and c.residual_on is None:
+        raise ValueError("--residual-fraction needs --residual-on")
+    if c.residual_init != "default" and c.residual_on is None and c.action_scale == "box":
+        raise ValueError("--residual-init needs --residual-on or --action-scale physics")
+    if not (np.isfinite(c.residual_cost) and c.residual_cost >= 0.0):
+        raise ValueError(f"--residual-cost must be a finite number >= 0, got {c.residual_cost}")
+    if c.residual_cost != 0.0 and c.residual_on is None:
+        raise ValueError("--residual-cost needs --residual-on")
+    if c.residual_budget is not None:
+        if c.residual_on is None:
+            raise ValueError("--residual-budget needs --residual-on")
+        if given_fraction:
+            raise ValueError("give --residual-budget or --residual-fraction, not both")
+        if c.action_mode != "outer_loop":
+            raise ValueError("--residual-budget bounds an outer-loop residual (--action-mode outer_loop)")
+        try:
+            residual_budget_acceleration(c.residual_on, c.residual_budget)
+        except ValueError as exc:
+            raise ValueError(f"--residual-budget: {exc}") from None
+    try:
+        residual_fractions(c.residual_fraction)
+    except ValueError as exc:
+        raise ValueError(f"--residual-fraction: {exc}") from None
+    if c.action_scale != "box" and (c.residual_on is not None or c.action_mode != "outer_loop"):
+        raise ValueError("--action-scale physics applies to outer_loop pure learners (no --residual-on)")
+
+
+def _learning(c: TrainConfig) -> None:
+    entropy_options = c.ent_coef != "auto" or c.target_std is not None or c.actor_delay != 0
+    if entropy_options and c.algo not in ENTROPY_ALGORITHMS:
+        entropy = list(ENTROPY_ALGORITHMS)
+        raise ValueError(f"--ent-coef, --target-std and --actor-delay apply to {entropy}, not {c.algo}")
+    if not isinstance(c.ent_coef, str) and not (np.isfinite(c.ent_coef) and c.ent_coef > 0.0):
+        raise ValueError(f"--ent-coef: must be 'auto', 'auto_X' or a number > 0; got {c.ent_coef!r}")
+    if c.target_std is not None and not (np.isfinite(c.target_std) and 0.0 < c.target_std <= 1.0):
+        raise ValueError(f"--target-std must be in (0, 1], got {c.target_std}")
+    if c.target_std is not None and not isinstance(c.ent_coef, str):
+        raise ValueError("--target-std needs a tuned entropy coefficient (--ent-coef auto or auto_X)")
+    if c.warmup == "policy" and c.algo not in OFF_POLICY:
+        raise ValueError(f"--warmup applies to {list(OFF_POLICY)}, not {c.algo}")
+    if not 0.0 <= c.nominal_fraction < 1.0:
+        raise ValueError("--nominal-fraction must be in [0, 1)")
+    if c.vec_env == "native" and (reason := native_vector_reason(c)) is not None:
+        raise ValueError(f"--vec-env native: {reason}; use --vec-env dummy or auto")
+
+
+_RULES = (_counts, _residual, _learning)
+"""The checks :meth:`TrainConfig.__post_init__` runs, in order."""
+
+
+# -- the command line ---------------------------------------------------------------------------------
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add one option per :class:`TrainConfig` field, as its metadata declares it."""
+    for spec in fields(TrainConfig):
+        meta = spec.metadata
+        kwargs: dict[str, Any] = {"help": meta["help"], "dest": spec.name}
+        if meta["choices"] is not None:
+            kwargs["choices"] = list(meta["choices"])
+        if spec.default is MISSING:
+            kwargs["required"] = True
+        else:
+            kwargs["default"] = None  # "not given": the field's own default applies
+        if meta["kind"] is int:
+            kwargs["type"] = int
+        parser.add_argument(f"--{_flag(spec.name)}", **kwargs)
+
+
+def from_arguments(args: argparse.Namespace) -> TrainConfig:
+    """The config of parsed ``puma-train`` options (a ``ValueError`` names the offending option)."""
+    given = {spec.name: getattr(args, spec.name) for spec in fields(TrainConfig)}
+    return TrainConfig(**{name: value for name, value in given.items() if value is not None})
