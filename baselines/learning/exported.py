@@ -31,9 +31,6 @@ from puma_envs import numerics
 
 Layer = Callable[[np.ndarray], np.ndarray]
 
-LAYERS = ("Linear", "ReLU", "Tanh", "ELU", "LeakyReLU", "Hardtanh", "Identity", "Flatten", "Dropout", "BatchRenorm1d")
-"""torch module types :func:`export` translates (``Sequential`` of them included)."""
-
 FIXED_ORDER = "fixed-order-float64"
 """The ``numerics`` label of a policy evaluated by :class:`FixedOrderNetwork`."""
 
@@ -115,30 +112,39 @@ def _array(tensor: Any) -> np.ndarray:
     return np.asarray(tensor.detach().cpu().numpy(), dtype=np.float64)
 
 
+def _renorm(module: Any) -> Layer:
+    std = np.sqrt(_array(module.ra_var) + float(module.eps))
+    scale, bias = (_array(module.scale), _array(module.bias)) if module.affine else (None, None)
+    return _Renorm(_array(module.ra_mean), std, scale, bias)
+
+
+_TRANSLATIONS: dict[str, Callable[[Any], Layer]] = {
+    "Linear": lambda m: Linear(_array(m.weight), _array(m.bias) if m.bias is not None else None),
+    "BatchRenorm1d": _renorm,
+    "ReLU": lambda m: _relu,
+    "Tanh": lambda m: _tanh,
+    "Identity": lambda m: _identity,
+    "Dropout": lambda m: _identity,  # evaluation mode
+    "Flatten": lambda m: _identity,  # observations reach the network flat already
+    "ELU": lambda m: _Elu(float(m.alpha)),
+    "LeakyReLU": lambda m: _LeakyRelu(float(m.negative_slope)),
+    "Hardtanh": lambda m: _Clip(float(m.min_val), float(m.max_val)),
+}
+"""How each torch module type becomes a layer."""
+
+LAYERS = tuple(_TRANSLATIONS)
+"""torch module types :func:`export` translates (``Sequential`` of them included)."""
+
+
 def _layers(module: Any, where: str) -> list[Layer]:
     """The translated layers of a torch module (a Sequential is flattened)."""
-    kind = type(module).__name__
-    if kind == "Sequential":
+    type_name = type(module).__name__
+    if type_name == "Sequential":
         return [layer for i, child in enumerate(module) for layer in _layers(child, f"{where}[{i}]")]
-    if kind == "Linear":
-        bias = _array(module.bias) if module.bias is not None else None
-        return [Linear(_array(module.weight), bias)]
-    if kind == "BatchRenorm1d":
-        std = np.sqrt(_array(module.ra_var) + float(module.eps))
-        scale, bias = (_array(module.scale), _array(module.bias)) if module.affine else (None, None)
-        return [_Renorm(_array(module.ra_mean), std, scale, bias)]
-    simple: dict[str, Layer] = {"ReLU": _relu, "Tanh": _tanh, "Identity": _identity, "Dropout": _identity}
-    if kind in simple:
-        return [simple[kind]]
-    if kind == "Flatten":
-        return [_identity]  # observations reach the network flat already
-    if kind == "ELU":
-        return [_Elu(float(module.alpha))]
-    if kind == "LeakyReLU":
-        return [_LeakyRelu(float(module.negative_slope))]
-    if kind == "Hardtanh":
-        return [_Clip(float(module.min_val), float(module.max_val))]
-    raise UnsupportedNetworkError(f"{where} is a {kind}; the fixed-order evaluation translates {LAYERS}")
+    translate = _TRANSLATIONS.get(type_name)
+    if translate is None:
+        raise UnsupportedNetworkError(f"{where} is a {type_name}; the fixed-order evaluation translates {LAYERS}")
+    return [translate(module)]
 
 
 @dataclass(frozen=True)
@@ -193,7 +199,7 @@ def export(model: Any) -> FixedOrderNetwork:
     if type(space).__name__ != "Box" or type(policy.observation_space).__name__ != "Box":
         raise UnsupportedNetworkError("the fixed-order evaluation covers Box observations and Box actions")
     low, high = np.asarray(space.low, dtype=np.float64), np.asarray(space.high, dtype=np.float64)
-    kind = type(policy).__name__
+    policy_type = type(policy).__name__
     actor = getattr(policy, "actor", None)
     if actor is not None and hasattr(actor, "latent_pi"):  # SAC, TQC, CrossQ
         layers = _features(policy, actor.features_extractor)
@@ -211,7 +217,7 @@ def export(model: Any) -> FixedOrderNetwork:
         layers += _layers(policy.mlp_extractor.policy_net, "mlp_extractor.policy_net")
         layers += _layers(policy.action_net, "action_net")
         return FixedOrderNetwork(tuple(layers), bool(policy.squash_output), low, high)
-    raise UnsupportedNetworkError(f"a {kind} (recurrent and other policies are evaluated by torch)")
+    raise UnsupportedNetworkError(f"a {policy_type} (recurrent and other policies are evaluated by torch)")
 
 
 class FixedOrderModel:
