@@ -11,8 +11,10 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
+from gymnasium.utils.passive_env_checker import env_render_passive_checker
 
 from puma_envs.render import Scene
+from tests.conftest import make
 
 ROOT = Path(__file__).resolve().parents[1]
 POSE = np.array([0.3, 0.4, -0.2, 0.1, 0.5, 0.0])
@@ -178,3 +180,21 @@ def test_a_video_of_a_model_directory_runs_the_chosen_scenario() -> None:
         assert label == "sac-residual-dob-ctc-budget-s0"
     finally:
         env.close()
+
+
+def test_rgb_array_render_gives_an_image_of_the_arm() -> None:
+    """render_mode='rgb_array' returns an offscreen uint8 (H, W, 3) frame that shows something."""
+    env = make(render_mode="rgb_array")
+    env.reset(seed=0)
+    env_render_passive_checker(env.unwrapped)
+    frame = env.render()
+    env.close()
+    assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
+    assert frame.std() > 5.0  # not a blank image
+
+
+def test_human_render_without_display_fails_politely(monkeypatch: pytest.MonkeyPatch) -> None:
+    """render_mode='human' with no display raises ValueError instead of PyBullet killing the process."""
+    monkeypatch.delenv("DISPLAY", raising=False)
+    with pytest.raises(ValueError, match="rgb_array"):
+        make(render_mode="human")
