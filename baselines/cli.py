@@ -185,15 +185,14 @@ def _video(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
     if not 1 <= args.fps <= 100:
         parser.error("--fps must be in [1, 100]")
     env_kwargs = _json_object(parser, "--env-kwargs", args.env_kwargs)
-    from baselines.learning.external import policy_kind
+    from baselines.sources import spec_kind
     from controllers.registry import CONTROLLER_NAMES
 
     for spec in args.policy:
-        if spec not in CONTROLLER_NAMES:
-            try:
-                policy_kind(spec)  # what the spec is; loading it is the run's business (exit 1 if it fails)
-            except ValueError as exc:
-                parser.error(f"{exc}; or a controller name, one of {list(CONTROLLER_NAMES)}")
+        try:
+            spec_kind(spec)  # what the spec is; loading it is the run's business (exit 1 if it fails)
+        except ValueError as exc:
+            parser.error(f"{exc}; or a controller name, one of {list(CONTROLLER_NAMES)}")
     try:
         ghost = not args.no_ghost
         frames = episode_frames(args.policy, args.scenario, args.seed, args.fps, ghost, env_kwargs)

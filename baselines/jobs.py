@@ -24,26 +24,20 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 
 import puma_envs
 from baselines.evaluate import EpisodeRecord, run_episode
-from baselines.learning.learned import MANIFEST, MODEL_ZIP, load_policy, read_manifest
+from baselines.learning.learned import read_manifest
 from baselines.metrics import episode_metrics
-from controllers.observation import ObservationLayout
-from controllers.pfc import PAPER_SMOOTHING, PFCDesign
-from controllers.policy import pfc_policy
-from controllers.registry import CONTROLLER_NAMES, make_policy
+from baselines.sources import ClassicalSource, ModelSource, PolicySource, source_of
+from controllers.registry import CONTROLLER_NAMES
 
 CLASSICAL = CONTROLLER_NAMES
 """Names a classical :class:`PolicySpec` accepts (the controller registry's)."""
 
 EXECUTORS = ("serial", "process", "ray")
 """Executors :func:`run_jobs` knows."""
-
-PFC_OPTIONS = ("smoothing", "error_window", "error_degree")
-"""PFC design fields a job may change (:meth:`PolicySpec.classical`)."""
 
 TRACE_DECIMATION = 5
 """Traces kept in a record hold every this many control periods."""
@@ -109,48 +103,54 @@ def configuration_key(manifest: Mapping[str, Any]) -> str:
 
 @dataclass(frozen=True)
 class PolicySpec:
-    """Which policy a job runs.
+    """Which policy a job runs, and how reports group it.
 
     Attributes:
-        name: A classical controller (:data:`CLASSICAL`) or a model directory.
-        label: Name in tables (default: the controller's or the directory's name).
-        model_sha256: For a model, its zip's hash (part of the job key, so a
-            retrained model is never mistaken for the old one); filled by :meth:`model`.
-        options: For ``pfc``, changed design fields.
+        source: Where the policy comes from (:mod:`baselines.sources`).
+        label: Name in tables (default: the source's :attr:`~baselines.sources.PolicySource.default_label`).
         configuration: For a model, the name of its training configuration: the
             directory's name without a trailing ``-s<seed>``; models of one
             configuration are reported together over their seeds.
         configuration_key: For a model, a hash of its manifest's configuration without the seed.
         residual_on: For a residual model, its classical base law (reports compare it with that law).
-        kind: For a policy from outside (:func:`PolicySpec.external`), its spec kind
-            (``factory``, ``sb3-zip`` or ``zoo``; :data:`baselines.learning.external.POLICY_KINDS`).
     """
 
-    name: str
+    source: PolicySource
     label: str = ""
-    model_sha256: str = ""
-    options: tuple[tuple[str, float], ...] = ()
     configuration: str = ""
     configuration_key: str = ""
     residual_on: str = ""
-    kind: str = ""
+
+    def __post_init__(self) -> None:
+        if not self.label:
+            object.__setattr__(self, "label", self.source.default_label)
+
+    @property
+    def name(self) -> str:
+        """What the source names (a law, an absolute path, a factory spec)."""
+        return self.source.name
+
+    @property
+    def model_sha256(self) -> str:
+        """The source's content digest: part of the job key, so a retrained model is never taken for the old one."""
+        return self.source.digest()
+
+    @property
+    def options(self) -> tuple[tuple[str, float], ...]:
+        """A classical source's changed design fields (empty otherwise)."""
+        return getattr(self.source, "options", ())
 
     @classmethod
     def external(cls, spec: str, label: str = "") -> PolicySpec:
-        """Any policy spec :func:`baselines.learning.external.policy_kind` recognizes, keyed by its content digest.
+        """Any spec string :func:`baselines.sources.spec_kind` recognizes, keyed by its content digest.
 
         Raises:
-            ValueError: If the spec is none of the accepted kinds (the message lists them).
+            ValueError: If the spec names nothing accepted (the message lists what is).
         """
-        from baselines.learning.external import policy_kind, spec_digest
-
-        kind = policy_kind(spec)
-        if kind == "model":
-            spec_ = cls.model(spec)
-            return dataclasses.replace(spec_, label=label or spec_.label)
-        name = spec if kind == "factory" else str(Path(spec).resolve())
-        default = spec.split(":", 1)[1] if kind == "factory" else Path(spec).resolve().name.removesuffix(".zip")
-        return cls(name=name, label=label or default, model_sha256=spec_digest(spec, kind), kind=kind)
+        source = source_of(spec)
+        if isinstance(source, ModelSource):
+            return dataclasses.replace(cls.model(source.path), label=label or Path(source.path).name)
+        return cls(source, label)
 
     @classmethod
     def classical(cls, name: str, options: Mapping[str, float] | None = None, label: str = "") -> PolicySpec:
@@ -159,24 +159,13 @@ class PolicySpec:
         Args:
             name: One of :data:`CLASSICAL`.
             options: For ``pfc`` only: fields of :class:`~controllers.pfc.PFCDesign`
-                among :data:`PFC_OPTIONS` (the rest keep the paper's design).
+                among :data:`baselines.sources.PFC_OPTIONS` (the rest keep the paper's design).
             label: Name in tables (default: ``name``).
 
         Raises:
             ValueError: If the name or an option is not allowed (the message lists what is).
         """
-        if name not in CLASSICAL:
-            raise ValueError(f"unknown controller {name!r}; choose one of {list(CLASSICAL)}")
-        options = dict(options or {})
-        if options and name != "pfc":
-            raise ValueError(f"design options apply to 'pfc' only, got {sorted(options)} for {name!r}")
-        unknown = sorted(set(options) - set(PFC_OPTIONS))
-        if unknown:
-            raise ValueError(f"unknown pfc design options {unknown}; allowed: {list(PFC_OPTIONS)}")
-        for key, value in options.items():
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
-                raise ValueError(f"pfc design option {key!r} must be a finite number, got {value!r}")
-        return cls(name=name, label=label or name, options=tuple(sorted(options.items())))
+        return cls(ClassicalSource(name, tuple(sorted(dict(options or {}).items()))), label)
 
     @classmethod
     def model(cls, directory: str | Path) -> PolicySpec:
@@ -184,19 +173,12 @@ class PolicySpec:
         manifest = read_manifest(directory)
         path = Path(directory).resolve()
         return cls(
-            name=str(path),
+            ModelSource.of(path),
             label=path.name,
-            # The content hash (zip, stack, normalization): a re-sealed or edited model is a new job.
-            model_sha256=manifest.get("content_sha256") or manifest["sha256"],
             configuration=re.sub(r"-s\d+$", "", path.name),
             configuration_key=configuration_key(manifest),
             residual_on=str(manifest.get("stack", {}).get("residual_on") or ""),
         )
-
-    @property
-    def is_model(self) -> bool:
-        """A ``puma-train`` model directory (loaded by ``load_policy``)."""
-        return bool(self.model_sha256) and not self.kind
 
 
 @dataclass(frozen=True)
@@ -210,6 +192,8 @@ class Job:
         env_id: Env id for a classical policy (a model brings its own).
         env_kwargs: Env keyword arguments for a classical policy, as sorted (key, value) pairs.
         keep_trace: Keep a decimated error trace in the record (for figures).
+        files_at: Where a worker unpacked the policy's files, when not where the source names them
+            (another machine); not part of the job's description or key.
     """
 
     policy: PolicySpec
@@ -218,6 +202,7 @@ class Job:
     env_id: str = "PumaTrackingOuterLoop-v0"
     env_kwargs: tuple[tuple[str, Any], ...] = field(default_factory=tuple)
     keep_trace: bool = False
+    files_at: str = field(default="", compare=False)
 
     def to_json(self) -> dict[str, Any]:
         # The scenario's content hash, the package version and the digest of the code that
@@ -232,7 +217,7 @@ class Job:
                 **({"options": dict(self.policy.options)} if self.policy.options else {}),
                 **({"configuration": self.policy.configuration} if self.policy.configuration else {}),
                 **({"residual_on": self.policy.residual_on} if self.policy.residual_on else {}),
-                **({"kind": self.policy.kind} if self.policy.kind else {}),
+                **({"kind": self.policy.source.recorded_kind} if self.policy.source.recorded_kind else {}),
             },
             "scenario": self.scenario,
             "scenario_hash": puma_envs.SCENARIOS[self.scenario].hash,
@@ -264,36 +249,9 @@ def make_job(
 
 
 def build_policy(job: Job) -> Any:
-    """A fresh policy for one job (models are hash-checked by ``load_policy``)."""
-    if job.policy.is_model:
-        return load_policy(job.policy.name, name=job.policy.label)
-    if job.policy.kind in ("sb3-zip", "zoo"):
-        from baselines.learning.external import build_external
-
-        return build_external(
-            job.policy.kind, job.policy.name, None, job.policy.label, env_id=job.env_id, env_kwargs=dict(job.env_kwargs)
-        )
-    # Made on the job's scenario: a controller is built for the nominal model the scenario gives it.
-    probe = gym.make(job.env_id, **{"scenario": job.scenario, **dict(job.env_kwargs)})
-    try:
-        if job.policy.kind == "factory":
-            from baselines.learning.external import build_external
-
-            return build_external("factory", job.policy.name, probe, job.policy.label)
-        if job.policy.options:
-            layout = ObservationLayout.from_env(probe)
-            options = dict(job.policy.options)
-            design = PFCDesign(
-                ts=layout.control_dt,
-                smoothing=float(options.get("smoothing", PAPER_SMOOTHING)),
-                error_window=int(options.get("error_window", PFCDesign.error_window)),
-                error_degree=int(options.get("error_degree", PFCDesign.error_degree)),
-            )
-            base: Any = probe.unwrapped
-            return pfc_policy(layout, getattr(base, "action_mode", "outer_loop"), base.nominal_model.arm, design=design)
-        return make_policy(job.policy.name, probe)
-    finally:
-        probe.close()
+    """A fresh policy for one job, from its source (read from ``job.files_at`` when a worker unpacked it there)."""
+    source = job.policy.source.located(Path(job.files_at)) if job.files_at else job.policy.source
+    return source.build(job.env_id, dict(job.env_kwargs), job.scenario, job.policy.label)
 
 
 def _realized_mismatch(episode: Mapping[str, Any]) -> dict[str, float]:
@@ -354,20 +312,16 @@ BUNDLE_CACHE = "puma-envs-bundles"
 def policy_bundle(job: Job) -> dict[str, bytes] | None:
     """The files a worker on another machine needs to rebuild the job's policy, as bytes; None if none are needed.
 
-    A model directory sends its manifest and zip; an SB3 zip itself and its
-    ``vecnormalize.pkl``; a zoo run its zip and saved config. Keys are paths
-    relative to the policy's root; the first key is what the job's spec names.
+    The source says which (:meth:`~baselines.sources.PolicySource.files`): a model
+    directory's manifest and zip, an SB3 zip and its ``vecnormalize.pkl``, a zoo
+    run's zip and saved config. Keys are paths relative to the policy's root; the
+    key "" holds what the source names, relative to the root.
     """
-    policy = job.policy
-    if policy.is_model:
-        root, target, names = Path(policy.name), ".", [MANIFEST, MODEL_ZIP]
-    elif policy.kind in ("sb3-zip", "zoo"):
-        from baselines.learning.external import spec_files
-
-        root, target, names = spec_files(policy.name, policy.kind)
-    else:
+    files = job.policy.source.files()
+    if files is None:
         return None
-    bundle = {"": target.encode()}  # what the spec names, relative to the root
+    root, target, names = files
+    bundle = {"": target.encode()}
     for name in names:
         path = root / name
         if path.is_file():
@@ -375,14 +329,14 @@ def policy_bundle(job: Job) -> dict[str, bytes] | None:
     return bundle
 
 
-def run_bundled_job(job: Job, bundle: dict[str, bytes] | None) -> dict[str, Any]:
-    """:func:`run_job` with the policy rebuilt from ``bundle`` (bytes), not from the driver's paths.
+def unpacked(job: Job, bundle: dict[str, bytes] | None) -> Job:
+    """``job`` with its policy's files unpacked from ``bundle`` on this machine (unchanged without a bundle).
 
-    The files are unpacked once per worker machine under a directory named by their
-    hash; the record is the one the original job gives (same key, same numbers).
+    The files go once per machine under a directory named by their hash; the
+    job's key stays the original's, so its record is the same.
     """
     if bundle is None:
-        return run_job(job)
+        return job
     import tempfile
 
     digest = hashlib.sha256(_canonical({k: hashlib.sha256(v).hexdigest() for k, v in bundle.items()}).encode())
@@ -397,10 +351,12 @@ def run_bundled_job(job: Job, bundle: dict[str, bytes] | None) -> dict[str, Any]
             os.replace(staging, root)
         except OSError:  # another worker got there first: its copy is the same bytes
             shutil.rmtree(staging, ignore_errors=True)
-    local = dataclasses.replace(job.policy, name=str((root / bundle[""].decode()).resolve()))
-    policy = build_policy(dataclasses.replace(job, policy=local))
-    record = run_episode(policy, job.scenario, job.seed, job.env_id, dict(job.env_kwargs), job.policy.label or None)
-    return summarize(job, record)
+    return dataclasses.replace(job, files_at=str((root / bundle[""].decode()).resolve()))
+
+
+def _run_unpacked(work: Callable[[Job], Any], job: Job, bundle: dict[str, bytes] | None) -> Any:
+    """A Ray task: ``work`` on the job with its policy's files unpacked here."""
+    return work(unpacked(job, bundle))
 
 
 def read_records(path: Path) -> tuple[dict[str, dict[str, Any]], int]:
@@ -521,23 +477,18 @@ def _iter_ray(work: Callable[[Job], Any], jobs: list[Job], workers: int) -> Iter
             ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
         started = True
     try:
-        if work is run_job:
-            # A worker may run on a machine without the driver's files: policies travel as bytes
-            # through the object store, one copy per distinct policy.
-            task = ray.remote(num_cpus=1)(run_bundled_job)
-            refs: dict[str, Any] = {}
-            pending = {}
-            for job in jobs:
-                bundle = policy_bundle(job)
-                if bundle is None:
-                    pending[task.remote(job, None)] = job
-                    continue
-                if job.policy.name not in refs:
-                    refs[job.policy.name] = ray.put(bundle)
-                pending[task.remote(job, refs[job.policy.name])] = job
-        else:
-            plain = ray.remote(num_cpus=1)(work)
-            pending = {plain.remote(job): job for job in jobs}
+        # A worker may run on a machine without the driver's files: each policy's files travel as
+        # bytes through the object store, one copy per distinct policy.
+        task = ray.remote(num_cpus=1)(_run_unpacked)
+        refs: dict[str, Any] = {}
+        pending = {}
+        for job in jobs:
+            if not job.policy.source.portable:
+                raise ValueError(f"policy {job.policy.label!r} is a Python object of this process: run it serially")
+            bundle = policy_bundle(job)
+            if bundle is not None and job.policy.name not in refs:
+                refs[job.policy.name] = ray.put(bundle)
+            pending[task.remote(work, job, refs.get(job.policy.name))] = job
         try:
             while pending:
                 done, _ = ray.wait(list(pending), num_returns=1)

@@ -65,11 +65,11 @@ def table3_standard_parameters(
     pi = np.zeros(_N_LINK_PARAMS * N_JOINTS)
     rotor = np.zeros(N_JOINTS)
     for name, value in base.items():
-        kind, joint = _slot(name)
-        if kind == "IA":
+        parameter, joint = _slot(name)
+        if parameter == "IA":
             rotor[joint - 1] = value
         else:
-            pi[_N_LINK_PARAMS * (joint - 1) + _PARAM_INDEX[kind]] = value
+            pi[_N_LINK_PARAMS * (joint - 1) + _PARAM_INDEX[parameter]] = value
     return pi, rotor
 
 
@@ -86,11 +86,11 @@ def table3_columns(regressor: np.ndarray, qdd: np.ndarray, names: Sequence[str])
     """
     cols = np.zeros((N_JOINTS, len(names)))
     for i, name in enumerate(names):
-        kind, joint = _slot(name)
-        if kind == "IA":
+        parameter, joint = _slot(name)
+        if parameter == "IA":
             cols[joint - 1, i] = qdd[joint - 1]
         else:
-            cols[:, i] = regressor[:, _N_LINK_PARAMS * (joint - 1) + _PARAM_INDEX[kind]]
+            cols[:, i] = regressor[:, _N_LINK_PARAMS * (joint - 1) + _PARAM_INDEX[parameter]]
     return cols
 
 

@@ -258,7 +258,7 @@ class PlantBatch:
         self.substeps = self.plants[0].substeps
         n = len(self.plants)
         self._rotor_inertia = np.zeros((n, N_JOINTS))
-        self._kinds: list[str] = [""] * n
+        self._paths: list[str] = [""] * n  # how each arm's rigid torque is computed
         self._calls: list[tuple[Any, Any, Any]] = [(None, None, None)] * n
         for arm in range(n):
             self.refresh(arm)
@@ -267,15 +267,15 @@ class PlantBatch:
         """Re-read plant ``arm``'s model after it (re)loaded its arm."""
         plant = self.plants[arm]
         if plant.model.has_friction:
-            kind = "friction"
+            path = "friction"
         elif plant._has_rotor_inertia:
-            kind = "rotor"
+            path = "rotor"
         else:
-            kind = "rigid"
-        self._kinds[arm] = kind
+            path = "rigid"
+        self._paths[arm] = path
         self._calls[arm] = (plant._set_torques, plant._step_simulation, plant._get_joint_states)
         # Zero for arms the ABA skips, so tau - Ia * qdd is tau exactly there.
-        self._rotor_inertia[arm] = plant._rotor_inertia if kind == "rotor" else 0.0
+        self._rotor_inertia[arm] = plant._rotor_inertia if path == "rotor" else 0.0
 
     def pick_up(self, arm: int, state: np.ndarray, mass: float, offset: float) -> np.ndarray:
         """Plant ``arm`` (true state ``state``, shape (12,)) picks up a payload; returns its state after the reload."""
@@ -308,10 +308,10 @@ class PlantBatch:
         qdd = np.zeros(tau.shape)
         frictional = []
         for row, arm in enumerate(arms):
-            kind = self._kinds[arm]
-            if kind == "rotor":
+            path = self._paths[arm]
+            if path == "rotor":
                 qdd[row] = self.plants[arm]._aba(state[row, :N_JOINTS], state[row, N_JOINTS:], tau[row])
-            elif kind == "friction":
+            elif path == "friction":
                 frictional.append((row, arm))
         rigid = tau - self._rotor_inertia[arms] * qdd
         for row, arm in frictional:

@@ -17,6 +17,7 @@ import pytest
 import puma_envs
 from baselines.bench.compare import ENV_ID, comparison_jobs, report
 from baselines.jobs import PolicySpec, ResultsFile, make_job, run_jobs
+from baselines.sources import ModelSource
 
 
 def _default_sigint() -> None:
@@ -179,7 +180,7 @@ def test_seeds_of_one_configuration_are_grouped_and_a_mismatch_is_refused(tmp_pa
 
     same = [_manifest_dir(tmp_path, f"x-s{s}", s, [64, 64]) for s in (0, 1)]
     jobs = comparison_jobs(same, ["paper"])
-    labels = {j.policy.label: j.policy.configuration for j in jobs if j.policy.is_model}
+    labels = {j.policy.label: j.policy.configuration for j in jobs if isinstance(j.policy.source, ModelSource)}
     assert labels == {"x-s0": "x", "x-s1": "x"}
     records = [{"policy": j.policy.label, "job": j.to_json()} for j in jobs]
     assert configurations(records) == {"x": ["x-s0", "x-s1"]}

@@ -16,7 +16,7 @@ import pytest
 from baselines.bench.benchmark import evaluate_policy, evaluation_jobs
 from baselines.cli import main as bench_main
 from baselines.jobs import JobError, PolicySpec, ResultsFile, make_job, run_job
-from baselines.learning.external import policy_kind
+from baselines.sources import spec_kind
 
 ROOT = Path(__file__).resolve().parents[1]
 METRICS = ("overall_rms_error", "overall_max_error", "diverged", "episode_digest", "steps")
@@ -84,7 +84,7 @@ def test_a_bare_sb3_zip_is_evaluated_in_the_env_it_names(tmp_path: Path) -> None
     model.learn(40)
     model.save(tmp_path / "agent.zip")
     venv.save(str(tmp_path / "vecnormalize.pkl"))
-    assert policy_kind(str(tmp_path / "agent.zip")) == "sb3-zip"
+    assert spec_kind(str(tmp_path / "agent.zip")) == "sb3-zip"
     out = tmp_path / "out"
     code = bench_main(
         [
@@ -109,7 +109,7 @@ def test_a_zoo_run_rebuilds_its_env_and_wrappers(tmp_path: Path) -> None:
     result = subprocess.run(command, capture_output=True, text=True, timeout=600, env=env, cwd=tmp_path)
     assert result.returncode == 0, result.stderr[-2000:]
     run = tmp_path / "logs" / "sac" / "PumaTrackingOuterLoopTrain-v0_1"
-    assert policy_kind(str(run)) == "zoo"
+    assert spec_kind(str(run)) == "zoo"
     from baselines.learning.external import load_zoo_run
     from controllers.residual import ResidualAction
 

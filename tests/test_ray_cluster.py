@@ -86,8 +86,8 @@ def test_a_two_node_cluster_gives_the_serial_records_without_the_drivers_files(t
 
 
 def test_a_bundled_job_needs_none_of_the_drivers_files(tmp_path: Path) -> None:
-    """run_bundled_job rebuilds a model from its bytes: the record equals run_job's after the directory is gone."""
-    from baselines.jobs import PolicySpec, make_job, policy_bundle, run_bundled_job, run_job
+    """An unpacked bundle rebuilds the model from bytes: the record equals run_job's without the directory."""
+    from baselines.jobs import PolicySpec, make_job, policy_bundle, run_job, unpacked
 
     copy = tmp_path / "models" / MODEL.name
     shutil.copytree(MODEL, copy)
@@ -96,5 +96,5 @@ def test_a_bundled_job_needs_none_of_the_drivers_files(tmp_path: Path) -> None:
     bundle = policy_bundle(job)
     assert bundle is not None and set(bundle) == {"", "manifest.json", "model.zip"}
     shutil.rmtree(copy)
-    assert run_bundled_job(job, bundle) == expected
+    assert run_job(unpacked(job, bundle)) == expected
     assert policy_bundle(make_job(PolicySpec.classical("ctc"), "paper-tracking", 0)) is None

@@ -10,7 +10,6 @@ beside them. ``OUT/summary.json`` holds, per suite, the numbers a leaderboard ne
 
 from __future__ import annotations
 
-import functools
 import json
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
@@ -20,9 +19,9 @@ import numpy as np
 
 import puma_envs
 from baselines.bench.compare import ENV_ID, SUITES, report
-from baselines.evaluate import run_episode
-from baselines.jobs import Job, PolicySpec, ResultsFile, make_job, read_records, run_jobs, summarize
+from baselines.jobs import Job, PolicySpec, ResultsFile, make_job, read_records, run_jobs
 from baselines.lock import exclusive
+from baselines.sources import CallableSource
 
 DEFAULT_BASELINE = Path("docs/compare/records.jsonl")
 """The shipped comparison's records, shown beside an evaluated policy."""
@@ -126,49 +125,19 @@ def evaluate_policy(
     out = Path(out)
     with exclusive(out):
         results = ResultsFile(out / "records.jsonl")
-        if callable(policy):
-            name = label or getattr(policy, "__qualname__", type(policy).__name__)
-            spec = PolicySpec(name=f"python:{name}", label=name, model_sha256=_source_digest(policy), kind="factory")
-            jobs = evaluation_jobs(spec, suites, env_id, env_kwargs)
-            # A Python object need not pickle: it runs in this process.
-            run_jobs(jobs, results, "serial", 1, progress, work=functools.partial(_run_callable, policy))
-        else:
-            spec = PolicySpec.external(policy, label)
-            jobs = evaluation_jobs(spec, suites, env_id, env_kwargs)
-            run_jobs(jobs, results, executor, workers, progress)
+        # A Python object need not pickle: it runs in this process.
+        spec = PolicySpec(CallableSource(policy), label) if callable(policy) else PolicySpec.external(policy, label)
+        jobs = evaluation_jobs(spec, suites, env_id, env_kwargs)
+        portable = spec.source.portable
+        run_jobs(jobs, results, executor if portable else "serial", workers if portable else 1, progress)
         mine = [results.records[job.key] for job in jobs]
         report(_baseline_records(baseline, suites, spec.label) + mine, out)
         summary = {
             "policy": spec.label,
             "spec": spec.name,
-            "kind": spec.kind or "model",
+            "kind": spec.source.kind,
             "content_sha256": spec.model_sha256,
             "suites": {suite: suite_summary(mine, suite) for suite in suites},
         }
         (out / SUMMARY).write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
         return summary
-
-
-def _source_digest(factory: Callable[[Any], Any]) -> str:
-    """SHA-256 of a callable's source, so an edited factory is a new job ("" if the source is unavailable)."""
-    import hashlib
-    import inspect
-
-    try:
-        return hashlib.sha256(inspect.getsource(factory).encode()).hexdigest()
-    except (OSError, TypeError):
-        return ""
-
-
-def _run_callable(factory: Callable[[Any], Any], job: Job) -> dict[str, Any]:
-    """The record of one episode of a Python factory's policy, built fresh for the job's env."""
-    import gymnasium as gym
-
-    probe = gym.make(job.env_id, scenario=job.scenario, **dict(job.env_kwargs))
-    try:
-        policy = factory(probe)
-    finally:
-        probe.close()
-    return summarize(
-        job, run_episode(policy, job.scenario, job.seed, job.env_id, dict(job.env_kwargs), job.policy.label)
-    )

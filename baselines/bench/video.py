@@ -17,7 +17,6 @@ import gymnasium as gym
 import numpy as np
 
 from baselines.bench.compare import ENV_ID
-from controllers.registry import CONTROLLER_NAMES, make_policy
 
 VIDEO_FORMATS = (".gif", ".mp4")
 """Output formats, by file suffix: GIF through Pillow, MP4 through imageio's ffmpeg."""
@@ -32,7 +31,7 @@ def policy_and_env(
 
     Args:
         spec: A registered controller name (:data:`~controllers.registry.CONTROLLER_NAMES`)
-            or any spec :func:`baselines.learning.external.policy_kind` accepts.
+            or any spec :func:`baselines.sources.spec_kind` accepts.
         scenario: Scenario name.
         ghost: Draw the reference ghost.
         env_kwargs: ``gym.make`` keyword arguments for a controller's, a factory's or a bare
@@ -41,25 +40,17 @@ def policy_and_env(
     Raises:
         ValueError: If the spec is neither (the message lists what is accepted).
     """
-    render: dict[str, Any] = {"render_mode": "rgb_array", "render_ghost": ghost}
-    own = {**(env_kwargs or {}), **render}
-    if spec in CONTROLLER_NAMES:
-        env = gym.make(ENV_ID, scenario=scenario, **own)
-        return make_policy(spec, env), env, spec
-    from baselines.learning.external import build_external, policy_kind
-    from baselines.learning.learned import load_policy
+    from baselines.sources import source_of
 
-    kind = policy_kind(spec)
-    if kind == "model":
-        policy = load_policy(spec)
-        return policy, policy.stack.make_env(scenario, **render), policy.name
-    if kind == "factory":
-        env = gym.make(ENV_ID, scenario=scenario, **own)
-        label = spec.split(":", 1)[1]
-        return build_external("factory", spec, env, label), env, label
-    label = Path(spec).name.removesuffix(".zip")
-    policy = build_external(kind, spec, None, label, env_id=ENV_ID, env_kwargs=dict(env_kwargs or {}))
-    return policy, policy.make_env(scenario, **render), label
+    render: dict[str, Any] = {"render_mode": "rgb_array", "render_ghost": ghost}
+    source = source_of(spec)
+    label = source.default_label
+    policy = source.build(ENV_ID, dict(env_kwargs or {}), scenario, label)
+    # A learned policy brings its own env (training-time kwargs and wrappers); a law or a factory acts in ENV_ID.
+    make_env = getattr(policy, "make_env", None)
+    if make_env is not None:
+        return policy, make_env(scenario, **render), getattr(policy, "name", label)
+    return policy, gym.make(ENV_ID, scenario=scenario, **{**(env_kwargs or {}), **render}), label
 
 
 def _label(frame: np.ndarray, text: str) -> np.ndarray:

@@ -1,7 +1,7 @@
 """Policies from outside the package: a factory, an SB3 zip, an rl-baselines3-zoo run, a ``puma-train`` directory.
 
-A policy spec is one string (``puma-bench evaluate --policy SPEC``), one of
-:data:`POLICY_KINDS`:
+A policy spec is one string (``puma-bench evaluate --policy SPEC``); the kinds
+(:data:`baselines.sources.SOURCES` builds each) are:
 
 - ``factory``: ``package.module:function``; the function takes the env and
   returns an object with SB3's ``predict``.
@@ -16,7 +16,7 @@ A policy spec is one string (``puma-bench evaluate --policy SPEC``), one of
 
 SB3 zips and VecNormalize files hold pickled Python objects, and loading them
 runs code: evaluate only models you trust. Every spec has a content digest
-(:func:`spec_digest`), part of a job's key, so a retrained model or an edited
+(:func:`files_digest`, :func:`factory_digest`), part of a job's key, so a retrained model or an edited
 factory module is never mistaken for the old one.
 """
 
@@ -28,7 +28,6 @@ import importlib.util
 import io
 import os
 import pickle
-import re
 import sys
 import zipfile
 from collections.abc import Callable, Mapping
@@ -39,10 +38,7 @@ import gymnasium as gym
 import numpy as np
 
 from baselines.learning.exported import fixed_order
-from baselines.learning.learned import ALGORITHMS, MANIFEST, ObservationNormalizer, algorithm_class, normalized_predict
-
-POLICY_KINDS = ("factory", "model", "sb3-zip", "zoo")
-"""The kinds of policy spec :func:`policy_kind` recognizes."""
+from baselines.learning.learned import ALGORITHMS, ObservationNormalizer, algorithm_class, normalized_predict
 
 TRAINING_ONLY_WRAPPERS = ("puma_envs.mix.ScenarioMix", "controllers.residual.ResidualCost")
 """Zoo ``env_wrapper`` entries left out at evaluation: the episode mix would replace the evaluation
@@ -50,7 +46,6 @@ scenario, and the residual cost only shapes the training reward."""
 
 VECNORMALIZE = "vecnormalize.pkl"
 
-_FACTORY = re.compile(r"[A-Za-z_][\w.]*:[A-Za-z_]\w*")
 _ALGO_OF_POLICY_MODULE = {
     "stable_baselines3.sac.policies": "sac",
     "stable_baselines3.td3.policies": "td3",
@@ -78,24 +73,9 @@ def _zoo_files(folder: Path) -> tuple[Path, Path] | None:
     return None
 
 
-def policy_kind(spec: str) -> str:
-    """Which of :data:`POLICY_KINDS` a spec is.
-
-    Raises:
-        ValueError: If it is none of them (the message lists what is accepted).
-    """
-    path = Path(spec)
-    if path.is_dir():
-        if (path / MANIFEST).is_file():
-            return "model"
-        if _zoo_files(path) is not None:
-            return "zoo"
-        raise ValueError(f"policy {spec!r}: a directory, but neither a puma-train model nor a zoo run; {SPEC_HELP}")
-    if path.is_file() and path.suffix == ".zip":
-        return "sb3-zip"
-    if _FACTORY.fullmatch(spec):
-        return "factory"
-    raise ValueError(f"policy {spec!r} is not {SPEC_HELP}")
+def is_zoo_run(folder: Path) -> bool:
+    """Whether a directory is an rl-baselines3-zoo run folder (one ``<env>/config.yml`` with ``args.yml``, a zip)."""
+    return _zoo_files(folder) is not None
 
 
 def _sha256(*parts: bytes) -> str:
@@ -109,42 +89,35 @@ def _read(path: Path) -> bytes:
     return path.read_bytes() if path.is_file() else b""
 
 
-def spec_files(spec: str, kind: str) -> tuple[Path, str, list[str]]:
-    """The files an SB3 zip or a zoo run consists of (what its digest and a Ray worker's copy cover).
-
-    Returns:
-        (root, what the spec names relative to the root, the files relative to the root;
-        optional ones, such as ``vecnormalize.pkl``, may be absent).
+def zoo_run_files(folder: str | Path) -> tuple[Path, str, list[str]]:
+    """The files of a zoo run folder: (the folder, ".", its zip and saved config, relative to the folder).
 
     Raises:
-        ValueError: If ``kind`` is neither ``sb3-zip`` nor ``zoo``, or the zoo run is not one.
+        ValueError: If the folder is not a zoo run.
     """
-    if kind == "sb3-zip":
-        path = Path(spec)
-        return path.parent, path.name, [path.name, VECNORMALIZE]
-    if kind == "zoo":
-        files = _zoo_files(Path(spec))
-        if files is None:
-            raise ValueError(f"{spec}: not an rl-baselines3-zoo run folder (needs <env>/config.yml, args.yml, a zip)")
-        zip_path, env_dir = files
-        return (
-            Path(spec),
-            ".",
-            [zip_path.name] + [f"{env_dir.name}/{n}" for n in ("config.yml", "args.yml", VECNORMALIZE)],
-        )
-    raise ValueError(f"no file list for a {kind!r} spec; kinds with one: sb3-zip, zoo")
+    files = _zoo_files(Path(folder))
+    if files is None:
+        raise ValueError(f"{folder}: not an rl-baselines3-zoo run folder (needs <env>/config.yml, args.yml, a zip)")
+    zip_path, env_dir = files
+    return (
+        Path(folder),
+        ".",
+        [zip_path.name] + [f"{env_dir.name}/{n}" for n in ("config.yml", "args.yml", VECNORMALIZE)],
+    )
 
 
-def spec_digest(spec: str, kind: str) -> str:
-    """A content hash of what the spec names: the factory's module source, or the model's files."""
-    if kind == "factory":
-        module = spec.split(":", 1)[0]
-        load_factory(spec)  # importable, with the working directory on the path
-        found = importlib.util.find_spec(module)
-        origin = Path(found.origin) if found is not None and found.origin else None
-        return _sha256(spec.encode(), _read(origin) if origin else b"")
-    root, _, names = spec_files(spec, kind)
+def files_digest(root: Path, names: list[str]) -> str:
+    """A content hash of files under ``root`` (a missing optional one counts as empty)."""
     return _sha256(*(_read(root / name) for name in names))
+
+
+def factory_digest(spec: str) -> str:
+    """A content hash of a factory spec: the spec and its module's source (the module is imported)."""
+    module = spec.split(":", 1)[0]
+    load_factory(spec)  # importable, with the working directory on the path
+    found = importlib.util.find_spec(module)
+    origin = Path(found.origin) if found is not None and found.origin else None
+    return _sha256(spec.encode(), _read(origin) if origin else b"")
 
 
 def load_factory(spec: str) -> Callable[[gym.Env], Any]:
@@ -356,30 +329,3 @@ def _wrapper_entries(raw: Any) -> list[Any]:
 
 def _wrapper_name(entry: Any) -> str:
     return next(iter(entry)) if isinstance(entry, dict) else str(entry)
-
-
-def build_external(kind: str, spec: str, env: gym.Env | None, label: str, **options: Any) -> Any:
-    """The policy a spec names, ready for :func:`baselines.evaluate.run_episode`.
-
-    Args:
-        kind: One of ``factory``, ``sb3-zip``, ``zoo`` (a model directory goes through ``load_policy``).
-        spec: The spec string.
-        env: For a factory, the env it is built for.
-        label: The policy's label in reports.
-        options: For ``sb3-zip``: ``env_id`` and ``env_kwargs``.
-
-    Raises:
-        ValueError: If the spec cannot be loaded (the message names it).
-    """
-    if kind == "factory":
-        if env is None:
-            raise ValueError(f"policy {spec!r}: a factory needs the env it is built for")
-        policy = load_factory(spec)(env)
-        if not callable(getattr(policy, "predict", None)):
-            raise ValueError(f"policy {spec!r}: the factory returned {type(policy).__name__}, which has no predict")
-        return policy
-    if kind == "sb3-zip":
-        return load_sb3_zip(spec, options["env_id"], options.get("env_kwargs"), name=label)
-    if kind == "zoo":
-        return load_zoo_run(spec, name=label)
-    raise ValueError(f"kind must be one of factory, sb3-zip, zoo, got {kind!r}")

@@ -126,9 +126,12 @@ class LearnedPolicy:
         """The env keyword arguments the policy was trained with (scenario excluded)."""
         return {k: v for k, v in self.stack.env_kwargs.items() if k != "scenario"}
 
-    def make_env(self, scenario: str) -> gym.Env:
-        """The env this policy acts in (its training-time kwargs and inner loop) on another scenario."""
-        return self.stack.make_env(scenario)
+    def make_env(self, scenario: str, **overrides: Any) -> gym.Env:
+        """The env this policy acts in (its training-time kwargs and inner loop) on another scenario.
+
+        ``overrides`` are further ``gym.make`` keyword arguments (e.g. ``render_mode``).
+        """
+        return self.stack.make_env(scenario, **overrides)
 
     def predict(
         self,
