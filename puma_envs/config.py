@@ -331,3 +331,48 @@ class EnvConfig:
         """The float32 action box; its bounds are rounded towards zero, so every action inside passes the clip."""
         high = np.nextafter(self.action_bound.astype(np.float32), np.float32(0.0))
         return spaces.Box(-high, high, dtype=np.float32)
+
+
+class ConfiguredEnv:
+    """The configuration's settings as read-only attributes of an env that holds ``config`` (single or vector).
+
+    So ``env.control_dt`` or ``vector.action_repeat`` read the one frozen :class:`EnvConfig`
+    instead of a copy made at construction.
+    """
+
+    config: EnvConfig
+
+    @property
+    def action_mode(self) -> str:
+        """One of :data:`ACTION_MODES`."""
+        return self.config.action_mode
+
+    @property
+    def control_dt(self) -> float:
+        """Control period (s)."""
+        return self.config.control_dt
+
+    @property
+    def action_repeat(self) -> int:
+        """Control periods per policy action."""
+        return self.config.action_repeat
+
+    @property
+    def policy_dt(self) -> float:
+        """Time between two policy actions, ``action_repeat * control_dt`` (s)."""
+        return self.config.policy_dt
+
+    @property
+    def reward_weights(self) -> Mapping[str, float]:
+        """The weight of each of :data:`REWARD_TERMS` (read-only)."""
+        return self.config.reward_weights
+
+    @property
+    def obs_slices(self) -> dict[str, slice]:
+        """The observation layout (:func:`observation_layout`)."""
+        return self.config.obs_slices
+
+    @property
+    def render_ghost(self) -> bool:
+        """Rendered frames draw the reference pose."""
+        return self.config.render_ghost

@@ -32,6 +32,7 @@ from puma_envs.config import (
     RENDER_MODES,
     REWARD_TERMS,
     UNSATURATED_TORQUE_BOUND,
+    ConfiguredEnv,
     EnvConfig,
 )
 from puma_envs.constants import CONTROL_DT, N_JOINTS, PEAK_TORQUES
@@ -82,7 +83,7 @@ class InnerLoop(Protocol):
         ...
 
 
-class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
+class PumaTrackingEnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray], EzPickle):
     """Joint-space trajectory tracking with a PyBullet PUMA 560.
 
     The environment card (the full version, with tables, is docs/environment.md):
@@ -170,48 +171,26 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         render_mode: str | None = None,
         render_ghost: bool = True,
     ) -> None:
-        EzPickle.__init__(
-            self,
-            action_mode=action_mode,
-            scenario=scenario,
-            control_dt=control_dt,
-            substeps=substeps,
-            action_repeat=action_repeat,
-            torque_limits=torque_limits,
-            accel_limits=accel_limits,
-            preview_steps=preview_steps,
-            observation_extras=observation_extras,
-            reward_weights=reward_weights,
-            render_mode=render_mode,
-            render_ghost=render_ghost,
-        )
+        arguments: dict[str, Any] = {
+            "action_mode": action_mode,
+            "control_dt": control_dt,
+            "substeps": substeps,
+            "action_repeat": action_repeat,
+            "torque_limits": torque_limits,
+            "accel_limits": accel_limits,
+            "preview_steps": preview_steps,
+            "observation_extras": observation_extras,
+            "reward_weights": reward_weights,
+            "render_mode": render_mode,
+            "render_ghost": render_ghost,
+        }
+        EzPickle.__init__(self, scenario=scenario, **arguments)
         # Validate everything before building anything, so a bad call leaves no
         # half-made physics server behind.
-        config = EnvConfig(
-            action_mode=action_mode,
-            control_dt=control_dt,
-            substeps=substeps,
-            action_repeat=action_repeat,
-            torque_limits=torque_limits,
-            accel_limits=accel_limits,
-            preview_steps=preview_steps,
-            observation_extras=observation_extras,
-            reward_weights={} if reward_weights is None else reward_weights,
-            render_mode=render_mode,
-            render_ghost=render_ghost,
-        )
+        config = EnvConfig(**{**arguments, "reward_weights": {} if reward_weights is None else reward_weights})
         self._scenario = resolve_scenario(scenario)
         self.config = config
-        self.action_mode = config.action_mode
         self.render_mode = config.render_mode
-        self.render_ghost = config.render_ghost
-        self.control_dt = config.control_dt
-        self.action_repeat = config.action_repeat
-        self.preview_steps = config.preview_steps
-        self.observation_extras = config.observation_extras
-        self.reward_weights = config.reward_weights
-        self.torque_limits = config.saturation
-        self.obs_slices = config.obs_slices
         # float32 as SB3 asks; its bounds are rounded towards zero so that every
         # action inside the box passes the float64 clip unchanged.
         self.action_space = config.action_space()
@@ -268,9 +247,19 @@ class PumaTrackingEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         return self._nominal
 
     @property
-    def policy_dt(self) -> float:
-        """Time between two policy actions, ``action_repeat * control_dt`` (s)."""
-        return self.action_repeat * self.control_dt
+    def preview_steps(self) -> tuple[int, ...]:
+        """Reference preview offsets (control periods)."""
+        return tuple(self.config.preview_steps)
+
+    @property
+    def observation_extras(self) -> tuple[str, ...]:
+        """The opt-in observation blocks, in :data:`OBSERVATION_EXTRAS` order."""
+        return tuple(self.config.observation_extras)
+
+    @property
+    def torque_limits(self) -> np.ndarray | None:
+        """Actuator saturation (N m) per joint, shape (6,), or None (no saturation)."""
+        return self.config.saturation
 
     def __getstate__(self) -> dict[str, Any]:
         if self._inner_loop is not None:

@@ -26,7 +26,7 @@ from gymnasium.vector.utils import batch_space
 
 from puma_envs import stages
 from puma_envs.actuation import actuate
-from puma_envs.config import REWARD_TERMS
+from puma_envs.config import REWARD_TERMS, ConfiguredEnv
 from puma_envs.constants import N_JOINTS
 from puma_envs.env import PumaTrackingEnv, real_array
 from puma_envs.plant import PlantBatch
@@ -42,7 +42,7 @@ MAX_NUM_ENVS = 1024
 _TRACKING, _VELOCITY, _EFFORT, _DIVERGENCE = range(len(REWARD_TERMS))
 
 
-class PumaTrackingVectorEnv(VectorEnv, EzPickle):
+class PumaTrackingVectorEnv(ConfiguredEnv, VectorEnv, EzPickle):
     """``num_envs`` PUMA 560 tracking envs stepped as one batch; Gymnasium's next-step autoreset.
 
     Args:
@@ -107,16 +107,10 @@ class PumaTrackingVectorEnv(VectorEnv, EzPickle):
         config = self.config = first.config
         n = self.num_envs = int(num_envs)
         self.render_mode = render_mode
-        self.render_ghost = config.render_ghost
         self.single_action_space = first.action_space
         self.single_observation_space = first.observation_space
         self.action_space = batch_space(self.single_action_space, n)
         self.observation_space = batch_space(self.single_observation_space, n)
-        self.action_mode = config.action_mode
-        self.control_dt = config.control_dt
-        self.action_repeat = config.action_repeat
-        self.obs_slices = config.obs_slices
-        self.reward_weights = config.reward_weights
         self._actuator = first.actuator
         self._integrate = "error_integral" in config.observation_extras
         self._remember_action = "previous_action" in config.observation_extras

@@ -16,8 +16,8 @@ first and left unchanged.
 
 from __future__ import annotations
 
+import argparse
 import json
-import sys
 from pathlib import Path
 
 from baselines.learning.exported import evaluation_setup
@@ -40,14 +40,8 @@ def revalidate(directory: Path) -> str:
     return f"{directory.name}: {changes}; diverged {sum(new['diverged'])}/{len(new['diverged'])}"
 
 
-def main(argv: list[str]) -> int:
-    if not argv:
-        print(__doc__, file=sys.stderr)
-        return 2
-    for name in argv:
-        print(revalidate(Path(name)), flush=True)
-    return 0
-
-
 if __name__ == "__main__":
-    sys.exit(main(sys.argv[1:]))
+    parser = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0])
+    parser.add_argument("directories", nargs="+", type=Path, help="model directories (manifest.json, model.zip)")
+    for directory in parser.parse_args().directories:
+        print(revalidate(directory), flush=True)

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
+import warnings
+from collections.abc import Callable
 
 # Read when ray is first imported: keeps every local Ray instance of the suite on 127.0.0.1
 # (without it Ray 2.60 advertises the machine's interface address, measured).
@@ -13,6 +16,8 @@ import numpy as np
 import pytest
 
 import puma_envs
+from puma_envs.constants import N_JOINTS
+from puma_envs.scenario import Episode, Scenario
 
 ENV_IDS = sorted(puma_envs.ENV_IDS)
 
@@ -26,3 +31,37 @@ def rng() -> np.random.Generator:
 def make(env_id: str = "PumaTracking-v0", **kwargs: object) -> gym.Env:
     """gym.make with the registered id, returning the wrapped env."""
     return gym.make(env_id, **kwargs)
+
+
+# The one warning the checkers may give: actions are in physical units (README: RL users
+# wrap with gymnasium.wrappers.RescaleAction).
+NORMALIZE_ADVICE = "symmetric and normalized"
+
+
+def unexpected_warnings(caught: list[warnings.WarningMessage]) -> list[str]:
+    return [str(w.message) for w in caught if NORMALIZE_ADVICE not in str(w.message)]
+
+
+def random_actions(env: gym.Env, rng: np.random.Generator, n: int) -> list[np.ndarray]:
+    """Actions that move the arm without diverging within a few hundred steps."""
+    if env.unwrapped.action_mode == "outer_loop":
+        scale = np.full(N_JOINTS, 20.0)  # rad/s^2
+    else:
+        # The wrist's inertia is tiny (M(0)[5, 5] ~ 4e-5 kg m^2): N m there is a lot.
+        scale = np.array([5.0, 5.0, 2.0, 1e-2, 1e-2, 1e-3])
+    return [rng.uniform(-1.0, 1.0, N_JOINTS) * scale for _ in range(n)]
+
+
+def paper_tracking_drawn_by(draw: Callable[[Callable[[], Episode], np.random.Generator], Episode]) -> Scenario:
+    """paper-tracking whose episodes come from ``draw(sample, rng)``, ``sample()`` being its own draw.
+
+    For reset paths no registered scenario reaches (another nominal arm, a failing draw).
+    """
+
+    @dataclasses.dataclass(frozen=True)
+    class Drawn(Scenario):
+        def sample(self, rng: np.random.Generator, control_dt: float) -> Episode:
+            return draw(lambda: Scenario.sample(self, rng, control_dt), rng)
+
+    paper = puma_envs.SCENARIOS["paper-tracking"]
+    return Drawn(**{f.name: getattr(paper, f.name) for f in dataclasses.fields(paper)})

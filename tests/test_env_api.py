@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import os
 import subprocess
 import sys
@@ -17,27 +16,13 @@ from gymnasium.utils.env_checker import check_env as gym_check_env
 import puma_envs
 from puma_envs.constants import N_JOINTS
 from puma_envs.env import PumaTrackingEnv
-from puma_envs.scenario import Episode, Scenario
-from tests.conftest import ENV_IDS, make
+from puma_envs.scenario import Episode
+from tests.conftest import ENV_IDS, make, paper_tracking_drawn_by, random_actions, unexpected_warnings
 
 # The one warning we accept: actions are in physical units (README: RL users
 # wrap with gymnasium.wrappers.RescaleAction).
 
 NORMALIZE_ADVICE = "symmetric and normalized"
-
-
-def _unexpected(caught: list[warnings.WarningMessage]) -> list[str]:
-    return [str(w.message) for w in caught if NORMALIZE_ADVICE not in str(w.message)]
-
-
-def _random_actions(env: gym.Env, rng: np.random.Generator, n: int) -> list[np.ndarray]:
-    """Actions that move the arm without diverging within a few hundred steps."""
-    if env.unwrapped.action_mode == "outer_loop":
-        scale = np.full(N_JOINTS, 20.0)  # rad/s^2
-    else:
-        # The wrist's inertia is tiny (M(0)[5, 5] ~ 4e-5 kg m^2): N m there is a lot.
-        scale = np.array([5.0, 5.0, 2.0, 1e-2, 1e-2, 1e-3])
-    return [rng.uniform(-1.0, 1.0, N_JOINTS) * scale for _ in range(n)]
 
 
 def _gymnasium_check(env: gym.Env) -> None:
@@ -51,21 +36,6 @@ def _sb3_check(env: gym.Env) -> None:
     sb3_check_env(env, warn=True)
 
 
-def _paper_tracking_drawn_by(draw: Callable[[Callable[[], Episode], np.random.Generator], Episode]) -> Scenario:
-    """paper-tracking whose episodes come from ``draw(sample, rng)``, ``sample()`` being its own draw.
-
-    For reset paths no registered scenario reaches (another nominal arm, a failing draw).
-    """
-
-    @dataclasses.dataclass(frozen=True)
-    class Drawn(Scenario):
-        def sample(self, rng: np.random.Generator, control_dt: float) -> Episode:
-            return draw(lambda: Scenario.sample(self, rng, control_dt), rng)
-
-    paper = puma_envs.SCENARIOS["paper-tracking"]
-    return Drawn(**{f.name: getattr(paper, f.name) for f in dataclasses.fields(paper)})
-
-
 @pytest.mark.parametrize("env_id", ENV_IDS)
 @pytest.mark.parametrize("checker", [_gymnasium_check, _sb3_check], ids=["gymnasium", "sb3"])
 def test_env_checkers_pass_without_warnings(env_id: str, checker: object) -> None:
@@ -75,7 +45,7 @@ def test_env_checkers_pass_without_warnings(env_id: str, checker: object) -> Non
         warnings.simplefilter("always")
         checker(env.unwrapped)
     env.close()
-    assert _unexpected(caught) == []
+    assert unexpected_warnings(caught) == []
 
 
 @pytest.mark.parametrize("env_id", ENV_IDS)
@@ -155,7 +125,7 @@ def test_puma_envs_imports_no_controllers_sb3_or_torch() -> None:
 @pytest.mark.parametrize("env_id", ENV_IDS)
 def test_same_seed_same_actions_bit_identical_in_two_instances(env_id: str, rng: np.random.Generator) -> None:
     """Two env instances with the same seed and actions produce bit-identical observations and rewards."""
-    actions = _random_actions(gym.make(env_id), rng, 300)
+    actions = random_actions(gym.make(env_id), rng, 300)
     runs = []
     for _ in range(2):
         env = make(env_id)
@@ -172,7 +142,7 @@ def test_same_seed_same_actions_bit_identical_in_two_instances(env_id: str, rng:
 def test_reset_restores_the_initial_state(rng: np.random.Generator) -> None:
     """A second episode in the same instance replays the first bit for bit."""
     env = make()
-    actions = _random_actions(env, rng, 200)
+    actions = random_actions(env, rng, 200)
     traces = []
     for _ in range(2):
         obs, _ = env.reset(seed=7)
@@ -335,7 +305,7 @@ def test_a_failing_episode_draw_leaves_the_generator_and_the_episode_as_they_wer
         rng.random()  # consumes randomness before failing
         raise ValueError("cannot draw")
 
-    broken = _paper_tracking_drawn_by(fail)
+    broken = paper_tracking_drawn_by(fail)
     paper = puma_envs.SCENARIOS["paper-tracking"]
     env = gym.make("PumaTracking-v0")
     env.reset(seed=5)

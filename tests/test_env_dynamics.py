@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import warnings
-from collections.abc import Callable
 
 import gymnasium as gym
 import numpy as np
@@ -15,32 +14,13 @@ import puma_envs
 from puma_envs.constants import CONTROL_DT, N_JOINTS, PEAK_TORQUES
 from puma_envs.env import DEFAULT_PREVIEW_STEPS
 from puma_envs.model import RigidBodyModel
-from puma_envs.scenario import Episode, Scenario
-from tests.conftest import make
+from puma_envs.scenario import Scenario
+from tests.conftest import make, paper_tracking_drawn_by, unexpected_warnings
 
 # The one warning we accept: actions are in physical units (README: RL users
 # wrap with gymnasium.wrappers.RescaleAction).
 
 NORMALIZE_ADVICE = "symmetric and normalized"
-
-
-def _unexpected(caught: list[warnings.WarningMessage]) -> list[str]:
-    return [str(w.message) for w in caught if NORMALIZE_ADVICE not in str(w.message)]
-
-
-def _paper_tracking_drawn_by(draw: Callable[[Callable[[], Episode], np.random.Generator], Episode]) -> Scenario:
-    """paper-tracking whose episodes come from ``draw(sample, rng)``, ``sample()`` being its own draw.
-
-    For reset paths no registered scenario reaches (another nominal arm, a failing draw).
-    """
-
-    @dataclasses.dataclass(frozen=True)
-    class Drawn(Scenario):
-        def sample(self, rng: np.random.Generator, control_dt: float) -> Episode:
-            return draw(lambda: Scenario.sample(self, rng, control_dt), rng)
-
-    paper = puma_envs.SCENARIOS["paper-tracking"]
-    return Drawn(**{f.name: getattr(paper, f.name) for f in dataclasses.fields(paper)})
 
 
 def test_observation_layout_decodes_state_reference_and_preview() -> None:
@@ -79,7 +59,7 @@ def test_an_env_without_preview_has_an_empty_preview_block_and_passes_the_checke
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         gym_check_env(env.unwrapped, skip_render_check=True)
-    assert _unexpected(caught) == []
+    assert unexpected_warnings(caught) == []
     obs, _ = env.reset(seed=0)
     for _ in range(50):
         obs, *_ = env.step(np.zeros(N_JOINTS))
@@ -230,7 +210,7 @@ def test_reset_rebuilds_the_linearizer_on_the_episodes_nominal_model() -> None:
     from puma_envs.model import PAPER_ARM
 
     heavier = PAPER_ARM.with_payload(3.0)
-    believing = _paper_tracking_drawn_by(lambda sample, _: dataclasses.replace(sample(), nominal=heavier))
+    believing = paper_tracking_drawn_by(lambda sample, _: dataclasses.replace(sample(), nominal=heavier))
     paper = puma_envs.SCENARIOS["paper-tracking"]
     env = gym.make("PumaTrackingOuterLoop-v0", torque_limits=None)
     base = env.unwrapped

@@ -2,25 +2,14 @@
 
 from __future__ import annotations
 
-import gymnasium as gym
 import numpy as np
 import pytest
 
 from puma_envs.constants import CONTROL_DT, JOINT_UPPER, N_JOINTS, PEAK_TORQUES
-from tests.conftest import ENV_IDS, make
+from tests.conftest import ENV_IDS, make, random_actions
 
 # The one warning we accept: actions are in physical units (README: RL users
 # wrap with gymnasium.wrappers.RescaleAction).
-
-
-def _random_actions(env: gym.Env, rng: np.random.Generator, n: int) -> list[np.ndarray]:
-    """Actions that move the arm without diverging within a few hundred steps."""
-    if env.unwrapped.action_mode == "outer_loop":
-        scale = np.full(N_JOINTS, 20.0)  # rad/s^2
-    else:
-        # The wrist's inertia is tiny (M(0)[5, 5] ~ 4e-5 kg m^2): N m there is a lot.
-        scale = np.array([5.0, 5.0, 2.0, 1e-2, 1e-2, 1e-3])
-    return [rng.uniform(-1.0, 1.0, N_JOINTS) * scale for _ in range(n)]
 
 
 @pytest.mark.parametrize("env_id", ENV_IDS)
@@ -30,7 +19,7 @@ def test_reward_is_the_sum_of_its_terms(env_id: str, rng: np.random.Generator) -
     env = make(env_id, reward_weights=weights)
     obs, _ = env.reset(seed=0)
     s = env.unwrapped.obs_slices
-    for a in _random_actions(env, rng, 200):
+    for a in random_actions(env, rng, 200):
         obs, reward, terminated, _, info = env.step(a)
         terms = info["reward_terms"]
         assert set(terms) == set(weights)

@@ -68,20 +68,7 @@ def test_a_zero_initialized_residual_starts_as_the_bare_law(tmp_path: Path, algo
     from baselines.learning.train import TrainConfig, hyperparameters, make_training_env, zero_initial_actor
 
     config = TrainConfig(
-        algo=algo,
-        action_mode="outer_loop",
-        residual_on="ctc",
-        residual_fraction=0.25,
-        timesteps=10,
-        seed=0,
-        action_repeat=10,
-        net=(16, 16),
-        eval_every=10,
-        validation_episodes=1,
-        checkpoint_every=10,
-        buffer_size=100,
-        learning_starts=0,
-        residual_init="zero",
+        algo=algo, timesteps=10, residual_on="ctc", net=(16, 16), learning_starts=0, residual_init="zero"
     )
     venv = make_training_env(config, tmp_path)
     model = algorithm_class(algo)("MlpPolicy", venv, **hyperparameters(config))

@@ -194,23 +194,8 @@ def ppo_rates(vec_env: str, n_envs: int = PPO_ENVS, rollouts: int = 1) -> dict[s
     from baselines.learning.learned import algorithm_class
     from baselines.learning.train import TrainConfig, hyperparameters, make_training_env, zero_initial_actor
 
-    config = TrainConfig(
-        algo="ppo",
-        action_mode="outer_loop",
-        residual_on=None,
-        residual_fraction=0.25,
-        timesteps=1,
-        seed=0,
-        action_repeat=10,
-        net=(256, 256),
-        eval_every=1,
-        validation_episodes=1,
-        checkpoint_every=1,
-        buffer_size=1,
-        learning_starts=0,
-        n_envs=n_envs,
-        vec_env=vec_env,
-    )
+    # puma-train's PPO as shipped (outer loop, 256x256, action_repeat 10); the step counts do not matter here.
+    config = TrainConfig(algo="ppo", timesteps=1, learning_starts=0, n_envs=n_envs, vec_env=vec_env)
     with tempfile.TemporaryDirectory() as tmp:
         venv = make_training_env(config, Path(tmp), scenario="paper-tracking")
         params = hyperparameters(config)

@@ -240,13 +240,9 @@ class FixedOrderModel:
         return getattr(self.model, name)
 
     def predict(
-        self,
-        observation: np.ndarray,
-        state: Any = None,
-        episode_start: np.ndarray | None = None,
-        deterministic: bool = False,
-    ) -> tuple[np.ndarray, Any]:
-        """SB3's ``predict``: (action_dim,) for one observation, (n, action_dim) for a batch."""
+        self, observation: Any, state: Any = None, episode_start: Any = None, deterministic: bool = False
+    ) -> Any:
+        """SB3's ``predict``: (action_dim,) for one observation, (n, action_dim) for a batch, and no state."""
         if not deterministic:
             return self.model.predict(observation, state, episode_start, deterministic)
         obs = np.asarray(observation, dtype=np.float64)
