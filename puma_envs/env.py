@@ -412,11 +412,13 @@ class PumaTrackingEnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray], EzPickle):
             raise RuntimeError("the episode is over (or never started): call reset() first")
         action = _checked_action(action)
         terms = dict.fromkeys(REWARD_TERMS, 0.0)
-        trace: dict[str, list[Any]] | None = {k: [] for k in stages.PERIOD_KEYS} if self.action_repeat > 1 else None
-        for _ in range(self.action_repeat):
+        config = self.config
+        repeat = config.action_repeat
+        trace: dict[str, list[Any]] | None = {k: [] for k in stages.PERIOD_KEYS} if repeat > 1 else None
+        for _ in range(repeat):
             actuation = self._actuate(action)
             disturbance = self._simulate(actuation.torque)
-            diverged = not self._within_bounds()
+            diverged = not stages.within_bounds(config, self._state_true)
             error = self._charge(terms, actuation.torque, diverged)
             if trace is not None:
                 self._record(trace, actuation, disturbance, error)
@@ -454,10 +456,6 @@ class PumaTrackingEnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray], EzPickle):
         self._measure()
         return disturbance
 
-    def _within_bounds(self) -> bool:
-        """Not diverged (:func:`~puma_envs.stages.within_bounds`)."""
-        return bool(stages.within_bounds(self.config, self._state_true))
-
     def _charge(self, terms: dict[str, float], tau: np.ndarray, diverged: bool) -> np.ndarray:
         """Accumulate one control period's weighted, time-integrated cost terms; returns the error y - q_ref."""
         k, tables = self._step, self._tables
@@ -494,7 +492,7 @@ class PumaTrackingEnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray], EzPickle):
             "disturbance_torque": disturbance,
             "clipped": actuation.clipped,
             "saturated": actuation.saturated,
-            "time": self._step * self.control_dt,
+            "time": self._step * self.config.control_dt,
         }
 
     def _record(

@@ -27,15 +27,6 @@ PERIOD_KEYS = ("error", "true_error", "torque", "disturbance_torque", "clipped",
 """What one control period reports in ``info`` (and, per period, in ``info["trace"]``)."""
 
 
-def _sqrt(x: Any) -> Any:
-    return math.sqrt(x) if type(x) is float else np.sqrt(x)
-
-
-def _capped(x: Any, bound: Any) -> Any:
-    # min(x, b) is np.minimum(x, b) for every x but NaN second; x comes first here, so NaN propagates in both.
-    return min(x, bound) if type(x) is float else np.minimum(x, bound)
-
-
 def with_offset(values: np.ndarray, offsets: np.ndarray, has: Any) -> np.ndarray:
     """values + offsets where the episode has that offset at all (``has``: a bool, or (N,) for a batch's rows).
 
@@ -83,12 +74,16 @@ def period_costs(
         Floats for one arm, shape (N,) arrays for a batch (the velocity cost 0.0 when skipped).
     """
     w, dt = config.reward_weights, config.control_dt
-    tracking = _capped(_sqrt(dot(error, error)), config.tracking_bound)
+    squared = dot(error, error)
+    # The primitives for one arm (Python floats) or a batch (arrays): the same operations, in the same order.
+    # min(x, b) is np.minimum(x, b) for every x but NaN second; x comes first here, so NaN propagates in both.
+    sqrt, cap = (math.sqrt, min) if type(squared) is float else (np.sqrt, np.minimum)
+    tracking = cap(sqrt(squared), config.tracking_bound)
     velocity: Any = 0.0
     if velocity_error is not None:
-        velocity = w["velocity"] * _capped(_sqrt(dot(velocity_error, velocity_error)), velocity_bound) * dt
+        velocity = w["velocity"] * cap(sqrt(dot(velocity_error, velocity_error)), velocity_bound) * dt
     # Only an unsaturated outer loop can exceed the effort bound; the cap keeps the bound true.
-    effort = _capped(dot(tau * tau, config.effort_scale), config.effort_bound)
+    effort = cap(dot(tau * tau, config.effort_scale), config.effort_bound)
     return w["tracking"] * tracking * dt, velocity, w["effort"] * effort * dt
 
 

@@ -388,7 +388,7 @@ class PumaTrackingVectorEnv(ConfiguredEnv, VectorEnv, EzPickle):
             "disturbance_torque": disturbance,
             "clipped": actuation.clipped,
             "saturated": actuation.saturated,
-            "time": k * self.control_dt,
+            "time": k * self.config.control_dt,
             "diverged": ~within,
             "any_diverged": any_diverged,
             "k": k,
