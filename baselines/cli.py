@@ -1,10 +1,6 @@
-"""``puma-bench``: the project's command line.
+"""``puma-bench``: the project's command line, one :class:`Subcommand` per entry of :data:`SUBCOMMANDS`.
 
-puma-bench paper --out results/paper       reproduce the paper (tables, figures)
-puma-bench compare --out results/compare   classical and learned policies on the same episodes
-puma-bench evaluate --policy SPEC --out D  any policy on the same episodes, beside the shipped rows
-puma-bench throughput                      episodes/s at 1 and 2 worker processes
-puma-bench perf --out results/perf         step, reset and controller cost against a bare PyBullet loop
+``puma-bench --help`` lists them; ``puma-bench COMMAND --help`` their options.
 """
 
 from __future__ import annotations
@@ -27,113 +23,80 @@ def _failed(command: str, exc: BaseException) -> int:
     return 1
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="puma-bench", description="puma-envs benchmarks")
-    commands = parser.add_subparsers(dest="command", required=True)
-    paper = commands.add_parser("paper", help="CTC and PFC on the paper's tests: CSV, Markdown, PNG")
-    paper.add_argument("--out", type=Path, default=Path("results/paper"), help="output directory")
-    paper.add_argument("--robustness-seeds", type=int, default=20, help="episodes of the robustness suite (1-20)")
-    paper.add_argument("--executor", choices=("serial", "process", "ray"), default="serial")
-    paper.add_argument("--workers", type=int, default=1, help="worker processes (process executor)")
-    compare = commands.add_parser("compare", help="classical and shipped learned policies on paper + held-out suites")
-    compare.add_argument("--out", type=Path, default=Path("results/compare"), help="output directory (rerun resumes)")
-    compare.add_argument(
-        "--models",
-        type=Path,
-        nargs="*",
-        default=None,
-        help="model directories (default: every models/*/ with a manifest)",
-    )
-    compare.add_argument(
-        "--executor",
-        choices=("serial", "process", "ray"),
-        default="process",
-        help="ray: a local cluster, or the one RAY_ADDRESS names",
-    )
-    compare.add_argument("--workers", type=int, default=2, help="worker processes (process executor)")
-    compare.add_argument(
-        "--suites",
-        nargs="+",
-        default=list(COMPARE_SUITES),
-        help="evaluation suites (puma_envs.EVALUATION_SUITES)",
-    )
-    compare.add_argument("--no-progress", action="store_true")
-    evaluate = commands.add_parser("evaluate", help="any policy on the compare suites, beside the shipped rows")
-    evaluate.add_argument(
-        "--policy", required=True, help="package.module:factory, a model dir, an SB3 zip or a zoo run"
-    )
-    evaluate.add_argument("--out", type=Path, required=True, help="output directory (rerun resumes)")
-    evaluate.add_argument("--suites", nargs="+", default=list(COMPARE_SUITES), help="puma_envs.EVALUATION_SUITES")
-    evaluate.add_argument("--label", default="", help="the policy's name in the tables")
-    evaluate.add_argument("--env-id", default=None, help="the env a factory or bare SB3 zip acts in")
-    evaluate.add_argument("--env-kwargs", default="{}", help="its gym.make keyword arguments, as JSON")
-    evaluate.add_argument(
-        "--baseline", default=str(DEFAULT_BASELINE), help="records shown beside it ('none': no others)"
-    )
-    evaluate.add_argument("--executor", choices=("serial", "process", "ray"), default="serial")
-    evaluate.add_argument("--workers", type=int, default=1, help="workers (process, ray)")
-    evaluate.add_argument("--no-progress", action="store_true")
-    video = commands.add_parser("video", help="an episode as MP4 or GIF; two policies side by side")
-    video.add_argument("--policy", required=True, nargs="+", help="one or two: controller names or policy specs")
-    video.add_argument("--scenario", required=True, help="scenario name")
-    video.add_argument("--seed", type=int, default=0)
-    video.add_argument("--out", type=Path, required=True, help="a .mp4 or .gif file")
-    video.add_argument("--fps", type=int, default=25, help="frames per second of simulated time (1-100)")
-    video.add_argument("--no-ghost", action="store_true", help="do not draw the reference ghost")
-    video.add_argument(
-        "--env-kwargs", default="{}", help="gym.make keyword arguments for controllers, as JSON (e.g. torque_limits)"
-    )
-    throughput = commands.add_parser("throughput", help="episodes/s of the comparison jobs at 1 and N workers")
-    throughput.add_argument("--out", type=Path, default=Path("results/throughput"))
-    throughput.add_argument("--suite", default="robustness")
-    throughput.add_argument("--workers", type=int, nargs="+", default=[1, 2])
-    throughput.add_argument("--rounds", type=int, default=3, help="interleaved rounds of every worker count")
-    perf = commands.add_parser("perf", help="step rates vs a bare PyBullet loop, reset and controller cost, memory")
-    perf.add_argument("--out", type=Path, default=Path("results/perf"))
-    perf.add_argument("--repeats", type=int, default=5, help="interleaved repetitions of every step-rate loop")
-    perf.add_argument("--steps", type=int, default=5000, help="control periods per step-rate loop")
-    perf.add_argument("--resets", type=int, default=30, help="resets per scenario")
-    perf.add_argument("--rss-cycles", type=int, default=1000, help="make/reset/close cycles for the memory check")
-    gains = commands.add_parser("gains", help="dob-ctc's tracking-gain / observer-gain sweep on training seeds")
-    gains.add_argument("--out", type=Path, default=Path("results/gains"))
-    gains.add_argument("--seeds", type=int, default=10, help="robustness training seeds 0..N-1 (1-999)")
-    gains.add_argument("--workers", type=int, default=2, help="worker processes")
-    args = parser.parse_args(argv)
-    if args.command == "gains":
-        if not 1 <= args.seeds <= 999:
-            parser.error("--seeds must be in [1, 999]: evaluation seeds start at 1000")
-        if args.workers < 1:
-            parser.error("--workers must be >= 1")
-        from baselines.bench.gains import run as run_gains
+def _at_least(low: int) -> Any:
+    """An argparse type: an integer >= ``low`` (argparse names the option in its error)."""
 
-        print(run_gains(args.out, seeds=tuple(range(args.seeds)), workers=args.workers))
-    if args.command == "perf":
-        from baselines.bench.perf import run as run_perf
+    def parse(text: str) -> int:
+        value = int(text)
+        if value < low:
+            raise argparse.ArgumentTypeError(f"must be an integer >= {low}, got {value}")
+        return value
 
-        for name in ("repeats", "steps", "resets"):
-            if getattr(args, name) < 1:
-                parser.error(f"--{name} must be >= 1")
-        if args.rss_cycles < 10:
-            parser.error("--rss-cycles must be >= 10 (memory is compared with the 10th cycle)")
-        print(run_perf(args.out, args.repeats, args.steps, args.resets, args.rss_cycles))
-    if args.command == "throughput":
-        from baselines.bench.throughput import run as run_throughput
+    parse.__name__ = f"integer >= {low}"
+    return parse
 
-        if any(n < 1 for n in args.workers):
-            parser.error("--workers must be positive")
-        if args.rounds < 1:
-            parser.error("--rounds must be >= 1")
-        try:
-            print(run_throughput(args.out, args.suite, args.workers, args.rounds))
-        except ValueError as exc:
-            parser.error(str(exc))
-    if args.command == "compare":
+
+def _add_executor(parser: argparse.ArgumentParser, executor: str, workers: int, what: str = "") -> None:
+    """--executor (one of :data:`baselines.jobs.EXECUTORS`) and --workers, as every benchmark takes them."""
+    from baselines.jobs import EXECUTORS
+
+    parser.add_argument("--executor", choices=EXECUTORS, default=executor, help=what or None)
+    parser.add_argument("--workers", type=_at_least(1), default=workers, help="worker processes (process, ray)")
+
+
+class Subcommand:
+    """One ``puma-bench`` subcommand: its options and what it runs (exit status 0, 1 on a runtime failure)."""
+
+    name: str = ""
+    help: str = ""
+
+    def add_arguments(self, parser: argparse.ArgumentParser) -> None:
+        raise NotImplementedError
+
+    def run(self, parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
+        raise NotImplementedError
+
+
+class Paper(Subcommand):
+    name, help = "paper", "CTC and PFC on the paper's tests: CSV, Markdown, PNG"
+
+    def add_arguments(self, parser: argparse.ArgumentParser) -> None:
+        parser.add_argument("--out", type=Path, default=Path("results/paper"), help="output directory")
+        parser.add_argument("--robustness-seeds", type=int, default=20, help="episodes of the robustness suite (1-20)")
+        _add_executor(parser, "serial", 1)
+
+    def run(self, parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
+        if not 1 <= args.robustness_seeds <= 20:
+            parser.error("--robustness-seeds must be in [1, 20]")
+        from baselines.bench.paper import run
+
+        run(args.out, args.robustness_seeds, lambda line: print(line, flush=True), args.executor, args.workers)
+        return 0
+
+
+class Compare(Subcommand):
+    name, help = "compare", "classical and shipped learned policies on paper + held-out suites"
+
+    def add_arguments(self, parser: argparse.ArgumentParser) -> None:
+        parser.add_argument(
+            "--out", type=Path, default=Path("results/compare"), help="output directory (rerun resumes)"
+        )
+        parser.add_argument(
+            "--models",
+            type=Path,
+            nargs="*",
+            default=None,
+            help="model directories (default: every models/*/ with a manifest)",
+        )
+        _add_executor(parser, "process", 2, "ray: a local cluster, or the one RAY_ADDRESS names")
+        parser.add_argument(
+            "--suites", nargs="+", default=list(COMPARE_SUITES), help="evaluation suites (puma_envs.EVALUATION_SUITES)"
+        )
+        parser.add_argument("--no-progress", action="store_true")
+
+    def run(self, parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
+        from baselines.bench.compare import comparison_jobs, shipped_models
         from baselines.bench.compare import run as run_compare
-        from baselines.bench.compare import shipped_models
-
-        if args.workers < 1:
-            parser.error("--workers must be >= 1")
-        from baselines.bench.compare import comparison_jobs
 
         models = shipped_models() if args.models is None else args.models
         try:
@@ -145,19 +108,123 @@ def main(argv: list[str] | None = None) -> int:
         except RUNTIME_ERRORS as exc:
             return _failed("compare", exc)
         print(f"compare: wrote {args.out / 'compare.md'}")
-    if args.command == "evaluate":
-        return _evaluate(parser, args)
-    if args.command == "video":
-        return _video(parser, args)
-    if args.command == "paper":
-        if not 1 <= args.robustness_seeds <= 20:
-            parser.error("--robustness-seeds must be in [1, 20]")
-        if args.workers < 1:
-            parser.error("--workers must be >= 1")
-        from baselines.bench.paper import run
+        return 0
 
-        run(args.out, args.robustness_seeds, lambda line: print(line, flush=True), args.executor, args.workers)
-    return 0
+
+class Evaluate(Subcommand):
+    name, help = "evaluate", "any policy on the compare suites, beside the shipped rows"
+
+    def add_arguments(self, parser: argparse.ArgumentParser) -> None:
+        parser.add_argument(
+            "--policy", required=True, help="package.module:factory, a model dir, an SB3 zip or a zoo run"
+        )
+        parser.add_argument("--out", type=Path, required=True, help="output directory (rerun resumes)")
+        parser.add_argument("--suites", nargs="+", default=list(COMPARE_SUITES), help="puma_envs.EVALUATION_SUITES")
+        parser.add_argument("--label", default="", help="the policy's name in the tables")
+        parser.add_argument("--env-id", default=None, help="the env a factory or bare SB3 zip acts in")
+        parser.add_argument("--env-kwargs", default="{}", help="its gym.make keyword arguments, as JSON")
+        parser.add_argument(
+            "--baseline", default=str(DEFAULT_BASELINE), help="records shown beside it ('none': no others)"
+        )
+        _add_executor(parser, "serial", 1)
+        parser.add_argument("--no-progress", action="store_true")
+
+    def run(self, parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
+        return _evaluate(parser, args)
+
+
+class Video(Subcommand):
+    name, help = "video", "an episode as MP4 or GIF; two policies side by side"
+
+    def add_arguments(self, parser: argparse.ArgumentParser) -> None:
+        parser.add_argument("--policy", required=True, nargs="+", help="one or two: controller names or policy specs")
+        parser.add_argument("--scenario", required=True, help="scenario name")
+        parser.add_argument("--seed", type=int, default=0)
+        parser.add_argument("--out", type=Path, required=True, help="a .mp4 or .gif file")
+        parser.add_argument("--fps", type=int, default=25, help="frames per second of simulated time (1-100)")
+        parser.add_argument("--no-ghost", action="store_true", help="do not draw the reference ghost")
+        parser.add_argument(
+            "--env-kwargs",
+            default="{}",
+            help="gym.make keyword arguments for controllers, as JSON (e.g. torque_limits)",
+        )
+
+    def run(self, parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
+        return _video(parser, args)
+
+
+class Throughput(Subcommand):
+    name, help = "throughput", "episodes/s of the comparison jobs at 1 and N workers"
+
+    def add_arguments(self, parser: argparse.ArgumentParser) -> None:
+        parser.add_argument("--out", type=Path, default=Path("results/throughput"))
+        parser.add_argument("--suite", default="robustness")
+        parser.add_argument("--workers", type=_at_least(1), nargs="+", default=[1, 2])
+        parser.add_argument("--rounds", type=_at_least(1), default=3, help="interleaved rounds of every worker count")
+
+    def run(self, parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
+        from baselines.bench.throughput import run as run_throughput
+
+        try:
+            print(run_throughput(args.out, args.suite, args.workers, args.rounds))
+        except ValueError as exc:
+            parser.error(str(exc))
+        return 0
+
+
+class Perf(Subcommand):
+    name, help = "perf", "step rates vs a bare PyBullet loop, reset and controller cost, memory"
+
+    def add_arguments(self, parser: argparse.ArgumentParser) -> None:
+        parser.add_argument("--out", type=Path, default=Path("results/perf"))
+        parser.add_argument(
+            "--repeats", type=_at_least(1), default=5, help="interleaved repetitions of every step-rate loop"
+        )
+        parser.add_argument("--steps", type=_at_least(1), default=5000, help="control periods per step-rate loop")
+        parser.add_argument("--resets", type=_at_least(1), default=30, help="resets per scenario")
+        # Memory is compared with the 10th cycle.
+        parser.add_argument(
+            "--rss-cycles", type=_at_least(10), default=1000, help="make/reset/close cycles for the memory check"
+        )
+
+    def run(self, parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
+        from baselines.bench.perf import run as run_perf
+
+        print(run_perf(args.out, args.repeats, args.steps, args.resets, args.rss_cycles))
+        return 0
+
+
+class Gains(Subcommand):
+    name, help = "gains", "dob-ctc's tracking-gain / observer-gain sweep on training seeds"
+
+    def add_arguments(self, parser: argparse.ArgumentParser) -> None:
+        parser.add_argument("--out", type=Path, default=Path("results/gains"))
+        parser.add_argument("--seeds", type=int, default=10, help="robustness training seeds 0..N-1 (1-999)")
+        parser.add_argument("--workers", type=_at_least(1), default=2, help="worker processes")
+
+    def run(self, parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
+        if not 1 <= args.seeds <= 999:
+            parser.error("--seeds must be in [1, 999]: evaluation seeds start at 1000")
+        from baselines.bench.gains import run as run_gains
+
+        print(run_gains(args.out, seeds=tuple(range(args.seeds)), workers=args.workers))
+        return 0
+
+
+SUBCOMMANDS: tuple[Subcommand, ...] = (Paper(), Compare(), Evaluate(), Video(), Throughput(), Perf(), Gains())
+"""``puma-bench``'s subcommands, in ``--help`` order."""
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="puma-bench", description="puma-envs benchmarks")
+    commands = parser.add_subparsers(dest="command", required=True)
+    parsers = {}
+    for command in SUBCOMMANDS:
+        parsers[command.name] = commands.add_parser(command.name, help=command.help)
+        command.add_arguments(parsers[command.name])
+    args = parser.parse_args(argv)
+    chosen = next(command for command in SUBCOMMANDS if command.name == args.command)
+    return chosen.run(parsers[chosen.name], args)
 
 
 def _json_object(parser: argparse.ArgumentParser, option: str, text: str) -> dict[str, Any]:
@@ -209,8 +276,6 @@ def _evaluate(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
     from baselines.bench.compare import ENV_ID
     from baselines.jobs import PolicySpec
 
-    if args.workers < 1:
-        parser.error("--workers must be >= 1")
     env_kwargs = _json_object(parser, "--env-kwargs", args.env_kwargs)
     env_id = args.env_id or ENV_ID
     try:
