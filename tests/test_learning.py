@@ -64,8 +64,10 @@ def test_each_algorithm_trains_and_its_model_reproduces_its_validation_return(
 @pytest.mark.parametrize("algo", ["sac", "td3", "ppo", "tqc", "crossq"])
 def test_a_zero_initialized_residual_starts_as_the_bare_law(tmp_path: Path, algo: str) -> None:
     """--residual-init zero: the new actor's deterministic action is exactly 0 for any observation."""
+    from baselines.learning.algorithms import hyperparameters, zero_initial_actor
+    from baselines.learning.config import TrainConfig
     from baselines.learning.learned import algorithm_class
-    from baselines.learning.train import TrainConfig, hyperparameters, make_training_env, zero_initial_actor
+    from baselines.learning.training_env import make_training_env
 
     config = TrainConfig(
         algo=algo, timesteps=10, residual_on="ctc", net=(16, 16), learning_starts=0, residual_init="zero"
@@ -215,7 +217,8 @@ def test_the_residual_cost_is_a_rate_on_the_network_action_and_its_terms_sum() -
 
 def test_entropy_and_residual_cost_options_are_validated_and_recorded() -> None:
     """--ent-coef takes 'auto' or a positive number for entropy algorithms; --residual-cost needs a residual."""
-    from baselines.learning.train import hyperparameters, parse_args
+    from baselines.learning.algorithms import hyperparameters
+    from baselines.learning.train import parse_args
 
     base = ["--algo", "sac", "--timesteps", "10", "--out", "x", "--residual-on", "ctc"]
     config, _, _ = parse_args([*base, "--ent-coef", "0.001", "--residual-cost", "2.5"])
@@ -258,7 +261,8 @@ def test_policy_warmup_acts_with_the_initial_actor_and_actor_delay_freezes_it(tm
     """--warmup policy fills the buffer with the zero actor's small actions; --actor-delay moves only the critic."""
     import torch
 
-    from baselines.learning.train import hyperparameters, make_training_env, training_class, zero_initial_actor
+    from baselines.learning.algorithms import hyperparameters, training_class, zero_initial_actor
+    from baselines.learning.training_env import make_training_env
 
     config = _config(warmup="policy", actor_delay=10_000, target_std=0.05, ent_coef="auto_0.0001")
     venv = make_training_env(config, tmp_path)
@@ -282,8 +286,9 @@ def test_uniform_warmup_is_sb3s_and_the_actor_moves_after_its_delay(tmp_path: Pa
     """Without the options the class is SB3's own; after --actor-delay the actor trains."""
     import torch
 
+    from baselines.learning.algorithms import hyperparameters, training_class
     from baselines.learning.learned import algorithm_class
-    from baselines.learning.train import hyperparameters, make_training_env, training_class
+    from baselines.learning.training_env import make_training_env
 
     assert training_class(_config()) is algorithm_class("sac")
     config = _config(warmup="policy", actor_delay=150)

@@ -60,8 +60,9 @@ def test_ppo_through_the_native_adapter_learns_exactly_what_it_learns_through_du
     """Two PPO rollouts and updates on 4 envs, same seeds: every weight equal, via NativeVecEnv or DummyVecEnv."""
     import torch
 
+    from baselines.learning.algorithms import hyperparameters
     from baselines.learning.learned import algorithm_class
-    from baselines.learning.train import hyperparameters, make_training_env
+    from baselines.learning.training_env import make_training_env
 
     weights = []
     for vec_env in ("native", "dummy"):
@@ -134,8 +135,8 @@ def test_auto_picks_native_only_where_it_runs_and_pays() -> None:
 def test_puma_train_on_the_native_env_trains_resumes_and_logs_every_env(tmp_path: Path) -> None:
     """puma-train --n-envs 8 --vec-env native: trains, resumes to a larger --timesteps, monitors every env."""
     from baselines.learning.learned import read_manifest
-    from baselines.learning.train import NATIVE_MONITOR
     from baselines.learning.train import main as train_main
+    from baselines.learning.training_env import NATIVE_MONITOR
 
     args = ["--algo", "ppo", "--action-mode", "torque", "--n-envs", "8", "--vec-env", "native", "--out", str(tmp_path)]
     # One PPO rollout is 512 steps x 8 envs = 4096 steps.

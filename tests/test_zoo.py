@@ -50,7 +50,9 @@ def test_the_zoo_residual_file_builds_puma_trains_env_bit_for_bit(tmp_path: Path
     import numpy as np
     from rl_zoo3.utils import get_wrapper_class
 
-    from baselines.learning.train import gaussian_entropy, make_training_env, parse_args
+    from baselines.learning.algorithms import gaussian_entropy
+    from baselines.learning.train import parse_args
+    from baselines.learning.training_env import make_training_env
 
     command = "--algo sac --residual-on dob-ctc --residual-budget 1e-3 --nominal-fraction 0.25 --residual-cost 0.05"
     config, _, _ = parse_args([*command.split(), "--timesteps", "10", "--out", str(tmp_path)])

@@ -191,8 +191,10 @@ def ppo_rates(vec_env: str, n_envs: int = PPO_ENVS, rollouts: int = 1) -> dict[s
     """
     import tempfile
 
+    from baselines.learning.algorithms import hyperparameters, zero_initial_actor
+    from baselines.learning.config import TrainConfig
     from baselines.learning.learned import algorithm_class
-    from baselines.learning.train import TrainConfig, hyperparameters, make_training_env, zero_initial_actor
+    from baselines.learning.training_env import make_training_env
 
     # puma-train's PPO as shipped (outer loop, 256x256, action_repeat 10); the step counts do not matter here.
     config = TrainConfig(algo="ppo", timesteps=1, learning_starts=0, n_envs=n_envs, vec_env=vec_env)

@@ -17,46 +17,34 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import os
-import platform
 import shlex
 import shutil
-import subprocess
 import sys
 import time
 from collections.abc import Sequence
-from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 
 from baselines.evaluate import run_episode
+from baselines.learning.algorithms import hyperparameters, training_class, zero_initial_actor
+from baselines.learning.artifacts import git_commit, plot_training_curve, swap_in, versions, write_json
 from baselines.learning.config import (
-    ENTROPY_ALGORITHMS,
-    NOMINAL_SCENARIO,
-    TRAIN_SCENARIO,
     TrainConfig,
     add_arguments,
     from_arguments,
 )
-from baselines.learning.exported import evaluation_setup, fixed_order, numerics_of
+from baselines.learning.exported import fixed_order, numerics_of
 from baselines.learning.learned import (
     MANIFEST,
     MODEL_ZIP,
     LearnedPolicy,
     ObservationNormalizer,
-    algorithm_class,
     content_sha256,
     sha256_of,
 )
-from controllers.residual import ResidualCost
-from puma_envs.constants import N_JOINTS
-from puma_envs.mix import ScenarioMix
-
-RESUME_SEED_STRIDE = 100_000
-"""Env seed offset per resume (see :func:`make_training_env`)."""
+from baselines.learning.training_env import RESUME_SEED_STRIDE, make_training_env
 
 CHECKPOINT = "checkpoint"
 BEST = "best"
@@ -77,212 +65,6 @@ def parse_args(argv: Sequence[str] | None) -> tuple[TrainConfig, Path, bool]:
     except ValueError as exc:
         parser.error(str(exc))
     return config, args.out, not args.no_progress
-
-
-MONITOR_KEYWORDS = ("return_tracking", "return_effort", "return_divergence")
-"""Info keys the training monitor logs per episode."""
-
-NATIVE_MONITOR = "monitor_vec"
-"""The native vector env's monitor file (every env's episodes; ``monitor_0`` holds env 0's of a DummyVecEnv)."""
-
-
-def make_training_env(config: TrainConfig, out: Path, resumes: int = 0, scenario: str | None = None) -> Any:
-    """The vectorized training env (:attr:`TrainConfig.envs` of them), not yet normalized.
-
-    Native (:attr:`TrainConfig.native`): the arms of one
-    :class:`~puma_envs.vector.PumaTrackingVectorEnv` behind
-    :class:`~baselines.learning.vec_env.NativeVecEnv`; otherwise SB3's
-    ``DummyVecEnv`` of single envs. Both give the same observations, rewards
-    and dones. A resumed run seeds its envs with ``seed + RESUME_SEED_STRIDE *
-    resumes``, so it draws new episodes instead of replaying the first ones
-    (never a validation seed). ``scenario`` replaces the training scenario
-    (benchmarks do; training never does).
-    """
-    from stable_baselines3.common.monitor import Monitor, ResultsWriter
-    from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
-
-    stack = config.stack()
-    if scenario is not None:
-        stack = dataclasses.replace(stack, env_kwargs={**stack.env_kwargs, "scenario": scenario})
-    n_envs = config.envs
-    seed = config.seed + RESUME_SEED_STRIDE * resumes
-    if config.native:
-        from baselines.learning.vec_env import NativeVecEnv
-
-        vector: Any = gym.make_vec(
-            stack.env_id, num_envs=n_envs, vectorization_mode="vector_entry_point", **stack.env_kwargs
-        ).unwrapped
-        action_map = stack.action_map(vector.envs[0])
-        native = NativeVecEnv(vector, action_map, info_keys=MONITOR_KEYWORDS)
-        native.seed(seed)
-        monitored = VecMonitor(native, info_keywords=MONITOR_KEYWORDS)
-        # VecMonitor would truncate its file; a resumed run appends, as Monitor does below.
-        monitored.results_writer = ResultsWriter(
-            str(out / NATIVE_MONITOR),
-            header={"t_start": monitored.t_start, "env_id": stack.env_id},
-            extra_keys=MONITOR_KEYWORDS,
-            override_existing=False,
-        )
-        return monitored
-
-    def build(index: int) -> Any:
-        def thunk() -> Any:
-            env: Any = stack.raw_env()
-            if config.nominal_fraction > 0:
-                env = ScenarioMix(env, (TRAIN_SCENARIO, NOMINAL_SCENARIO), config.nominal_fraction)
-            env = stack.network_env(env)
-            if config.residual_cost > 0:
-                env = ResidualCost(env, config.residual_cost)
-            monitor = str(out / f"monitor_{index}") if index == 0 else None
-            return Monitor(env, monitor, info_keywords=MONITOR_KEYWORDS, override_existing=False)
-
-        return thunk
-
-    venv = DummyVecEnv([build(i) for i in range(n_envs)])
-    venv.seed(seed)
-    return venv
-
-
-def gaussian_entropy(std: float, dims: int = N_JOINTS) -> float:
-    """Differential entropy (nats) of an isotropic Gaussian with this std in ``dims`` dimensions."""
-    return float(dims * (0.5 * np.log(2.0 * np.pi * np.e) + np.log(std)))
-
-
-def training_class(config: TrainConfig) -> Any:
-    """The algorithm class to train (and resume) with: SB3's, plus the warm-up options.
-
-    ``--warmup policy`` makes the first ``learning_starts`` steps act with the
-    initial policy (with ``--residual-init zero``: the base law plus small
-    noise) instead of uniform random actions at full authority. ``--actor-delay``
-    holds the actor and the entropy coefficient still (learning rate 0) while the
-    critic learns from those base-law transitions. A saved model loads with the
-    plain class: the options only change how it trains.
-    """
-    base = algorithm_class(config.algo)
-    if config.warmup == "uniform" and config.actor_delay == 0:
-        return base
-
-    class WarmStarted(base):  # type: ignore[misc, valid-type]
-        def _sample_action(self, learning_starts: int, *args: Any, **kwargs: Any) -> Any:
-            if config.warmup == "policy":
-                learning_starts = 0  # SB3 then samples from the current (initial) policy
-            return super()._sample_action(learning_starts, *args, **kwargs)
-
-        def _update_learning_rate(self, optimizers: Any) -> None:
-            super()._update_learning_rate(optimizers)
-            if self.num_timesteps < config.actor_delay:
-                frozen = [self.actor.optimizer]
-                if getattr(self, "ent_coef_optimizer", None) is not None:
-                    frozen.append(self.ent_coef_optimizer)
-                for optimizer in frozen:
-                    for group in optimizer.param_groups:
-                        group["lr"] = 0.0
-            elif getattr(self, "ent_coef_optimizer", None) is not None:
-                for group in self.ent_coef_optimizer.param_groups:
-                    group["lr"] = self.lr_schedule(1)
-
-    WarmStarted.__name__ = WarmStarted.__qualname__ = f"WarmStarted{base.__name__}"
-    return WarmStarted
-
-
-ZERO_INIT_LOG_STD = -3.0
-"""Initial log-std of a zero-initialized actor (std 0.05 in the [-1, 1] action box): exploration
-small enough that the first residuals do not move the light wrist (Silver et al. 2018)."""
-
-
-def zero_initial_actor(model: Any, log_std: float = ZERO_INIT_LOG_STD) -> None:
-    """Make a new model's actor output exactly 0 in the mean with std exp(log_std).
-
-    The last layer of the mean is zeroed (weights and bias), so the first
-    policy is the classical law alone; the log-std layer (SAC, TQC, CrossQ) or
-    parameter (PPO) starts at ``log_std`` everywhere. TD3's deterministic actor
-    gets its last linear layer zeroed and its target copied.
-
-    Raises:
-        ValueError: If the model's actor has none of the known layouts.
-    """
-    import torch
-
-    with torch.no_grad():
-        actor = getattr(model, "actor", None)
-        if actor is not None and hasattr(actor, "log_std") and isinstance(actor.log_std, torch.nn.Linear):
-            actor.mu.weight.zero_()
-            actor.mu.bias.zero_()
-            actor.log_std.weight.zero_()
-            actor.log_std.bias.fill_(log_std)
-            return
-        if actor is not None and isinstance(getattr(actor, "mu", None), torch.nn.Sequential):  # TD3
-            last = [m for m in actor.mu if isinstance(m, torch.nn.Linear)][-1]
-            last.weight.zero_()
-            last.bias.zero_()
-            model.actor_target.load_state_dict(actor.state_dict())
-            return
-        policy = model.policy
-        if hasattr(policy, "action_net") and hasattr(policy, "log_std"):  # PPO
-            policy.action_net.weight.zero_()
-            policy.action_net.bias.zero_()
-            policy.log_std.fill_(log_std)
-            return
-    raise ValueError(f"cannot zero-initialize the actor of {type(model).__name__}")
-
-
-def hyperparameters(config: TrainConfig) -> dict[str, Any]:
-    """The algorithm's keyword arguments (SB3 defaults where not named)."""
-    policy_kwargs: dict[str, Any] = {"net_arch": list(config.net)}
-    common = {"gamma": 0.98, "seed": config.seed, "device": "cpu", "verbose": 0, "policy_kwargs": policy_kwargs}
-    if config.algo in ENTROPY_ALGORITHMS:
-        # TQC and CrossQ keep SAC's entropy tuning; TQC its default 2 x 25 quantiles, 2 dropped per net.
-        extra = {} if config.target_std is None else {"target_entropy": gaussian_entropy(config.target_std)}
-        return {
-            **common,
-            "buffer_size": config.buffer_size,
-            "learning_starts": config.learning_starts,
-            "ent_coef": config.ent_coef,
-            **extra,
-        }
-    if config.algo == "td3":
-        return {**common, "buffer_size": config.buffer_size, "learning_starts": config.learning_starts}
-    # A smaller initial spread (std 0.37 instead of 1): wide Gaussians spin the wrist up within one step.
-    policy_kwargs["log_std_init"] = -1.0
-    return {**common, "n_steps": 512, "batch_size": 256, "gae_lambda": 0.95, "ent_coef": 0.0}
-
-
-def _versions() -> dict[str, Any]:
-    out: dict[str, Any] = {"python": platform.python_version()}
-    for dist in ("puma-envs", "numpy", "torch", "stable-baselines3", "sb3-contrib", "gymnasium", "pybullet", "pin"):
-        try:
-            out[dist] = metadata.version(dist)
-        except metadata.PackageNotFoundError:
-            out[dist] = "not installed"
-    out["git_commit"] = _git_commit()
-    out["numerics"] = evaluation_setup()
-    return out
-
-
-def _git_commit() -> str:
-    """The checkout's HEAD commit, marked ``+dirty`` when tracked files differ from it; "unknown" outside git."""
-    here = Path(__file__).resolve().parent
-    try:
-        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=10)
-        if commit.returncode != 0:
-            return "unknown"
-        status = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"],
-            cwd=here,
-            capture_output=True,
-            text=True,
-            timeout=10,
-        )
-        return commit.stdout.strip() + ("+dirty" if status.stdout.strip() else "")
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
-
-
-def _write_json(path: Path, data: Any) -> None:
-    """Write JSON atomically: a reader sees the old file or the new one, never half of one."""
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
-    os.replace(tmp, path)
 
 
 VALIDATION_PREFIX_STEPS = 50
@@ -345,22 +127,10 @@ class Trainer:
                     f"puma-train: {self.out} holds a run with other settings ({', '.join(diff)});"
                     " use another --out or the same options"
                 )
-            _write_json(path, mine)
+            write_json(path, mine)
         else:
             self.out.mkdir(parents=True, exist_ok=True)
-            _write_json(path, mine)
-
-    def _swap_in(self, name: str, write: Any) -> None:
-        """Fill ``out/<name>`` through ``write(tmp_dir)`` and swap it in whole (a reader sees old or new)."""
-        final, tmp, old = (self.out / (name + suffix) for suffix in ("", ".tmp", ".old"))
-        shutil.rmtree(tmp, ignore_errors=True)
-        tmp.mkdir()
-        write(tmp)
-        shutil.rmtree(old, ignore_errors=True)
-        if final.exists():
-            os.replace(final, old)
-        os.replace(tmp, final)
-        shutil.rmtree(old, ignore_errors=True)
+            write_json(path, mine)
 
     def _save_checkpoint(self, model: Any, venv: Any) -> None:
         """Model, replay buffer, normalization and progress, swapped in as one directory."""
@@ -371,9 +141,9 @@ class Trainer:
             if hasattr(model, "replay_buffer") and model.replay_buffer is not None:
                 model.save_replay_buffer(tmp / "replay_buffer.pkl")
             venv.save(str(tmp / "vecnormalize.pkl"))
-            _write_json(tmp / "state.json", self.state)
+            write_json(tmp / "state.json", self.state)
 
-        self._swap_in(CHECKPOINT, write)
+        swap_in(self.out, CHECKPOINT, write)
 
     def _load_or_create(self) -> tuple[Any, Any]:
         from stable_baselines3.common.vec_env import VecNormalize
@@ -432,9 +202,9 @@ class Trainer:
             def write(tmp: Path) -> None:
                 # The zip and the statistics it needs travel together, whatever is killed when.
                 model.save(tmp / MODEL_ZIP)
-                _write_json(tmp / BEST_JSON, self.state["best"])
+                write_json(tmp / BEST_JSON, self.state["best"])
 
-            self._swap_in(BEST, write)
+            swap_in(self.out, BEST, write)
 
     def run(self) -> Path:
         """Train (or resume) to the requested total, then write the model directory.
@@ -449,7 +219,9 @@ class Trainer:
 
     def _run(self) -> Path:
         import torch
-        from stable_baselines3.common.callbacks import BaseCallback
+        from stable_baselines3.common.callbacks import CallbackList
+
+        from baselines.learning.callbacks import CheckpointCallback, ValidationCallback
 
         torch.set_num_threads(1)  # two runs share this machine's two cores
         self._check_config()
@@ -460,33 +232,26 @@ class Trainer:
                 "command": self.command,
                 "at_timesteps": int(model.num_timesteps),
                 "time": time.time(),
-                "git_commit": _git_commit(),
+                "git_commit": git_commit(),
             }
         )
-        trainer = self
         config = self.config
-
-        class Hooks(BaseCallback):
-            def __init__(self) -> None:
-                super().__init__()
-                self._next_eval = trainer._next(config.eval_every)
-                self._next_checkpoint = trainer._next(config.checkpoint_every)
-
-            def _on_step(self) -> bool:
-                n = self.model.num_timesteps
-                if n >= self._next_eval:
-                    trainer._validate(self.model, venv)
-                    self._next_eval = trainer._next(config.eval_every, n)
-                if n >= self._next_checkpoint:
-                    trainer._save_checkpoint(self.model, venv)
-                    self._next_checkpoint = trainer._next(config.checkpoint_every, n)
-                return True
-
+        # Validation before the checkpoint on a step that is due for both, so the checkpoint holds the history.
+        hooks = CallbackList(
+            [
+                ValidationCallback(config.eval_every, self._next(config.eval_every), lambda m: self._validate(m, venv)),
+                CheckpointCallback(
+                    config.checkpoint_every,
+                    self._next(config.checkpoint_every),
+                    lambda m: self._save_checkpoint(m, venv),
+                ),
+            ]
+        )
         remaining = config.timesteps - model.num_timesteps
         if remaining > 0:
             model.learn(
                 total_timesteps=remaining,
-                callback=Hooks(),
+                callback=hooks,
                 reset_num_timesteps=False,
                 progress_bar=self.progress,
                 tb_log_name="run",
@@ -520,57 +285,16 @@ class Trainer:
             "invocations": self.state["invocations"],
             "resumes": self.state.get("resumes", 0),
             "seed": self.config.seed,
-            "versions": _versions(),
+            "versions": versions(),
             "selected_at_timesteps": best["timesteps"],
             "total_timesteps": self.state["num_timesteps"],
             "validation": best["validation"],
             "history": self.state["history"],
         }
         manifest["content_sha256"] = content_sha256(manifest)
-        _write_json(self.out / MANIFEST, manifest)
+        write_json(self.out / MANIFEST, manifest)
         plot_training_curve(self.out)
         return self.out
-
-
-def plot_training_curve(directory: Path) -> None:
-    """``training_curve.png``: episode returns (monitor) and validation return/RMS error against steps."""
-    import textwrap
-
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.ticker import FuncFormatter
-
-    manifest = json.loads((directory / MANIFEST).read_text())
-    history = manifest["history"]
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.4))
-    # A native run monitors every env; a DummyVecEnv run env 0, while the others step alongside it.
-    every = directory / f"{NATIVE_MONITOR}.monitor.csv"
-    monitor = every if every.exists() else directory / "monitor_0.monitor.csv"
-    if monitor.exists() and monitor.read_text().count("\n") > 2:  # two header lines, then episodes
-        rows = np.genfromtxt(monitor, delimiter=",", skip_header=2, usecols=(0, 1), ndmin=2)
-        if rows.size:
-            n_envs = 1 if every.exists() else TrainConfig.from_json(manifest["config"]).envs
-            steps = np.cumsum(rows[:, 1]) * n_envs
-            label = "training episodes (all envs)" if every.exists() else "training episodes (env 0)"
-            ax1.plot(steps, rows[:, 0], ".", ms=2, alpha=0.4, label=label)
-    ax1.plot([h["timesteps"] for h in history], [h["mean_return"] for h in history], "o-", label="validation (mean)")
-    ax1.axvline(manifest["selected_at_timesteps"], color="k", ls=":", label="shipped checkpoint")
-    ax1.set_ylabel("return (training reward weights)")
-    ax1.set_yscale("symlog", linthresh=1.0)
-    ax1.legend(fontsize=8)
-    ax2.semilogy([h["timesteps"] for h in history], [h["mean_rms_error"] for h in history], "o-")
-    ax2.set_ylabel("validation: RMS over time of ||y - q_ref|| (rad)")
-    thousands = FuncFormatter(lambda x, _: f"{x / 1000:g}k")
-    for ax in (ax1, ax2):
-        ax.set_xlabel("policy steps")
-        ax.xaxis.set_major_formatter(thousands)
-        ax.grid(True, which="both", alpha=0.3)
-    fig.suptitle("\n".join(textwrap.wrap(manifest["command"], 150)), fontsize=7)
-    fig.tight_layout()
-    fig.savefig(directory / "training_curve.png", dpi=110)
-    plt.close(fig)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -1,0 +1,120 @@
+"""What ``puma-train`` changes in the SB3 algorithms: hyperparameters, a warm-started SAC, actor surgery."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from baselines.learning.config import (
+    ENTROPY_ALGORITHMS,
+    TrainConfig,
+)
+from baselines.learning.learned import (
+    algorithm_class,
+)
+from puma_envs.constants import N_JOINTS
+
+
+def gaussian_entropy(std: float, dims: int = N_JOINTS) -> float:
+    """Differential entropy (nats) of an isotropic Gaussian with this std in ``dims`` dimensions."""
+    return float(dims * (0.5 * np.log(2.0 * np.pi * np.e) + np.log(std)))
+
+
+def training_class(config: TrainConfig) -> Any:
+    """The algorithm class to train (and resume) with: SB3's, plus the warm-up options.
+
+    ``--warmup policy`` makes the first ``learning_starts`` steps act with the
+    initial policy (with ``--residual-init zero``: the base law plus small
+    noise) instead of uniform random actions at full authority. ``--actor-delay``
+    holds the actor and the entropy coefficient still (learning rate 0) while the
+    critic learns from those base-law transitions. A saved model loads with the
+    plain class: the options only change how it trains.
+    """
+    base = algorithm_class(config.algo)
+    if config.warmup == "uniform" and config.actor_delay == 0:
+        return base
+
+    class WarmStarted(base):  # type: ignore[misc, valid-type]
+        def _sample_action(self, learning_starts: int, *args: Any, **kwargs: Any) -> Any:
+            if config.warmup == "policy":
+                learning_starts = 0  # SB3 then samples from the current (initial) policy
+            return super()._sample_action(learning_starts, *args, **kwargs)
+
+        def _update_learning_rate(self, optimizers: Any) -> None:
+            super()._update_learning_rate(optimizers)
+            if self.num_timesteps < config.actor_delay:
+                frozen = [self.actor.optimizer]
+                if getattr(self, "ent_coef_optimizer", None) is not None:
+                    frozen.append(self.ent_coef_optimizer)
+                for optimizer in frozen:
+                    for group in optimizer.param_groups:
+                        group["lr"] = 0.0
+            elif getattr(self, "ent_coef_optimizer", None) is not None:
+                for group in self.ent_coef_optimizer.param_groups:
+                    group["lr"] = self.lr_schedule(1)
+
+    WarmStarted.__name__ = WarmStarted.__qualname__ = f"WarmStarted{base.__name__}"
+    return WarmStarted
+
+
+ZERO_INIT_LOG_STD = -3.0
+"""Initial log-std of a zero-initialized actor (std 0.05 in the [-1, 1] action box): exploration
+small enough that the first residuals do not move the light wrist (Silver et al. 2018)."""
+
+
+def zero_initial_actor(model: Any, log_std: float = ZERO_INIT_LOG_STD) -> None:
+    """Make a new model's actor output exactly 0 in the mean with std exp(log_std).
+
+    The last layer of the mean is zeroed (weights and bias), so the first
+    policy is the classical law alone; the log-std layer (SAC, TQC, CrossQ) or
+    parameter (PPO) starts at ``log_std`` everywhere. TD3's deterministic actor
+    gets its last linear layer zeroed and its target copied.
+
+    Raises:
+        ValueError: If the model's actor has none of the known layouts.
+    """
+    import torch
+
+    with torch.no_grad():
+        actor = getattr(model, "actor", None)
+        if actor is not None and hasattr(actor, "log_std") and isinstance(actor.log_std, torch.nn.Linear):
+            actor.mu.weight.zero_()
+            actor.mu.bias.zero_()
+            actor.log_std.weight.zero_()
+            actor.log_std.bias.fill_(log_std)
+            return
+        if actor is not None and isinstance(getattr(actor, "mu", None), torch.nn.Sequential):  # TD3
+            last = [m for m in actor.mu if isinstance(m, torch.nn.Linear)][-1]
+            last.weight.zero_()
+            last.bias.zero_()
+            model.actor_target.load_state_dict(actor.state_dict())
+            return
+        policy = model.policy
+        if hasattr(policy, "action_net") and hasattr(policy, "log_std"):  # PPO
+            policy.action_net.weight.zero_()
+            policy.action_net.bias.zero_()
+            policy.log_std.fill_(log_std)
+            return
+    raise ValueError(f"cannot zero-initialize the actor of {type(model).__name__}")
+
+
+def hyperparameters(config: TrainConfig) -> dict[str, Any]:
+    """The algorithm's keyword arguments (SB3 defaults where not named)."""
+    policy_kwargs: dict[str, Any] = {"net_arch": list(config.net)}
+    common = {"gamma": 0.98, "seed": config.seed, "device": "cpu", "verbose": 0, "policy_kwargs": policy_kwargs}
+    if config.algo in ENTROPY_ALGORITHMS:
+        # TQC and CrossQ keep SAC's entropy tuning; TQC its default 2 x 25 quantiles, 2 dropped per net.
+        extra = {} if config.target_std is None else {"target_entropy": gaussian_entropy(config.target_std)}
+        return {
+            **common,
+            "buffer_size": config.buffer_size,
+            "learning_starts": config.learning_starts,
+            "ent_coef": config.ent_coef,
+            **extra,
+        }
+    if config.algo == "td3":
+        return {**common, "buffer_size": config.buffer_size, "learning_starts": config.learning_starts}
+    # A smaller initial spread (std 0.37 instead of 1): wide Gaussians spin the wrist up within one step.
+    policy_kwargs["log_std_init"] = -1.0
+    return {**common, "n_steps": 512, "batch_size": 256, "gae_lambda": 0.95, "ent_coef": 0.0}
