@@ -10,7 +10,8 @@ episode (a fixed (scenario, seed) pair).
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -19,6 +20,16 @@ BOOTSTRAP_REPS = 2000
 
 CONFIDENCE = 0.95
 """Confidence level of the intervals."""
+
+
+DIVERGED_SCORE = float(np.pi)
+"""The score (rad) of a diverged episode: past divergence its RMS error covers only the periods
+before it, so a fixed, large score ranks it below every episode that tracked."""
+
+
+def episode_score(record: Mapping[str, Any]) -> float:
+    """An episode's score for rankings and intervals: its RMS error (rad), or :data:`DIVERGED_SCORE`."""
+    return DIVERGED_SCORE if record["diverged"] else float(record["overall_rms_error"])
 
 
 def iqm(scores: np.ndarray) -> float:

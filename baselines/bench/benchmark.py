@@ -18,8 +18,8 @@ from typing import Any
 import numpy as np
 
 import puma_envs
-from baselines.bench.compare import ENV_ID, SUITES, report
-from baselines.jobs import Job, PolicySpec, ResultsFile, make_job, read_records, run_jobs
+from baselines.bench.compare import ENV_ID, SUITES, report, suite_jobs
+from baselines.jobs import Job, PolicySpec, ResultsFile, read_records, run_jobs
 from baselines.lock import exclusive
 from baselines.sources import CallableSource
 
@@ -39,14 +39,7 @@ def evaluation_jobs(
     Raises:
         ValueError: If a suite is unknown (the message lists the suites).
     """
-    unknown = [s for s in suites if s not in puma_envs.EVALUATION_SUITES]
-    if unknown:
-        raise ValueError(f"unknown suites {unknown}; choose from {sorted(puma_envs.EVALUATION_SUITES)}")
-    return [
-        make_job(policy, scenario, seed, env_id, env_kwargs, keep_trace=suite == "paper")
-        for suite in suites
-        for scenario, seed in puma_envs.evaluation_suite(suite)
-    ]
+    return suite_jobs([policy], suites, env_id, env_kwargs)
 
 
 def suite_summary(records: Sequence[dict[str, Any]], suite: str) -> dict[str, Any]:
@@ -57,14 +50,14 @@ def suite_summary(records: Sequence[dict[str, Any]], suite: str) -> dict[str, An
         diverged episode scoring pi rad) with its 95 % bootstrap ``iqm_ci`` over episodes, and
         ``max_error`` (rad).
     """
-    from baselines.stats import iqm, stratified_bootstrap_ci
+    from baselines.stats import episode_score, iqm, stratified_bootstrap_ci
 
     pairs = puma_envs.evaluation_suite(suite)
     by = {(r["scenario"], r["seed"]): r for r in records}
     rows = [by[p] for p in pairs if p in by]
     if not rows:
         return {"episodes": 0}
-    scores = np.array([[np.pi if r["diverged"] else float(r["overall_rms_error"]) for r in rows]])
+    scores = np.array([[episode_score(r) for r in rows]])
     # One policy: the interval resamples its episodes (each episode a run of one task).
     low, high = stratified_bootstrap_ci(scores.T, np.random.default_rng(SUMMARY_SEED))
     return {

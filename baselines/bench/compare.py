@@ -13,7 +13,7 @@ link-inertia scale, from the fixed-grid sweep families).
 from __future__ import annotations
 
 import csv
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +23,7 @@ import puma_envs
 from baselines.jobs import CLASSICAL, Job, PolicySpec, ResultsFile, make_job, run_jobs
 from baselines.learning.learned import MANIFEST
 from baselines.report import markdown_table
+from baselines.stats import episode_score
 from controllers.registry import CONTROLLER_NAMES
 
 SUITES = (
@@ -63,11 +64,34 @@ def shipped_models(root: Path | None = None) -> list[Path]:
     return sorted(p.parent for p in root.glob(f"*/{MANIFEST}"))
 
 
-def comparison_jobs(models: Sequence[Path], suites: Sequence[str] = SUITES) -> list[Job]:
-    """Every policy on every pair of every suite; paper episodes keep their traces."""
+def suite_jobs(
+    policies: Sequence[PolicySpec],
+    suites: Sequence[str],
+    env_id: str = ENV_ID,
+    env_kwargs: Mapping[str, Any] | None = None,
+) -> list[Job]:
+    """Every policy on every (scenario, seed) pair of every suite, in that order; paper episodes keep their traces.
+
+    Raises:
+        ValueError: If a suite is unknown (the message lists the suites).
+    """
     unknown = [s for s in suites if s not in puma_envs.EVALUATION_SUITES]
     if unknown:
         raise ValueError(f"unknown suites {unknown}; choose from {sorted(puma_envs.EVALUATION_SUITES)}")
+    return [
+        make_job(policy, scenario, seed, env_id, env_kwargs, keep_trace=suite == "paper")
+        for suite in suites
+        for scenario, seed in puma_envs.evaluation_suite(suite)
+        for policy in policies
+    ]
+
+
+def comparison_jobs(models: Sequence[Path], suites: Sequence[str] = SUITES) -> list[Job]:
+    """The classical laws and the models on every pair of every suite (:func:`suite_jobs`).
+
+    Raises:
+        ValueError: If a suite is unknown, two policies share a label, or one configuration's seeds differ in more.
+    """
     policies = [PolicySpec.classical(name) for name in CLASSICAL_ORDER if name in CLASSICAL]
     policies += [PolicySpec.model(m) for m in models]
     labels = [p.label for p in policies]
@@ -84,12 +108,7 @@ def comparison_jobs(models: Sequence[Path], suites: Sequence[str] = SUITES) -> l
             f"model directories named {mixed} plus -s<seed> were trained with different settings;"
             " only the seed may differ within a configuration (rename one)"
         )
-    return [
-        make_job(policy, scenario, seed, ENV_ID, keep_trace=suite == "paper")
-        for suite in suites
-        for scenario, seed in puma_envs.evaluation_suite(suite)
-        for policy in policies
-    ]
+    return suite_jobs(policies, suites)
 
 
 def _suite_of(record: dict[str, Any]) -> str:
@@ -439,9 +458,7 @@ def score_matrix(records: Sequence[dict[str, Any]], policies: Sequence[str], sui
     for p in policies:
         row = []
         for scenario, seed in pairs:
-            r = by[(p, scenario, seed)]
-            # Past divergence the RMS covers only the periods before it: a fixed, large score ranks it last.
-            row.append(np.pi if r["diverged"] else float(r["overall_rms_error"]))
+            row.append(episode_score(by[(p, scenario, seed)]))
         rows.append(row)
     return np.array(rows)
 
