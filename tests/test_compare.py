@@ -285,9 +285,9 @@ def _verdict_records(residual_scale: float, seeds: int) -> list[dict]:
 @pytest.mark.parametrize(("scale", "seeds", "verdict"), [(0.5, 3, "met"), (0.9, 3, "not met"), (0.5, 2, None)])
 def test_the_learning_verdict_is_computed_per_configuration(scale: float, seeds: int, verdict: str | None) -> None:
     """0.5x the best classical law with 3 seeds meets the robustness target, 0.9x does not, 2 seeds are not judged."""
-    from baselines.bench.compare import learning_verdict
+    from baselines.bench.compare import learning_verdict, render_verdict
 
-    text = learning_verdict(_verdict_records(scale, seeds))
+    text = render_verdict(learning_verdict(_verdict_records(scale, seeds)))
     robust = [line for line in text.splitlines() if line.startswith("- Robustness target")]
     if verdict is None:
         assert not robust and "No configuration with 3+ seeds" in text

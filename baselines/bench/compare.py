@@ -13,7 +13,9 @@ link-inertia scale, from the fixed-grid sweep families).
 from __future__ import annotations
 
 import csv
+import dataclasses
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -262,21 +264,98 @@ def _config_summary(
     return summary
 
 
-def learning_verdict(records: Sequence[dict[str, Any]]) -> str:
-    """The learned side against the best classical law, per training configuration, computed from the records."""
+@dataclass(frozen=True)
+class Verdict:
+    """The learned side against the classical laws, computed from the records (:func:`learning_verdict`).
+
+    Attributes:
+        best_classical: The classical law with the lowest robustness median among those that never diverge.
+        classical_median: Its robustness median RMS error (rad).
+        nominal_peak: :data:`NOMINAL_REFERENCE`'s ``paper-tracking`` peak error (rad).
+        nominal_general: Its ``generalization`` median RMS error (rad).
+        pure_median: :data:`PURE_REFERENCE`'s robustness median (rad).
+        summaries: Per training configuration, its numbers pooled over seeds (``_config_summary``).
+        robust_best: The configuration judged for the robustness and nominal targets (3+ seeds, none
+            diverged), or None when there is none.
+        robust_met, nominal_met: Those targets, for ``robust_best``.
+        stretch: For a residual ``robust_best``: (base law, its peak, its generalization median, met).
+        pure_best: The best pure learner, or None.
+        pure_met: Its target.
+    """
+
+    best_classical: str
+    classical_median: float
+    nominal_peak: float
+    nominal_general: float
+    pure_median: float
+    summaries: dict[str, dict[str, Any]]
+    robust_best: str | None = None
+    robust_met: bool = False
+    nominal_met: bool = False
+    stretch: tuple[str, float, float, bool] | None = None
+    pure_best: str | None = None
+    pure_met: bool = False
+
+
+def learning_verdict(records: Sequence[dict[str, Any]]) -> Verdict | None:
+    """The learned side against the best classical law, per training configuration (None: nothing to judge)."""
     robust = _by_policy(records, "robustness")
     best_c = _best(robust, CLASSICAL_ORDER)
     groups = configurations(records)
     if best_c is None or not groups:
-        return "No learned configuration was evaluated on the robustness suite."
+        return None
     classical = _median_rms(robust[best_c])
     general = _by_policy(records, "generalization")
     summaries = {config: _config_summary(records, labels, robust, general) for config, labels in groups.items()}
-    nominal_peak = _tracking_peak(records, NOMINAL_REFERENCE)
-    nominal_general = _median_or_nan(general, NOMINAL_REFERENCE)
-    pure_median = _median_or_nan(robust, PURE_REFERENCE)
+    verdict = Verdict(
+        best_c,
+        classical,
+        _tracking_peak(records, NOMINAL_REFERENCE),
+        _median_or_nan(general, NOMINAL_REFERENCE),
+        _median_or_nan(robust, PURE_REFERENCE),
+        summaries,
+    )
+    judged = {c: sm for c, sm in summaries.items() if "median" in sm and len(sm["labels"]) >= MIN_SEEDS}
+    stable = {c: sm for c, sm in judged.items() if sm["diverged"] == 0}
+    if stable:
+        best = min(stable, key=lambda c: stable[c]["median"])
+        sm = stable[best]
+        stretch = None
+        if sm["base"]:
+            base_peak, base_general = _tracking_peak(records, sm["base"]), _median_or_nan(general, sm["base"])
+            ok = sm["peak"] <= NOMINAL_STRETCH * base_peak and sm["general"] <= NOMINAL_STRETCH * base_general
+            stretch = (sm["base"], base_peak, base_general, ok)
+        verdict = dataclasses.replace(
+            verdict,
+            robust_best=best,
+            robust_met=sm["median"] / classical <= TARGET_RATIO and sm["ci"][1] < classical,
+            nominal_met=sm["peak"] <= verdict.nominal_peak and sm["general"] <= verdict.nominal_general,
+            stretch=stretch,
+        )
+    pure = {c: s for c, s in summaries.items() if not s["base"] and "median" in s}
+    if pure and PURE_REFERENCE in robust:
+
+        def pure_key(c: str) -> tuple[int, float]:
+            return (pure[c]["diverged"] + pure[c]["diverged_generalization"], pure[c]["median"])
+
+        name = min(pure, key=pure_key)
+        ps = pure[name]
+        met = ps["diverged"] == 0 and ps["diverged_generalization"] == 0 and ps["median"] <= verdict.pure_median
+        verdict = dataclasses.replace(verdict, pure_best=name, pure_met=met)
+    return verdict
+
+
+def _met(ok: bool) -> str:
+    return f"**{'met' if ok else 'not met'}**"
+
+
+def render_verdict(verdict: Verdict | None) -> str:
+    """The verdict as the comparison page shows it: the configurations' table, then each target."""
+    if verdict is None:
+        return "No learned configuration was evaluated on the robustness suite."
+    v, classical = verdict, verdict.classical_median
     rows = []
-    for config, sm in summaries.items():
+    for config, sm in v.summaries.items():
         if "median" not in sm:
             continue
         low, high = sm["ci"]
@@ -296,70 +375,61 @@ def learning_verdict(records: Sequence[dict[str, Any]]) -> str:
         "configuration",
         "residual on",
         "seeds",
-        f"robustness median RMS (rad) (x `{best_c}`)",
+        f"robustness median RMS (rad) (x `{v.best_classical}`)",
         "robustness IQM [95 % CI]",
         "diverged (robustness / generalization)",
         "worst seed: paper-tracking peak (rad)",
         "worst seed: generalization median RMS (rad)",
     ]
     lines = [
-        f"Best classical law on `robustness`: `{best_c}`, median RMS error {classical:.3g} rad."
-        f" References: `{NOMINAL_REFERENCE}` has a `paper-tracking` peak of {nominal_peak:.3g} rad and a"
-        f" `generalization` median of {nominal_general:.3g} rad; `{PURE_REFERENCE}` a robustness median of"
-        f" {pure_median:.3g} rad. Medians and intervals pool every seed's episodes; a diverged episode scores"
+        f"Best classical law on `robustness`: `{v.best_classical}`, median RMS error {classical:.3g} rad."
+        f" References: `{NOMINAL_REFERENCE}` has a `paper-tracking` peak of {v.nominal_peak:.3g} rad and a"
+        f" `generalization` median of {v.nominal_general:.3g} rad; `{PURE_REFERENCE}` a robustness median of"
+        f" {v.pure_median:.3g} rad. Medians and intervals pool every seed's episodes; a diverged episode scores"
         " pi rad in the IQM.",
         "",
         markdown_table(header, rows),
         "",
     ]
-    judged = {c: sm for c, sm in summaries.items() if "median" in sm and len(sm["labels"]) >= MIN_SEEDS}
-    stable = {c: sm for c, sm in judged.items() if sm["diverged"] == 0}
-    if not stable:
-        lines.append(f"- No configuration with {MIN_SEEDS}+ seeds and no diverged robustness episode: **not met**.")
+    lines += _target_lines(v)
+    return "\n".join(lines)
+
+
+def _target_lines(v: Verdict) -> list[str]:
+    """The verdict's target lines, each saying whether it is met."""
+    classical = v.classical_median
+    if v.robust_best is None:
+        lines = [f"- No configuration with {MIN_SEEDS}+ seeds and no diverged robustness episode: **not met**."]
     else:
-        best = min(stable, key=lambda c: stable[c]["median"])
-        sm = stable[best]
-        ratio = sm["median"] / classical
-        robust_ok = ratio <= TARGET_RATIO and sm["ci"][1] < classical
-        lines.append(
+        best, sm = v.robust_best, v.summaries[v.robust_best]
+        lines = [
             f"- Robustness target, best learned configuration with {MIN_SEEDS}+ seeds `{best}`"
             f" ({len(sm['labels'])} seeds, none diverged):"
-            f" median {sm['median']:.3g} rad = {ratio:.3g}x `{best_c}` (target ≤ {TARGET_RATIO}x), CI upper end"
-            f" {sm['ci'][1]:.3g} rad against {classical:.3g} (target below): **{'met' if robust_ok else 'not met'}**."
-        )
-        nominal_ok = sm["peak"] <= nominal_peak and sm["general"] <= nominal_general
-        lines.append(
+            f" median {sm['median']:.3g} rad = {sm['median'] / classical:.3g}x `{v.best_classical}` (target ≤"
+            f" {TARGET_RATIO}x), CI upper end {sm['ci'][1]:.3g} rad against {classical:.3g} (target below):"
+            f" {_met(v.robust_met)}.",
             f"- Nominal target, every seed of `{best}`: worst `paper-tracking` peak {sm['peak']:.3g} rad (target ≤"
-            f" {nominal_peak:.3g}), worst `generalization` median {sm['general']:.3g} rad (target ≤"
-            f" {nominal_general:.3g}): **{'met' if nominal_ok else 'not met'}**."
-        )
-        if sm["base"]:
-            base_peak = _tracking_peak(records, sm["base"])
-            base_general = _median_or_nan(general, sm["base"])
-            stretch_ok = sm["peak"] <= NOMINAL_STRETCH * base_peak and sm["general"] <= NOMINAL_STRETCH * base_general
+            f" {v.nominal_peak:.3g}), worst `generalization` median {sm['general']:.3g} rad (target ≤"
+            f" {v.nominal_general:.3g}): {_met(v.nominal_met)}.",
+        ]
+        if v.stretch is not None:
+            base, base_peak, base_general, ok = v.stretch
             lines.append(
-                f"- Nominal stretch, within {NOMINAL_STRETCH:g}x its base law `{sm['base']}` ({base_peak:.3g} rad peak,"
+                f"- Nominal stretch, within {NOMINAL_STRETCH:g}x its base law `{base}` ({base_peak:.3g} rad peak,"
                 f" {base_general:.3g} rad generalization median): {sm['peak'] / base_peak:.3g}x and"
-                f" {sm['general'] / base_general:.3g}x: **{'met' if stretch_ok else 'not met'}**."
+                f" {sm['general'] / base_general:.3g}x: {_met(ok)}."
             )
+    if v.pure_best is not None:
+        ps = v.summaries[v.pure_best]
         # One seed may carry this line: it says how many it has.
-    pure = {c: s for c, s in summaries.items() if not s["base"] and "median" in s}
-    if pure and PURE_REFERENCE in robust:
-
-        def pure_key(c: str) -> tuple[int, float]:
-            return (pure[c]["diverged"] + pure[c]["diverged_generalization"], pure[c]["median"])
-
-        name = min(pure, key=pure_key)
-        ps = pure[name]
-        pure_ok = ps["diverged"] == 0 and ps["diverged_generalization"] == 0 and ps["median"] <= pure_median
         lines.append(
-            f"- Pure learner, best configuration `{name}` ({len(ps['labels'])} seed(s)): {ps['diverged']} diverged"
-            " robustness and"
+            f"- Pure learner, best configuration `{v.pure_best}` ({len(ps['labels'])} seed(s)): {ps['diverged']}"
+            " diverged robustness and"
             f" {ps['diverged_generalization']} diverged generalization episodes (target 0), robustness median"
-            f" {ps['median']:.3g} rad against `{PURE_REFERENCE}`'s {pure_median:.3g} (target at or below):"
-            f" **{'met' if pure_ok else 'not met'}**."
+            f" {ps['median']:.3g} rad against `{PURE_REFERENCE}`'s {v.pure_median:.3g} (target at or below):"
+            f" {_met(v.pure_met)}."
         )
-    return "\n".join(lines)
+    return lines
 
 
 def classical_target_check(records: Sequence[dict[str, Any]]) -> str:
@@ -630,7 +700,7 @@ def report(records: Sequence[dict[str, Any]], out: Path) -> str:
         "",
     ]
     parts += ["## Model-based classical target", "", classical_target_check(records), ""]
-    parts += ["## Learning verdict", "", learning_verdict(records), ""]
+    parts += ["## Learning verdict", "", render_verdict(learning_verdict(records)), ""]
     if configurations(records):
         parts += [
             "## Learned configurations over training seeds",
