@@ -28,7 +28,6 @@ from puma_envs.constants import (
     ROTOR_INERTIA,
     LinkInertial,
 )
-from puma_envs.numerics import tanh
 from puma_envs.urdf import build_urdf
 
 
@@ -247,23 +246,20 @@ class RigidBodyModel:
         return np.triu(upper) + np.triu(upper, 1).T
 
     def _friction(self, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Friction torque and its slope d/d(qd), sharing one tanh.
+        """Friction torque and its slope d/d(qd) for joint speeds qd, shape (6,), sharing one tanh.
 
         math's tanh, not numpy's, whose rounding depends on the instruction set
-        (:mod:`puma_envs.numerics`); on Python floats for one joint vector (the
-        plant's hot path), with the array path's operations in the same order.
+        (:mod:`puma_envs.numerics`), on Python floats: a joint vector per physics
+        step is the plant's hot path, where numpy's small-array calls cost more
+        than the arithmetic.
         """
         v0 = FRICTION_SMOOTHING_SPEED
-        if qd.ndim != 1:
-            coulomb = np.where(qd >= 0.0, self._coulomb_pos, self._coulomb_neg)
-            t = tanh(qd / v0)
-            # 1 - tanh^2 = sech^2 without cosh's overflow at high speed.
-            return self._viscous * qd + coulomb * t, self._viscous + coulomb / v0 * (1.0 - t * t)
         force, slope = [], []
         for v, b, positive, negative in zip(qd.tolist(), *self._friction_rows, strict=True):
             c = positive if v >= 0.0 else negative
             th = math.tanh(v / v0)
             force.append(b * v + c * th)
+            # 1 - tanh^2 = sech^2 without cosh's overflow at high speed.
             slope.append(b + c / v0 * (1.0 - th * th))
         return np.array(force), np.array(slope)
 

@@ -71,8 +71,8 @@ BUGS: tuple[Bug, ...] = (
     Bug(
         "Coulomb friction directions swapped",
         "puma_envs/model.py",
-        "coulomb = np.where(qd >= 0.0, self._coulomb_pos, self._coulomb_neg)",
-        "coulomb = np.where(qd >= 0.0, self._coulomb_neg, self._coulomb_pos)",
+        "c = positive if v >= 0.0 else negative",
+        "c = negative if v >= 0.0 else positive",
         "asymmetric friction uses the other direction's magnitude",
     ),
     Bug(
