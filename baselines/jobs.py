@@ -30,6 +30,7 @@ import puma_envs
 from baselines.evaluate import EpisodeRecord, run_episode
 from baselines.learning.learned import read_manifest
 from baselines.metrics import episode_metrics
+from baselines.results import EpisodeResult
 from baselines.sources import ClassicalSource, ModelSource, PolicySource, source_of
 from controllers.registry import CONTROLLER_NAMES
 
@@ -53,14 +54,16 @@ RECORD_CODE = (
     "baselines/evaluate.py",
     "baselines/metrics.py",
     "baselines/jobs.py",
+    "baselines/results.py",
+    "baselines/sources.py",
     "baselines/learning/learned.py",
     "baselines/learning/stack.py",
     "baselines/learning/external.py",
     "baselines/learning/exported.py",
 )
 """What computes a job's record, relative to the repository root: the env, the controllers,
-the evaluator, the metrics, the job runner, the model loader and its fixed-order network (a package means all its
-``.py`` files and the URDF asset)."""
+the evaluator, the metrics, the job runner, its result type, the policy sources, the model loader
+and its fixed-order network (a package means all its ``.py`` files and the URDF asset)."""
 
 
 def source_digest(root: Path, parts: Sequence[str] = RECORD_CODE) -> str:
@@ -265,7 +268,7 @@ def _realized_mismatch(episode: Mapping[str, Any]) -> dict[str, float]:
     return out
 
 
-def summarize(job: Job, record: EpisodeRecord) -> dict[str, Any]:
+def summarize(job: Job, record: EpisodeRecord) -> EpisodeResult:
     """The JSON-ready result of a job: metrics per joint and overall, the schedule's digest, optional trace."""
     metrics = episode_metrics(record)
 
@@ -274,24 +277,25 @@ def summarize(job: Job, record: EpisodeRecord) -> dict[str, Any]:
             return [None if not np.isfinite(v) else float(v) for v in x]
         return x
 
-    result = {
-        "key": job.key,
-        "job": job.to_json(),
-        "policy": job.policy.label or job.policy.name,
-        "scenario": record.scenario,
-        "seed": record.seed,
-        "episode_digest": record.episode["digest"],
-        "termination_reason": record.termination_reason,
-        "steps": len(record.time),
-        **_realized_mismatch(record.episode),
-        **{k: clean(v) for k, v in metrics.items() if k != "step_time_us"},
-    }
+    trace: dict[str, Any] = {}
     if job.keep_trace:
         errors = record.error[TRACE_DECIMATION - 1 :: TRACE_DECIMATION]
-        result["trace_time"] = record.time[TRACE_DECIMATION - 1 :: TRACE_DECIMATION].tolist()
+        trace["trace_time"] = record.time[TRACE_DECIMATION - 1 :: TRACE_DECIMATION].tolist()
         # A diverged episode may end in NaN, which JSON cannot hold: None marks it.
-        result["trace_error"] = [[float(v) if np.isfinite(v) else None for v in row] for row in errors]
-    return result
+        trace["trace_error"] = [[float(v) if np.isfinite(v) else None for v in row] for row in errors]
+    return EpisodeResult(
+        key=job.key,
+        job=job.to_json(),
+        policy=job.policy.label or job.policy.name,
+        scenario=record.scenario,
+        seed=record.seed,
+        episode_digest=record.episode["digest"],
+        termination_reason=record.termination_reason,
+        steps=len(record.time),
+        **_realized_mismatch(record.episode),
+        **{k: clean(v) for k, v in metrics.items() if k != "step_time_us"},
+        **trace,
+    )
 
 
 def run_job_record(job: Job) -> EpisodeRecord:
@@ -300,7 +304,7 @@ def run_job_record(job: Job) -> EpisodeRecord:
     return run_episode(policy, job.scenario, job.seed, job.env_id, dict(job.env_kwargs), job.policy.label or None)
 
 
-def run_job(job: Job) -> dict[str, Any]:
+def run_job(job: Job) -> EpisodeResult:
     """Run the episode and summarize it (what every executor calls for :func:`run_jobs`)."""
     return summarize(job, run_job_record(job))
 
@@ -359,7 +363,7 @@ def _run_unpacked(work: Callable[[Job], Any], job: Job, bundle: dict[str, bytes]
     return work(unpacked(job, bundle))
 
 
-def read_records(path: Path) -> tuple[dict[str, dict[str, Any]], int]:
+def read_records(path: Path) -> tuple[dict[str, EpisodeResult], int]:
     """The whole records of a results file by job key, read only, and the length of the part they fill.
 
     Everything after the last newline is a write cut short (by a kill, or by a run
@@ -370,13 +374,13 @@ def read_records(path: Path) -> tuple[dict[str, dict[str, Any]], int]:
     """
     data = path.read_bytes()
     good = data.rfind(b"\n") + 1
-    records: dict[str, dict[str, Any]] = {}
+    records: dict[str, EpisodeResult] = {}
     for number, line in enumerate(data[:good].splitlines(), start=1):
         if line.strip():
             try:
-                record = json.loads(line)
-                records[record["key"]] = record
-            except (json.JSONDecodeError, KeyError, TypeError) as exc:
+                record = EpisodeResult.from_json(json.loads(line))
+                records[record.key] = record
+            except (json.JSONDecodeError, ValueError, TypeError, AttributeError) as exc:
                 raise ValueError(f"{path}:{number}: not a result record ({exc}); move the file aside") from exc
     return records, good
 
@@ -392,7 +396,7 @@ class ResultsFile:
     def __init__(self, path: Path) -> None:
         self.path = path
         path.parent.mkdir(parents=True, exist_ok=True)
-        self.records: dict[str, dict[str, Any]] = {}
+        self.records: dict[str, EpisodeResult] = {}
         if path.exists():
             self._load()
 
@@ -405,13 +409,14 @@ class ResultsFile:
     def __contains__(self, key: str) -> bool:
         return key in self.records
 
-    def add(self, record: dict[str, Any]) -> None:
-        line = (_canonical(record) + "\n").encode()
+    def add(self, record: EpisodeResult) -> None:
+        """Append one result as a whole line, flushed to disk."""
+        line = (_canonical(record.to_json()) + "\n").encode()
         with open(self.path, "ab") as f:
             f.write(line)
             f.flush()
             os.fsync(f.fileno())
-        self.records[record["key"]] = record
+        self.records[record.key] = record
 
 
 def _one_thread_per_worker() -> None:
@@ -534,9 +539,9 @@ def run_jobs(
     executor: str = "serial",
     workers: int = 1,
     progress: bool = True,
-    on_result: Callable[[dict[str, Any]], None] | None = None,
-    work: Callable[[Job], dict[str, Any]] = run_job,
-) -> dict[str, dict[str, Any]]:
+    on_result: Callable[[EpisodeResult], None] | None = None,
+    work: Callable[[Job], EpisodeResult] = run_job,
+) -> dict[str, EpisodeResult]:
     """Run every job not yet in ``results``, appending each record as it finishes.
 
     Args:

@@ -10,10 +10,11 @@ episode (a fixed (scenario, seed) pair).
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping, Sequence
-from typing import Any
+from collections.abc import Callable, Sequence
 
 import numpy as np
+
+from baselines.results import EpisodeResult
 
 BOOTSTRAP_REPS = 2000
 """Bootstrap replicates for a confidence interval."""
@@ -27,9 +28,9 @@ DIVERGED_SCORE = float(np.pi)
 before it, so a fixed, large score ranks it below every episode that tracked."""
 
 
-def episode_score(record: Mapping[str, Any]) -> float:
+def episode_score(record: EpisodeResult) -> float:
     """An episode's score for rankings and intervals: its RMS error (rad), or :data:`DIVERGED_SCORE`."""
-    return DIVERGED_SCORE if record["diverged"] else float(record["overall_rms_error"])
+    return DIVERGED_SCORE if record.diverged else float(record.overall_rms_error)
 
 
 def iqm(scores: np.ndarray) -> float:

@@ -84,10 +84,10 @@ def _compare(out: Path) -> dict:
     for key, expected in reference.items():
         if key not in records:
             continue
-        kind = "learned" if expected["job"]["policy"].get("sha256") else "classical"
-        same = _canonical(records[key]) == _canonical(expected)
+        kind = "learned" if expected.spec.get("sha256") else "classical"
+        same = records[key] == expected
         counts[kind][0 if same else 1] += 1
-        flips += records[key]["diverged"] != expected["diverged"]
+        flips += records[key].diverged != expected.diverged
     tables = {
         f"{group}/{table}": _untimed(out / group / table) == _untimed(ROOT / "docs" / group / table)
         for group, names in TABLES.items()

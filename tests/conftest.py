@@ -6,6 +6,7 @@ import dataclasses
 import os
 import warnings
 from collections.abc import Callable
+from typing import Any
 
 # Read when ray is first imported: keeps every local Ray instance of the suite on 127.0.0.1
 # (without it Ray 2.60 advertises the machine's interface address, measured).
@@ -65,3 +66,34 @@ def paper_tracking_drawn_by(draw: Callable[[Callable[[], Episode], np.random.Gen
 
     paper = puma_envs.SCENARIOS["paper-tracking"]
     return Drawn(**{f.name: getattr(paper, f.name) for f in dataclasses.fields(paper)})
+
+
+def episode_result(policy: str, scenario: str, seed: int, spec: dict[str, Any], error: float, **fields: Any) -> Any:
+    """A synthetic EpisodeResult for report tests: the named fields, a tracked episode's defaults for the rest."""
+    from baselines.results import EpisodeResult
+
+    joints = [error] * 6
+    values: dict[str, Any] = {
+        "key": f"{policy}/{scenario}/{seed}",
+        "job": {"policy": spec},
+        "policy": policy,
+        "scenario": scenario,
+        "seed": seed,
+        "episode_digest": "",
+        "termination_reason": "",
+        "steps": 1,
+        "payload_kg": 0.0,
+        "inertia_scale": 1.0,
+        "diverged": False,
+        "overall_rms_error": error,
+        "overall_max_error": error,
+        "rms_error": joints,
+        "max_error": joints,
+        "itae": joints,
+        "rms_torque": joints,
+        "peak_torque": joints,
+        "saturation": [0.0] * 6,
+        "recovery_time": [None] * 6,
+    }
+    values.update(fields)
+    return EpisodeResult(**values)

@@ -17,7 +17,9 @@ import pytest
 import puma_envs
 from baselines.bench.compare import ENV_ID, comparison_jobs, report
 from baselines.jobs import PolicySpec, ResultsFile, make_job, run_jobs
+from baselines.results import EpisodeResult
 from baselines.sources import ModelSource
+from tests.conftest import episode_result
 
 
 def _default_sigint() -> None:
@@ -49,7 +51,7 @@ def test_serial_and_process_executors_give_identical_records(tmp_path: Path) -> 
     serial = run_jobs(_jobs(names), ResultsFile(tmp_path / "a.jsonl"), "serial", progress=False)
     parallel = run_jobs(_jobs(names), ResultsFile(tmp_path / "b.jsonl"), "process", workers=2, progress=False)
     assert serial == parallel
-    assert all(r["episode_digest"] for r in serial.values())
+    assert all(r.episode_digest for r in serial.values())
 
 
 def test_rerun_skips_finished_jobs_and_a_cut_line_is_dropped(tmp_path: Path) -> None:
@@ -74,7 +76,7 @@ def test_report_tables_come_from_the_records(tmp_path: Path) -> None:
     records = run_jobs(jobs, ResultsFile(tmp_path / "r.jsonl"), progress=False)
     text = report([records[j.key] for j in jobs], tmp_path)
     for r in records.values():
-        assert f"| {r['scenario']} | {r['policy']} | {r['overall_rms_error']:.3g} |" in text
+        assert f"| {r.scenario} | {r.policy} | {r.overall_rms_error:.3g} |" in text
     assert (tmp_path / "tracking_error.png").exists() and (tmp_path / "compare.csv").exists()
 
 
@@ -182,7 +184,7 @@ def test_seeds_of_one_configuration_are_grouped_and_a_mismatch_is_refused(tmp_pa
     jobs = comparison_jobs(same, ["paper"])
     labels = {j.policy.label: j.policy.configuration for j in jobs if isinstance(j.policy.source, ModelSource)}
     assert labels == {"x-s0": "x", "x-s1": "x"}
-    records = [{"policy": j.policy.label, "job": j.to_json()} for j in jobs]
+    records = [episode_result(j.policy.label, j.scenario, j.seed, j.to_json()["policy"], 0.0) for j in jobs]
     assert configurations(records) == {"x": ["x-s0", "x-s1"]}
     other = _manifest_dir(tmp_path, "x-s2", 2, [256, 256])
     with pytest.raises(ValueError, match="only the seed may differ"):
@@ -199,19 +201,8 @@ def test_the_seed_table_is_computed_from_the_records() -> None:
     records = []
     for policy, config, scale in (("ctc", "", 1.0), ("m-s0", "m", 0.5), ("m-s1", "m", 2.0)):
         for scenario, seed in pairs:
-            job = {"policy": {"name": policy, **({"configuration": config} if config else {})}}
-            err = float(scale * rng.uniform(0.5, 1.5))
-            records.append(
-                {
-                    "policy": policy,
-                    "job": job,
-                    "scenario": scenario,
-                    "seed": seed,
-                    "diverged": False,
-                    "overall_rms_error": err,
-                    "overall_max_error": err,
-                }
-            )
+            spec = {"name": policy, **({"configuration": config} if config else {})}
+            records.append(episode_result(policy, scenario, seed, spec, float(scale * rng.uniform(0.5, 1.5))))
     text = seeds_table(records, "robustness")
     scores = score_matrix(records, ["m-s0", "m-s1"], "robustness")
     assert f"{iqm(scores):.3g} [" in text
@@ -255,7 +246,7 @@ def test_a_changed_controller_or_env_invalidates_old_records(tmp_path: Path, mon
     assert len(results.records) == 2
 
 
-def _verdict_records(residual_scale: float, seeds: int) -> list[dict]:
+def _verdict_records(residual_scale: float, seeds: int) -> list[EpisodeResult]:
     """Synthetic records: classical laws and a residual configuration on robustness, generalization and paper."""
     rng = np.random.default_rng(3)
     policies = [("dob-ctc", "", "", 1.0), ("ctc", "", "", 50.0), ("ctc-paper", "", "", 5.0)]
@@ -268,17 +259,7 @@ def _verdict_records(residual_scale: float, seeds: int) -> list[dict]:
         pairs = [*puma_envs.evaluation_suite("robustness"), *puma_envs.evaluation_suite("generalization")]
         for scenario, seed in [*pairs, ("paper-tracking", 0)]:
             err = float(scale * rng.uniform(0.9, 1.1)) * 1e-3
-            records.append(
-                {
-                    "policy": policy,
-                    "job": {"policy": spec},
-                    "scenario": scenario,
-                    "seed": seed,
-                    "diverged": False,
-                    "overall_rms_error": err,
-                    "overall_max_error": 2 * err,
-                }
-            )
+            records.append(episode_result(policy, scenario, seed, spec, err, overall_max_error=2 * err))
     return records
 
 

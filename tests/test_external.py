@@ -16,25 +16,26 @@ import pytest
 from baselines.bench.benchmark import evaluate_policy, evaluation_jobs
 from baselines.cli import main as bench_main
 from baselines.jobs import JobError, PolicySpec, ResultsFile, make_job, run_job
+from baselines.results import EpisodeResult
 from baselines.sources import spec_kind
 
 ROOT = Path(__file__).resolve().parents[1]
 METRICS = ("overall_rms_error", "overall_max_error", "diverged", "episode_digest", "steps")
 
 
-def _paper_records(out: Path) -> list[dict]:
+def _paper_records(out: Path) -> list[EpisodeResult]:
     return list(ResultsFile(out / "records.jsonl").records.values())
 
 
 def test_a_factory_gives_the_records_compare_gives_its_law(tmp_path: Path) -> None:
     """tests.external_policies:make_ctc on the paper suite reproduces compare's ctc records, key for key."""
     summary = evaluate_policy("tests.external_policies:make_ctc", tmp_path, ["paper"], label="my-ctc", baseline=None)
-    mine = {(r["scenario"], r["seed"]): r for r in _paper_records(tmp_path)}
+    mine = {r.pair: r for r in _paper_records(tmp_path)}
     for job in evaluation_jobs(PolicySpec.classical("ctc"), ["paper"]):
         theirs = run_job(job)
         ours = mine[(job.scenario, job.seed)]
-        assert set(ours) == set(theirs)
-        assert all(ours[k] == theirs[k] for k in METRICS)
+        assert set(ours.to_json()) == set(theirs.to_json())
+        assert all(getattr(ours, k) == getattr(theirs, k) for k in METRICS)
     assert summary["suites"]["paper"]["episodes"] == 3 and summary["kind"] == "factory"
     assert json.loads((tmp_path / "summary.json").read_text()) == summary
 
@@ -67,7 +68,7 @@ def test_a_failing_policy_is_named_with_its_episode_and_earlier_records_stay(
         evaluate_policy(f"tests.external_policies:{factory}", tmp_path, ["paper"], baseline=None)
     assert f"job {factory} on paper-output-disturbance seed 0 failed: PolicyError" in str(info.value)
     assert f"policy '{factory}' on paper-output-disturbance seed 0, step 0" in str(info.value)
-    assert [r["scenario"] for r in _paper_records(tmp_path)] == ["paper-tracking"]
+    assert [r.scenario for r in _paper_records(tmp_path)] == ["paper-tracking"]
 
 
 def test_a_bare_sb3_zip_is_evaluated_in_the_env_it_names(tmp_path: Path) -> None:
@@ -94,8 +95,8 @@ def test_a_bare_sb3_zip_is_evaluated_in_the_env_it_names(tmp_path: Path) -> None
     )
     assert code == 0
     records = _paper_records(out)
-    assert len(records) == 3 and {r["policy"] for r in records} == {"agent"}
-    assert all(r["job"]["policy"]["kind"] == "sb3-zip" for r in records)
+    assert len(records) == 3 and {r.policy for r in records} == {"agent"}
+    assert all(r.spec["kind"] == "sb3-zip" for r in records)
 
 
 def test_a_zoo_run_rebuilds_its_env_and_wrappers(tmp_path: Path) -> None:
@@ -134,15 +135,23 @@ def test_a_bad_policy_spec_is_a_usage_error(spec: str, capsys: pytest.CaptureFix
     assert not Path("/tmp/never-written").exists()
 
 
+@pytest.mark.parametrize(
+    ("lines", "expected"),
+    [
+        ("not json\n", "records.jsonl:1: not a result record"),
+        ('{"key": "a"}\n', "records.jsonl:1: not a result record (not an episode result: missing ['diverged'"),
+    ],
+    ids=["not-json", "missing-fields"],
+)
 def test_a_corrupt_results_file_is_a_runtime_error_not_a_usage_error(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], lines: str, expected: str
 ) -> None:
-    """A damaged records.jsonl exits with status 1 and names the file and line; it is left as it was."""
-    (tmp_path / "records.jsonl").write_text('{"key": "a"}\nnot json\n')
+    """A damaged records.jsonl exits with status 1 and names file, line and fault; the file is left as it was."""
+    (tmp_path / "records.jsonl").write_text(lines)
     code = bench_main(["evaluate", "--policy", "tests.external_policies:make_ctc", "--out", str(tmp_path)])
     assert code == 1
-    assert "records.jsonl:2: not a result record" in capsys.readouterr().err
-    assert (tmp_path / "records.jsonl").read_text() == '{"key": "a"}\nnot json\n'
+    assert expected in capsys.readouterr().err
+    assert (tmp_path / "records.jsonl").read_text() == lines
 
 
 def test_a_factory_that_returns_no_policy_is_named(tmp_path: Path) -> None:

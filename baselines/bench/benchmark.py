@@ -21,6 +21,7 @@ import puma_envs
 from baselines.bench.compare import ENV_ID, SUITES, report, suite_jobs
 from baselines.jobs import Job, PolicySpec, ResultsFile, read_records, run_jobs
 from baselines.lock import exclusive
+from baselines.results import EpisodeResult
 from baselines.sources import CallableSource
 
 DEFAULT_BASELINE = Path("docs/compare/records.jsonl")
@@ -42,7 +43,7 @@ def evaluation_jobs(
     return suite_jobs([policy], suites, env_id, env_kwargs)
 
 
-def suite_summary(records: Sequence[dict[str, Any]], suite: str) -> dict[str, Any]:
+def suite_summary(records: Sequence[EpisodeResult], suite: str) -> dict[str, Any]:
     """One suite's leaderboard numbers from a policy's records on it.
 
     Returns:
@@ -53,7 +54,7 @@ def suite_summary(records: Sequence[dict[str, Any]], suite: str) -> dict[str, An
     from baselines.stats import episode_score, iqm, stratified_bootstrap_ci
 
     pairs = puma_envs.evaluation_suite(suite)
-    by = {(r["scenario"], r["seed"]): r for r in records}
+    by = {r.pair: r for r in records}
     rows = [by[p] for p in pairs if p in by]
     if not rows:
         return {"episodes": 0}
@@ -62,22 +63,22 @@ def suite_summary(records: Sequence[dict[str, Any]], suite: str) -> dict[str, An
     low, high = stratified_bootstrap_ci(scores.T, np.random.default_rng(SUMMARY_SEED))
     return {
         "episodes": len(rows),
-        "diverged": int(sum(bool(r["diverged"]) for r in rows)),
-        "median_rms_error": float(np.median([r["overall_rms_error"] for r in rows])),
+        "diverged": int(sum(bool(r.diverged) for r in rows)),
+        "median_rms_error": float(np.median([r.overall_rms_error for r in rows])),
         "iqm_rms_error": float(iqm(scores)),
         "iqm_ci": [float(low), float(high)],
-        "max_error": float(max(r["overall_max_error"] for r in rows)),
+        "max_error": float(max(r.overall_max_error for r in rows)),
     }
 
 
-def _baseline_records(path: Path | None, suites: Sequence[str], label: str) -> list[dict[str, Any]]:
+def _baseline_records(path: Path | None, suites: Sequence[str], label: str) -> list[EpisodeResult]:
     """The shipped records on the same suites (none if the file is absent), without rows of this label."""
     if path is None or not path.exists():
         return []
     wanted = {p for s in suites for p in puma_envs.evaluation_suite(s)}
     # Read only: the file may belong to a compare that is still appending (a cut last line is skipped).
     records, _ = read_records(path)
-    return [r for r in records.values() if (r["scenario"], r["seed"]) in wanted and r["policy"] != label]
+    return [r for r in records.values() if r.pair in wanted and r.policy != label]
 
 
 def evaluate_policy(

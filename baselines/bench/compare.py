@@ -25,6 +25,7 @@ import puma_envs
 from baselines.jobs import CLASSICAL, Job, PolicySpec, ResultsFile, make_job, run_jobs
 from baselines.learning.learned import MANIFEST
 from baselines.report import markdown_table
+from baselines.results import EpisodeResult
 from baselines.stats import episode_score
 from controllers.registry import CONTROLLER_NAMES
 
@@ -113,38 +114,37 @@ def comparison_jobs(models: Sequence[Path], suites: Sequence[str] = SUITES) -> l
     return suite_jobs(policies, suites)
 
 
-def _suite_of(record: dict[str, Any]) -> str:
-    pair = (record["scenario"], record["seed"])
-    return next(s for s, pairs in puma_envs.EVALUATION_SUITES.items() if pair in pairs)
+def _suite_of(record: EpisodeResult) -> str:
+    return next(s for s, pairs in puma_envs.EVALUATION_SUITES.items() if record.pair in pairs)
 
 
-def _policies(records: Sequence[dict[str, Any]]) -> list[str]:
-    seen = list(dict.fromkeys(r["policy"] for r in records))
+def _policies(records: Sequence[EpisodeResult]) -> list[str]:
+    seen = list(dict.fromkeys(r.policy for r in records))
     return [p for p in CLASSICAL_ORDER if p in seen] + [p for p in seen if p not in CLASSICAL_ORDER]
 
 
-def _by_policy(records: Sequence[dict[str, Any]], suite: str) -> dict[str, list[dict[str, Any]]]:
+def _by_policy(records: Sequence[EpisodeResult], suite: str) -> dict[str, list[EpisodeResult]]:
     """Each policy's records on one suite (policies without any left out)."""
-    rows = {p: [r for r in records if _suite_of(r) == suite and r["policy"] == p] for p in _policies(records)}
+    rows = {p: [r for r in records if _suite_of(r) == suite and r.policy == p] for p in _policies(records)}
     return {p: rs for p, rs in rows.items() if rs}
 
 
-def _median_rms(rows: Sequence[dict[str, Any]]) -> float:
+def _median_rms(rows: Sequence[EpisodeResult]) -> float:
     """Median over episodes of the overall RMS error (rad)."""
-    return float(np.median([r["overall_rms_error"] for r in rows]))
+    return float(np.median([r.overall_rms_error for r in rows]))
 
 
-def _best(rows_by_policy: dict[str, list[dict[str, Any]]], policies: Sequence[str]) -> str | None:
+def _best(rows_by_policy: dict[str, list[EpisodeResult]], policies: Sequence[str]) -> str | None:
     """The policy with the lowest median RMS error among those that never diverged (else among all)."""
     candidates = [p for p in policies if p in rows_by_policy]
-    stable = [p for p in candidates if not any(r["diverged"] for r in rows_by_policy[p])]
+    stable = [p for p in candidates if not any(r.diverged for r in rows_by_policy[p])]
     pool = stable or candidates
     if not pool:
         return None
     return min(pool, key=lambda p: _median_rms(rows_by_policy[p]))
 
 
-def suite_table(records: Sequence[dict[str, Any]], suite: str) -> str:
+def suite_table(records: Sequence[EpisodeResult], suite: str) -> str:
     """Per policy on one suite: episodes, diverged, median/worst RMS and peak error, gap to the best classical.
 
     A diverged episode's RMS error covers only the periods before it diverged, so
@@ -156,13 +156,13 @@ def suite_table(records: Sequence[dict[str, Any]], suite: str) -> str:
     best = medians[best_name] if best_name is not None else float("nan")
     rows = []
     for policy, rs in rows_by_policy.items():
-        rms = [r["overall_rms_error"] for r in rs]
-        peak = [r["overall_max_error"] for r in rs]
+        rms = [r.overall_rms_error for r in rs]
+        peak = [r.overall_max_error for r in rs]
         rows.append(
             [
                 policy,
                 len(rs),
-                sum(r["diverged"] for r in rs),
+                sum(r.diverged for r in rs),
                 medians[policy],
                 max(rms),
                 float(np.median(peak)),
@@ -183,21 +183,21 @@ def suite_table(records: Sequence[dict[str, Any]], suite: str) -> str:
     return markdown_table(header, rows)
 
 
-def paper_table(records: Sequence[dict[str, Any]]) -> str:
+def paper_table(records: Sequence[EpisodeResult]) -> str:
     """Per paper scenario and policy: RMS and peak error, peak torque, divergence."""
     rows = []
     for scenario, seed in puma_envs.evaluation_suite("paper"):
         for policy in _policies(records):
-            match = [r for r in records if r["policy"] == policy and r["scenario"] == scenario and r["seed"] == seed]
+            match = [r for r in records if r.policy == policy and r.scenario == scenario and r.seed == seed]
             for r in match:
                 rows.append(
                     [
                         scenario,
                         policy,
-                        r["overall_rms_error"],
-                        r["overall_max_error"],
-                        max(r["peak_torque"]),
-                        "yes" if r["diverged"] else "no",
+                        r.overall_rms_error,
+                        r.overall_max_error,
+                        max(r.peak_torque),
+                        "yes" if r.diverged else "no",
                     ]
                 )
     return markdown_table(["scenario", "policy", "RMS err (rad)", "peak err (rad)", "peak τ (N m)", "diverged"], rows)
@@ -218,33 +218,33 @@ PURE_REFERENCE = "ctc"
 """The pure-learner target: robustness median RMS error at or below this law's, no divergence."""
 
 
-def _paper_value(records: Sequence[dict[str, Any]], policy: str, scenario: str, key: str) -> float:
+def _paper_value(records: Sequence[EpisodeResult], policy: str, scenario: str, key: str) -> float:
     """One metric of a policy's (single-seed) paper episode, NaN if it was not run."""
-    match = [r for r in records if r["policy"] == policy and r["scenario"] == scenario]
-    return float(match[0][key]) if match else float("nan")
+    match = [r for r in records if r.policy == policy and r.scenario == scenario]
+    return float(getattr(match[0], key)) if match else float("nan")
 
 
-def _base_of(records: Sequence[dict[str, Any]], labels: Sequence[str]) -> str:
+def _base_of(records: Sequence[EpisodeResult], labels: Sequence[str]) -> str:
     """The residual base law of a configuration's models ("" for a pure learner)."""
-    bases = {r["job"]["policy"].get("residual_on", "") for r in records if r["policy"] in labels}
+    bases = {r.spec.get("residual_on", "") for r in records if r.policy in labels}
     return bases.pop() if len(bases) == 1 else ""
 
 
-def _tracking_peak(records: Sequence[dict[str, Any]], policy: str) -> float:
+def _tracking_peak(records: Sequence[EpisodeResult], policy: str) -> float:
     """A policy's ``paper-tracking`` peak error (rad), NaN if it was not run."""
     return _paper_value(records, policy, "paper-tracking", "overall_max_error")
 
 
-def _median_or_nan(rows_by_policy: dict[str, list[dict[str, Any]]], policy: str) -> float:
+def _median_or_nan(rows_by_policy: dict[str, list[EpisodeResult]], policy: str) -> float:
     """A policy's median RMS error on a suite (rad), NaN if it was not run there."""
     return _median_rms(rows_by_policy[policy]) if policy in rows_by_policy else float("nan")
 
 
 def _config_summary(
-    records: Sequence[dict[str, Any]],
+    records: Sequence[EpisodeResult],
     labels: Sequence[str],
-    robust: dict[str, list[dict[str, Any]]],
-    general: dict[str, list[dict[str, Any]]],
+    robust: dict[str, list[EpisodeResult]],
+    general: dict[str, list[EpisodeResult]],
 ) -> dict[str, Any]:
     """A configuration's numbers for the verdict, pooled over its seeds; ``robust``, ``general``: :func:`_by_policy`."""
     from baselines.stats import iqm, stratified_bootstrap_ci
@@ -252,11 +252,11 @@ def _config_summary(
     summary: dict[str, Any] = {"labels": list(labels), "base": _base_of(records, labels)}
     if all(label in robust for label in labels):
         scores = score_matrix(records, labels, "robustness")
-        summary["median"] = float(np.median([r["overall_rms_error"] for label in labels for r in robust[label]]))
+        summary["median"] = float(np.median([r.overall_rms_error for label in labels for r in robust[label]]))
         summary["iqm"] = iqm(scores)
         summary["ci"] = stratified_bootstrap_ci(scores, np.random.default_rng(REPORT_SEED))
-        summary["diverged"] = sum(r["diverged"] for label in labels for r in robust[label])
-    summary["diverged_generalization"] = sum(r["diverged"] for label in labels for r in general.get(label, []))
+        summary["diverged"] = sum(r.diverged for label in labels for r in robust[label])
+    summary["diverged_generalization"] = sum(r.diverged for label in labels for r in general.get(label, []))
     summary["peak"] = max(_tracking_peak(records, label) for label in labels)
     summary["general"] = max(
         (_median_rms(general[label]) for label in labels if label in general), default=float("nan")
@@ -297,7 +297,7 @@ class Verdict:
     pure_met: bool = False
 
 
-def learning_verdict(records: Sequence[dict[str, Any]]) -> Verdict | None:
+def learning_verdict(records: Sequence[EpisodeResult]) -> Verdict | None:
     """The learned side against the best classical law, per training configuration (None: nothing to judge)."""
     robust = _by_policy(records, "robustness")
     best_c = _best(robust, CLASSICAL_ORDER)
@@ -432,7 +432,7 @@ def _target_lines(v: Verdict) -> list[str]:
     return lines
 
 
-def classical_target_check(records: Sequence[dict[str, Any]]) -> str:
+def classical_target_check(records: Sequence[EpisodeResult]) -> str:
     """Whether the best of :data:`MODEL_BASED` meets its target against ``pfc-robust`` and ``ctc``."""
     rows_by_policy = _by_policy(records, "robustness")
     best = _best(rows_by_policy, [p for p in MODEL_BASED if p in rows_by_policy])
@@ -443,7 +443,7 @@ def classical_target_check(records: Sequence[dict[str, Any]]) -> str:
         return _paper_value(records, policy, scenario, key)
 
     robust, reference = _median_rms(rows_by_policy[best]), _median_rms(rows_by_policy["pfc-robust"])
-    diverged = sum(r["diverged"] for r in rows_by_policy[best])
+    diverged = sum(r.diverged for r in rows_by_policy[best])
     peak, ctc_peak = (
         paper(best, "paper-tracking", "overall_max_error"),
         paper("ctc", "paper-tracking", "overall_max_error"),
@@ -468,7 +468,7 @@ def classical_target_check(records: Sequence[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def winners_table(records: Sequence[dict[str, Any]]) -> str:
+def winners_table(records: Sequence[EpisodeResult]) -> str:
     """Per held-out suite: the best classical and the best learned policy, and the joint that dominates each."""
     rows = []
     for suite in HELD_OUT:
@@ -482,7 +482,7 @@ def winners_table(records: Sequence[dict[str, Any]]) -> str:
                 cells += ["–", "–", "–"]
                 continue
             per_joint = np.array(
-                [[np.nan if v is None else v for v in r["rms_error"]] for r in rows_by_policy[best]], dtype=float
+                [[np.nan if v is None else v for v in r.rms_error] for r in rows_by_policy[best]], dtype=float
             )
             cells += [
                 f"`{best}`",
@@ -494,11 +494,11 @@ def winners_table(records: Sequence[dict[str, Any]]) -> str:
     return markdown_table([*header, "its worst joint"], rows)
 
 
-def joint_table(records: Sequence[dict[str, Any]], suite: str) -> str:
+def joint_table(records: Sequence[EpisodeResult], suite: str) -> str:
     """Median over the suite's episodes of each joint's RMS error (rad), per policy."""
     rows = []
     for policy, rs in _by_policy(records, suite).items():
-        per_joint = np.array([[np.nan if v is None else v for v in r["rms_error"]] for r in rs], dtype=float)
+        per_joint = np.array([[np.nan if v is None else v for v in r.rms_error] for r in rs], dtype=float)
         rows.append([policy, *np.nanmedian(per_joint, axis=0).tolist()])
     return markdown_table(["policy", *[f"joint {j + 1}" for j in range(6)]], rows)
 
@@ -510,20 +510,20 @@ PROFILE_SUITES = ("robustness", "robustness-realistic")
 """Suites whose performance profiles go into ``performance_profile.png``."""
 
 
-def configurations(records: Sequence[dict[str, Any]]) -> dict[str, list[str]]:
+def configurations(records: Sequence[EpisodeResult]) -> dict[str, list[str]]:
     """Learned policy labels grouped by training configuration (the model directory without ``-s<seed>``)."""
     groups: dict[str, list[str]] = {}
     for r in records:
-        config = r["job"]["policy"].get("configuration")
-        if config and r["policy"] not in groups.setdefault(config, []):
-            groups[config].append(r["policy"])
+        config = r.spec.get("configuration")
+        if config and r.policy not in groups.setdefault(config, []):
+            groups[config].append(r.policy)
     return groups
 
 
-def score_matrix(records: Sequence[dict[str, Any]], policies: Sequence[str], suite: str) -> np.ndarray:
+def score_matrix(records: Sequence[EpisodeResult], policies: Sequence[str], suite: str) -> np.ndarray:
     """RMS errors (rad), shape (len(policies), episodes of the suite); a diverged episode scores pi rad."""
     pairs = puma_envs.evaluation_suite(suite)
-    by = {(r["policy"], r["scenario"], r["seed"]): r for r in records}
+    by = {(r.policy, r.scenario, r.seed): r for r in records}
     rows = []
     for p in policies:
         row = []
@@ -533,7 +533,7 @@ def score_matrix(records: Sequence[dict[str, Any]], policies: Sequence[str], sui
     return np.array(rows)
 
 
-def seeds_table(records: Sequence[dict[str, Any]], suite: str) -> str:
+def seeds_table(records: Sequence[EpisodeResult], suite: str) -> str:
     """Per learned configuration on a suite: per-seed medians, IQM with its 95 % CI, P(better than best classical)."""
     from baselines.stats import CONFIDENCE, iqm, probability_of_improvement, stratified_bootstrap_ci
 
@@ -578,7 +578,7 @@ def _save_panels(plt: Any, fig: Any, axes: Any, ylabel: str, path: Path) -> None
     plt.close(fig)
 
 
-def plot_profiles(records: Sequence[dict[str, Any]], path: Path) -> None:
+def plot_profiles(records: Sequence[EpisodeResult], path: Path) -> None:
     """Performance profiles: fraction of (seed, episode) runs with RMS error at or below tau, per policy."""
     from baselines.report import _pyplot
     from baselines.stats import performance_profile
@@ -601,18 +601,18 @@ def plot_profiles(records: Sequence[dict[str, Any]], path: Path) -> None:
     _save_panels(plt, fig, axes, "fraction of runs with error <= tau", path)
 
 
-def write_csv(records: Sequence[dict[str, Any]], path: Path) -> None:
+def write_csv(records: Sequence[EpisodeResult], path: Path) -> None:
     """One row per episode: policy, scenario, seed, digest, overall and per-joint errors."""
     fields = ["policy", "scenario", "seed", "episode_digest", "diverged", "overall_rms_error", "overall_max_error"]
     fields += ["payload_kg", "inertia_scale", "termination_reason"]
     with open(path, "w", newline="") as f:
         writer = csv.writer(f)
         writer.writerow([*fields, *[f"rms_error_{j + 1}" for j in range(6)]])
-        for r in sorted(records, key=lambda r: (r["scenario"], r["seed"], r["policy"])):
-            writer.writerow([r[k] for k in fields] + list(r["rms_error"]))
+        for r in sorted(records, key=lambda r: (r.scenario, r.seed, r.policy)):
+            writer.writerow([getattr(r, k) for k in fields] + list(r.rms_error))
 
 
-def plot_tracking(records: Sequence[dict[str, Any]], path: Path) -> None:
+def plot_tracking(records: Sequence[EpisodeResult], path: Path) -> None:
     """Max-over-joints |error| against time on the three paper scenarios, one line per policy."""
     from baselines.report import _pyplot
 
@@ -622,33 +622,33 @@ def plot_tracking(records: Sequence[dict[str, Any]], path: Path) -> None:
     for ax, scenario in zip(np.atleast_1d(axes), scenarios, strict=True):
         for policy in _policies(records):
             for r in records:
-                if r["policy"] == policy and r["scenario"] == scenario and "trace_error" in r:
-                    err = np.max(np.abs(np.asarray(r["trace_error"], dtype=float)), axis=1)
-                    ax.semilogy(r["trace_time"], np.maximum(err, 1e-9), label=policy, lw=1)
+                if r.policy == policy and r.scenario == scenario and r.trace_error is not None:
+                    err = np.max(np.abs(np.asarray(r.trace_error, dtype=float)), axis=1)
+                    ax.semilogy(r.trace_time, np.maximum(err, 1e-9), label=policy, lw=1)
         ax.set_title(scenario)
         ax.set_xlabel("time (s)")
         ax.grid(True, which="both", alpha=0.3)
     _save_panels(plt, fig, axes, "max joint |y - q_ref| (rad)", path)
 
 
-def sweep_table(records: Sequence[dict[str, Any]], family: str) -> str:
+def sweep_table(records: Sequence[EpisodeResult], family: str) -> str:
     """RMS error (rad) of every policy at each grid point of a sweep family ('-' where diverged)."""
     points = puma_envs.SWEEPS[family]
     header = ["policy", *[f"{v:g}" for v in points]]
     rows = []
     for policy in _policies(records):
-        by_name = {r["scenario"]: r for r in records if r["policy"] == policy}
+        by_name = {r.scenario: r for r in records if r.policy == policy}
         if not any(s.name in by_name for s in points.values()):
             continue
         cells: list[Any] = [policy]
         for s in points.values():
             r = by_name.get(s.name)
-            cells.append("–" if r is None else ("diverged" if r["diverged"] else r["overall_rms_error"]))
+            cells.append("–" if r is None else ("diverged" if r.diverged else r.overall_rms_error))
         rows.append(cells)
     return markdown_table(header, rows)
 
 
-def plot_sweeps(records: Sequence[dict[str, Any]], path: Path) -> None:
+def plot_sweeps(records: Sequence[EpisodeResult], path: Path) -> None:
     """Robustness curves: RMS error against payload mass and against link-inertia scale, one line per policy."""
     from baselines.report import _pyplot
 
@@ -657,7 +657,7 @@ def plot_sweeps(records: Sequence[dict[str, Any]], path: Path) -> None:
     fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
     for ax, (family, xlabel) in zip(axes, labels.items(), strict=True):
         for policy in _policies(records):
-            by_name = {r["scenario"]: r for r in records if r["policy"] == policy}
+            by_name = {r.scenario: r for r in records if r.policy == policy}
             xs: list[float] = []
             ys: list[float] = []
             crossed: list[float] = []
@@ -665,9 +665,9 @@ def plot_sweeps(records: Sequence[dict[str, Any]], path: Path) -> None:
                 r = by_name.get(s.name)
                 if r is None:
                     continue
-                (crossed if r["diverged"] else xs).append(value)
-                if not r["diverged"]:
-                    ys.append(r["overall_rms_error"])
+                (crossed if r.diverged else xs).append(value)
+                if not r.diverged:
+                    ys.append(r.overall_rms_error)
             if xs or crossed:
                 (line,) = ax.semilogy(xs, ys, "o-", ms=4, lw=1, label=policy)
                 for x in crossed:  # diverged points sit on the top edge
@@ -683,7 +683,7 @@ def plot_sweeps(records: Sequence[dict[str, Any]], path: Path) -> None:
     plt.close(fig)
 
 
-def report(records: Sequence[dict[str, Any]], out: Path) -> str:
+def report(records: Sequence[EpisodeResult], out: Path) -> str:
     """Write compare.md, compare.csv and the figures from the records; return the Markdown."""
     parts = ["# Classical vs learned policies", ""]
     parts += [
