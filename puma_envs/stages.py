@@ -32,8 +32,11 @@ def with_offset(values: np.ndarray, offsets: np.ndarray, has: Any) -> np.ndarray
 
     The other rows are left as they are rather than given + 0, so a -0.0 stays -0.0.
     """
-    if type(has) is bool:
-        return values + offsets if has else values
+    # One arm first (the hot path): its flag is a Python bool.
+    if has is False:
+        return values
+    if has is True:
+        return values + offsets
     count = int(np.count_nonzero(has))  # one reduction, where all() and any() would be two
     if count == has.size:
         return values + offsets
