@@ -186,11 +186,22 @@ class Perf(Subcommand):
         parser.add_argument(
             "--rss-cycles", type=_at_least(10), default=1000, help="make/reset/close cycles for the memory check"
         )
+        parser.add_argument(
+            "--against",
+            type=Path,
+            default=None,
+            help="another checkout (e.g. from git worktree add) whose step rates are timed beside this one's",
+        )
 
     def run(self, parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
+        from baselines.bench.perf import checkout
         from baselines.bench.perf import run as run_perf
 
-        print(run_perf(args.out, args.repeats, args.steps, args.resets, args.rss_cycles))
+        try:
+            against = None if args.against is None else checkout(args.against)
+        except ValueError as exc:
+            parser.error(str(exc))
+        print(run_perf(args.out, args.repeats, args.steps, args.resets, args.rss_cycles, against=against))
         return 0
 
 

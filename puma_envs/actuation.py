@@ -90,8 +90,27 @@ def actuate(
         row r of a batch has the bits of the arm alone (element-by-element
         arithmetic, each arm's model called on its row).
     """
+    return drive(actuator, clip(actuator, action), q, qd, model)
+
+
+def clip(actuator: Actuator, action: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The action clipped to the action bound, and which joints were clipped (any leading shape).
+
+    Split from :func:`drive` so that an action held for several control periods is clipped once.
+    """
     command = np.minimum(np.maximum(action, actuator._action_low), actuator.action_bound)
-    clipped = command != action
+    return command, command != action
+
+
+def drive(
+    actuator: Actuator,
+    clipped_command: tuple[np.ndarray, np.ndarray],
+    q: np.ndarray,
+    qd: np.ndarray,
+    model: RigidBodyModel | Sequence[RigidBodyModel],
+) -> Actuation:
+    """The actuation of a clipped command (:func:`clip`'s result) at the measured state: linearized, saturated."""
+    command, clipped = clipped_command
     if actuator.cannot_saturate:
         return Actuation(command, command, clipped, np.zeros(command.shape, dtype=bool))
     if not actuator.linearize:

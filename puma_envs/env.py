@@ -19,7 +19,7 @@ import numpy as np
 from gymnasium.utils import EzPickle
 
 from puma_envs import stages
-from puma_envs.actuation import Actuation, Actuator, actuate
+from puma_envs.actuation import Actuation, Actuator, clip, drive
 from puma_envs.config import (
     ACTION_MODES,
     DEFAULT_ACCEL_LIMIT,
@@ -415,8 +415,10 @@ class PumaTrackingEnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray], EzPickle):
         config = self.config
         repeat = config.action_repeat
         trace: dict[str, list[Any]] | None = {k: [] for k in stages.PERIOD_KEYS} if repeat > 1 else None
+        # Without an inner loop the command is the action for every period: clipped once.
+        held = clip(self.actuator, action) if self._inner_loop is None else None
         for _ in range(repeat):
-            actuation = self._actuate(action)
+            actuation = self._actuate(action, held)
             disturbance = self._simulate(actuation.torque)
             diverged = not stages.within_bounds(config, self._state_true)
             error = self._charge(terms, actuation.torque, diverged)
@@ -439,11 +441,12 @@ class PumaTrackingEnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray], EzPickle):
             return self._safe_observation(), reward, True, False, info
         return self._observation(), reward, False, truncated, info
 
-    def _actuate(self, action: np.ndarray) -> Actuation:
-        """This period's command (the action, or the inner loop's command from it), clipped, linearized, saturated."""
-        if self._inner_loop is not None:
-            action = self._inner_loop.command(self._observation(), action)
-        return actuate(self.actuator, action, self._q_meas, self._qd_meas, self._nominal)
+    def _actuate(self, action: np.ndarray, held: tuple[np.ndarray, np.ndarray] | None) -> Actuation:
+        """This period's command (the held, clipped action, or the inner loop's command from it), linearized,
+        saturated."""
+        if held is None:
+            held = clip(self.actuator, self._inner_loop.command(self._observation(), action))  # type: ignore[union-attr]
+        return drive(self.actuator, held, self._q_meas, self._qd_meas, self._nominal)
 
     def _simulate(self, tau: np.ndarray) -> np.ndarray:
         """Add the scheduled input disturbance, pick up payloads, step the plant, measure."""

@@ -99,8 +99,8 @@ BUGS: tuple[Bug, ...] = (
     Bug(
         "linearize with the true state",
         "puma_envs/env.py",
-        "return actuate(self.actuator, action, self._q_meas, self._qd_meas, self._nominal)",
-        "return actuate(self.actuator, action, self._q_true, self._qd_true, self._nominal)",
+        "return drive(self.actuator, held, self._q_meas, self._qd_meas, self._nominal)",
+        "return drive(self.actuator, held, self._q_true, self._qd_true, self._nominal)",
         "the outer loop sees through sensor noise and offsets",
     ),
     Bug(

@@ -6,7 +6,7 @@ py-spy (``pip install py-spy``, part of the ``perf`` extra) samples the
 running loop from outside, so the profile is not slowed by instrumentation the
 way cProfile's is. Each row is the share of the loop's samples spent inside a
 function (inclusive) and, for the hot lines, the line itself (exclusive). The
-loop is ``baselines.bench.perf.env_step_rate`` (``vector_rate`` for the native
+loop is ``baselines.bench.step_probe.env_step_rate`` (``vector_rate`` for the native
 vector env): the arms held still, resets not timed.
 """
 
@@ -23,7 +23,7 @@ from pathlib import Path
 
 LOOP = """
 import sys, gymnasium as gym, puma_envs
-from baselines.bench.perf import env_step_rate, vector_rate
+from baselines.bench.step_probe import env_step_rate, vector_rate
 arms = int(sys.argv[3])
 if arms:
     env = gym.make_vec(sys.argv[1], num_envs=arms, scenario="paper-tracking").unwrapped

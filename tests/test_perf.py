@@ -70,3 +70,27 @@ def test_torque_actions_inside_the_limits_skip_saturation_with_the_same_result(
     tight = Actuator(action_bound=bound, torque_limits=bound / 2, linearize=False)
     assert not tight.cannot_saturate
     assert actuate(tight, bound * 0.9, q, qd, model).saturated.all()
+
+
+def test_against_times_each_checkouts_own_package_and_pairs_the_ratios(tmp_path: Path) -> None:
+    """--against runs the same loops on the other checkout's puma_envs; each ratio is this / other per repetition."""
+    import shutil
+
+    from baselines.bench.perf import AGAINST_STEP_CASES, AGAINST_VECTOR_CASES, against_rates, against_table
+
+    root = Path(__file__).resolve().parent.parent
+    other = tmp_path / "other"
+    shutil.copytree(root / "puma_envs", other / "puma_envs", ignore=shutil.ignore_patterns("__pycache__"))
+    result = against_rates(root, other, repeats=2, steps=40)
+    assert result["roots"] == {"this": str(root / "puma_envs"), "other": str(other / "puma_envs")}
+    rows = result["rows"]
+    assert list(rows) == [label for label, *_ in (*AGAINST_STEP_CASES, *AGAINST_VECTOR_CASES)]
+    for row in rows.values():
+        assert row["ratio"]["min"] <= row["ratio"]["median"] <= row["ratio"]["max"]
+        assert row["this"]["min"] > 0 and row["other"]["min"] > 0
+    table = against_table(result)
+    low = {"rows": {"x": {**rows[next(iter(rows))], "ratio": {"median": 0.9, "min": 0.9, "max": 0.9}}}}
+    assert table.count("| yes |") + table.count("| **no** |") == len(rows)
+    assert "| **no** |" in against_table({**result, **low})
+    with pytest.raises(ValueError, match="a directory holding puma_envs"):
+        against_rates(root, tmp_path / "nothing", repeats=1, steps=1)

@@ -16,6 +16,8 @@ from __future__ import annotations
 import json
 import os
 import statistics
+import subprocess
+import sys
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -25,6 +27,7 @@ import gymnasium as gym
 import numpy as np
 
 import puma_envs
+from baselines.bench.step_probe import env_step_rate, vector_rate
 from baselines.evaluate import EpisodeRecord
 from baselines.jobs import PolicySpec, make_job, run_job_record
 from baselines.report import markdown_table
@@ -97,34 +100,6 @@ def _puma(env: gym.Env) -> PumaTrackingEnv:
     return unwrapped
 
 
-def _holding_action(env: gym.Env, obs: np.ndarray) -> np.ndarray:
-    unwrapped = _puma(env)
-    if unwrapped.action_mode == "outer_loop":
-        return np.zeros(N_JOINTS)
-    return np.asarray(unwrapped.nominal_model.gravity_torque(obs[:N_JOINTS]))
-
-
-def env_step_rate(env: gym.Env, steps: int) -> float:
-    """Policy steps/s of ``env.step`` holding the arm; resets (not timed) when an episode ends."""
-    obs, _ = env.reset(seed=0)
-    action = _holding_action(env, obs)
-    elapsed, done = 0.0, 0
-    while done < steps:
-        chunk = 0
-        tic = time.perf_counter()
-        while done + chunk < steps:
-            _, _, terminated, truncated, _ = env.step(action)
-            chunk += 1
-            if terminated or truncated:
-                break
-        elapsed += time.perf_counter() - tic
-        done += chunk
-        if done < steps:
-            obs, _ = env.reset()
-            action = _holding_action(env, obs)
-    return steps / elapsed
-
-
 VECTOR_SIZES = (1, 4, 8, 16, 64)
 """Arms per native vector env in the vector rows."""
 
@@ -136,24 +111,6 @@ VECTOR_CASES = (
 
 PPO_ENVS = 16
 """Envs of the PPO throughput rows."""
-
-
-def _holding_actions(vector: PumaTrackingVectorEnv, obs: np.ndarray) -> np.ndarray:
-    return np.array([_holding_action(env, o) for env, o in zip(vector.envs, obs, strict=True)])
-
-
-def vector_rate(vector: PumaTrackingVectorEnv, periods: int) -> float:
-    """Arm-periods/s of the native vector env, every arm held (from a seeded reset; nothing resets while timed).
-
-    ``periods`` arm-periods in all, at least 200 steps, and never past the episode's end.
-    """
-    obs, _ = vector.reset(seed=0)
-    action = _holding_actions(vector, obs)
-    steps = min(max(200, periods // vector.num_envs), int(vector.envs[0].tables.n_steps) - 1)
-    tic = time.perf_counter()
-    for _ in range(steps):
-        vector.step(action)
-    return steps * vector.num_envs / (time.perf_counter() - tic)
 
 
 class _RolloutClock:
@@ -291,19 +248,18 @@ def _summary(samples: Sequence[float]) -> dict[str, float]:
     return {"median": statistics.median(samples), "min": min(samples), "max": max(samples)}
 
 
-def measure(
-    repeats: int = 5,
-    steps: int = 5000,
-    resets: int = 30,
-    rss_cycles: int = 1000,
-    log: Callable[[str], None] = print,
-    vector_sizes: Sequence[int] = VECTOR_SIZES,
-    ppo_envs: int = PPO_ENVS,
-) -> dict[str, Any]:
-    """Run every measurement; returns the JSON-ready results (samples and summaries)."""
-    # First, while the process holds no more than one env at a time: memory is a high-water mark.
-    log(f"perf: {rss_cycles} make/reset/close cycles")
-    rss = rss_after_cycles((10, rss_cycles))
+def _ratio_cell(ratio: dict[str, float] | None) -> str:
+    return "–" if ratio is None else f"{ratio['median']:.2f} ({ratio['min']:.2f}–{ratio['max']:.2f})"
+
+
+def step_rates(repeats: int, steps: int, vector_sizes: Sequence[int], log: Callable[[str], None]) -> dict[str, Any]:
+    """The single-env, bare-loop, Reacher and native vector env rates, interleaved over ``repeats`` repetitions.
+
+    Returns:
+        ``step_rates`` (per row: summary, samples, ratio to the bare loop), ``vector`` (per row: rate and
+        its ratios to the single env, the bare loop and Reacher-v5 of the same repetition), ``reacher_v5``
+        and ``vector_rss_mb_per_arm``.
+    """
     q0 = _start_pose()
     envs = {
         label: gym.make(env_id, scenario=scenario, action_repeat=repeat)
@@ -321,6 +277,7 @@ def measure(
         vector.reset(seed=0)
     # What the arms of every vector env hold together, per arm (a PyBullet client, a plant, its tables).
     per_arm = (_rss_bytes() - before) / sum(n for _, n in vectors) / 2**20
+    singles = {label: single for label, _, single in VECTOR_CASES}
     vector_rates: dict[str, dict[str, list[float]]] = {
         f"{label}, N={n}": {"rate": [], "single": [], "bare": [], "reacher": []} for label, n in vectors
     }
@@ -342,34 +299,15 @@ def measure(
             ratios["Reacher-v5"].append(reacher / bare)
         for (label, n), vector in vectors.items():
             rate = vector_rate(vector, steps)
-            single = dict((c[0], c[2]) for c in VECTOR_CASES)[label]
             row = vector_rates[f"{label}, N={n}"]
             row["rate"].append(rate)
-            row["single"].append(rate / rates[single][-1])
+            row["single"].append(rate / rates[singles[label]][-1])
             row["bare"].append(rate / bare)
             if reacher is not None:
                 row["reacher"].append(rate / reacher)
-    for env in envs.values():
-        env.close()
-    for vector in vectors.values():
-        vector.close()
-    log(f"perf: PPO at {ppo_envs} envs, native and DummyVecEnv")
-    ppo: dict[str, dict[str, list[float]]] = {v: {"learn": [], "rollout": []} for v in ("native", "dummy")}
-    for _ in range(max(1, repeats // 2)):
-        for vec_env, samples in ppo.items():
-            measured = ppo_rates(vec_env, ppo_envs)
-            for key in samples:
-                samples[key].append(measured[key])
-    log("perf: resets")
-    reset = {s: reset_times(s, resets) for s in RESET_SCENARIOS}
-    nominal = statistics.median(reset[RESET_SCENARIOS[0]])
-    log("perf: controllers")
-    costs = {name: controller_cost(name) for name in CONTROLLERS}
-    log("perf: paper episodes")
-    walls = {f"{name} / {s}": paper_wall_time(name, s) for name in ("ctc-paper", "pfc") for s in PAPER_SCENARIOS}
+    for closing in (*envs.values(), *vectors.values()):
+        closing.close()
     return {
-        "repeats": repeats,
-        "steps": steps,
         "step_rates": {
             label: {
                 **_summary(samples),
@@ -384,6 +322,47 @@ def measure(
             label: {key: _summary(values) for key, values in row.items() if values}
             for label, row in vector_rates.items()
         },
+        "vector_rss_mb_per_arm": per_arm,
+    }
+
+
+def measure(
+    repeats: int = 5,
+    steps: int = 5000,
+    resets: int = 30,
+    rss_cycles: int = 1000,
+    log: Callable[[str], None] = print,
+    vector_sizes: Sequence[int] = VECTOR_SIZES,
+    ppo_envs: int = PPO_ENVS,
+    against: Path | None = None,
+) -> dict[str, Any]:
+    """Run every measurement; returns the JSON-ready results (samples and summaries).
+
+    Args:
+        against: Another checkout whose step rates are measured beside this one's (:func:`against_rates`).
+    """
+    # First, while the process holds no more than one env at a time: memory is a high-water mark.
+    log(f"perf: {rss_cycles} make/reset/close cycles")
+    rss = rss_after_cycles((10, rss_cycles))
+    rates = step_rates(repeats, steps, vector_sizes, log)
+    log(f"perf: PPO at {ppo_envs} envs, native and DummyVecEnv")
+    ppo: dict[str, dict[str, list[float]]] = {v: {"learn": [], "rollout": []} for v in ("native", "dummy")}
+    for _ in range(max(1, repeats // 2)):
+        for vec_env, samples in ppo.items():
+            measured = ppo_rates(vec_env, ppo_envs)
+            for key in samples:
+                samples[key].append(measured[key])
+    log("perf: resets")
+    reset = {s: reset_times(s, resets) for s in RESET_SCENARIOS}
+    nominal = statistics.median(reset[RESET_SCENARIOS[0]])
+    log("perf: controllers")
+    costs = {name: controller_cost(name) for name in CONTROLLERS}
+    log("perf: paper episodes")
+    walls = {f"{name} / {s}": paper_wall_time(name, s) for name in ("ctc-paper", "pfc") for s in PAPER_SCENARIOS}
+    results = {
+        "repeats": repeats,
+        "steps": steps,
+        **rates,
         "ppo_envs": ppo_envs,
         "ppo": {
             vec_env: {key: {**_summary(values), "samples": values} for key, values in row.items()}
@@ -396,105 +375,186 @@ def measure(
         "controller_us": costs,
         "paper_episode_s": walls,
         "rss_mb": {str(k): v / 2**20 for k, v in rss.items()},
-        "vector_rss_mb_per_arm": per_arm,
+    }
+    if against is not None:
+        log(f"perf: step rates against {against}")
+        results["against"] = against_rates(Path.cwd(), against, repeats, steps)
+    return results
+
+
+AGAINST_STEP_CASES = (
+    *STEP_CASES[:4],
+    ("torque, robustness, action_repeat=10", "PumaTracking-v0", "robustness", 10),
+    ("outer loop, robustness, action_repeat=10", "PumaTrackingOuterLoop-v0", "robustness", 10),
+)
+"""Single-env rows timed in both checkouts by ``--against``: each action mode, nominal and randomized, 1 and 10."""
+
+AGAINST_VECTOR_CASES = tuple((f"{label}, N=16", env_id, 16) for label, env_id, _ in VECTOR_CASES)
+"""Native vector env rows timed in both checkouts (16 arms, as PPO trains)."""
+
+AGAINST_TOLERANCE = 0.05
+"""The loss of step rate accepted against the other checkout (5 %)."""
+
+
+def _probe(root: Path, steps: int) -> dict[str, Any]:
+    """One pass of :mod:`baselines.bench.step_probe` on the ``puma_envs`` of ``root``, in a fresh process."""
+    cases = json.dumps({"step": AGAINST_STEP_CASES, "vector": AGAINST_VECTOR_CASES})
+    command = [sys.executable, str(Path(__file__).with_name("step_probe.py")), "--cases", cases, "--steps", str(steps)]
+    done = subprocess.run(command, cwd=root, capture_output=True, text=True, check=False)
+    if done.returncode != 0:
+        raise RuntimeError(f"the step probe failed in {root}: {done.stderr.strip().splitlines()[-1:]}")
+    return json.loads(done.stdout)
+
+
+def checkout(path: Path) -> Path:
+    """``path`` as the root of a checkout of this project, resolved.
+
+    Raises:
+        ValueError: If it holds no ``puma_envs`` package.
+    """
+    if not (path / "puma_envs" / "__init__.py").is_file():
+        raise ValueError(f"--against must be a checkout of this project (a directory holding puma_envs/), got {path}")
+    return path.resolve()
+
+
+def against_rates(this: Path, other: Path, repeats: int, steps: int) -> dict[str, Any]:
+    """This checkout's step rates and another's, each pass in a fresh process, the order alternating.
+
+    Both checkouts run the same loops (this one's :mod:`~baselines.bench.step_probe`), so a
+    ratio compares code, not measurement. Each repetition pairs one pass of each.
+
+    Args:
+        this: This checkout's root (its ``puma_envs`` is measured).
+        other: The other checkout's root, e.g. ``git worktree add /tmp/before REV``.
+
+    Returns:
+        Per row: both rates' summaries and the paired ratio this / other; the roots measured; the tolerance.
+
+    Raises:
+        ValueError: If ``other`` holds no ``puma_envs`` package.
+    """
+    other = checkout(other)
+    samples: dict[str, dict[str, list[float]]] = {}
+    roots: dict[str, str] = {}
+    for r in range(repeats):
+        order = (("this", this), ("other", other)) if r % 2 == 0 else (("other", other), ("this", this))
+        passes = {}
+        for name, root in order:
+            passes[name] = _probe(root, steps)
+            roots[name] = passes[name]["puma_envs"]
+        for label, rate in passes["this"]["rates"].items():
+            row = samples.setdefault(label, {"this": [], "other": [], "ratio": []})
+            row["this"].append(rate)
+            row["other"].append(passes["other"]["rates"][label])
+            row["ratio"].append(rate / passes["other"]["rates"][label])
+    return {
+        "roots": roots,
+        "tolerance": AGAINST_TOLERANCE,
+        "rows": {label: {key: _summary(values) for key, values in row.items()} for label, row in samples.items()},
     }
 
 
-def report(results: dict[str, Any]) -> str:
-    """The Markdown tables of :func:`measure`'s results."""
-    rates = results["step_rates"]
-    rows = []
-    for label, row in rates.items():
-        ratio = row["ratio_to_bare"]
-        rows.append(
-            [
-                label,
-                row["median"],
-                f"{row['min']:.0f}–{row['max']:.0f}",
-                "1" if ratio is None else f"{ratio['median']:.2f} ({ratio['min']:.2f}–{ratio['max']:.2f})",
-            ]
-        )
-    header = ["loop", "steps/s (median)", "min–max", "× bare loop, arm held (control periods)"]
-    step_table = markdown_table(header, rows)
-    vector_rows = []
-    for label, row in results["vector"].items():
-        cells = [label, row["rate"]["median"], f"{row['rate']['min']:.0f}–{row['rate']['max']:.0f}"]
-        for key in ("single", "bare", "reacher"):
-            ratio = row.get(key)
-            cells.append("–" if ratio is None else f"{ratio['median']:.2f} ({ratio['min']:.2f}–{ratio['max']:.2f})")
-        vector_rows.append(cells)
-    vector_header = [
-        "native vector env",
-        "arm-periods/s (median)",
-        "min–max",
-        "× single env",
-        "× bare loop",
-        "× Reacher-v5",
+def _step_table(results: dict[str, Any]) -> str:
+    rows = [
+        [
+            label,
+            row["median"],
+            f"{row['min']:.0f}–{row['max']:.0f}",
+            "1" if row["ratio_to_bare"] is None else _ratio_cell(row["ratio_to_bare"]),
+        ]
+        for label, row in results["step_rates"].items()
     ]
-    vector_table = markdown_table(vector_header, vector_rows)
+    header = ["loop", "steps/s (median)", "min–max", "× bare loop, arm held (control periods)"]
+    return markdown_table(header, rows)
+
+
+def _vector_table(results: dict[str, Any]) -> str:
+    rows = [
+        [label, row["rate"]["median"], f"{row['rate']['min']:.0f}–{row['rate']['max']:.0f}"]
+        + [_ratio_cell(row.get(key)) for key in ("single", "bare", "reacher")]
+        for label, row in results["vector"].items()
+    ]
+    header = ["native vector env", "arm-periods/s (median)", "min–max", "× single env", "× bare loop", "× Reacher-v5"]
+    return markdown_table(header, rows)
+
+
+def _ppo_table(results: dict[str, Any]) -> str:
     ppo = results["ppo"]
-    ppo_rows = []
     native_vs_dummy = {
         key: statistics.median(
             a / b for a, b in zip(ppo["native"][key]["samples"], ppo["dummy"][key]["samples"], strict=True)
         )
         for key in ("learn", "rollout")
     }
+    rows = []
     for vec_env, row in ppo.items():
         cells = [vec_env]
         for key, ratio in native_vs_dummy.items():
             cells += [row[key]["median"], f"{ratio:.2f}" if vec_env == "native" else "1"]
-        ppo_rows.append(cells)
-    ppo_header = ["PPO env", "env-steps/s, learn()", "× DummyVecEnv", "env-steps/s, rollouts only", "× DummyVecEnv"]
-    ppo_table = markdown_table(ppo_header, ppo_rows)
+        rows.append(cells)
+    header = ["PPO env", "env-steps/s, learn()", "× DummyVecEnv", "env-steps/s, rollouts only", "× DummyVecEnv"]
+    return markdown_table(header, rows)
+
+
+def against_table(against: dict[str, Any]) -> str:
+    """The rows of :func:`against_rates`, each with whether it is within the tolerance (by its median ratio)."""
+    floor = 1.0 - against["tolerance"]
+    rows = [
+        [
+            label,
+            row["this"]["median"],
+            row["other"]["median"],
+            _ratio_cell(row["ratio"]),
+            "yes" if row["ratio"]["median"] >= floor else "**no**",
+        ]
+        for label, row in against["rows"].items()
+    ]
+    header = ["loop", "this checkout (median)", "other checkout (median)", "× other (paired)", f"≥ {floor:.2f}×"]
+    return markdown_table(header, rows)
+
+
+def report(results: dict[str, Any]) -> str:
+    """The Markdown tables of :func:`measure`'s results."""
     reset_rows = [
         [s, r["median"], f"{r['min']:.2f}–{r['max']:.2f}", r["ratio_to_nominal"]]
         for s, r in results["reset_ms"].items()
     ]
-    reset_table = markdown_table(["scenario", "reset ms (median)", "min–max", "× nominal"], reset_rows)
     cost_rows = [[n, c["median_us"], c["mean_us"], int(c["steps"])] for n, c in results["controller_us"].items()]
-    cost_table = markdown_table(["controller", "median µs", "mean µs", "steps"], cost_rows)
     wall_rows = [[k, v] for k, v in results["paper_episode_s"].items()]
-    wall_table = markdown_table(["controller / scenario", "wall time (s)"], wall_rows)
     rss = results["rss_mb"]
     counts = sorted(rss, key=int)
     first, last = counts[0], counts[-1]
-    return "\n".join(
-        [
-            f"Step rates ({results['repeats']} interleaved repetitions of {results['steps']} control periods;"
-            f" Reacher-v5: {results['reacher_v5']}). Steps at `action_repeat=10` are policy steps; the ratio"
-            " counts control periods.",
-            "",
-            step_table,
-            "",
-            "The native vector env (`gym.make_vec(id, num_envs=N)`), the same repetitions: arm-periods per second"
-            " (N arms times steps), each ratio against the row measured in the same repetition.",
-            "",
-            vector_table,
-            "",
-            f"`puma-train`'s PPO (outer loop, 256×256, `action_repeat=10`) on {results['ppo_envs']} envs,"
-            " one rollout of 512 steps per env and its update, through `NativeVecEnv` or SB3's `DummyVecEnv`"
-            " of single envs:",
-            "",
-            ppo_table,
-            "",
-            "Reset time, one env, seeded resets:",
-            "",
-            reset_table,
-            "",
-            "Controller `predict` time per control step, live in a torque-mode `paper-output-disturbance` episode:",
-            "",
-            cost_table,
-            "",
-            "One paper episode (outer loop), env construction included:",
-            "",
-            wall_table,
-            "",
-            f"Resident memory after {first} make/reset/close cycles: {rss[first]:.1f} MB;"
-            f" after {last}: {rss[last]:.1f} MB. The native vector envs above:"
-            f" {results['vector_rss_mb_per_arm']:.1f} MB per arm.",
+    sections = [
+        f"Step rates ({results['repeats']} interleaved repetitions of {results['steps']} control periods;"
+        f" Reacher-v5: {results['reacher_v5']}). Steps at `action_repeat=10` are policy steps; the ratio"
+        " counts control periods.",
+        _step_table(results),
+        "The native vector env (`gym.make_vec(id, num_envs=N)`), the same repetitions: arm-periods per second"
+        " (N arms times steps), each ratio against the row measured in the same repetition.",
+        _vector_table(results),
+        f"`puma-train`'s PPO (outer loop, 256×256, `action_repeat=10`) on {results['ppo_envs']} envs,"
+        " one rollout of 512 steps per env and its update, through `NativeVecEnv` or SB3's `DummyVecEnv`"
+        " of single envs:",
+        _ppo_table(results),
+        "Reset time, one env, seeded resets:",
+        markdown_table(["scenario", "reset ms (median)", "min–max", "× nominal"], reset_rows),
+        "Controller `predict` time per control step, live in a torque-mode `paper-output-disturbance` episode:",
+        markdown_table(["controller", "median µs", "mean µs", "steps"], cost_rows),
+        "One paper episode (outer loop), env construction included:",
+        markdown_table(["controller / scenario", "wall time (s)"], wall_rows),
+        f"Resident memory after {first} make/reset/close cycles: {rss[first]:.1f} MB;"
+        f" after {last}: {rss[last]:.1f} MB. The native vector envs above:"
+        f" {results['vector_rss_mb_per_arm']:.1f} MB per arm.",
+    ]
+    if "against" in results:
+        against = results["against"]
+        sections += [
+            f"Against another checkout (`--against`): the same loops on `{against['roots']['this']}` and"
+            f" `{against['roots']['other']}`, each pass in a fresh process, the order alternating, paired by"
+            f" repetition ({results['repeats']} pairs of {results['steps']} control periods).",
+            against_table(against),
         ]
-    )
+    return "\n\n".join(sections)
 
 
 def run(
@@ -505,10 +565,11 @@ def run(
     rss_cycles: int = 1000,
     vector_sizes: Sequence[int] = VECTOR_SIZES,
     ppo_envs: int = PPO_ENVS,
+    against: Path | None = None,
 ) -> str:
     """Measure, write ``perf.json`` and ``perf.md`` into ``out``; return the Markdown."""
     out.mkdir(parents=True, exist_ok=True)
-    results = measure(repeats, steps, resets, rss_cycles, vector_sizes=vector_sizes, ppo_envs=ppo_envs)
+    results = measure(repeats, steps, resets, rss_cycles, vector_sizes=vector_sizes, ppo_envs=ppo_envs, against=against)
     (out / "perf.json").write_text(json.dumps(results, indent=2) + "\n")
     text = report(results)
     (out / "perf.md").write_text(f"# puma-bench perf\n\nMade by `puma-bench perf --out {out}`.\n\n{text}\n")
