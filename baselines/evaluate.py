@@ -76,6 +76,32 @@ def _checked(action: Any, shape: tuple[int, ...], who: str) -> np.ndarray:
     return a
 
 
+def _episode_env(
+    policy: Policy, scenario: str, env_id: str, env_kwargs: Mapping[str, Any] | None
+) -> tuple[gym.Env, dict[str, Any]]:
+    """The episode's env and the kwargs it was made with: a learned policy brings its own (training-time
+    kwargs, a residual's inner loop); anything else gets ``gym.make(env_id, scenario, **env_kwargs)``."""
+    make_env = getattr(policy, "make_env", None)
+    if make_env is not None:
+        return make_env(scenario), dict(getattr(policy, "env_kwargs", {}))
+    kwargs = dict(env_kwargs or {})
+    return gym.make(env_id, scenario=scenario, **kwargs), kwargs
+
+
+def _record_periods(step_info: Mapping[str, Any], rows: dict[str, list[np.ndarray]], times: list[float]) -> None:
+    """Append a step's control periods to the episode's rows: the step's info, or every period of its trace
+    when the policy acts every k periods (``info["trace"]``)."""
+    trace = step_info.get("trace")
+    if trace is None:
+        for key, values in rows.items():
+            values.append(np.asarray(step_info[key]))
+        times.append(step_info["time"])
+    else:
+        for key, values in rows.items():
+            values.extend(np.asarray(trace[key]))
+        times.extend(np.asarray(trace["time"]).tolist())
+
+
 def run_episode(
     policy: Policy,
     scenario: str,
@@ -101,14 +127,7 @@ def run_episode(
         PolicyError: If ``predict`` raises or returns an action of the wrong shape or a
             non-finite one (the message names the policy, the episode and the step).
     """
-    kwargs = dict(env_kwargs or {})
-    # A learned policy brings its own env (training-time kwargs, a residual's inner loop).
-    make_env = getattr(policy, "make_env", None)
-    if make_env is not None:
-        env = make_env(scenario)
-        kwargs = dict(getattr(policy, "env_kwargs", {}))
-    else:
-        env = gym.make(env_id, scenario=scenario, **kwargs)
+    env, kwargs = _episode_env(policy, scenario, env_id, env_kwargs)
     name = str(label or getattr(policy, "name", type(policy).__name__))
     shape = tuple(env.action_space.shape or ())
     try:
@@ -132,16 +151,7 @@ def run_episode(
             _checked(action, shape, f"policy {name!r} on {scenario} seed {seed}, step {len(rewards)}")
             start = np.zeros(1, dtype=bool)
             obs, reward, terminated, truncated, step_info = env.step(action)
-            # A policy acting every k control periods: record every period (info["trace"]).
-            trace = step_info.get("trace")
-            if trace is None:
-                for key, values in rows.items():
-                    values.append(np.asarray(step_info[key]))
-                times.append(step_info["time"])
-            else:
-                for key, values in rows.items():
-                    values.extend(np.asarray(trace[key]))
-                times.extend(np.asarray(trace["time"]).tolist())
+            _record_periods(step_info, rows, times)
             rewards.append(float(reward))
             if terminated or truncated:
                 reason = step_info.get("termination_reason", "")

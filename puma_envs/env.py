@@ -574,7 +574,10 @@ def real_array(value: Any, shape: tuple[int, ...], name: str) -> np.ndarray:
 
 def _checked_action(action: Any) -> np.ndarray:
     """The action as float64 (6,), or a ValueError saying what is wrong with it."""
-    checked = real_array(action, (N_JOINTS,), "action")
+    if type(action) is np.ndarray and action.shape == (N_JOINTS,) and action.dtype.kind == "f":
+        checked = action.astype(np.float64, copy=False)  # a policy's usual action: real_array's result, sooner
+    else:
+        checked = real_array(action, (N_JOINTS,), "action")
     # On 6 Python floats: a quarter of the cost of np.isfinite(x).all().
     if not all(map(math.isfinite, checked.tolist())):
         raise ValueError(f"action must be finite, got {checked}")

@@ -183,11 +183,6 @@ exp = elementwise(math.exp)
 log = elementwise(math.log)
 
 
-def cube(x: np.ndarray) -> np.ndarray:
-    """x^3 as (x x) x: numpy's ``power`` rounds by instruction set, products do not."""
-    return x * x * x
-
-
 def integer_power(x: np.ndarray | float, k: int) -> np.ndarray | float:
     """x^k for an integer k >= 0 as the product x x ... x, left to right (k = 0 gives ones)."""
     if k < 0:
