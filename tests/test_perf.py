@@ -87,9 +87,10 @@ def test_against_times_each_checkouts_own_package_and_pairs_the_ratios(tmp_path:
     assert list(rows) == [label for label, *_ in (*AGAINST_STEP_CASES, *AGAINST_VECTOR_CASES)]
     for row in rows.values():
         assert row["ratio"]["min"] <= row["ratio"]["median"] <= row["ratio"]["max"]
+        assert row["best_ratio"] == row["this"]["max"] / row["other"]["max"]
         assert row["this"]["min"] > 0 and row["other"]["min"] > 0
     table = against_table(result)
-    low = {"rows": {"x": {**rows[next(iter(rows))], "ratio": {"median": 0.9, "min": 0.9, "max": 0.9}}}}
+    low = {"rows": {"x": {**rows[next(iter(rows))], "best_ratio": 0.9}}}
     assert table.count("| yes |") + table.count("| **no** |") == len(rows)
     assert "| **no** |" in against_table({**result, **low})
     with pytest.raises(ValueError, match="a directory holding puma_envs"):

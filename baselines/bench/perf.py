@@ -421,7 +421,10 @@ def against_rates(this: Path, other: Path, repeats: int, steps: int) -> dict[str
     """This checkout's step rates and another's, each pass in a fresh process, the order alternating.
 
     Both checkouts run the same loops (this one's :mod:`~baselines.bench.step_probe`), so a
-    ratio compares code, not measurement. Each repetition pairs one pass of each.
+    ratio compares code, not measurement. Each repetition pairs one pass of each; a pass
+    keeps the fastest of three loops per row. The guard's figure is ``best_ratio``, the
+    fastest pass of this checkout over the other's fastest: on a shared machine noise only
+    slows a loop down, so the best passes are the steadiest comparison.
 
     Args:
         this: This checkout's root (its ``puma_envs`` is measured).
@@ -447,11 +450,12 @@ def against_rates(this: Path, other: Path, repeats: int, steps: int) -> dict[str
             row["this"].append(rate)
             row["other"].append(passes["other"]["rates"][label])
             row["ratio"].append(rate / passes["other"]["rates"][label])
-    return {
-        "roots": roots,
-        "tolerance": AGAINST_TOLERANCE,
-        "rows": {label: {key: _summary(values) for key, values in row.items()} for label, row in samples.items()},
-    }
+    rows: dict[str, dict[str, Any]] = {}
+    for label, row in samples.items():
+        rows[label] = {key: _summary(values) for key, values in row.items()}
+        # The guard's figure: the fastest pass of each checkout (noise only slows a loop down).
+        rows[label]["best_ratio"] = max(row["this"]) / max(row["other"])
+    return {"roots": roots, "tolerance": AGAINST_TOLERANCE, "rows": rows}
 
 
 def _step_table(results: dict[str, Any]) -> str:
@@ -497,19 +501,20 @@ def _ppo_table(results: dict[str, Any]) -> str:
 
 
 def against_table(against: dict[str, Any]) -> str:
-    """The rows of :func:`against_rates`, each with whether it is within the tolerance (by its median ratio)."""
+    """The rows of :func:`against_rates`, each with whether its best-pass ratio is within the tolerance."""
     floor = 1.0 - against["tolerance"]
     rows = [
         [
             label,
-            row["this"]["median"],
-            row["other"]["median"],
+            row["this"]["max"],
+            row["other"]["max"],
+            f"{row['best_ratio']:.3f}",
             _ratio_cell(row["ratio"]),
-            "yes" if row["ratio"]["median"] >= floor else "**no**",
+            "yes" if row["best_ratio"] >= floor else "**no**",
         ]
         for label, row in against["rows"].items()
     ]
-    header = ["loop", "this checkout (median)", "other checkout (median)", "× other (paired)", f"≥ {floor:.2f}×"]
+    header = ["loop", "this (best)", "other (best)", "× other (best)", "× other (paired passes)", f"≥ {floor:.2f}×"]
     return markdown_table(header, rows)
 
 
@@ -550,8 +555,9 @@ def report(results: dict[str, Any]) -> str:
         against = results["against"]
         sections += [
             f"Against another checkout (`--against`): the same loops on `{against['roots']['this']}` and"
-            f" `{against['roots']['other']}`, each pass in a fresh process, the order alternating, paired by"
-            f" repetition ({results['repeats']} pairs of {results['steps']} control periods).",
+            f" `{against['roots']['other']}`, each pass in a fresh process, the order alternating"
+            f" ({results['repeats']} passes each, the fastest of three loops of {results['steps']} control"
+            " periods per row and pass). The check column compares the fastest passes.",
             against_table(against),
         ]
     return "\n\n".join(sections)

@@ -70,13 +70,16 @@ def vector_rate(vector: Any, periods: int) -> float:
     return steps * vector.num_envs / (time.perf_counter() - tic)
 
 
-def probe(step_cases: Sequence[Sequence[Any]], vector_cases: Sequence[Sequence[Any]], steps: int) -> dict[str, Any]:
-    """One pass of every loop.
+def probe(
+    step_cases: Sequence[Sequence[Any]], vector_cases: Sequence[Sequence[Any]], steps: int, loops: int = 3
+) -> dict[str, Any]:
+    """Every loop, ``loops`` times each; the fastest of each is kept (noise only ever slows a loop down).
 
     Args:
         step_cases: (label, env id, scenario, action_repeat) of single-env rows.
         vector_cases: (label, env id, arms) of native vector env rows (``paper-tracking``).
         steps: Control periods per loop.
+        loops: Loops per row.
 
     Returns:
         ``rates`` by label (policy steps/s; arm-periods/s for vector rows) and the ``puma_envs`` measured.
@@ -86,11 +89,11 @@ def probe(step_cases: Sequence[Sequence[Any]], vector_cases: Sequence[Sequence[A
     rates: dict[str, float] = {}
     for label, env_id, scenario, repeat in step_cases:
         env = gym.make(env_id, scenario=scenario, action_repeat=repeat)
-        rates[label] = env_step_rate(env, max(1, steps // repeat))
+        rates[label] = max(env_step_rate(env, max(1, steps // repeat)) for _ in range(loops))
         env.close()
     for label, env_id, arms in vector_cases:
         vector = gym.make_vec(env_id, num_envs=arms, vectorization_mode="vector_entry_point", scenario="paper-tracking")
-        rates[label] = vector_rate(vector, steps)
+        rates[label] = max(vector_rate(vector, steps) for _ in range(loops))
         vector.close()
     return {"rates": rates, "puma_envs": os.path.dirname(os.path.abspath(puma_envs.__file__))}
 

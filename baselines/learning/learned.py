@@ -22,7 +22,7 @@ import gymnasium as gym
 import numpy as np
 
 from baselines.learning.exported import fixed_order
-from baselines.learning.stack import PolicyStack
+from baselines.learning.stack import PolicyStack, centered_offset
 from controllers.residual import to_raw_action
 
 ALGORITHMS = ("sac", "td3", "ppo", "tqc", "crossq")
@@ -114,6 +114,7 @@ class LearnedPolicy:
         probe = stack.make_env()
         try:
             self._offset, self._scale = stack.action_map(probe)
+            self._center = stack.center(probe)
         finally:
             probe.close()
 
@@ -144,7 +145,8 @@ class LearnedPolicy:
         action, state = normalized_predict(
             self.model, self.normalizer, observation, state, episode_start, deterministic
         )
-        return to_raw_action(action, self._offset, self._scale), state
+        offset = centered_offset(self._offset, self._center, observation)
+        return to_raw_action(action, offset, self._scale), state
 
 
 def normalized_predict(

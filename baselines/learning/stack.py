@@ -13,7 +13,7 @@ import dataclasses
 import inspect
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, SupportsFloat
 
 import gymnasium as gym
 import numpy as np
@@ -63,6 +63,10 @@ class PolicyStack:
             this acceleration (rad/s^2) on each joint alone; None maps [-1, 1] to
             the whole torque box. Without it the 4e-5 kg m^2 wrist sees
             5e5 rad/s^2 per unit action and no exploring policy survives a step.
+        action_center: One of :data:`ACTION_CENTERS`. ``"feedforward"`` (outer loop, no residual):
+            the network's action is centred on the reference acceleration of the observation,
+            u = qdd_ref + network_accel * a, so a network output of 0 is the feedforward alone and
+            its scale can be that of the feedback an accurate law adds (no classical law runs).
     """
 
     env_id: str
@@ -72,8 +76,17 @@ class PolicyStack:
     torque_accel_scale: float | None = None
     residual_accel: tuple[float, ...] | None = None
     network_accel: tuple[float, ...] | None = None
+    action_center: str = "none"
 
     def __post_init__(self) -> None:
+        if self.action_center not in ACTION_CENTERS:
+            raise ValueError(f"action_center must be one of {ACTION_CENTERS}, got {self.action_center!r}")
+        outer = self.env_id in puma_envs.ENV_IDS and puma_envs.ENV_IDS[self.env_id]["action_mode"] == "outer_loop"
+        if self.action_center == "feedforward" and (self.residual_on is not None or not outer):
+            raise ValueError(
+                "action_center='feedforward' needs an outer-loop env id and no residual_on,"
+                f" got {self.env_id} with residual_on={self.residual_on!r}"
+            )
         if self.env_id not in puma_envs.ENV_IDS:
             raise ValueError(f"unknown env id {self.env_id!r}; choose one of {sorted(puma_envs.ENV_IDS)}")
         if self.residual_on is not None and self.residual_on not in RESIDUAL_BASES:
@@ -96,7 +109,8 @@ class PolicyStack:
             residual_accelerations(name, value)
 
     def to_json(self) -> dict[str, Any]:
-        return {
+        """The manifest's ``stack`` entry (``action_center`` only when set: older manifests stay as they were)."""
+        data = {
             "env_id": self.env_id,
             "env_kwargs": _jsonable(dict(self.env_kwargs)),
             "residual_on": self.residual_on,
@@ -105,6 +119,9 @@ class PolicyStack:
             "residual_accel": _jsonable(self.residual_accel),
             "network_accel": _jsonable(self.network_accel),
         }
+        if self.action_center != "none":
+            data["action_center"] = self.action_center
+        return data
 
     @classmethod
     def from_json(cls, raw: Mapping[str, Any]) -> PolicyStack:
@@ -124,6 +141,7 @@ class PolicyStack:
             torque_accel_scale=None if raw.get("torque_accel_scale") is None else float(raw["torque_accel_scale"]),
             residual_accel=_floats(raw.get("residual_accel")),
             network_accel=_floats(raw.get("network_accel")),
+            action_center=str(raw.get("action_center", "none")),
         )
 
     def make_env(self, scenario: str | None = None, **overrides: Any) -> gym.Env:
@@ -169,21 +187,54 @@ class PolicyStack:
             return np.zeros_like(high), np.minimum(high, np.asarray(self.network_accel, dtype=np.float64))
         return (high + low) / 2.0, (high - low) / 2.0
 
+    def center(self, env: gym.Env) -> slice | None:
+        """Where in a raw observation of ``env`` the action's centre is (``qdd_ref``), or None (no centre)."""
+        if self.action_center == "none":
+            return None
+        base: Any = env.unwrapped
+        return base.obs_slices["qdd_ref"]
+
+
+ACTION_CENTERS = ("none", "feedforward")
+"""What a pure learner's network action is centred on: the action box's middle, or the reference acceleration."""
 
 STACK_FIELDS = tuple(f.name for f in dataclasses.fields(PolicyStack))
 """The keys of a manifest's ``stack`` entry."""
 
 
-class NetworkActions(gym.ActionWrapper[np.ndarray, np.ndarray, np.ndarray]):
-    """The training-time view of a stack's env: actions in [-1, 1]^6, mapped by :meth:`PolicyStack.action_map`."""
+class NetworkActions(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray]):
+    """The training-time view of a stack's env: actions in [-1, 1]^6, mapped by :meth:`PolicyStack.action_map`
+    (and centred on the last observation's reference acceleration, with ``action_center="feedforward"``)."""
 
     def __init__(self, env: gym.Env, stack: PolicyStack) -> None:
         super().__init__(env)
         self._offset, self._scale = stack.action_map(env)
+        self._center = stack.center(env)
+        self._last: np.ndarray | None = None
         self.action_space = gym.spaces.Box(-1.0, 1.0, self._offset.shape, dtype=np.float32)
 
+    def reset(self, **kwargs: Any) -> tuple[np.ndarray, dict[str, Any]]:
+        obs, info = self.env.reset(**kwargs)
+        self._last = obs
+        return obs, info
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
+        obs, reward, terminated, truncated, info = self.env.step(self.action(action))
+        self._last = obs
+        return obs, reward, terminated, truncated, info
+
     def action(self, action: np.ndarray) -> np.ndarray:
-        return to_raw_action(action, self._offset, self._scale)
+        """The raw env action of a network action (the last observation gives the centre)."""
+        return to_raw_action(action, centered_offset(self._offset, self._center, self._last), self._scale)
+
+
+def centered_offset(offset: np.ndarray, center: slice | None, obs: np.ndarray | None) -> np.ndarray:
+    """The action map's offset plus the raw observation's centre entries (one (6,) or a batch (n, 6))."""
+    if center is None:
+        return offset
+    if obs is None:
+        raise RuntimeError("a feedforward-centred action needs an observation first: call reset()")
+    return offset + np.asarray(obs, dtype=np.float64)[..., center]
 
 
 def _floats(raw: Any) -> tuple[float, ...] | None:

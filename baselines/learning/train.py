@@ -299,6 +299,10 @@ class Trainer:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
+    if args[:1] == ["imitate"]:
+        from baselines.learning.imitation import main as imitate
+
+        return imitate(args[1:])
     config, out, progress = parse_args(args)
     from baselines.lock import DirectoryBusyError
 
