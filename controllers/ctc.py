@@ -28,6 +28,18 @@ TEXTBOOK_OMEGA = 60.0
 """Natural frequency of the textbook CTC's critically damped error dynamics (rad/s);
 our choice, ~6 % of the 1 kHz sampling rate."""
 
+MAX_OMEGA_PERIOD = 0.6
+"""Largest omega T of a computed-torque loop sampled every T: ``ctc``'s 60 rad/s at a 10 ms
+policy period. A law run at a longer period has its bandwidth cut to this over T, so the
+sampled loop keeps the margin measured at 10 ms (at 1-10 ms no registered gain changes but
+``dob-ctc``'s and ``adaptive-ctc``'s faster joints)."""
+
+
+def sampled_omega(omega: float | Sequence[float], period: float, limit: float = MAX_OMEGA_PERIOD) -> tuple[float, ...]:
+    """Per-joint bandwidth (rad/s) for a loop sampled every ``period`` s: min(omega, limit / period)."""
+    w = np.broadcast_to(np.asarray(omega, dtype=float), (N_JOINTS,))
+    return tuple(np.minimum(w, limit / period).tolist())
+
 
 @dataclass(frozen=True)
 class ComputedTorqueGains:

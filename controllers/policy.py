@@ -9,13 +9,13 @@ loop would.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from functools import partial
 from typing import Any, Protocol
 
 import numpy as np
 
-from controllers.ctc import ComputedTorqueGains, ComputedTorqueLaw
+from controllers.ctc import TEXTBOOK_OMEGA, ComputedTorqueGains, ComputedTorqueLaw
 from controllers.observation import ObservationLayout
 from controllers.pfc import PAPER_COINCIDENCE, PAPER_SMOOTHING, PFCDesign, PFCLaw, design_pfc
 from puma_envs.actuation import Actuator, actuate, applied_acceleration
@@ -236,11 +236,15 @@ def ctc_paper_policy(
     )
 
 
-def ctc_policy(layout: ObservationLayout, action_mode: str, nominal: ArmParameters = PAPER_ARM) -> ControllerPolicy:
-    """``ctc``: textbook CTC with feedforward, critically damped."""
-    return ControllerPolicy(
-        partial(ComputedTorqueLaw, ComputedTorqueGains.critically_damped()), layout, action_mode, nominal, name="ctc"
-    )
+def ctc_policy(
+    layout: ObservationLayout,
+    action_mode: str,
+    nominal: ArmParameters = PAPER_ARM,
+    omega: float | Sequence[float] = TEXTBOOK_OMEGA,
+) -> ControllerPolicy:
+    """``ctc``: textbook CTC with feedforward, critically damped at ``omega`` (rad/s)."""
+    gains = ComputedTorqueGains.critically_damped(omega)
+    return ControllerPolicy(partial(ComputedTorqueLaw, gains), layout, action_mode, nominal, name="ctc")
 
 
 def pfc_policy(

@@ -14,8 +14,8 @@ from typing import Any
 
 import numpy as np
 
-from controllers.adaptive import AdaptiveComputedTorqueLaw, AdaptiveGains
-from controllers.ctc import TEXTBOOK_OMEGA
+from controllers.adaptive import ADAPTATION_RATE, ADAPTIVE_OMEGA, AdaptiveComputedTorqueLaw, AdaptiveGains
+from controllers.ctc import TEXTBOOK_OMEGA, sampled_omega
 from controllers.observation import ObservationLayout
 from controllers.observer import DOB_OMEGA, DisturbanceObserverLaw, ObserverGains
 from controllers.policy import (
@@ -34,20 +34,57 @@ def _layout_mode_nominal(env: Any) -> tuple[ObservationLayout, str, Any]:
     return ObservationLayout.from_env(env), base.action_mode, nominal_arm(env)
 
 
-def adaptive_ctc_policy(env: Any, gains: AdaptiveGains | None = None, name: str = "adaptive-ctc") -> ControllerPolicy:
-    """``adaptive-ctc``: Slotine-Li adaptive computed torque (:mod:`controllers.adaptive`) for an env."""
+ADAPTIVE_MAX_OMEGA_PERIOD = 0.3
+"""adaptive-ctc's largest omega T at a sampled period (half ``ctc``'s): see :func:`adaptive_ctc_policy`."""
+
+
+def policy_period(env: Any) -> float:
+    """The time between two actions of a policy in ``env`` (s): ``action_repeat`` control periods."""
+    base = getattr(env, "unwrapped", env)
+    return float(base.control_dt) * int(getattr(base, "action_repeat", 1))
+
+
+def adaptive_ctc_policy(
+    env: Any, gains: AdaptiveGains | None = None, name: str = "adaptive-ctc", period: float | None = None
+) -> ControllerPolicy:
+    """``adaptive-ctc``: Slotine-Li adaptive computed torque (:mod:`controllers.adaptive`) for an env.
+
+    ``period`` (default: the env's policy period) is the law's sample time: its adaptation
+    integrates over it. At a period T longer than the env's control period the law is made
+    slower in two ways. Its bandwidth is cut to omega T <= :data:`ADAPTIVE_MAX_OMEGA_PERIOD`,
+    and its adaptation rate scales by control_dt / T. With ``ctc``'s 0.6 and the full rate, the wrist joints diverged on 2 of 12
+    robustness pairs at 10 ms, and still on 1 at 5 ms with the bandwidth cut alone.
+    """
     layout, mode, nominal = _layout_mode_nominal(env)
     base = getattr(env, "unwrapped", env)
-    make = partial(AdaptiveComputedTorqueLaw, nominal, layout.control_dt, gains)
+    period = policy_period(env) if period is None else period
+    slower = min(1.0, float(base.control_dt) / period)
+    gains = gains or AdaptiveGains(
+        omega=sampled_omega(ADAPTIVE_OMEGA, period, ADAPTIVE_MAX_OMEGA_PERIOD), rate=ADAPTATION_RATE * slower
+    )
+    make = partial(AdaptiveComputedTorqueLaw, nominal, period, gains)
     return ControllerPolicy(make, layout, mode, nominal, name=name, actuator=base.actuator)
 
 
-def dob_ctc_policy(env: Any, gains: ObserverGains | None = None, name: str = "dob-ctc") -> ControllerPolicy:
-    """``dob-ctc``: computed torque with a momentum disturbance observer (:mod:`controllers.observer`)."""
+def dob_ctc_policy(
+    env: Any, gains: ObserverGains | None = None, name: str = "dob-ctc", period: float | None = None
+) -> ControllerPolicy:
+    """``dob-ctc``: computed torque with a momentum disturbance observer (:mod:`controllers.observer`).
+
+    ``period`` (default: the env's policy period) is the law's sample time: the observer is
+    discretized for it (its gain K_O scales as 1 / period), and the loop's bandwidth is cut to
+    :func:`~controllers.ctc.sampled_omega`.
+    """
     layout, mode, nominal = _layout_mode_nominal(env)
     base = getattr(env, "unwrapped", env)
-    make = partial(DisturbanceObserverLaw, nominal, layout.control_dt, gains)
+    period = policy_period(env) if period is None else period
+    gains = gains or ObserverGains(omega=sampled_omega(DOB_OMEGA, period))
+    make = partial(DisturbanceObserverLaw, nominal, period, gains)
     return ControllerPolicy(make, layout, mode, nominal, name=name, actuator=base.actuator)
+
+
+def _ctc(env: Any, period: float) -> ControllerPolicy:
+    return ctc_policy(*_layout_mode_nominal(env), omega=sampled_omega(TEXTBOOK_OMEGA, period))
 
 
 @dataclass(frozen=True)
@@ -66,10 +103,11 @@ class ControllerEntry:
             authority (:func:`residual_budget_acceleration`).
     """
 
-    build: Callable[[Any], ControllerPolicy]
+    build: Callable[[Any, float], ControllerPolicy]
     description: str
     trainable_base: bool = True
     stiffness: tuple[float, ...] | None = None
+    control_period_only: bool = False
 
 
 def _squared(omega: float | tuple[float, ...]) -> tuple[float, ...]:
@@ -78,27 +116,36 @@ def _squared(omega: float | tuple[float, ...]) -> tuple[float, ...]:
 
 CONTROLLERS: dict[str, ControllerEntry] = {
     "ctc-paper": ControllerEntry(
-        lambda env: ctc_paper_policy(*_layout_mode_nominal(env)),
+        lambda env, period: ctc_paper_policy(*_layout_mode_nominal(env)),
         "the paper's eq. 18: computed torque with Table 4 gains, no feedforward",
+        # The paper's gains are the paper's, for its 1 ms loop: not redesigned for other periods.
+        control_period_only=True,
     ),
     "ctc": ControllerEntry(
-        lambda env: ctc_policy(*_layout_mode_nominal(env)),
+        _ctc,
         "textbook computed torque with feedforward, critically damped at 60 rad/s",
         stiffness=_squared(TEXTBOOK_OMEGA),
     ),
     "pfc": ControllerEntry(
-        lambda env: pfc_policy(*_layout_mode_nominal(env)),
+        lambda env, period: pfc_policy(*_layout_mode_nominal(env)),
         "the paper's predictive functional control",
         trainable_base=False,  # it diverges under the training distribution's saturation and model error
+        # Its model and coincidence points are 1 ms steps, read from the 1 ms preview.
+        control_period_only=True,
     ),
-    "pfc-robust": ControllerEntry(pfc_robust_policy, "PFC with a degree-1 error fit and anti-windup"),
+    "pfc-robust": ControllerEntry(
+        lambda env, period: pfc_robust_policy(env),
+        "PFC with a degree-1 error fit and anti-windup",
+        # As pfc; built for 1 ms and run every 5 ms it diverged on every generalization pair tried.
+        control_period_only=True,
+    ),
     "adaptive-ctc": ControllerEntry(
-        adaptive_ctc_policy,
+        lambda env, period: adaptive_ctc_policy(env, period=period),
         "Slotine-Li adaptive computed torque: payload, link scales and friction adapted",
         # No stiffness: its adaptation answers a residual, so the error bound below does not hold (+22% measured).
     ),
     "dob-ctc": ControllerEntry(
-        dob_ctc_policy,
+        lambda env, period: dob_ctc_policy(env, period=period),
         "computed torque with a generalized-momentum disturbance observer",
         # Its loop inertia is at least the bare arm's, so on the nominal arm it is at least this stiff.
         stiffness=_squared(DOB_OMEGA),
@@ -109,6 +156,9 @@ CONTROLLERS: dict[str, ControllerEntry] = {
 CONTROLLER_NAMES: tuple[str, ...] = tuple(CONTROLLERS)
 """Names :func:`make_policy` accepts."""
 
+RATE_AWARE: tuple[str, ...] = tuple(name for name, entry in CONTROLLERS.items() if not entry.control_period_only)
+"""The laws designed for whatever policy period they run at (the others act every control period only)."""
+
 RESIDUAL_BASES: tuple[str, ...] = CONTROLLER_NAMES
 """Classical laws a learned residual may be added to: every registered one."""
 
@@ -116,15 +166,31 @@ TRAINABLE_BASES: tuple[str, ...] = tuple(name for name, entry in CONTROLLERS.ite
 """The bases ``puma-train --residual-on`` offers."""
 
 
-def make_policy(name: str, env: Any) -> ControllerPolicy:
-    """Build a registered classical controller (:data:`CONTROLLER_NAMES`) for an env.
+def make_policy(name: str, env: Any, period: float | None = None) -> ControllerPolicy:
+    """Build a registered classical controller (:data:`CONTROLLER_NAMES`) for an env, designed for its period.
+
+    Args:
+        name: The controller.
+        env: The env it acts in.
+        period: The law's sample period (s); default the env's policy period (``action_repeat``
+            control periods). An inner loop run every control period passes ``control_dt``.
 
     Raises:
-        ValueError: If the name is unknown (the message lists the controllers).
+        ValueError: If the name is unknown (the message lists the controllers), or the law is not
+            sound at the period (the message names the law, the period and the longest it supports).
     """
     if name not in CONTROLLERS:
         raise ValueError(f"unknown controller {name!r}; choose one of {list(CONTROLLER_NAMES)}")
-    return CONTROLLERS[name].build(env)
+    entry = CONTROLLERS[name]
+    period = policy_period(env) if period is None else float(period)
+    control_dt = float(getattr(env, "unwrapped", env).control_dt)
+    if entry.control_period_only and period > control_dt * (1.0 + 1e-9):
+        raise ValueError(
+            f"{name} is not designed for a {period * 1e3:g} ms policy period; it supports periods up to"
+            f" the env's control period, {control_dt * 1e3:g} ms (use action_repeat=1, or a law that follows"
+            f" the period: {list(RATE_AWARE)})"
+        )
+    return entry.build(env, period)
 
 
 STIFF_BASES: tuple[str, ...] = tuple(name for name, entry in CONTROLLERS.items() if entry.stiffness is not None)

@@ -145,7 +145,8 @@ def attach_residual(env: gym.Env, base: str) -> ResidualInnerLoop:
     if base not in RESIDUAL_BASES:
         raise ValueError(f"residual base must be one of {RESIDUAL_BASES}, got {base!r}")
     inner: Any = env.unwrapped
-    loop = ResidualInnerLoop(make_policy(base, env), inner.actuator, inner.nominal_model)
+    # The law runs every control period inside the env, whatever the policy's period.
+    loop = ResidualInnerLoop(make_policy(base, env, period=inner.control_dt), inner.actuator, inner.nominal_model)
     inner.set_inner_loop(loop)
     return loop
 

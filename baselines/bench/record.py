@@ -1,0 +1,157 @@
+"""``puma-bench record``: a policy's episodes as a Minari dataset, for offline RL and imitation.
+
+Each episode is one (scenario, seed) reset of the env the policy acts in (a learned
+model's own stack, or ``PumaTrackingOuterLoop-v0`` at the given kwargs for a classical
+law), recorded by Minari's ``DataCollector``: observations, actions, rewards,
+terminations and truncations, exactly as the env returned them. The dataset's metadata
+holds the scenario, the seeds, the env id and kwargs and the policy's provenance (its
+spec and digest), and ``puma_dataset.json`` beside it names the dataset, so
+``puma-train imitate --dataset DIR`` and :func:`read_demonstrations` find it.
+
+Minari is an optional extra (``pip install puma-envs[data]``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+import puma_envs
+from baselines.jobs import PolicySpec, build_policy, make_job
+
+DATASET_FILE = "puma_dataset.json"
+"""Written beside the dataset: its id and what it holds (so a directory names its dataset)."""
+
+
+def _minari() -> Any:
+    try:
+        import minari
+    except ImportError as exc:
+        raise RuntimeError("recording datasets needs Minari: pip install 'puma-envs[data]' (minari[hdf5])") from exc
+    return minari
+
+
+@contextmanager
+def dataset_root(directory: Path) -> Iterator[None]:
+    """Minari's dataset root set to ``directory`` while inside (its ``MINARI_DATASETS_PATH``)."""
+    before = os.environ.get("MINARI_DATASETS_PATH")
+    os.environ["MINARI_DATASETS_PATH"] = str(directory.resolve())
+    try:
+        yield
+    finally:
+        if before is None:
+            del os.environ["MINARI_DATASETS_PATH"]
+        else:
+            os.environ["MINARI_DATASETS_PATH"] = before
+
+
+def dataset_id(policy: str, scenario: str) -> str:
+    """Minari's ``namespace/name-vN`` id of a policy's episodes on a scenario."""
+    safe = "".join(c if c.isalnum() or c in "-_" else "-" for c in f"{policy}-{scenario}")
+    return f"puma/{safe}-v0"
+
+
+def record(
+    spec: str,
+    scenario: str,
+    seeds: Sequence[int],
+    out: Path,
+    env_kwargs: Mapping[str, Any] | None = None,
+    env_id: str = "PumaTrackingOuterLoop-v0",
+) -> dict[str, Any]:
+    """Record the policy's episodes on (scenario, seed) for every seed into a Minari dataset under ``out``.
+
+    Args:
+        spec: A classical law, a model directory or an external spec (``puma-bench evaluate``'s).
+        scenario: Scenario name.
+        seeds: Reset seeds, one episode each.
+        out: The dataset root to write (Minari's layout below it, plus ``puma_dataset.json``).
+        env_kwargs: Env keyword arguments for a law or factory (a model brings its own).
+        env_id: The env a law or factory acts in.
+
+    Returns:
+        What ``puma_dataset.json`` holds: the dataset id, the episodes, the metadata.
+
+    Raises:
+        ValueError: If the spec or scenario is not allowed, or ``out`` already holds a dataset.
+    """
+    minari = _minari()
+    if scenario not in puma_envs.SCENARIOS:
+        raise ValueError(f"unknown scenario {scenario!r}; choose one of {sorted(puma_envs.SCENARIOS)}")
+    if (out / DATASET_FILE).exists():
+        raise ValueError(f"{out} already holds a dataset ({DATASET_FILE}); choose another --out")
+    policy_spec = PolicySpec.external(spec) if spec not in puma_envs.ENV_IDS else None
+    if policy_spec is None:
+        raise ValueError(f"--policy must be a law, a model directory or a spec, got an env id {spec!r}")
+    kwargs = dict(env_kwargs or {})
+    first = make_job(policy_spec, scenario, int(seeds[0]), env_id, kwargs)
+    policy = build_policy(first)
+    make_env = getattr(policy, "make_env", None)
+    env = make_env(scenario) if make_env is not None else gym.make(env_id, scenario=scenario, **kwargs)
+    used_kwargs = dict(getattr(policy, "env_kwargs", kwargs))
+    identifier = dataset_id(policy_spec.label, scenario)
+    collector = minari.DataCollector(env, record_infos=False)
+    steps = 0
+    for seed in seeds:
+        obs, _ = collector.reset(seed=int(seed))
+        start = True
+        while True:
+            action, _ = policy.predict(obs, episode_start=np.array([start]), deterministic=True)
+            start = False
+            obs, _, terminated, truncated, _ = collector.step(np.asarray(action))
+            steps += 1
+            if terminated or truncated:
+                break
+    metadata = {
+        "scenario": scenario,
+        "seeds": [int(s) for s in seeds],
+        "env_id": env.spec.id if env.spec is not None else env_id,
+        "env_kwargs": {k: (list(v) if isinstance(v, tuple) else v) for k, v in used_kwargs.items()},
+        "policy": first.policy.to_json(),
+        "puma_envs": puma_envs.__version__,
+    }
+    out.mkdir(parents=True, exist_ok=True)
+    with dataset_root(out):
+        dataset = collector.create_dataset(
+            dataset_id=identifier,
+            algorithm_name=f"puma-envs policy {policy_spec.label}",
+            description=f"{policy_spec.label} on {scenario}, seeds {metadata['seeds']}: " + json.dumps(metadata),
+        )
+        dataset.storage.update_metadata({"puma": json.dumps(metadata)})
+    collector.close()
+    summary = {"dataset_id": identifier, "episodes": len(seeds), "steps": steps, **metadata}
+    (out / DATASET_FILE).write_text(json.dumps(summary, indent=2) + "\n")
+    return summary
+
+
+def load(directory: Path) -> Any:
+    """The Minari dataset a ``puma-bench record`` directory holds (``minari.load_dataset`` on its root)."""
+    minari = _minari()
+    try:
+        summary = json.loads((directory / DATASET_FILE).read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{directory}: not a dataset written by puma-bench record ({DATASET_FILE}: {exc})") from exc
+    with dataset_root(directory):
+        return minari.load_dataset(summary["dataset_id"])
+
+
+def read_demonstrations(directory: Path) -> tuple[np.ndarray, np.ndarray]:
+    """Every (observation, action) pair of a recorded dataset, the observation the action was taken at.
+
+    Returns:
+        Observations (n, obs_dim) and actions (n, 6), raw env units, episodes in order.
+    """
+    dataset = load(directory)
+    observations, actions = [], []
+    for episode in dataset.iterate_episodes():
+        # An episode holds one observation more than actions: the last one, after the last action.
+        observations.append(np.asarray(episode.observations[:-1], dtype=np.float64))
+        actions.append(np.asarray(episode.actions, dtype=np.float64))
+    return np.concatenate(observations), np.concatenate(actions)
