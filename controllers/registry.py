@@ -52,8 +52,9 @@ def adaptive_ctc_policy(
     ``period`` (default: the env's policy period) is the law's sample time: its adaptation
     integrates over it. At a period T longer than the env's control period the law is made
     slower in two ways. Its bandwidth is cut to omega T <= :data:`ADAPTIVE_MAX_OMEGA_PERIOD`,
-    and its adaptation rate scales by control_dt / T. With ``ctc``'s 0.6 and the full rate, the wrist joints diverged on 2 of 12
-    robustness pairs at 10 ms, and still on 1 at 5 ms with the bandwidth cut alone.
+    and its adaptation rate scales by control_dt / T. With ``ctc``'s 0.6 and the full rate, the
+    wrist joints diverged on 2 of 12 robustness pairs at 10 ms, and on 1 at 5 ms with the
+    bandwidth cut alone.
     """
     layout, mode, nominal = _layout_mode_nominal(env)
     base = getattr(env, "unwrapped", env)
