@@ -222,7 +222,42 @@ class Gains(Subcommand):
         return 0
 
 
-SUBCOMMANDS: tuple[Subcommand, ...] = (Paper(), Compare(), Evaluate(), Video(), Throughput(), Perf(), Gains())
+class Record(Subcommand):
+    name, help = "record", "a policy's episodes as a Minari dataset (offline RL, imitation)"
+
+    def add_arguments(self, parser: argparse.ArgumentParser) -> None:
+        parser.add_argument("--policy", required=True, help="a controller name, a model dir or a policy spec")
+        parser.add_argument("--scenario", required=True, help="scenario name")
+        parser.add_argument("--episodes", type=_at_least(1), default=10, help="episodes, seeds --seed, --seed + 1, ...")
+        parser.add_argument("--seed", type=int, default=0, help="first reset seed")
+        parser.add_argument("--out", type=Path, required=True, help="the dataset directory to write")
+        parser.add_argument("--env-kwargs", default="{}", help="gym.make keyword arguments for a law, as JSON")
+
+    def run(self, parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
+        from baselines.bench.record import record
+
+        env_kwargs = _json_object(parser, "--env-kwargs", args.env_kwargs)
+        seeds = list(range(args.seed, args.seed + args.episodes))
+        try:
+            summary = record(args.policy, args.scenario, seeds, args.out, env_kwargs)
+        except RUNTIME_ERRORS as exc:
+            return _failed("record", exc)
+        print(
+            f"record: {summary['dataset_id']}: {summary['episodes']} episodes, {summary['steps']} steps in {args.out}"
+        )
+        return 0
+
+
+SUBCOMMANDS: tuple[Subcommand, ...] = (
+    Paper(),
+    Compare(),
+    Evaluate(),
+    Video(),
+    Record(),
+    Throughput(),
+    Perf(),
+    Gains(),
+)
 """``puma-bench``'s subcommands, in ``--help`` order."""
 
 

@@ -25,6 +25,7 @@ import numpy as np
 
 import puma_envs
 from baselines.jobs import PolicySpec, build_policy, make_job
+from baselines.learning.artifacts import git_commit
 
 DATASET_FILE = "puma_dataset.json"
 """Written beside the dataset: its id and what it holds (so a directory names its dataset)."""
@@ -97,35 +98,62 @@ def record(
     env = make_env(scenario) if make_env is not None else gym.make(env_id, scenario=scenario, **kwargs)
     used_kwargs = dict(getattr(policy, "env_kwargs", kwargs))
     identifier = dataset_id(policy_spec.label, scenario)
-    collector = minari.DataCollector(env, record_infos=False)
-    steps = 0
-    for seed in seeds:
-        obs, _ = collector.reset(seed=int(seed))
+    from minari.data_collector import EpisodeBuffer
+
+    buffers, steps = [], 0
+    for index, seed in enumerate(seeds):
+        obs, _ = env.reset(seed=int(seed))
+        observations, actions, rewards, terminations, truncations = [obs], [], [], [], []
         start = True
         while True:
             action, _ = policy.predict(obs, episode_start=np.array([start]), deterministic=True)
             start = False
-            obs, _, terminated, truncated, _ = collector.step(np.asarray(action))
-            steps += 1
+            action = np.asarray(action)
+            obs, reward, terminated, truncated, _ = env.step(action)
+            for values, value in zip(
+                (observations, actions, rewards, terminations, truncations),
+                (obs, action, float(reward), bool(terminated), bool(truncated)),
+                strict=True,
+            ):
+                values.append(value)
             if terminated or truncated:
                 break
+        steps += len(actions)
+        buffers.append(
+            EpisodeBuffer(
+                id=index,
+                seed=int(seed),
+                observations=observations,
+                actions=actions,
+                rewards=rewards,
+                terminations=terminations,
+                truncations=truncations,
+                infos={},
+            )
+        )
     metadata = {
         "scenario": scenario,
         "seeds": [int(s) for s in seeds],
         "env_id": env.spec.id if env.spec is not None else env_id,
         "env_kwargs": {k: (list(v) if isinstance(v, tuple) else v) for k, v in used_kwargs.items()},
-        "policy": first.policy.to_json(),
+        "policy": first.to_json()["policy"],
         "puma_envs": puma_envs.__version__,
     }
     out.mkdir(parents=True, exist_ok=True)
     with dataset_root(out):
-        dataset = collector.create_dataset(
+        dataset = minari.create_dataset_from_buffers(
             dataset_id=identifier,
+            buffer=buffers,
+            env=env,
+            eval_env=env.spec,
+            author="puma-envs (puma-bench record)",
+            author_email="none: generated locally",
+            code_permalink=f"puma-envs {puma_envs.__version__}, commit {git_commit() or 'unknown'}",
             algorithm_name=f"puma-envs policy {policy_spec.label}",
             description=f"{policy_spec.label} on {scenario}, seeds {metadata['seeds']}: " + json.dumps(metadata),
         )
         dataset.storage.update_metadata({"puma": json.dumps(metadata)})
-    collector.close()
+    env.close()
     summary = {"dataset_id": identifier, "episodes": len(seeds), "steps": steps, **metadata}
     (out / DATASET_FILE).write_text(json.dumps(summary, indent=2) + "\n")
     return summary

@@ -34,7 +34,12 @@ ACTION_SCALE_HEADROOM = 1.5
 
 
 def commanded_accelerations(
-    law: str, env_id: str, scenario: str, seeds: Sequence[int], env_kwargs: dict[str, Any] | None = None
+    law: str,
+    env_id: str,
+    scenario: str,
+    seeds: Sequence[int],
+    env_kwargs: dict[str, Any] | None = None,
+    about_feedforward: bool = False,
 ) -> np.ndarray:
     """The outer-loop accelerations a classical law commands, every control period.
 
@@ -44,6 +49,7 @@ def commanded_accelerations(
         scenario: Scenario name.
         seeds: Reset seeds, one episode each.
         env_kwargs: Extra keyword arguments for ``gym.make``.
+        about_feedforward: Subtract the observation's reference acceleration: the feedback the law adds.
 
     Returns:
         Commands (rad/s^2), shape (periods over all episodes, 6).
@@ -57,6 +63,7 @@ def commanded_accelerations(
         if base.action_mode != "outer_loop":
             raise ValueError(f"commanded accelerations need an outer_loop env, got {env_id!r} ({base.action_mode})")
         policy = make_policy(law, env)
+        qdd_ref = base.obs_slices["qdd_ref"]
         rows = []
         for seed in seeds:
             obs, _ = env.reset(seed=int(seed))
@@ -64,7 +71,8 @@ def commanded_accelerations(
             while not done:
                 action, _ = policy.predict(obs, episode_start=np.array([start]))
                 start = False
-                rows.append(np.asarray(action, dtype=np.float64))
+                command = np.asarray(action, dtype=np.float64)
+                rows.append(command - obs[qdd_ref] if about_feedforward else command)
                 obs, _, terminated, truncated, _ = env.step(action)
                 done = terminated or truncated
         return np.asarray(rows)
@@ -78,8 +86,12 @@ def physical_action_scale(
     law: str = ACTION_SCALE_LAW,
     seeds: Sequence[int] = ACTION_SCALE_SEEDS,
     headroom: float = ACTION_SCALE_HEADROOM,
+    about_feedforward: bool = False,
 ) -> np.ndarray:
     """Acceleration per unit network action, per joint (rad/s^2): headroom x the law's largest command.
+
+    With ``about_feedforward``, the largest feedback the law adds to the reference
+    acceleration: the scale of a network action centred on the feedforward.
 
     Returns:
         Shape (6,), capped at the env's action bound.
@@ -89,7 +101,7 @@ def physical_action_scale(
     """
     if not (np.isfinite(headroom) and headroom >= 1.0):
         raise ValueError(f"headroom must be a number >= 1, got {headroom!r}")
-    commands = commanded_accelerations(law, env_id, scenario, seeds)
+    commands = commanded_accelerations(law, env_id, scenario, seeds, about_feedforward=about_feedforward)
     env = gym.make(env_id)
     bound = np.asarray(env.unwrapped.actuator.action_bound, dtype=np.float64)  # type: ignore[attr-defined]
     env.close()

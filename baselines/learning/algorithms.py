@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 from typing import Any
 
 import numpy as np
@@ -10,9 +11,7 @@ from baselines.learning.config import (
     ENTROPY_ALGORITHMS,
     TrainConfig,
 )
-from baselines.learning.learned import (
-    algorithm_class,
-)
+from baselines.learning.learned import algorithm_class, read_manifest
 from puma_envs.constants import N_JOINTS
 
 
@@ -63,6 +62,23 @@ ZERO_INIT_LOG_STD = -3.0
 small enough that the first residuals do not move the light wrist (Silver et al. 2018)."""
 
 
+def actor_from_student(model: Any, directory: str, log_std: float = ZERO_INIT_LOG_STD) -> None:
+    """Start a new SAC model's actor as the student of ``directory`` (its mean layers), with std exp(log_std).
+
+    The student was fitted in its mean alone; a small spread keeps the first episodes near what it does.
+    """
+    import torch
+
+    from baselines.learning.learned import verified_model_bytes
+
+    student = algorithm_class("sac").load(io.BytesIO(verified_model_bytes(directory)), device="cpu")
+    with torch.no_grad():
+        model.actor.latent_pi.load_state_dict(student.actor.latent_pi.state_dict())
+        model.actor.mu.load_state_dict(student.actor.mu.state_dict())
+        model.actor.log_std.weight.zero_()
+        model.actor.log_std.bias.fill_(log_std)
+
+
 def zero_initial_actor(model: Any, log_std: float = ZERO_INIT_LOG_STD) -> None:
     """Make a new model's actor output exactly 0 in the mean with std exp(log_std).
 
@@ -102,7 +118,17 @@ def zero_initial_actor(model: Any, log_std: float = ZERO_INIT_LOG_STD) -> None:
 def hyperparameters(config: TrainConfig) -> dict[str, Any]:
     """The algorithm's keyword arguments (SB3 defaults where not named)."""
     policy_kwargs: dict[str, Any] = {"net_arch": list(config.net)}
+    if config.init_from is not None:
+        import torch
+
+        # The student's actor: its layers and tanh activations.
+        policy_kwargs = {
+            "net_arch": read_manifest(config.init_from)["imitation"]["net"],
+            "activation_fn": torch.nn.Tanh,
+        }
     common = {"gamma": 0.98, "seed": config.seed, "device": "cpu", "verbose": 0, "policy_kwargs": policy_kwargs}
+    if config.sde == "on":
+        common["use_sde"] = True
     if config.algo in ENTROPY_ALGORITHMS:
         # TQC and CrossQ keep SAC's entropy tuning; TQC its default 2 x 25 quantiles, 2 dropped per net.
         extra = {} if config.target_std is None else {"target_entropy": gaussian_entropy(config.target_std)}

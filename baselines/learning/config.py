@@ -24,8 +24,8 @@ import numpy as np
 
 import puma_envs
 from baselines.learning.action_scale import physical_action_scale
-from baselines.learning.learned import ALGORITHMS
-from baselines.learning.stack import RESIDUAL_CHOICES, PolicyStack
+from baselines.learning.learned import ALGORITHMS, read_manifest
+from baselines.learning.stack import ACTION_CENTERS, RESIDUAL_CHOICES, PolicyStack
 from controllers.registry import STIFF_BASES, residual_budget_acceleration
 from controllers.residual import residual_fractions
 from puma_envs.config import ACTION_MODES, MAX_ACTION_REPEAT, OBSERVATION_EXTRAS
@@ -61,7 +61,7 @@ ENTROPY_ALGORITHMS = ("sac", "tqc", "crossq")
 OFF_POLICY = (*ENTROPY_ALGORITHMS, "td3")
 """Algorithms with a replay buffer and ``learning_starts``."""
 
-ACTION_SCALES = ("box", "physics")
+ACTION_SCALES = ("box", "physics", "feedback")
 """How a pure outer-loop learner's action is scaled (``puma-train --action-scale``)."""
 
 WARMUPS = ("uniform", "policy")
@@ -150,9 +150,16 @@ def n_training_envs(algo: str) -> int:
 
 
 @functools.cache
-def _physical_scale() -> np.ndarray:
+def _physical_scale(about_feedforward: bool = False) -> np.ndarray:
     """:func:`~baselines.learning.action_scale.physical_action_scale` with its defaults, measured once per process."""
-    return physical_action_scale()
+    return physical_action_scale(about_feedforward=about_feedforward)
+
+
+SDE_ALGORITHMS = ("ppo", "sac")
+"""Algorithms ``--sde on`` applies to (generalized state-dependent exploration)."""
+
+INIT_FROM_ALGORITHMS = ("sac",)
+"""Algorithms whose actor ``--init-from`` can start from a student (imitation's students are SAC actors)."""
 
 
 @dataclass(frozen=True)
@@ -226,6 +233,20 @@ class TrainConfig:
         " 1.5x the largest acceleration ctc commands per joint on train episodes (baselines.learning.action_scale)",
         choices=ACTION_SCALES,
     )
+    action_center: str = option(
+        "none",
+        help="outer-loop pure learners: 'feedforward' centres the network action on the reference acceleration,"
+        " u = qdd_ref + scale a (use with --action-scale feedback: the feedback ctc adds, with headroom)",
+        choices=ACTION_CENTERS,
+    )
+    sde: str = option(
+        "off", help=f"generalized state-dependent exploration (gSDE) for {list(SDE_ALGORITHMS)}", choices=("off", "on")
+    )
+    init_from: str | None = option(
+        None,
+        help="a student model directory (puma-train imitate): its stack, normalization and actor start the run;"
+        f" {list(INIT_FROM_ALGORITHMS)} only",
+    )
     n_envs: int | None = option(
         None, help=f"training envs stepped side by side, 1-{MAX_NUM_ENVS}; default 4 for PPO, 1 otherwise", kind=int
     )
@@ -277,11 +298,22 @@ class TrainConfig:
         accel = None
         if self.residual_on is not None and self.residual_budget is not None:
             accel = tuple(residual_budget_acceleration(self.residual_on, self.residual_budget).tolist())
+        if self.init_from is not None:
+            student = PolicyStack.from_json(read_manifest(self.init_from)["stack"])
+            env_kwargs = {**student.env_kwargs, "reward_weights": dict(TRAIN_REWARD_WEIGHTS)}
+            return dataclasses.replace(student, env_kwargs=env_kwargs)
         network = None
-        if self.action_scale == "physics":
-            network = tuple(_physical_scale().tolist())
+        if self.action_scale != "box":
+            network = tuple(_physical_scale(self.action_scale == "feedback").tolist())
         return PolicyStack(
-            ENV_IDS[self.action_mode], kwargs, self.residual_on, self.residual_fraction, torque_scale, accel, network
+            ENV_IDS[self.action_mode],
+            kwargs,
+            self.residual_on,
+            self.residual_fraction,
+            torque_scale,
+            accel,
+            network,
+            self.action_center,
         )
 
     def to_json(self) -> dict[str, Any]:
@@ -396,7 +428,9 @@ def _residual(c: TrainConfig) -> None:
     except ValueError as exc:
         raise ValueError(f"--residual-fraction: {exc}") from None
     if c.action_scale != "box" and (c.residual_on is not None or c.action_mode != "outer_loop"):
-        raise ValueError("--action-scale physics applies to outer_loop pure learners (no --residual-on)")
+        raise ValueError(f"--action-scale {c.action_scale} applies to outer_loop pure learners (no --residual-on)")
+    if (c.action_center == "feedforward") != (c.action_scale == "feedback"):
+        raise ValueError("--action-center feedforward and --action-scale feedback go together")
 
 
 def _learning(c: TrainConfig) -> None:
@@ -414,6 +448,28 @@ def _learning(c: TrainConfig) -> None:
         raise ValueError(f"--warmup applies to {list(OFF_POLICY)}, not {c.algo}")
     if not 0.0 <= c.nominal_fraction < 1.0:
         raise ValueError("--nominal-fraction must be in [0, 1)")
+    if c.sde == "on" and c.algo not in SDE_ALGORITHMS:
+        raise ValueError(f"--sde on applies to {list(SDE_ALGORITHMS)}, not {c.algo}")
+    if c.init_from is not None:
+        if c.algo not in INIT_FROM_ALGORITHMS:
+            raise ValueError(f"--init-from applies to {list(INIT_FROM_ALGORITHMS)}, not {c.algo}")
+        try:
+            manifest = read_manifest(c.init_from)
+        except ValueError as exc:
+            raise ValueError(f"--init-from: {exc}") from None
+        if manifest.get("algorithm") != c.algo or "imitation" not in manifest:
+            raise ValueError(
+                f"--init-from must be a student of puma-train imitate (a {c.algo} actor), got {c.init_from}"
+            )
+        repeat = manifest["stack"]["env_kwargs"].get("action_repeat", 1)
+        if repeat != c.action_repeat:
+            raise ValueError(
+                f"--action-repeat must be the student's ({repeat}) with --init-from, got {c.action_repeat}"
+            )
+        if c.residual_on is not None or c.action_scale != "box" or c.action_center != "none":
+            raise ValueError(
+                "--init-from takes the student's stack: give no --residual-on, --action-scale or --action-center"
+            )
     if c.vec_env == "native" and (reason := native_vector_reason(c)) is not None:
         raise ValueError(f"--vec-env native: {reason}; use --vec-env dummy or auto")
 

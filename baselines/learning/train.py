@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from baselines.evaluate import run_episode
-from baselines.learning.algorithms import hyperparameters, training_class, zero_initial_actor
+from baselines.learning.algorithms import actor_from_student, hyperparameters, training_class, zero_initial_actor
 from baselines.learning.artifacts import git_commit, plot_training_curve, swap_in, versions, write_json
 from baselines.learning.config import (
     TrainConfig,
@@ -42,6 +42,7 @@ from baselines.learning.learned import (
     LearnedPolicy,
     ObservationNormalizer,
     content_sha256,
+    read_manifest,
     sha256_of,
 )
 from baselines.learning.training_env import RESUME_SEED_STRIDE, make_training_env
@@ -160,7 +161,7 @@ class Trainer:
                 self.state["best"] = json.loads((self.out / BEST / BEST_JSON).read_text())
             venv = make_training_env(self.config, self.out, self.state["resumes"])
             venv = VecNormalize.load(str(checkpoint / "vecnormalize.pkl"), venv)
-            venv.training = True
+            venv.training = self.config.init_from is None  # a student's normalization stays frozen
             # load() re-seeds the env and the generators with the model's seed: give it the resumed one.
             seed = self.config.seed + RESUME_SEED_STRIDE * self.state["resumes"]
             model = cls.load(checkpoint / MODEL_ZIP, env=venv, device="cpu", seed=seed)
@@ -173,9 +174,16 @@ class Trainer:
         venv = make_training_env(self.config, self.out)
         venv = VecNormalize(venv, norm_obs=True, norm_reward=False, clip_obs=10.0, gamma=0.98)
         params = hyperparameters(self.config)
+        if self.config.init_from is not None:
+            # The student's normalization, frozen: its actor was fitted on exactly these inputs.
+            student = ObservationNormalizer.from_json(read_manifest(self.config.init_from)["normalization"])
+            venv.obs_rms.mean, venv.obs_rms.var = student.mean.copy(), student.var.copy()
+            venv.clip_obs, venv.epsilon, venv.training = student.clip, student.epsilon, False
         model = cls("MlpPolicy", venv, tensorboard_log=str(self.out / "tb"), **params)
         if self.config.residual_init == "zero":
             zero_initial_actor(model)
+        if self.config.init_from is not None:
+            actor_from_student(model, self.config.init_from)
         return model, venv
 
     # -- validation --------------------------------------------------------------------

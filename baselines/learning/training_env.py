@@ -55,7 +55,7 @@ def make_training_env(config: TrainConfig, out: Path, resumes: int = 0, scenario
             stack.env_id, num_envs=n_envs, vectorization_mode="vector_entry_point", **stack.env_kwargs
         ).unwrapped
         action_map = stack.action_map(vector.envs[0])
-        native = NativeVecEnv(vector, action_map, info_keys=MONITOR_KEYWORDS)
+        native = NativeVecEnv(vector, action_map, info_keys=MONITOR_KEYWORDS, center=stack.center(vector.envs[0]))
         native.seed(seed)
         monitored = VecMonitor(native, info_keywords=MONITOR_KEYWORDS)
         # VecMonitor would truncate its file; a resumed run appends, as Monitor does below.

@@ -18,6 +18,7 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
+from baselines.learning.stack import centered_offset
 from controllers.residual import to_raw_action
 from puma_envs.vector import PumaTrackingVectorEnv
 
@@ -56,6 +57,8 @@ class NativeVecEnv(VecEnv):
         info_keys: The info keys each step's per-env dicts carry (None: all of
             them, as ``DummyVecEnv``). Building per-env dicts costs about a
             microsecond per key and arm; training needs only what its monitor logs.
+        center: Where each observation holds the centre a network action is offset by
+            (``PolicyStack.center``), or None.
     """
 
     def __init__(
@@ -63,9 +66,12 @@ class NativeVecEnv(VecEnv):
         vector: PumaTrackingVectorEnv,
         action_map: tuple[np.ndarray, np.ndarray] | None = None,
         info_keys: Sequence[str] | None = None,
+        center: slice | None = None,
     ) -> None:
         self.vector = vector
         self._map = action_map
+        self._center = center
+        self._last_obs: np.ndarray | None = None
         self._info_keys = None if info_keys is None else tuple(info_keys)
         action_space: gym.spaces.Space[Any] = vector.single_action_space
         if action_map is not None:
@@ -84,6 +90,7 @@ class NativeVecEnv(VecEnv):
         self.reset_infos = unbatch_infos(infos, self.num_envs)
         self._reset_seeds()
         self._reset_options()
+        self._last_obs = obs
         return obs
 
     def step_async(self, actions: np.ndarray) -> None:
@@ -92,7 +99,11 @@ class NativeVecEnv(VecEnv):
     def step_wait(self) -> VecEnvStepReturn:
         if self._actions is None:
             raise RuntimeError("step_wait() without step_async()")
-        actions = self._actions if self._map is None else to_raw_action(self._actions, *self._map)
+        if self._map is None:
+            actions = self._actions
+        else:
+            offset, scale = self._map
+            actions = to_raw_action(self._actions, centered_offset(offset, self._center, self._last_obs), scale)
         self._actions = None
         obs, rewards, terminated, truncated, infos = self.vector.step(actions)
         dones = terminated | truncated
@@ -108,6 +119,7 @@ class NativeVecEnv(VecEnv):
             for i, info in enumerate(unbatch_infos(reset_infos, self.num_envs)):
                 if dones[i]:
                     self.reset_infos[i] = info
+        self._last_obs = obs
         # DummyVecEnv's buffers: float32 rewards, bool dones.
         return obs, rewards.astype(np.float32), dones, step_infos
 
