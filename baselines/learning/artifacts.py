@@ -52,10 +52,17 @@ def git_commit() -> str:
         return "unknown"
 
 
+def _class_name(value: Any) -> str:
+    if isinstance(value, type):
+        return f"{value.__module__}.{value.__qualname__}"
+    raise TypeError(f"Object of type {type(value).__name__} is not JSON serializable")
+
+
 def write_json(path: Path, data: Any) -> None:
     """Write JSON atomically: a reader sees the old file or the new one, never half of one."""
     tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
+    # A class (an activation function in the hyperparameters) is written as its dotted name.
+    tmp.write_text(json.dumps(data, indent=2, sort_keys=True, default=_class_name) + "\n")
     os.replace(tmp, path)
 
 

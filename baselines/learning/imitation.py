@@ -40,6 +40,7 @@ from baselines.learning.learned import (
 )
 from baselines.learning.stack import PolicyStack
 from controllers.registry import CONTROLLER_NAMES, make_policy
+from puma_envs.config import OBSERVATION_EXTRAS
 
 IMITATION_METHODS = ("bc", "dagger")
 """``bc``: fit the expert's own episodes; ``dagger``: then rounds in which the student acts and the expert labels."""
@@ -112,10 +113,32 @@ class ImitationConfig:
             raise ValueError(f"learning_rate must be a float in (0, 1), got {self.learning_rate!r}")
         if not self.net or any(isinstance(n, bool) or not isinstance(n, int) or n < 1 for n in self.net):
             raise ValueError(f"net must be positive layer sizes, got {self.net!r}")
-        if self.dataset is not None and not Path(self.dataset).is_dir():
-            raise ValueError(f"dataset must be a directory written by puma-bench record, got {self.dataset!r}")
+        unknown = [name for name in self.observation_extras if name not in OBSERVATION_EXTRAS]
+        if unknown:
+            raise ValueError(f"observation_extras must be from {list(OBSERVATION_EXTRAS)}, got {unknown}")
+        if self.dataset is not None:
+            self._check_dataset(Path(self.dataset))
         # The stack checks the action centre and the observation extras.
         self.stack(np.ones(6))
+
+    def _check_dataset(self, directory: Path) -> None:
+        """A recorded dataset must hold the student's observations: its env, action repeat and extras."""
+        from baselines.bench.record import DATASET_FILE
+
+        try:
+            summary = json.loads((directory / DATASET_FILE).read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise ValueError(
+                f"dataset must be a directory written by puma-bench record ({DATASET_FILE}: {exc})"
+            ) from exc
+        kwargs = summary.get("env_kwargs", {})
+        theirs = (summary.get("env_id"), kwargs.get("action_repeat", 1), tuple(kwargs.get("observation_extras", ())))
+        mine = ("PumaTrackingOuterLoop-v0", self.action_repeat, tuple(self.observation_extras))
+        if theirs != mine:
+            raise ValueError(
+                f"dataset {directory} was recorded with (env id, action_repeat, observation_extras) = {theirs};"
+                f" the student needs {mine} (record with --env-kwargs to match)"
+            )
 
     def stack(self, network_accel: np.ndarray) -> PolicyStack:
         """The student's stack for a network action scale (rad/s^2 per joint)."""
