@@ -28,7 +28,7 @@ import numpy as np
 
 import puma_envs
 from baselines.evaluate import EpisodeRecord, run_episode
-from baselines.learning.learned import read_manifest
+from baselines.learning.learned import read_manifest, training_budget
 from baselines.metrics import episode_metrics
 from baselines.results import EpisodeResult
 from baselines.sources import ClassicalSource, ModelSource, PolicySource, source_of
@@ -116,6 +116,8 @@ class PolicySpec:
             configuration are reported together over their seeds.
         configuration_key: For a model, a hash of its manifest's configuration without the seed.
         residual_on: For a residual model, its classical base law (reports compare it with that law).
+        budget: For a model, its policy period and training cost
+            (:func:`~baselines.learning.learned.training_budget`), as sorted pairs.
     """
 
     source: PolicySource
@@ -123,6 +125,7 @@ class PolicySpec:
     configuration: str = ""
     configuration_key: str = ""
     residual_on: str = ""
+    budget: tuple[tuple[str, Any], ...] = ()
 
     def __post_init__(self) -> None:
         if not self.label:
@@ -181,6 +184,7 @@ class PolicySpec:
             configuration=re.sub(r"-s\d+$", "", path.name),
             configuration_key=configuration_key(manifest),
             residual_on=str(manifest.get("stack", {}).get("residual_on") or ""),
+            budget=tuple(sorted(training_budget(manifest).items())),
         )
 
 
@@ -221,6 +225,7 @@ class Job:
                 **({"configuration": self.policy.configuration} if self.policy.configuration else {}),
                 **({"residual_on": self.policy.residual_on} if self.policy.residual_on else {}),
                 **({"kind": self.policy.source.recorded_kind} if self.policy.source.recorded_kind else {}),
+                **({"budget": dict(self.policy.budget)} if self.policy.budget else {}),
             },
             "scenario": self.scenario,
             "scenario_hash": puma_envs.SCENARIOS[self.scenario].hash,

@@ -275,4 +275,36 @@ def test_the_learning_verdict_is_computed_per_configuration(scale: float, seeds:
     else:
         assert robust and robust[0].endswith(f"**{verdict}**.")
         assert "Nominal target, every seed of `r`" in text and "base law `dob-ctc`" in text
-    assert "Pure learner, best configuration `p` (1 seed(s))" in text and text.rstrip().endswith("**met**.")
+    pure = next(line for line in text.splitlines() if line.startswith("- Pure learner,"))
+    # One seed is listed, never judged: the pure target needs 3+.
+    assert pure.startswith("- Pure learner, best configuration `p` (1 seed(s), 1 ms, target needs 3+)")
+    assert pure.endswith("**not met**.")
+
+
+def _pure_records(scale: float, ctc_scale: float = 1.0) -> list[EpisodeResult]:
+    """Synthetic records: ctc at 1 and 10 ms and a three-seed pure learner acting every 10 ms."""
+    rng = np.random.default_rng(4)
+    pairs = [*puma_envs.evaluation_suite("robustness"), *puma_envs.evaluation_suite("generalization")]
+    budget = {"period_ms": 10.0, "env_steps": 57600.0, "wall_seconds": 120.0, "method": "DAgger from ctc"}
+    records = []
+    for policy, spec, factor in (
+        ("ctc", {"name": "ctc"}, 0.5 * ctc_scale),
+        ("ctc@10ms", {"name": "ctc"}, ctc_scale),
+        *[(f"p-s{s}", {"name": f"p-s{s}", "configuration": "p", "budget": budget}, scale) for s in range(3)],
+    ):
+        for scenario, seed in pairs:
+            records.append(episode_result(policy, scenario, seed, spec, float(factor * rng.uniform(0.95, 1.05))))
+    return records
+
+
+@pytest.mark.parametrize(("scale", "met", "stretch"), [(0.4, True, True), (0.8, True, False), (1.5, False, False)])
+def test_a_pure_learner_is_judged_against_ctc_at_its_own_period(scale: float, met: bool, stretch: bool) -> None:
+    """A 10 ms pure learner meets its target at or below ctc@10ms's median, its stretch at half of it."""
+    from baselines.bench.compare import learning_verdict, render_verdict
+
+    verdict = learning_verdict(_pure_records(scale))
+    assert verdict is not None and verdict.pure_best == "p"
+    assert (verdict.pure_met, verdict.pure_stretch) == (met, stretch)
+    text = render_verdict(verdict)
+    assert "against `ctc@10ms`'s" in text and "| 10 | 57.6k, 2 min |" in text
+    assert "| p | DAgger from ctc |" in text

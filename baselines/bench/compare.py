@@ -27,7 +27,7 @@ from baselines.learning.learned import MANIFEST
 from baselines.report import markdown_table
 from baselines.results import EpisodeResult
 from baselines.stats import episode_score
-from controllers.registry import CONTROLLER_NAMES
+from controllers.registry import CONTROLLER_NAMES, RATE_AWARE
 
 SUITES = (
     "paper",
@@ -89,8 +89,31 @@ def suite_jobs(
     ]
 
 
+LAW_PERIODS_MS = (5, 10)
+"""Policy periods (ms, at the 1 ms control period) at which the rate-aware laws also run, as ``law@10ms`` rows."""
+
+
+def law_label(name: str, period_ms: float) -> str:
+    """A classical law's row at a policy period: its name at the 1 ms control period, ``name@10ms`` otherwise."""
+    return name if period_ms == 1 else f"{name}@{period_ms:g}ms"
+
+
+def period_jobs(suites: Sequence[str]) -> list[Job]:
+    """The rate-aware laws (:data:`~controllers.registry.RATE_AWARE`) at :data:`LAW_PERIODS_MS` on the held-out suites.
+
+    The other laws act every control period only and refuse longer periods, so they have no such rows.
+    """
+    held_out = [s for s in suites if s in HELD_OUT]
+    jobs = []
+    for period in LAW_PERIODS_MS:
+        specs = [PolicySpec.classical(name, label=law_label(name, period)) for name in RATE_AWARE]
+        jobs += suite_jobs(specs, held_out, env_kwargs={"action_repeat": period})
+    return jobs
+
+
 def comparison_jobs(models: Sequence[Path], suites: Sequence[str] = SUITES) -> list[Job]:
-    """The classical laws and the models on every pair of every suite (:func:`suite_jobs`).
+    """The classical laws and the models on every pair of every suite (:func:`suite_jobs`), then the
+    rate-aware laws at the learners' periods (:func:`period_jobs`).
 
     Raises:
         ValueError: If a suite is unknown, two policies share a label, or one configuration's seeds differ in more.
@@ -111,7 +134,7 @@ def comparison_jobs(models: Sequence[Path], suites: Sequence[str] = SUITES) -> l
             f"model directories named {mixed} plus -s<seed> were trained with different settings;"
             " only the seed may differ within a configuration (rename one)"
         )
-    return suite_jobs(policies, suites)
+    return suite_jobs(policies, suites) + period_jobs(suites)
 
 
 def _suite_of(record: EpisodeResult) -> str:
@@ -215,7 +238,11 @@ NOMINAL_STRETCH = 10.0
 MIN_SEEDS = 3
 """Training seeds a configuration needs before it can carry the verdict (fewer are listed, not judged)."""
 PURE_REFERENCE = "ctc"
-"""The pure-learner target: robustness median RMS error at or below this law's, no divergence."""
+"""The pure-learner target: robustness median RMS error at or below this law's at the learner's own
+policy period (``ctc@10ms`` for a 10 ms learner), no divergence on robustness and generalization, 3+ seeds."""
+PURE_STRETCH = 0.5
+"""The pure-learner stretch: robustness median at most this fraction of ``ctc``'s at its period (and the
+generalization median within :data:`NOMINAL_STRETCH` of ``ctc``'s there)."""
 
 
 def _paper_value(records: Sequence[EpisodeResult], policy: str, scenario: str, key: str) -> float:
@@ -240,6 +267,15 @@ def _median_or_nan(rows_by_policy: dict[str, list[EpisodeResult]], policy: str) 
     return _median_rms(rows_by_policy[policy]) if policy in rows_by_policy else float("nan")
 
 
+def _label_budgets(records: Sequence[EpisodeResult], labels: Sequence[str]) -> list[dict[str, float]]:
+    """Each model's budget (:func:`~baselines.learning.learned.training_budget`) as its records carry it."""
+    first = {}
+    for r in records:
+        if r.policy in labels and r.policy not in first:
+            first[r.policy] = dict(r.spec.get("budget", {}))
+    return [first.get(label, {}) for label in labels]
+
+
 def _config_summary(
     records: Sequence[EpisodeResult],
     labels: Sequence[str],
@@ -250,6 +286,15 @@ def _config_summary(
     from baselines.stats import iqm, stratified_bootstrap_ci
 
     summary: dict[str, Any] = {"labels": list(labels), "base": _base_of(records, labels)}
+    budgets = [dict(r.spec.get("budget", {})) for r in records if r.policy in labels and r.scenario == "robustness"]
+    budget = budgets[0] if budgets else {}
+    summary["period_ms"] = float(budget.get("period_ms", 1.0))
+    summary["method"] = str(budget.get("method", ""))
+    seeds_budgets = {label: b for label, b in zip(labels, _label_budgets(records, labels), strict=True)}
+    summary["env_steps"] = max((b.get("env_steps", float("nan")) for b in seeds_budgets.values()), default=float("nan"))
+    summary["wall_seconds"] = max(
+        (b.get("wall_seconds", float("nan")) for b in seeds_budgets.values()), default=float("nan")
+    )
     if all(label in robust for label in labels):
         scores = score_matrix(records, labels, "robustness")
         summary["median"] = float(np.median([r.overall_rms_error for label in labels for r in robust[label]]))
@@ -280,7 +325,12 @@ class Verdict:
         robust_met, nominal_met: Those targets, for ``robust_best``.
         stretch: For a residual ``robust_best``: (base law, its peak, its generalization median, met).
         pure_best: The best pure learner, or None.
-        pure_met: Its target.
+        pure_met: Its target: 3+ seeds, none diverged, robustness median at or below ``ctc``'s at its period.
+        at_period: Per policy period (ms) of a configuration, the best classical law run at that period
+            and its robustness median (rad).
+        ctc_at_period: Per policy period, ``ctc``'s robustness and generalization medians there (rad).
+        pure_stretch: ``pure_best``'s stretch: at most :data:`PURE_STRETCH` x ``ctc``'s robustness median
+            and :data:`NOMINAL_STRETCH` x its generalization median, at its period.
     """
 
     best_classical: str
@@ -295,6 +345,9 @@ class Verdict:
     stretch: tuple[str, float, float, bool] | None = None
     pure_best: str | None = None
     pure_met: bool = False
+    at_period: dict[float, tuple[str, float]] = dataclasses.field(default_factory=dict)
+    ctc_at_period: dict[float, tuple[float, float]] = dataclasses.field(default_factory=dict)
+    pure_stretch: bool = False
 
 
 def learning_verdict(records: Sequence[EpisodeResult]) -> Verdict | None:
@@ -315,6 +368,16 @@ def learning_verdict(records: Sequence[EpisodeResult]) -> Verdict | None:
         _median_or_nan(robust, PURE_REFERENCE),
         summaries,
     )
+    periods = sorted({sm["period_ms"] for sm in summaries.values()} | {1.0})
+    at_period, ctc_at = {}, {}
+    for period in periods:
+        names = list(CLASSICAL_ORDER) if period == 1 else [law_label(n, period) for n in RATE_AWARE]
+        law = _best(robust, names)
+        if law is not None:
+            at_period[period] = (law, _median_rms(robust[law]))
+        ctc = law_label(PURE_REFERENCE, period)
+        ctc_at[period] = (_median_or_nan(robust, ctc), _median_or_nan(general, ctc))
+    verdict = dataclasses.replace(verdict, at_period=at_period, ctc_at_period=ctc_at)
     judged = {c: sm for c, sm in summaries.items() if "median" in sm and len(sm["labels"]) >= MIN_SEEDS}
     stable = {c: sm for c, sm in judged.items() if sm["diverged"] == 0}
     if stable:
@@ -335,14 +398,34 @@ def learning_verdict(records: Sequence[EpisodeResult]) -> Verdict | None:
     pure = {c: s for c, s in summaries.items() if not s["base"] and "median" in s}
     if pure and PURE_REFERENCE in robust:
 
-        def pure_key(c: str) -> tuple[int, float]:
-            return (pure[c]["diverged"] + pure[c]["diverged_generalization"], pure[c]["median"])
+        def pure_key(c: str) -> tuple[bool, int, float]:
+            few = len(pure[c]["labels"]) < MIN_SEEDS
+            return (few, pure[c]["diverged"] + pure[c]["diverged_generalization"], pure[c]["median"] / _ctc_of(c))
+
+        def _ctc_of(c: str) -> float:
+            median = ctc_at[pure[c]["period_ms"]][0]
+            return median if np.isfinite(median) else verdict.pure_median
 
         name = min(pure, key=pure_key)
         ps = pure[name]
-        met = ps["diverged"] == 0 and ps["diverged_generalization"] == 0 and ps["median"] <= verdict.pure_median
-        verdict = dataclasses.replace(verdict, pure_best=name, pure_met=met)
+        ctc_robust, ctc_general = ctc_at[ps["period_ms"]]
+        met = (
+            len(ps["labels"]) >= MIN_SEEDS
+            and ps["diverged"] == 0
+            and ps["diverged_generalization"] == 0
+            and ps["median"] <= ctc_robust
+        )
+        stretch = met and ps["median"] <= PURE_STRETCH * ctc_robust and ps["general"] <= NOMINAL_STRETCH * ctc_general
+        verdict = dataclasses.replace(verdict, pure_best=name, pure_met=met, pure_stretch=stretch)
     return verdict
+
+
+def _budget_cell(summary: Mapping[str, Any]) -> str:
+    """A configuration's training budget: the most any of its seeds took (env steps; wall time on this machine)."""
+    steps, wall = summary.get("env_steps", float("nan")), summary.get("wall_seconds", float("nan"))
+    if not np.isfinite(steps):
+        return "–"
+    return f"{steps / 1e3:.4g}k, {wall / 60:.3g} min" if np.isfinite(wall) else f"{steps / 1e3:.4g}k, –"
 
 
 def _met(ok: bool) -> str:
@@ -359,12 +442,17 @@ def render_verdict(verdict: Verdict | None) -> str:
         if "median" not in sm:
             continue
         low, high = sm["ci"]
+        law, law_median = v.at_period.get(sm["period_ms"], ("", float("nan")))
         rows.append(
             [
                 config,
+                sm.get("method") or (f"residual on `{sm['base']}`" if sm["base"] else "–"),
                 f"`{sm['base']}`" if sm["base"] else "none (pure)",
                 len(sm["labels"]),
+                f"{sm['period_ms']:g}",
+                _budget_cell(sm),
                 f"{sm['median']:.3g} ({sm['median'] / classical:.3g}x)",
+                f"{sm['median'] / law_median:.3g}x `{law}`" if law else "–",
                 f"{sm['iqm']:.3g} [{low:.3g}, {high:.3g}]",
                 f"{sm['diverged']} / {sm['diverged_generalization']}",
                 f"{sm['peak']:.3g}",
@@ -373,9 +461,13 @@ def render_verdict(verdict: Verdict | None) -> str:
         )
     header = [
         "configuration",
+        "training",
         "residual on",
         "seeds",
+        "period (ms)",
+        "budget per seed: env steps, wall time",
         f"robustness median RMS (rad) (x `{v.best_classical}`)",
+        "x best law at its period",
         "robustness IQM [95 % CI]",
         "diverged (robustness / generalization)",
         "worst seed: paper-tracking peak (rad)",
@@ -421,13 +513,19 @@ def _target_lines(v: Verdict) -> list[str]:
             )
     if v.pure_best is not None:
         ps = v.summaries[v.pure_best]
-        # One seed may carry this line: it says how many it has.
+        period = ps["period_ms"]
+        ctc_robust, ctc_general = v.ctc_at_period.get(period, (v.pure_median, float("nan")))
+        ctc = law_label(PURE_REFERENCE, period)
         lines.append(
-            f"- Pure learner, best configuration `{v.pure_best}` ({len(ps['labels'])} seed(s)): {ps['diverged']}"
-            " diverged robustness and"
-            f" {ps['diverged_generalization']} diverged generalization episodes (target 0), robustness median"
-            f" {ps['median']:.3g} rad against `{PURE_REFERENCE}`'s {v.pure_median:.3g} (target at or below):"
-            f" {_met(v.pure_met)}."
+            f"- Pure learner, best configuration `{v.pure_best}` ({len(ps['labels'])} seed(s), {period:g} ms, target"
+            f" needs {MIN_SEEDS}+): {ps['diverged']} diverged robustness and {ps['diverged_generalization']}"
+            f" diverged generalization episodes (target 0), robustness median {ps['median']:.3g} rad against"
+            f" `{ctc}`'s {ctc_robust:.3g} (target at or below): {_met(v.pure_met)}."
+        )
+        lines.append(
+            f"- Pure-learner stretch: robustness median ≤ {PURE_STRETCH:g}x `{ctc}`'s"
+            f" ({ps['median'] / ctc_robust:.3g}x) and generalization median ≤ {NOMINAL_STRETCH:g}x its"
+            f" {ctc_general:.3g} rad ({ps['general'] / ctc_general:.3g}x): {_met(v.pure_stretch)}."
         )
     return lines
 

@@ -24,6 +24,7 @@ import numpy as np
 from baselines.learning.exported import fixed_order
 from baselines.learning.stack import PolicyStack, centered_offset
 from controllers.residual import to_raw_action
+from puma_envs.constants import CONTROL_DT
 
 ALGORITHMS = ("sac", "td3", "ppo", "tqc", "crossq")
 """Algorithms ``puma-train`` trains and :func:`load_policy` loads: SB3's, and sb3-contrib's TQC and CrossQ."""
@@ -180,6 +181,47 @@ def read_manifest(directory: str | Path) -> dict[str, Any]:
         if key not in manifest:
             raise ValueError(f"{path}: manifest lacks {key!r}")
     return manifest
+
+
+def training_budget(manifest: Mapping[str, Any]) -> dict[str, Any]:
+    """What training a model cost and the period it acts at, from its manifest.
+
+    Returns:
+        ``method`` (how it was trained: ``"DAgger from ctc"``, ``"sac from a student"``, ``"ppo"``),
+        ``period_ms`` (its policy period), ``env_steps`` (policy steps of training: DAgger's episodes for a
+        student, plus the student's for a run started from one) and ``wall_seconds`` (from each invocation's
+        start to its last validation, or the imitation's own clock; absent when the manifest cannot tell).
+    """
+    kwargs = manifest.get("stack", {}).get("env_kwargs", {})
+    out: dict[str, Any] = {
+        "period_ms": float(kwargs.get("action_repeat", 1)) * float(kwargs.get("control_dt", CONTROL_DT)) * 1e3
+    }
+    imitation = manifest.get("imitation")
+    if imitation is not None:
+        method = "BC" if imitation["method"] == "bc" else "DAgger"
+        out["method"] = f"{method} from {Path(imitation['expert']).name}"
+        out["env_steps"] = float(imitation["env_steps"])
+        out["wall_seconds"] = float(imitation["wall_seconds"])
+        return out
+    out["method"] = str(manifest.get("algorithm", ""))
+    out["env_steps"] = float(manifest.get("total_timesteps", 0))
+    invocations, history = manifest.get("invocations", []), manifest.get("history", [])
+    starts = [float(i["time"]) for i in invocations if "time" in i]
+    if starts and history and all("wall_time" in h for h in history):
+        wall = 0.0
+        for k, start in enumerate(starts):
+            end = starts[k + 1] if k + 1 < len(starts) else float("inf")
+            inside = [float(h["wall_time"]) for h in history if start <= float(h["wall_time"]) < end]
+            wall += max(inside) - start if inside else 0.0
+        out["wall_seconds"] = wall
+    student = manifest.get("config", {}).get("init_from")
+    if student:
+        out["method"] = f"{out['method']} from a student ({manifest.get('student_budget', {}).get('method', '?')})"
+        before = manifest.get("student_budget", {})
+        out["env_steps"] += float(before.get("env_steps", 0.0))
+        if "wall_seconds" in out and "wall_seconds" in before:
+            out["wall_seconds"] += float(before["wall_seconds"])
+    return out
 
 
 def content_sha256(manifest: dict[str, Any]) -> str:

@@ -44,6 +44,7 @@ from baselines.learning.learned import (
     content_sha256,
     read_manifest,
     sha256_of,
+    training_budget,
 )
 from baselines.learning.training_env import RESUME_SEED_STRIDE, make_training_env
 
@@ -299,6 +300,9 @@ class Trainer:
             "validation": best["validation"],
             "history": self.state["history"],
         }
+        if self.config.init_from is not None:
+            # Imitation + RL: the student's cost is part of this model's (training_budget adds it).
+            manifest["student_budget"] = training_budget(read_manifest(self.config.init_from))
         manifest["content_sha256"] = content_sha256(manifest)
         write_json(self.out / MANIFEST, manifest)
         plot_training_curve(self.out)
