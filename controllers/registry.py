@@ -144,12 +144,19 @@ CONTROLLERS: dict[str, ControllerEntry] = {
         lambda env, period: adaptive_ctc_policy(env, period=period),
         "Slotine-Li adaptive computed torque: payload, link scales and friction adapted",
         # No stiffness: its adaptation answers a residual, so the error bound below does not hold (+22% measured).
+        # Redesigned for 5 ms (bandwidth and rate cut, adapt_ctc_policy) it still diverged on 8 of 8 generalization
+        # pairs; at 2 ms it tracked. Not offered at longer periods until it is sound there.
+        control_period_only=True,
     ),
     "dob-ctc": ControllerEntry(
         lambda env, period: dob_ctc_policy(env, period=period),
         "computed torque with a generalized-momentum disturbance observer",
         # Its loop inertia is at least the bare arm's, so on the nominal arm it is at least this stiff.
         stiffness=_squared(DOB_OMEGA),
+        # Discretized for 5 or 10 ms, its payload-centred loop model leaves 0.10 / 0.25 rad median RMS on the
+        # nominal arm (generalization, 8 pairs; ctc there: 2e-4); with the bare model and a slower observer it
+        # trails ctc at 10 ms (2.5e-4 against 2.0e-4). Not offered at longer periods until it is sound there.
+        control_period_only=True,
     ),
 }
 """The classical controllers, in the order reports list them."""
