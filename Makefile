@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml Makefile
 	# The CPU build of torch lies on this machine's disk; an unpinned torch
 	# would pull a multi-GB CUDA build, so pin it before anything asks for torch.
 	$(PY) -m pip install --quiet "torch==2.13.0"
-	$(PY) -m pip install --quiet -e ".[dev,rl,plots,zoo,ray,perf,video]"
+	$(PY) -m pip install --quiet -e ".[dev,rl,plots,zoo,ray,perf,video,data]"
 	touch $(STAMP)
 
 bench: $(STAMP)

@@ -209,17 +209,21 @@ def paper_block(slug: str, root: Path = ROOT) -> str:
 
 def models_table(root: Path = ROOT) -> str:
     """One row per shipped model, read from its manifest."""
+    from baselines.learning.learned import training_budget
+
     rows = [
-        "| model | algorithm | env | residual on | trained steps | shipped checkpoint | validation mean return |",
-        "|---|---|---|---|---|---|---|",
+        "| model | training | env | residual on | period (ms) | trained steps | shipped checkpoint"
+        " | validation mean return |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for path in sorted((root / "models").glob("*/manifest.json")):
         m = json.loads(path.read_text())
-        stack = m["stack"]
+        stack, budget = m["stack"], training_budget(m)
         mean = sum(m["validation"]["returns"]) / len(m["validation"]["returns"])
+        selected = m.get("selected_at_timesteps", m["total_timesteps"])
         rows.append(
-            f"| `{path.parent.name}` | {m['algorithm'].upper()} | `{stack['env_id']}` | {stack['residual_on'] or '–'}"
-            f" | {m['total_timesteps']:,} | {m['selected_at_timesteps']:,} | {mean:.4g} |"
+            f"| `{path.parent.name}` | {budget['method']} | `{stack['env_id']}` | {stack['residual_on'] or '–'}"
+            f" | {budget['period_ms']:g} | {int(budget['env_steps']):,} | {selected:,} | {mean:.4g} |"
         )
     return "\n".join(rows)
 

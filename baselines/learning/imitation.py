@@ -368,10 +368,13 @@ def train_student(config: ImitationConfig, out: Path, log: Callable[[str], None]
             "wall_seconds": elapsed,
             "history": history,
         },
+        "hyperparameters": {k: config.to_json()[k] for k in ("net", "epochs", "batch_size", "learning_rate")},
+        "history": history,
         "command": imitation_command(config, out),
         "seed": config.seed,
         "versions": versions(),
         "total_timesteps": env_steps,
+        "selected_at_timesteps": env_steps,  # the student after its last round
     }
     manifest["content_sha256"] = content_sha256(manifest)
     write_json(out / MANIFEST, manifest)
@@ -380,8 +383,28 @@ def train_student(config: ImitationConfig, out: Path, log: Callable[[str], None]
     validation = validate(load_policy(out), pairs)
     manifest["validation"] = validation
     write_json(out / MANIFEST, manifest)
+    plot_rounds(out, history)
     log(f"imitate: {out} done in {elapsed:.0f} s: {env_steps} env steps, validation RMS {validation['rms_error']}")
     return out
+
+
+def plot_rounds(directory: Path, history: Sequence[dict[str, Any]]) -> None:
+    """``training_curve.png``: the fit's loss and the student's diverged episodes, round by round."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rounds = [h["round"] for h in history]
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(9, 3.2))
+    ax1.semilogy(rounds, [h["loss"] for h in history], "o-")
+    ax1.set(xlabel="round (0: the expert's episodes)", ylabel="fit loss (MSE, network units)")
+    ax2.bar(rounds, [h.get("diverged", 0) for h in history], color="tab:red")
+    ax2.set(xlabel="round", ylabel="diverged episodes (student acting)")
+    fig.suptitle(f"{directory.name}: {sum(int(h.get('steps', 0)) for h in history):,} env steps")
+    fig.tight_layout()
+    fig.savefig(directory / "training_curve.png", dpi=110)
+    plt.close(fig)
 
 
 def imitation_command(config: ImitationConfig, out: Path) -> str:
