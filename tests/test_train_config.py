@@ -30,6 +30,21 @@ BAD = [
     ({"vec_env": "native", "residual_on": "ctc"}, ["--vec-env", "native", "--residual-on", "ctc"], "--vec-env native"),
     ({"action_mode": "sideways"}, None, "--action-mode must be one of"),
     ({"target_std": 2.0}, ["--target-std", "2"], "--target-std must be in (0, 1]"),
+    ({"algo": "td3", "sde": "on"}, ["--algo", "td3", "--sde", "on"], "--sde on applies to ['ppo', 'sac']"),
+    ({"action_center": "feedforward"}, ["--action-center", "feedforward"], "--action-center feedforward and"),
+    ({"action_scale": "feedback"}, ["--action-scale", "feedback"], "--action-center feedforward and"),
+    ({"init_from": "models/ppo-torque"}, ["--init-from", "models/ppo-torque"], "--init-from must be a student"),
+    (
+        {"algo": "ppo", "init_from": "models/dagger-ctc-s0"},
+        ["--algo", "ppo", "--init-from", "models/dagger-ctc-s0"],
+        "--init-from applies to ['sac']",
+    ),
+    (
+        {"init_from": "models/dagger-ctc-s0", "action_repeat": 5},
+        ["--init-from", "models/dagger-ctc-s0", "--action-repeat", "5"],
+        "--action-repeat must be the student's (10)",
+    ),
+    ({"init_from": "/nonexistent"}, ["--init-from", "/nonexistent"], "--init-from: "),
 ]
 
 
