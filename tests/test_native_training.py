@@ -175,3 +175,37 @@ def test_native_vec_env_takes_seeds_and_options_and_refuses_calls_that_would_lea
     assert native.get_attr("render_mode") == [None, None]
     native.close()
     single.close()
+
+
+def test_a_feedforward_centred_action_is_the_reference_acceleration_plus_the_scaled_network_action() -> None:
+    """action_center='feedforward': a = 0 applies qdd_ref; the native adapter steps as DummyVecEnv of the wrappers."""
+    from baselines.learning.stack import PolicyStack
+
+    kwargs = {"scenario": "train", "action_repeat": 10}
+    stack = PolicyStack("PumaTrackingOuterLoop-v0", kwargs, network_accel=(50.0,) * 6, action_center="feedforward")
+    raw, wrapped = gym.make(stack.env_id, **kwargs), stack.network_env(gym.make(stack.env_id, **kwargs))
+    obs, _ = raw.reset(seed=5)
+    wrapped.reset(seed=5)
+    qdd_ref = raw.unwrapped.obs_slices["qdd_ref"]
+    for a in (np.zeros(6), np.full(6, 0.5)):
+        expected, *_ = raw.step(obs[qdd_ref] + 50.0 * a)
+        got, *_ = wrapped.step(a.astype(np.float32))
+        np.testing.assert_array_equal(got, expected)
+        obs = expected
+    n = 3
+    dummy = DummyVecEnv([lambda: stack.network_env(gym.make(stack.env_id, **kwargs)) for _ in range(n)])
+    vector = PumaTrackingVectorEnv(n, action_mode="outer_loop", **kwargs)
+    native = NativeVecEnv(vector, stack.action_map(vector.envs[0]), center=stack.center(vector.envs[0]))
+    for venv in (dummy, native):
+        venv.seed(8)
+    _pairs(native.reset(), dummy.reset(), "reset")
+    rng = np.random.default_rng(1)
+    for t in range(120):
+        actions = rng.uniform(-1, 1, (n, 6)).astype(np.float32)
+        d_obs, d_rew, d_done, _ = dummy.step(actions)
+        n_obs, n_rew, n_done, _ = native.step(actions)
+        _pairs(n_obs, d_obs, f"step {t}: observations")
+        _pairs(n_rew, d_rew, f"step {t}: rewards")
+        _pairs(n_done, d_done, f"step {t}: dones")
+    for env in (native, dummy, raw, wrapped):
+        env.close()
