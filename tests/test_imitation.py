@@ -115,3 +115,30 @@ def test_bad_imitation_settings_are_refused(overrides: dict[str, object], messag
     """Each bad setting raises a ValueError that names what is allowed."""
     with pytest.raises(ValueError, match=message):
         _tiny(**overrides)
+
+
+def test_a_models_budget_is_read_from_its_manifest() -> None:
+    """Imitation's own clock; a run's invocations up to its last validation; a student's cost added to its RL run."""
+    from baselines.learning.learned import training_budget
+
+    stack = {"env_kwargs": {"action_repeat": 10}}
+    student = {"stack": stack, "imitation": {"method": "dagger", "expert": "ctc", "env_steps": 500, "wall_seconds": 60}}
+    assert training_budget(student) == {
+        "period_ms": 10.0,
+        "method": "DAgger from ctc",
+        "env_steps": 500.0,
+        "wall_seconds": 60.0,
+    }
+    history = [{"timesteps": 100, "wall_time": 1010.0}, {"timesteps": 200, "wall_time": 1020.0}]
+    run = {"stack": stack, "algorithm": "sac", "total_timesteps": 200, "history": history}
+    resumed = {**run, "invocations": [{"time": 1000.0}, {"time": 1015.0}]}
+    assert training_budget(resumed)["wall_seconds"] == 10.0 + 5.0  # 1000 -> 1010, then 1015 -> 1020
+    older = training_budget(run)  # no invocations: the validations' span, scaled to all the steps
+    assert older["wall_seconds"] == 20.0 and older["wall_estimated"] == 1.0
+    tuned = {**resumed, "config": {"init_from": "s"}, "student_budget": training_budget(student)}
+    assert training_budget(tuned) == {
+        "period_ms": 10.0,
+        "method": "sac from a student (DAgger from ctc)",
+        "env_steps": 700.0,
+        "wall_seconds": 75.0,
+    }

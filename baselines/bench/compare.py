@@ -295,6 +295,7 @@ def _config_summary(
     summary["wall_seconds"] = max(
         (b.get("wall_seconds", float("nan")) for b in seeds_budgets.values()), default=float("nan")
     )
+    summary["wall_estimated"] = any(b.get("wall_estimated") for b in seeds_budgets.values())
     if all(label in robust for label in labels):
         scores = score_matrix(records, labels, "robustness")
         summary["median"] = float(np.median([r.overall_rms_error for label in labels for r in robust[label]]))
@@ -425,7 +426,9 @@ def _budget_cell(summary: Mapping[str, Any]) -> str:
     steps, wall = summary.get("env_steps", float("nan")), summary.get("wall_seconds", float("nan"))
     if not np.isfinite(steps):
         return "–"
-    return f"{steps / 1e3:.4g}k, {wall / 60:.3g} min" if np.isfinite(wall) else f"{steps / 1e3:.4g}k, –"
+    if not np.isfinite(wall):
+        return f"{steps / 1e3:.4g}k, –"
+    return f"{steps / 1e3:.4g}k, {'≈' if summary.get('wall_estimated') else ''}{wall / 60:.3g} min"
 
 
 def _met(ok: bool) -> str:

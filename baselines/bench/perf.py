@@ -578,5 +578,7 @@ def run(
     results = measure(repeats, steps, resets, rss_cycles, vector_sizes=vector_sizes, ppo_envs=ppo_envs, against=against)
     (out / "perf.json").write_text(json.dumps(results, indent=2) + "\n")
     text = report(results)
-    (out / "perf.md").write_text(f"# puma-bench perf\n\nMade by `puma-bench perf --out {out}`.\n\n{text}\n")
+    command = f"puma-bench perf --out {out}" + (f" --steps {steps}" if steps != 5000 else "")
+    command += f" --against {against}" if against is not None else ""
+    (out / "perf.md").write_text(f"# puma-bench perf\n\nMade by `{command}`.\n\n{text}\n")
     return text

@@ -207,13 +207,19 @@ def training_budget(manifest: Mapping[str, Any]) -> dict[str, Any]:
     out["env_steps"] = float(manifest.get("total_timesteps", 0))
     invocations, history = manifest.get("invocations", []), manifest.get("history", [])
     starts = [float(i["time"]) for i in invocations if "time" in i]
-    if starts and history and all("wall_time" in h for h in history):
+    walls = [float(h["wall_time"]) for h in history if "wall_time" in h]
+    if starts and walls and len(walls) == len(history) and starts[0] <= walls[0]:
         wall = 0.0
         for k, start in enumerate(starts):
             end = starts[k + 1] if k + 1 < len(starts) else float("inf")
-            inside = [float(h["wall_time"]) for h in history if start <= float(h["wall_time"]) < end]
+            inside = [w for w in walls if start <= w < end]
             wall += max(inside) - start if inside else 0.0
         out["wall_seconds"] = wall
+    elif len(walls) >= 2 and len(walls) == len(history) and history[-1]["timesteps"] > history[0]["timesteps"]:
+        # Older manifests recorded no start: the validations' span, scaled to every step.
+        first, last = history[0]["timesteps"], history[-1]["timesteps"]
+        out["wall_seconds"] = (walls[-1] - walls[0]) * last / (last - first)
+        out["wall_estimated"] = 1.0
     student = manifest.get("config", {}).get("init_from")
     if student:
         out["method"] = f"{out['method']} from a student ({manifest.get('student_budget', {}).get('method', '?')})"
