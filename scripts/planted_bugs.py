@@ -141,8 +141,8 @@ BUGS: tuple[Bug, ...] = (
     Bug(
         "clipped flags inverted",
         "puma_envs/actuation.py",
-        "clipped = command != action",
-        "clipped = command == action",
+        "return command, command != action",
+        "return command, command == action",
         "info['clipped'] reports the joints that were not clipped",
     ),
     Bug(
