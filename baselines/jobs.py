@@ -98,9 +98,20 @@ def record_code_digest() -> str:
 
 
 def configuration_key(manifest: Mapping[str, Any]) -> str:
-    """SHA-256 (16 hex digits) of what a model was trained with (algorithm, stack, config), its seed left out."""
+    """SHA-256 (16 hex digits) of what a model was trained with (algorithm, stack, config), its seed left out.
+
+    A student of ``puma-train imitate`` is described by its imitation settings; its network action scale
+    is left out with the seed, since each seed measures it on its own episodes.
+    """
     config = {k: v for k, v in manifest.get("config", {}).items() if k != "seed"}
-    described = {"algorithm": manifest.get("algorithm"), "stack": manifest.get("stack"), "config": config}
+    stack = manifest.get("stack")
+    imitation = manifest.get("imitation")
+    if imitation is not None:
+        # A student's settings; its action scale and the rest are measured from its own seed's episodes.
+        derived = ("seed", "samples", "env_steps", "wall_seconds", "history")
+        config = {k: v for k, v in imitation.items() if k not in derived}
+        stack = {k: v for k, v in (stack or {}).items() if k != "network_accel"}
+    described = {"algorithm": manifest.get("algorithm"), "stack": stack, "config": config}
     return hashlib.sha256(_canonical(described).encode()).hexdigest()[:16]
 
 
