@@ -299,6 +299,7 @@ def summarize(job: Job, record: EpisodeRecord) -> EpisodeResult:
         trace["trace_time"] = record.time[TRACE_DECIMATION - 1 :: TRACE_DECIMATION].tolist()
         # A diverged episode may end in NaN, which JSON cannot hold: None marks it.
         trace["trace_error"] = [[float(v) if np.isfinite(v) else None for v in row] for row in errors]
+    mismatch = _realized_mismatch(record.episode)
     return EpisodeResult(
         key=job.key,
         job=job.to_json(),
@@ -308,7 +309,8 @@ def summarize(job: Job, record: EpisodeRecord) -> EpisodeResult:
         episode_digest=record.episode["digest"],
         termination_reason=record.termination_reason,
         steps=len(record.time),
-        **_realized_mismatch(record.episode),
+        payload_kg=mismatch["payload_kg"],
+        inertia_scale=mismatch["inertia_scale"],
         **{k: clean(v) for k, v in metrics.items() if k != "step_time_us"},
         **trace,
     )

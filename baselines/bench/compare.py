@@ -219,7 +219,7 @@ def paper_table(records: Sequence[EpisodeResult]) -> str:
                         policy,
                         r.overall_rms_error,
                         r.overall_max_error,
-                        max(r.peak_torque),
+                        max(v for v in r.peak_torque if v is not None),
                         "yes" if r.diverged else "no",
                     ]
                 )
@@ -416,8 +416,8 @@ def learning_verdict(records: Sequence[EpisodeResult]) -> Verdict | None:
             and ps["diverged_generalization"] == 0
             and ps["median"] <= ctc_robust
         )
-        stretch = met and ps["median"] <= PURE_STRETCH * ctc_robust and ps["general"] <= NOMINAL_STRETCH * ctc_general
-        verdict = dataclasses.replace(verdict, pure_best=name, pure_met=met, pure_stretch=stretch)
+        far = met and ps["median"] <= PURE_STRETCH * ctc_robust and ps["general"] <= NOMINAL_STRETCH * ctc_general
+        verdict = dataclasses.replace(verdict, pure_best=name, pure_met=met, pure_stretch=bool(far))
     return verdict
 
 

@@ -305,8 +305,10 @@ def step_rates(repeats: int, steps: int, vector_sizes: Sequence[int], log: Calla
             row["bare"].append(rate / bare)
             if reacher is not None:
                 row["reacher"].append(rate / reacher)
-    for closing in (*envs.values(), *vectors.values()):
-        closing.close()
+    for env in envs.values():
+        env.close()
+    for vector in vectors.values():
+        vector.close()
     return {
         "step_rates": {
             label: {

@@ -103,19 +103,22 @@ def record(
     buffers, steps = [], 0
     for index, seed in enumerate(seeds):
         obs, _ = env.reset(seed=int(seed))
-        observations, actions, rewards, terminations, truncations = [obs], [], [], [], []
+        observations: list[np.ndarray] = [obs]
+        actions: list[np.ndarray] = []
+        rewards: list[float] = []
+        terminations: list[bool] = []
+        truncations: list[bool] = []
         start = True
         while True:
             action, _ = policy.predict(obs, episode_start=np.array([start]), deterministic=True)
             start = False
             action = np.asarray(action)
             obs, reward, terminated, truncated, _ = env.step(action)
-            for values, value in zip(
-                (observations, actions, rewards, terminations, truncations),
-                (obs, action, float(reward), bool(terminated), bool(truncated)),
-                strict=True,
-            ):
-                values.append(value)
+            observations.append(obs)
+            actions.append(action)
+            rewards.append(float(reward))
+            terminations.append(bool(terminated))
+            truncations.append(bool(truncated))
             if terminated or truncated:
                 break
         steps += len(actions)

@@ -226,7 +226,8 @@ def run_round(
         Episodes, steps and how many episodes diverged.
     """
     steps = diverged = 0
-    bound = np.asarray(env.action_space.high, dtype=np.float64)
+    space: Any = env.action_space
+    bound = np.asarray(space.high, dtype=np.float64)
     for seed in seeds:
         obs, _ = env.reset(seed=int(seed))
         expert.start(env)

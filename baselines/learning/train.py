@@ -178,7 +178,8 @@ class Trainer:
         if self.config.init_from is not None:
             # The student's normalization, frozen: its actor was fitted on exactly these inputs.
             student = ObservationNormalizer.from_json(read_manifest(self.config.init_from)["normalization"])
-            venv.obs_rms.mean, venv.obs_rms.var = student.mean.copy(), student.var.copy()
+            rms: Any = venv.obs_rms
+            rms.mean, rms.var = student.mean.copy(), student.var.copy()
             venv.clip_obs, venv.epsilon, venv.training = student.clip, student.epsilon, False
         model = cls("MlpPolicy", venv, tensorboard_log=str(self.out / "tb"), **params)
         if self.config.residual_init == "zero":
