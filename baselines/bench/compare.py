@@ -286,16 +286,13 @@ def _config_summary(
     from baselines.stats import iqm, stratified_bootstrap_ci
 
     summary: dict[str, Any] = {"labels": list(labels), "base": _base_of(records, labels)}
-    budgets = [dict(r.spec.get("budget", {})) for r in records if r.policy in labels and r.scenario == "robustness"]
-    budget = budgets[0] if budgets else {}
+    budgets = _label_budgets(records, labels)
+    budget = budgets[0]
     summary["period_ms"] = float(budget.get("period_ms", 1.0))
     summary["method"] = str(budget.get("method", ""))
-    seeds_budgets = {label: b for label, b in zip(labels, _label_budgets(records, labels), strict=True)}
-    summary["env_steps"] = max((b.get("env_steps", float("nan")) for b in seeds_budgets.values()), default=float("nan"))
-    summary["wall_seconds"] = max(
-        (b.get("wall_seconds", float("nan")) for b in seeds_budgets.values()), default=float("nan")
-    )
-    summary["wall_estimated"] = any(b.get("wall_estimated") for b in seeds_budgets.values())
+    summary["env_steps"] = max((b.get("env_steps", float("nan")) for b in budgets), default=float("nan"))
+    summary["wall_seconds"] = max((b.get("wall_seconds", float("nan")) for b in budgets), default=float("nan"))
+    summary["wall_estimated"] = any(b.get("wall_estimated") for b in budgets)
     if all(label in robust for label in labels):
         scores = score_matrix(records, labels, "robustness")
         summary["median"] = float(np.median([r.overall_rms_error for label in labels for r in robust[label]]))

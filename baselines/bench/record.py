@@ -88,9 +88,9 @@ def record(
         raise ValueError(f"unknown scenario {scenario!r}; choose one of {sorted(puma_envs.SCENARIOS)}")
     if (out / DATASET_FILE).exists():
         raise ValueError(f"{out} already holds a dataset ({DATASET_FILE}); choose another --out")
-    policy_spec = PolicySpec.external(spec) if spec not in puma_envs.ENV_IDS else None
-    if policy_spec is None:
+    if spec in puma_envs.ENV_IDS:
         raise ValueError(f"--policy must be a law, a model directory or a spec, got an env id {spec!r}")
+    policy_spec = PolicySpec.external(spec)
     kwargs = dict(env_kwargs or {})
     first = make_job(policy_spec, scenario, int(seeds[0]), env_id, kwargs)
     policy = build_policy(first)

@@ -274,6 +274,7 @@ class Student:
         self._center = center
         self._optimizer = torch.optim.Adam(self._actor_parameters(), lr=config.learning_rate)
         self._rng = np.random.default_rng([config.seed, 1])
+        self._policy: LearnedPolicy | None = None
         self.config = config
 
     def _actor_parameters(self) -> list[Any]:
@@ -312,7 +313,7 @@ class Student:
 
     def policy(self) -> LearnedPolicy:
         """The student as a loaded model would be (the same normalization and action map)."""
-        if getattr(self, "_policy", None) is None:
+        if self._policy is None:
             self._policy = LearnedPolicy(self.model, self.stack, self.normalizer, "student")
         return self._policy
 
