@@ -41,7 +41,7 @@ ADAPTIVE_MAX_OMEGA_PERIOD = 0.3
 def policy_period(env: Any) -> float:
     """The time between two actions of a policy in ``env`` (s): ``action_repeat`` control periods."""
     base = getattr(env, "unwrapped", env)
-    return float(base.control_dt) * int(getattr(base, "action_repeat", 1))
+    return float(base.policy_dt)
 
 
 def adaptive_ctc_policy(

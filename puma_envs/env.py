@@ -360,9 +360,9 @@ class PumaTrackingEnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray], EzPickle):
         k, tables = self._step, self._tables
         self._state_true = self._plant.state_vector()
         self._q_true, self._qd_true = self._plant.joint_state()
-        self._y = stages.with_offset(self._q_true, tables.output_offset[k], tables.has_output)
-        self._measurement = stages.with_offset(
-            self._state_true, tables.measurement_offset[k], tables.has_measurement_offset
+        self._y = stages.offset_at(self._q_true, tables.output_offset, k, tables.has_output)
+        self._measurement = stages.offset_at(
+            self._state_true, tables.measurement_offset, k, tables.has_measurement_offset
         )
         self._q_meas = self._measurement[:N_JOINTS]
         self._qd_meas = self._measurement[N_JOINTS:]
@@ -416,9 +416,14 @@ class PumaTrackingEnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray], EzPickle):
         repeat = config.action_repeat
         trace: dict[str, list[Any]] | None = {k: [] for k in stages.PERIOD_KEYS} if repeat > 1 else None
         # Without an inner loop the command is the action for every period: clipped once.
-        held = clip(self.actuator, action) if self._inner_loop is None else None
+        actuator, nominal = self.actuator, self._nominal
+        held = clip(actuator, action) if self._inner_loop is None else None
+        n_steps, integrate = self._tables.n_steps, self._error_integral_observed
         for _ in range(repeat):
-            actuation = self._actuate(action, held)
+            if held is None:
+                actuation = self._inner_actuation(action)
+            else:
+                actuation = drive(actuator, held, self._q_meas, self._qd_meas, nominal)
             disturbance = self._simulate(actuation.torque)
             diverged = not stages.within_bounds(config, self._state_true)
             error = self._charge(terms, actuation.torque, diverged)
@@ -426,11 +431,12 @@ class PumaTrackingEnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray], EzPickle):
                 self._record(trace, actuation, disturbance, error)
             if diverged:
                 break
-            self._integrate_error()
-            if self._step >= self._tables.n_steps:
+            if integrate:
+                self._integrate_error()
+            if self._step >= n_steps:
                 break  # an episode that ends inside a policy period makes its last step shorter
         self._remember(action)
-        truncated = self._step >= self._tables.n_steps and not diverged
+        truncated = self._step >= n_steps and not diverged
         self._done = diverged or truncated
         info = self._step_info(actuation, disturbance, error, terms, trace)
         reward = stages.total_reward(terms["tracking"], terms["velocity"], terms["effort"], terms["divergence"])
@@ -441,12 +447,10 @@ class PumaTrackingEnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray], EzPickle):
             return self._safe_observation(), reward, True, False, info
         return self._observation(), reward, False, truncated, info
 
-    def _actuate(self, action: np.ndarray, held: tuple[np.ndarray, np.ndarray] | None) -> Actuation:
-        """This period's command (the held, clipped action, or the inner loop's command from it), linearized,
-        saturated."""
-        if held is None:
-            held = clip(self.actuator, self._inner_loop.command(self._observation(), action))  # type: ignore[union-attr]
-        return drive(self.actuator, held, self._q_meas, self._qd_meas, self._nominal)
+    def _inner_actuation(self, action: np.ndarray) -> Actuation:
+        """This period's actuation under an inner loop: its command from the action, clipped, linearized, saturated."""
+        command = self._inner_loop.command(self._observation(), action)  # type: ignore[union-attr]
+        return drive(self.actuator, clip(self.actuator, command), self._q_meas, self._qd_meas, self._nominal)
 
     def _simulate(self, tau: np.ndarray) -> np.ndarray:
         """Add the scheduled input disturbance, pick up payloads, step the plant, measure."""
@@ -476,15 +480,15 @@ class PumaTrackingEnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray], EzPickle):
         return error
 
     def _integrate_error(self) -> None:
-        """Advance the ``error_integral`` observation block by one period (when it is observed)."""
-        if self._error_integral_observed:
-            q_ref = self._tables.ref_q[self._step]
-            self._error_integral = stages.integrated_error(self.config, self._error_integral, self._q_meas, q_ref)
+        """Advance the ``error_integral`` observation block by one period (the step calls it when it is observed)."""
+        q_ref = self._tables.ref_q[self._step]
+        self._error_integral = stages.integrated_error(self.config, self._error_integral, self._q_meas, q_ref)
 
     def _remember(self, action: np.ndarray) -> None:
-        """Keep the action for the ``previous_action`` block (an inner loop's own action is inside the box already)."""
+        """Keep the action for the ``previous_action`` block, clipped to the box the observation space promises."""
         if self._previous_action_observed:
-            self._previous_action = stages.held_action(self.config, action)
+            # A fresh array: the actuation's own command may be the torque an info holds.
+            self._previous_action = clip(self.actuator, action)[0]
 
     def _period_info(self, actuation: Actuation, disturbance: np.ndarray, error: np.ndarray) -> dict[str, Any]:
         """What one control period did, as the info keys report it."""

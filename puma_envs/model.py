@@ -212,6 +212,7 @@ class RigidBodyModel:
         # pinocchio adds armature to the diagonal in crba, rnea and aba.
         self._model.armature = np.asarray(arm.rotor_inertia, dtype=float)
         self._armature = np.asarray(arm.rotor_inertia, dtype=float)  # pinocchio's getter copies
+        self._inertia_row = self._armature.tolist()
         self._data = self._model.createData()
         self._viscous = np.asarray(arm.viscous_friction)
         self._coulomb_pos = np.asarray(arm.coulomb_friction)
@@ -219,7 +220,15 @@ class RigidBodyModel:
             arm.coulomb_friction if arm.coulomb_friction_negative is None else arm.coulomb_friction_negative
         )
         self.has_friction = arm.has_friction
-        self._friction_rows = (self._viscous.tolist(), self._coulomb_pos.tolist(), self._coulomb_neg.tolist())
+        # Per joint, for _friction: viscous b, then (Coulomb c, c / v0) for each sign of the speed. c / v0 is
+        # the quotient the slope's c / v0 * (1 - tanh^2) forms first, so computing it once keeps the bits.
+        v0 = FRICTION_SMOOTHING_SPEED
+        self._friction_rows = tuple(
+            (b, (pos, pos / v0), (neg, neg / v0))
+            for b, pos, neg in zip(
+                self._viscous.tolist(), self._coulomb_pos.tolist(), self._coulomb_neg.tolist(), strict=True
+            )
+        )
         # A second model whose armature carries the implicit friction terms, so
         # the public methods keep the true rotor inertia.
         self._implicit = pin.Model(self._model) if self.has_friction else None
@@ -245,23 +254,29 @@ class RigidBodyModel:
         upper = pin.crba(self._model, self._data, q)
         return np.triu(upper) + np.triu(upper, 1).T
 
-    def _friction(self, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Friction torque and its slope d/d(qd) for joint speeds qd, shape (6,), sharing one tanh.
+    def _friction(self, qd: np.ndarray, dt: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Friction torque for joint speeds qd, shape (6,), and its slope d/d(qd), sharing one tanh.
+
+        Given ``dt``, the second array is the implicit step's diagonal, rotor inertia + dt * slope,
+        instead of the slope: the same operations numpy would apply, done here per joint.
 
         math's tanh, not numpy's, whose rounding depends on the instruction set
         (:mod:`puma_envs.numerics`), on Python floats: a joint vector per physics
         step is the plant's hot path, where numpy's small-array calls cost more
         than the arithmetic.
         """
-        v0 = FRICTION_SMOOTHING_SPEED
-        force, slope = [], []
-        for v, b, positive, negative in zip(qd.tolist(), *self._friction_rows, strict=True):
-            c = positive if v >= 0.0 else negative
-            th = math.tanh(v / v0)
+        v0, tanh = FRICTION_SMOOTHING_SPEED, math.tanh
+        force, second = [], []
+        for v, (b, positive, negative), inertia in zip(
+            qd.tolist(), self._friction_rows, self._inertia_row, strict=True
+        ):
+            c, c_v0 = positive if v >= 0.0 else negative
+            th = tanh(v / v0)
             force.append(b * v + c * th)
             # 1 - tanh^2 = sech^2 without cosh's overflow at high speed.
-            slope.append(b + c / v0 * (1.0 - th * th))
-        return np.array(force), np.array(slope)
+            slope = b + c_v0 * (1.0 - th * th)
+            second.append(slope if dt is None else inertia + dt * slope)
+        return np.array(force), np.array(second)
 
     def friction_torque(self, qd: np.ndarray) -> np.ndarray:
         """Friction torque opposing motion, B qd + Tc tanh(qd / v0) (N m), shape (6,)."""
@@ -287,8 +302,10 @@ class RigidBodyModel:
 
         This is also the outer-loop linearization tau = A_hat u + H_hat with qdd = u.
         """
-        tau = pin.rnea(self._model, self._data, q, qd, qdd).copy()
-        return tau + self.friction_torque(qd) if self.has_friction else tau
+        if self.has_friction:
+            # The sum is a fresh array: no copy of pinocchio's buffer needed.
+            return pin.rnea(self._model, self._data, q, qd, qdd) + self.friction_torque(qd)
+        return pin.rnea(self._model, self._data, q, qd, qdd).copy()
 
     def forward_dynamics(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """Joint acceleration A(q)^-1 (tau - H(q, qd)) (rad/s^2), shape (6,), via ABA."""
@@ -320,8 +337,7 @@ class RigidBodyModel:
             qdd = pin.aba(self._model, self._data, q, qd, tau).copy()
             return qdd, self._armature * qdd
         assert self._implicit is not None  # built whenever has_friction; an invariant, not input
-        friction, slope = self._friction(qd)
-        implicit = self._armature + dt * slope
+        friction, implicit = self._friction(qd, dt)
         self._implicit.armature = implicit
         qdd = pin.aba(self._implicit, self._implicit_data, q, qd, tau - friction).copy()
         return qdd, friction + implicit * qdd

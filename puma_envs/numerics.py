@@ -53,9 +53,21 @@ def dot(a: np.ndarray, b: np.ndarray) -> Any:
     """
     if a.shape == b.shape == _JOINT_VECTOR:
         x0, x1, x2, x3, x4, x5 = a.tolist()
-        y0, y1, y2, y3, y4, y5 = b.tolist()
+        y0, y1, y2, y3, y4, y5 = (x0, x1, x2, x3, x4, x5) if a is b else b.tolist()
         return x0 * y0 + x1 * y1 + x2 * y2 + x3 * y3 + x4 * y4 + x5 * y5
     return _accumulate(a * b, axis=-1)[..., -1]
+
+
+def square_dot(a: np.ndarray, w: np.ndarray) -> Any:
+    """Sum over the last axis of ``(a * a) * w``, left to right: :func:`dot` of ``a * a`` with ``w``, the same bits.
+
+    Two joint vectors give a Python float, squared on Python floats (one numpy operation fewer on the hot path).
+    """
+    if a.shape == w.shape == _JOINT_VECTOR:
+        x0, x1, x2, x3, x4, x5 = a.tolist()
+        y0, y1, y2, y3, y4, y5 = w.tolist()
+        return x0 * x0 * y0 + x1 * x1 * y1 + x2 * x2 * y2 + x3 * x3 * y3 + x4 * x4 * y4 + x5 * x5 * y5
+    return _accumulate(a * a * w, axis=-1)[..., -1]
 
 
 def matvec(A: np.ndarray, x: np.ndarray) -> np.ndarray:

@@ -21,7 +21,7 @@ import numpy as np
 
 from puma_envs.config import DIVERGENCE_MARGIN, DIVERGENCE_SPEED, Q_HIGH, Q_LOW, EnvConfig
 from puma_envs.constants import N_JOINTS
-from puma_envs.numerics import dot
+from puma_envs.numerics import dot, square_dot
 
 PERIOD_KEYS = ("error", "true_error", "torque", "disturbance_torque", "clipped", "saturated", "time")
 """What one control period reports in ``info`` (and, per period, in ``info["trace"]``)."""
@@ -43,6 +43,14 @@ def with_offset(values: np.ndarray, offsets: np.ndarray, has: Any) -> np.ndarray
     if count:
         return np.where(has[:, None], values + offsets, values)
     return values
+
+
+def offset_at(values: np.ndarray, table: np.ndarray, k: int, has: bool) -> np.ndarray:
+    """One arm's :func:`with_offset` at period ``k``: ``table``'s row is read only when the episode has that offset.
+
+    On the single env's hot path, where slicing a row it does not need costs more than the test.
+    """
+    return values + table[k] if has else values
 
 
 def within_bounds(config: EnvConfig, state: np.ndarray) -> Any:
@@ -86,7 +94,7 @@ def period_costs(
     if velocity_error is not None:
         velocity = w["velocity"] * cap(sqrt(dot(velocity_error, velocity_error)), velocity_bound) * dt
     # Only an unsaturated outer loop can exceed the effort bound; the cap keeps the bound true.
-    effort = cap(dot(tau * tau, config.effort_scale), config.effort_bound)
+    effort = cap(square_dot(tau, config.effort_scale), config.effort_bound)
     return w["tracking"] * tracking * dt, velocity, w["effort"] * effort * dt
 
 
@@ -158,12 +166,6 @@ def observation(
 def safe_observation(low: np.ndarray, high: np.ndarray, obs: np.ndarray) -> np.ndarray:
     """A diverged episode's last observation made finite and in the box: NaN -> 0, the rest clipped."""
     return np.clip(np.nan_to_num(obs, nan=0.0), low, high)
-
-
-def held_action(config: EnvConfig, action: np.ndarray) -> np.ndarray:
-    """The action as the ``previous_action`` block shows it: clipped to the box the observation space promises."""
-    bound = config.action_bound
-    return np.minimum(np.maximum(action, -bound), bound)
 
 
 def integrated_error(config: EnvConfig, integral: np.ndarray, q_measured: np.ndarray, q_ref: np.ndarray) -> np.ndarray:

@@ -25,7 +25,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from puma_envs import stages
-from puma_envs.actuation import actuate
+from puma_envs.actuation import actuate, clip
 from puma_envs.config import REWARD_TERMS, ConfiguredEnv
 from puma_envs.constants import N_JOINTS
 from puma_envs.env import PumaTrackingEnv, real_array
@@ -331,7 +331,7 @@ class PumaTrackingVectorEnv(ConfiguredEnv, VectorEnv, EzPickle):
                     break
                 rows = rows[running]
         if self._remember_action:
-            self._previous_action[select] = stages.held_action(self.config, actions)
+            self._previous_action[select] = clip(self._actuator, actions)[0]
         k = self._k[select]
         self._returns[select] += terms
         rewards[select] = stages.total_reward(

@@ -71,8 +71,8 @@ BUGS: tuple[Bug, ...] = (
     Bug(
         "Coulomb friction directions swapped",
         "puma_envs/model.py",
-        "c = positive if v >= 0.0 else negative",
-        "c = negative if v >= 0.0 else positive",
+        "c, c_v0 = positive if v >= 0.0 else negative",
+        "c, c_v0 = negative if v >= 0.0 else positive",
         "asymmetric friction uses the other direction's magnitude",
     ),
     Bug(
@@ -99,8 +99,8 @@ BUGS: tuple[Bug, ...] = (
     Bug(
         "linearize with the true state",
         "puma_envs/env.py",
-        "return drive(self.actuator, held, self._q_meas, self._qd_meas, self._nominal)",
-        "return drive(self.actuator, held, self._q_true, self._qd_true, self._nominal)",
+        "actuation = drive(actuator, held, self._q_meas, self._qd_meas, nominal)",
+        "actuation = drive(actuator, held, self._q_true, self._qd_true, nominal)",
         "the outer loop sees through sensor noise and offsets",
     ),
     Bug(
@@ -134,8 +134,8 @@ BUGS: tuple[Bug, ...] = (
     Bug(
         "measurement offset one period late",
         "puma_envs/env.py",
-        "self._state_true, tables.measurement_offset[k], tables.has_measurement_offset",
-        "self._state_true, tables.measurement_offset[k - 1], tables.has_measurement_offset",
+        "self._state_true, tables.measurement_offset, k, tables.has_measurement_offset",
+        "self._state_true, tables.measurement_offset, k - 1, tables.has_measurement_offset",
         "sensor noise and output steps start one period late",
     ),
     Bug(

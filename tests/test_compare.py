@@ -308,3 +308,65 @@ def test_a_pure_learner_is_judged_against_ctc_at_its_own_period(scale: float, me
     text = render_verdict(verdict)
     assert "against `ctc@10ms`'s" in text and "| 10 | 57.6k, 2 min |" in text
     assert "| p | DAgger from ctc |" in text
+
+
+def _period_records(configs: dict[str, tuple[str, str, float]]) -> list[EpisodeResult]:
+    """Synthetic records: dob-ctc and ctc at 1 ms, ctc@10ms, and 3-seed 10 ms configurations.
+
+    ``configs`` maps a configuration to (training method, residual base or "", its error scale).
+    """
+    rng = np.random.default_rng(5)
+    pairs = [*puma_envs.evaluation_suite("robustness"), *puma_envs.evaluation_suite("generalization")]
+    policies: list[tuple[str, dict[str, object], float]] = [
+        ("dob-ctc", {"name": "dob-ctc"}, 0.01),
+        ("ctc", {"name": "ctc"}, 1.0),
+        ("ctc@10ms", {"name": "ctc"}, 1.0),
+    ]
+    for config, (method, base, scale) in configs.items():
+        budget = {"period_ms": 10.0, "env_steps": 1e5, "wall_seconds": 600.0, "method": method}
+        for s in range(3):
+            spec = {"name": f"{config}-s{s}", "configuration": config, "budget": budget}
+            policies.append((f"{config}-s{s}", {**spec, **({"residual_on": base} if base else {})}, scale))
+    return [
+        episode_result(policy, scenario, seed, spec, float(factor * rng.uniform(0.95, 1.05)))
+        for policy, spec, factor in policies
+        for scenario, seed in pairs
+    ]
+
+
+@pytest.mark.parametrize(("scratch_scale", "met"), [(0.9, True), (1.2, False)])
+def test_the_moonshot_is_judged_on_learners_trained_from_scratch_only(scratch_scale: float, met: bool) -> None:
+    """Only an RL-from-scratch configuration can meet the moonshot; imitation and RL from a student are not it."""
+    from baselines.bench.compare import learning_verdict, render_verdict
+
+    configs = {
+        "dagger": ("DAgger from ctc", "", 0.5),
+        "tuned": ("sac from a student (DAgger from ctc)", "", 0.6),
+        "scratch": ("ppo", "", scratch_scale),
+    }
+    verdict = learning_verdict(_period_records(configs))
+    assert verdict is not None and verdict.pure_best == "dagger" and verdict.pure_met
+    assert (verdict.scratch_best, verdict.scratch_met) == ("scratch", met)
+    line = next(x for x in render_verdict(verdict).splitlines() if x.startswith("- Moonshot"))
+    assert "`scratch` (ppo, 3 seed(s), 10 ms)" in line and "against `ctc@10ms`'s" in line
+    assert line.endswith(f"**{'met' if met else 'not met'}**.")
+    without = learning_verdict(_period_records({k: v for k, v in configs.items() if k != "scratch"}))
+    assert without is not None and without.scratch_best is None
+    assert "- Moonshot" not in render_verdict(without)
+
+
+@pytest.mark.parametrize(("scale", "met"), [(0.5, True), (0.8, False)])
+def test_a_residual_is_also_judged_against_the_best_law_at_its_own_period(scale: float, met: bool) -> None:
+    """A 10 ms residual is held to 0.7x ctc@10ms there, beside 0.7x dob-ctc at 1 ms (which it misses here)."""
+    from baselines.bench.compare import learning_verdict, render_verdict
+
+    verdict = learning_verdict(_period_records({"res": ("sac", "dob-ctc", scale)}))
+    assert verdict is not None and verdict.robust_best == "res" and not verdict.robust_met
+    assert verdict.residual_best == "res" and verdict.residual_at_period is not None
+    law, median, ok = verdict.residual_at_period
+    assert law == "ctc@10ms" and 0.95 <= median <= 1.05 and ok is met
+    line = next(x for x in render_verdict(verdict).splitlines() if x.startswith("- Residual target at"))
+    assert "the best classical law run at 10 ms" in line and line.endswith(f"**{'met' if met else 'not met'}**.")
+    # A pure learner is not a residual: no such line.
+    pure = learning_verdict(_period_records({"p": ("DAgger from ctc", "", 0.5)}))
+    assert pure is not None and pure.residual_best is None

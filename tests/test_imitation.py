@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -12,7 +13,14 @@ import puma_envs
 from baselines.bench.record import load, read_demonstrations, record
 from baselines.evaluate import run_episode
 from baselines.jobs import PolicySpec, make_job, run_job
-from baselines.learning.imitation import Demonstrations, Expert, ImitationConfig, run_round, train_student
+from baselines.learning.imitation import (
+    CHECKPOINT,
+    Demonstrations,
+    Expert,
+    ImitationConfig,
+    run_round,
+    train_student,
+)
 from baselines.learning.learned import load_policy
 from baselines.learning.train import validate
 
@@ -37,6 +45,56 @@ def test_a_dagger_student_is_an_ordinary_model_directory(tmp_path: Path) -> None
     assert again["returns"] == manifest["validation"]["returns"]
     result = run_job(make_job(PolicySpec.model(out), "paper-tracking", 0))
     assert result.steps == 2000 and result.spec["sha256"] == manifest["content_sha256"]
+
+
+class _KilledError(Exception):
+    """Stands for the process being killed after a round's checkpoint was written."""
+
+
+def _kill_after(round_index: int) -> Callable[[str], None]:
+    def log(line: str) -> None:
+        if line.startswith(f"imitate: round {round_index},"):
+            raise _KilledError(line)
+
+    return log
+
+
+def test_a_killed_run_resumes_to_the_model_an_uninterrupted_run_writes(tmp_path: Path) -> None:
+    """Killed after round 1 of 2 and run again, DAgger ends with the same model.zip bytes and history."""
+    config = _tiny(rounds=2, episodes=1, net=(16, 16))
+    whole = train_student(config, tmp_path / "whole", log=lambda _: None)
+    with pytest.raises(_KilledError):
+        train_student(config, tmp_path / "resumed", log=_kill_after(1))
+    assert (tmp_path / "resumed" / CHECKPOINT).is_file() and not (tmp_path / "resumed" / "manifest.json").exists()
+    lines: list[str] = []
+    resumed = train_student(config, tmp_path / "resumed", log=lines.append)
+    assert lines[0].startswith(f"imitate: resumed {tmp_path / 'resumed'} after round 1")
+    assert not (resumed / CHECKPOINT).exists()
+    assert (resumed / "model.zip").read_bytes() == (whole / "model.zip").read_bytes()
+    mine, theirs = (json.loads((d / "manifest.json").read_text()) for d in (resumed, whole))
+    assert mine["imitation"]["history"] == theirs["imitation"]["history"]
+    assert mine["validation"]["returns"] == theirs["validation"]["returns"]
+
+
+def test_a_checkpoint_of_another_config_or_that_replays_differently_is_refused(tmp_path: Path) -> None:
+    """Other settings name the differing fields; a tampered round digest is refused; neither writes anything."""
+    import torch
+
+    config = _tiny(rounds=2, episodes=1, net=(16, 16))
+    with pytest.raises(_KilledError):
+        train_student(config, tmp_path / "run", log=_kill_after(1))
+    checkpoint = tmp_path / "run" / CHECKPOINT
+    before = checkpoint.read_bytes()
+    with pytest.raises(ValueError, match=r"another config \(differs in \['epochs'\]"):
+        train_student(_tiny(rounds=2, episodes=1, net=(16, 16), epochs=3), tmp_path / "run", log=lambda _: None)
+    state = torch.load(checkpoint, weights_only=True)
+    state["digests"][1] = "0" * 64
+    torch.save(state, checkpoint)
+    with pytest.raises(ValueError, match=r"rounds \[1\] replay to other data"):
+        train_student(config, tmp_path / "run", log=lambda _: None)
+    assert sorted(p.name for p in (tmp_path / "run").iterdir()) == [CHECKPOINT]
+    checkpoint.write_bytes(before)
+    assert (train_student(config, tmp_path / "run", log=lambda _: None) / "manifest.json").is_file()
 
 
 def test_the_expert_labels_the_states_the_student_visits() -> None:

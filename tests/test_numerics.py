@@ -21,14 +21,17 @@ def _left_to_right(values: list[float]) -> float:
 
 @pytest.mark.parametrize("n", [1, 2, 7, 16, 1024])
 def test_row_sums_of_a_batch_have_the_bits_of_each_row_alone(n: int) -> None:
-    """total and dot on (N, k) rows, contiguous or strided, equal the (k,) call and a left-to-right sum per row."""
+    """total, dot and square_dot on (N, k) rows, strided or not, equal the (k,) call and a left-to-right sum."""
     rng = np.random.default_rng(n)
     x = rng.standard_normal((n, 12)) * 10.0 ** rng.uniform(-8.0, 3.0, (n, 1))
     scale = rng.uniform(1e-4, 1.0, 6)
     for view in (x[:, :6], x[:, 6:], np.ascontiguousarray(x[:, 3:9]), x[:, ::2]):
         batch = numerics.dot(view, view)
         shared = numerics.dot(view, scale)
+        weighted = numerics.square_dot(view, scale)
         for r, row in enumerate(view):
+            expected = _left_to_right((row * row * scale).tolist())
+            assert weighted[r] == numerics.square_dot(row, scale) == numerics.dot(row * row, scale) == expected
             assert batch[r] == numerics.dot(row, row) == _left_to_right((row * row).tolist())
             assert shared[r] == numerics.dot(row, scale) == _left_to_right((row * scale).tolist())
             assert numerics.total(view)[r] == _left_to_right(row.tolist())

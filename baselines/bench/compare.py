@@ -23,7 +23,7 @@ import numpy as np
 
 import puma_envs
 from baselines.jobs import CLASSICAL, Job, PolicySpec, ResultsFile, make_job, run_jobs
-from baselines.learning.learned import MANIFEST
+from baselines.learning.learned import ALGORITHMS, MANIFEST
 from baselines.report import markdown_table
 from baselines.results import EpisodeResult
 from baselines.stats import episode_score
@@ -329,6 +329,13 @@ class Verdict:
         ctc_at_period: Per policy period, ``ctc``'s robustness and generalization medians there (rad).
         pure_stretch: ``pure_best``'s stretch: at most :data:`PURE_STRETCH` x ``ctc``'s robustness median
             and :data:`NOMINAL_STRETCH` x its generalization median, at its period.
+        scratch_best: The best pure learner trained from scratch (an RL algorithm, no demonstrations and
+            no student to start from), or None.
+        scratch_met: The pure learner's target, for ``scratch_best``.
+        residual_best: The residual configuration with 3+ seeds and no diverged robustness episode that has
+            the lowest robustness median, or None.
+        residual_at_period: For ``residual_best``: the best classical law run at its policy period, that
+            law's robustness median (rad) and whether the robustness target holds against it.
     """
 
     best_classical: str
@@ -346,6 +353,30 @@ class Verdict:
     at_period: dict[float, tuple[str, float]] = dataclasses.field(default_factory=dict)
     ctc_at_period: dict[float, tuple[float, float]] = dataclasses.field(default_factory=dict)
     pure_stretch: bool = False
+    scratch_best: str | None = None
+    scratch_met: bool = False
+    residual_best: str | None = None
+    residual_at_period: tuple[str, float, bool] | None = None
+
+
+def _robust_met(summary: Mapping[str, Any], law_median: float) -> bool:
+    """The robustness target against a law's median: :data:`TARGET_RATIO` x it, the CI's upper end below it."""
+    return bool(summary["median"] / law_median <= TARGET_RATIO and summary["ci"][1] < law_median)
+
+
+def _pure_met(summary: Mapping[str, Any], ctc_robust: float) -> bool:
+    """The pure learner's target: 3+ seeds, no diverged episode, robustness median at or below ``ctc``'s."""
+    return bool(
+        len(summary["labels"]) >= MIN_SEEDS
+        and summary["diverged"] == 0
+        and summary["diverged_generalization"] == 0
+        and summary["median"] <= ctc_robust
+    )
+
+
+def from_scratch(summary: Mapping[str, Any]) -> bool:
+    """Whether a configuration is a pure learner trained by RL alone (no demonstrations, no student start)."""
+    return not summary["base"] and summary.get("method") in ALGORITHMS
 
 
 def learning_verdict(records: Sequence[EpisodeResult]) -> Verdict | None:
@@ -389,10 +420,18 @@ def learning_verdict(records: Sequence[EpisodeResult]) -> Verdict | None:
         verdict = dataclasses.replace(
             verdict,
             robust_best=best,
-            robust_met=sm["median"] / classical <= TARGET_RATIO and sm["ci"][1] < classical,
+            robust_met=_robust_met(sm, classical),
             nominal_met=sm["peak"] <= verdict.nominal_peak and sm["general"] <= verdict.nominal_general,
             stretch=stretch,
         )
+    residuals = [c for c in stable if stable[c]["base"]]
+    if residuals:
+        best = min(residuals, key=lambda c: stable[c]["median"])
+        law_at = at_period.get(stable[best]["period_ms"])
+        if law_at is not None:
+            law, law_median = law_at
+            met = _robust_met(stable[best], law_median)
+            verdict = dataclasses.replace(verdict, residual_best=best, residual_at_period=(law, law_median, met))
     pure = {c: s for c, s in summaries.items() if not s["base"] and "median" in s}
     if pure and PURE_REFERENCE in robust:
 
@@ -407,14 +446,14 @@ def learning_verdict(records: Sequence[EpisodeResult]) -> Verdict | None:
         name = min(pure, key=pure_key)
         ps = pure[name]
         ctc_robust, ctc_general = ctc_at[ps["period_ms"]]
-        met = (
-            len(ps["labels"]) >= MIN_SEEDS
-            and ps["diverged"] == 0
-            and ps["diverged_generalization"] == 0
-            and ps["median"] <= ctc_robust
-        )
+        met = _pure_met(ps, ctc_robust)
         far = met and ps["median"] <= PURE_STRETCH * ctc_robust and ps["general"] <= NOMINAL_STRETCH * ctc_general
         verdict = dataclasses.replace(verdict, pure_best=name, pure_met=met, pure_stretch=bool(far))
+        scratch = [c for c in pure if from_scratch(pure[c])]
+        if scratch:
+            name = min(scratch, key=pure_key)
+            met = _pure_met(pure[name], ctc_at[pure[name]["period_ms"]][0])
+            verdict = dataclasses.replace(verdict, scratch_best=name, scratch_met=met)
     return verdict
 
 
@@ -526,6 +565,27 @@ def _target_lines(v: Verdict) -> list[str]:
             f"- Pure-learner stretch: robustness median ≤ {PURE_STRETCH:g}x `{ctc}`'s"
             f" ({ps['median'] / ctc_robust:.3g}x) and generalization median ≤ {NOMINAL_STRETCH:g}x its"
             f" {ctc_general:.3g} rad ({ps['general'] / ctc_general:.3g}x): {_met(v.pure_stretch)}."
+        )
+    if v.scratch_best is not None:
+        ss = v.summaries[v.scratch_best]
+        period = ss["period_ms"]
+        ctc_robust = v.ctc_at_period.get(period, (v.pure_median, float("nan")))[0]
+        lines.append(
+            f"- Moonshot, the pure learner's target met by RL from scratch: best such configuration"
+            f" `{v.scratch_best}` ({ss['method']}, {len(ss['labels'])} seed(s), {period:g} ms):"
+            f" {ss['diverged']} / {ss['diverged_generalization']} diverged, robustness median"
+            f" {ss['median']:.3g} rad against `{law_label(PURE_REFERENCE, period)}`'s {ctc_robust:.3g}:"
+            f" {_met(v.scratch_met)}."
+        )
+    if v.residual_best is not None and v.residual_at_period is not None:
+        rs, (law, law_median, ok) = v.summaries[v.residual_best], v.residual_at_period
+        period = rs["period_ms"]
+        lines.append(
+            f"- Residual target at the residual's own period, `{v.residual_best}` ({len(rs['labels'])} seeds,"
+            f" {period:g} ms; its base law `{rs['base']}` runs every control period inside it): median"
+            f" {rs['median']:.3g} rad = {rs['median'] / law_median:.3g}x `{law}`, the best classical law"
+            f" run at {period:g} ms (target ≤ {TARGET_RATIO}x, CI upper end {rs['ci'][1]:.3g} rad below"
+            f" {law_median:.3g}): {_met(ok)}."
         )
     return lines
 

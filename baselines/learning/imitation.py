@@ -12,12 +12,21 @@ actor with this package's stack, normalization and manifest. Round 0 is the expe
 own episodes (behaviour cloning stops there); each later round the student acts, the
 expert labels every observation it meets, the data are aggregated and the student is
 refitted on all of them.
+
+A run is resumable: after every round it rewrites ``checkpoint.pt`` in its output
+directory with the student after each round, the optimizer and the batch RNG, a few MB
+whatever the data's size. Run again with the same config, it replays the recorded rounds'
+episodes (the data are a function of those students and the seeds), checks them against
+their recorded digests and goes on, so a resumed run ends with the model an uninterrupted
+one writes.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
+import os
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -50,6 +59,9 @@ ACTION_MARGIN = 2.0
 
 NORMALIZER_CLIP = 10.0
 """Clip bound of the normalized observation (VecNormalize's default)."""
+
+CHECKPOINT = "checkpoint.pt"
+"""An unfinished run's state in its output directory; rewritten after every round, removed when the model is."""
 
 
 @dataclass(frozen=True)
@@ -174,6 +186,14 @@ class Demonstrations:
     def arrays(self) -> tuple[np.ndarray, np.ndarray]:
         return np.array(self.observations), np.array(self.actions)
 
+    def digest(self, start: int = 0, stop: int | None = None) -> str:
+        """SHA-256 of rows ``start:stop`` (observations, then actions, float64 bytes)."""
+        h = hashlib.sha256()
+        for rows in (self.observations[start:stop], self.actions[start:stop]):
+            for row in rows:
+                h.update(np.ascontiguousarray(row, dtype=np.float64).tobytes())
+        return h.hexdigest()
+
     def __len__(self) -> int:
         return len(self.actions)
 
@@ -249,16 +269,16 @@ def run_round(
 class Student:
     """The SAC actor being fitted: network action a = tanh(mu(normalized obs)), raw action = centre + scale a."""
 
-    def __init__(self, config: ImitationConfig, env: gym.Env, observations: np.ndarray, targets: np.ndarray) -> None:
+    def __init__(
+        self, config: ImitationConfig, env: gym.Env, network_accel: np.ndarray, normalizer: ObservationNormalizer
+    ) -> None:
         import torch
         from stable_baselines3 import SAC
 
         center = config.stack(np.ones(6)).center(env)
-        residual = targets - (observations[:, center] if center is not None else 0.0)
-        self.network_accel = np.maximum(ACTION_MARGIN * np.max(np.abs(residual), axis=0), 1e-3)
+        self.network_accel = np.asarray(network_accel, dtype=np.float64)
         self.stack = config.stack(self.network_accel)
-        mean, var = observations.mean(axis=0), observations.var(axis=0)
-        self.normalizer = ObservationNormalizer(mean, var, NORMALIZER_CLIP, 1e-8)
+        self.normalizer = normalizer
         network_env = self.stack.network_env(env)
         torch.manual_seed(config.seed)
         self.model = SAC(
@@ -276,6 +296,25 @@ class Student:
         self._rng = np.random.default_rng([config.seed, 1])
         self._policy: LearnedPolicy | None = None
         self.config = config
+
+    @classmethod
+    def for_demonstrations(
+        cls, config: ImitationConfig, env: gym.Env, observations: np.ndarray, targets: np.ndarray
+    ) -> Student:
+        """A student whose action scale and normalization are set by round 0's data (and then frozen)."""
+        center = config.stack(np.ones(6)).center(env)
+        residual = targets - (observations[:, center] if center is not None else 0.0)
+        network_accel = np.maximum(ACTION_MARGIN * np.max(np.abs(residual), axis=0), 1e-3)
+        mean, var = observations.mean(axis=0), observations.var(axis=0)
+        return cls(config, env, network_accel, ObservationNormalizer(mean, var, NORMALIZER_CLIP, 1e-8))
+
+    def actor_state(self) -> dict[str, Any]:
+        """The actor's weights (a copy: later fits do not change it)."""
+        return {k: v.detach().clone() for k, v in self.model.policy.actor.state_dict().items()}
+
+    def load_actor(self, state: dict[str, Any]) -> None:
+        """Set the actor's weights in place (the student's policy follows)."""
+        self.model.policy.actor.load_state_dict(state)
 
     def _actor_parameters(self) -> list[Any]:
         actor = self.model.policy.actor
@@ -321,39 +360,179 @@ class Student:
 def train_student(config: ImitationConfig, out: Path, log: Callable[[str], None] = print) -> Path:
     """Train by ``config.method`` and write a model directory into ``out`` (model.zip, manifest.json).
 
+    Resumes from ``out``'s :data:`CHECKPOINT` when there is one (it must have been written for ``config``).
+
     Returns:
         ``out``.
-    """
-    from baselines.learning.train import validate
 
+    Raises:
+        ValueError: ``out`` already holds a model, or its checkpoint is another config's or does not replay.
+    """
+    if (out / MANIFEST).exists():
+        raise ValueError(f"{out} already holds a model; choose another out directory")
+    saved = read_checkpoint(out / CHECKPOINT, config) if (out / CHECKPOINT).exists() else None
     started = time.monotonic()
     env = config.stack(np.ones(6)).make_env()
     expert = Expert(config.expert)
     data = Demonstrations()
-    history: list[dict[str, Any]] = []
+    history: list[dict[str, Any]] = [_first_round(config, env, expert, data)]
+    if saved is None:
+        student = Student.for_demonstrations(config, env, *data.arrays())
+        history[0]["loss"] = student.fit(*data.arrays())
+        actors, digests, wall_before = [student.actor_state()], [data.digest()], 0.0
+        log(f"imitate: round 0, {len(data)} samples, loss {history[0]['loss']:.3g}")
+    else:
+        student, actors, digests, wall_before = _resume(config, env, expert, data, history, saved)
+        log(f"imitate: resumed {out} after round {len(actors) - 1}, {len(data)} samples")
+    out.mkdir(parents=True, exist_ok=True)
+    write_checkpoint(
+        out / CHECKPOINT, config, student, history, actors, digests, wall_before + time.monotonic() - started
+    )
+    rounds = config.rounds if config.method == "dagger" else 0
+    for r in range(len(actors), rounds + 1):
+        before = len(data)
+        stats = run_round(env, expert, student.act, episode_seeds(config.seed, r, config.episodes), data)
+        loss = student.fit(*data.arrays())
+        history.append({"round": r, **stats, "loss": loss})
+        actors.append(student.actor_state())
+        digests.append(data.digest(before))
+        elapsed = wall_before + time.monotonic() - started
+        write_checkpoint(out / CHECKPOINT, config, student, history, actors, digests, elapsed)
+        diverged = f"{stats['diverged']}/{stats['episodes']} diverged"
+        log(f"imitate: round {r}, {diverged}, {len(data)} samples, loss {loss:.3g}")
+    env.close()
+    elapsed = wall_before + time.monotonic() - started
+    _write_student(config, out, student, history, len(data), elapsed)
+    (out / CHECKPOINT).unlink()
+    env_steps = sum(int(h.get("steps", 0)) for h in history)
+    rms = json.loads((out / MANIFEST).read_text())["validation"]["rms_error"]
+    log(f"imitate: {out} done in {elapsed:.0f} s: {env_steps} env steps, validation RMS {rms}")
+    return out
+
+
+def _first_round(config: ImitationConfig, env: gym.Env, expert: Expert, data: Demonstrations) -> dict[str, Any]:
+    """Round 0 into ``data``: the recorded dataset, or the expert's own episodes; returns its history entry."""
     if config.dataset is not None:
         from baselines.bench.record import read_demonstrations
 
         for obs, action in zip(*read_demonstrations(Path(config.dataset)), strict=True):
             data.add(obs, action)
-        history.append({"round": 0, "source": "dataset", "steps": len(data)})
-    else:
-        history.append(
-            {"round": 0, **run_round(env, expert, None, episode_seeds(config.seed, 0, config.episodes), data)}
+        return {"round": 0, "source": "dataset", "steps": len(data)}
+    return {"round": 0, **run_round(env, expert, None, episode_seeds(config.seed, 0, config.episodes), data)}
+
+
+def _resume(
+    config: ImitationConfig,
+    env: gym.Env,
+    expert: Expert,
+    data: Demonstrations,
+    history: list[dict[str, Any]],
+    saved: dict[str, Any],
+) -> tuple[Student, list[dict[str, Any]], list[str], float]:
+    """Rebuild a checkpointed run: the student as it was, and ``data`` by replaying each round's driver.
+
+    ``data`` holds round 0 on entry; ``history`` is replaced by the recorded one.
+
+    Raises:
+        ValueError: A replayed round's data differ from the recorded digest.
+    """
+    normalizer = ObservationNormalizer.from_json(saved["normalization"])
+    student = Student(config, env, np.asarray(saved["network_accel"]), normalizer)
+    actors, digests = saved["actors"], saved["digests"]
+    starts = [0]
+    for r in range(1, len(actors)):
+        student.load_actor(actors[r - 1])
+        starts.append(len(data))
+        run_round(env, expert, student.act, episode_seeds(config.seed, r, config.episodes), data)
+    stops = [*starts[1:], len(data)]
+    bad = [r for r, (a, b, d) in enumerate(zip(starts, stops, digests, strict=True)) if data.digest(a, b) != d]
+    if bad:
+        raise ValueError(
+            f"the checkpoint's rounds {bad} replay to other data than were recorded (another machine's"
+            f" numerics or another code version); delete {CHECKPOINT} to start the run again"
         )
-    student = Student(config, env, *data.arrays())
-    history[0]["loss"] = student.fit(*data.arrays())
-    log(f"imitate: round 0, {len(data)} samples, loss {history[0]['loss']:.3g}")
-    rounds = config.rounds if config.method == "dagger" else 0
-    for r in range(1, rounds + 1):
-        stats = run_round(env, expert, student.act, episode_seeds(config.seed, r, config.episodes), data)
-        loss = student.fit(*data.arrays())
-        history.append({"round": r, **stats, "loss": loss})
-        diverged = f"{stats['diverged']}/{stats['episodes']} diverged"
-        log(f"imitate: round {r}, {diverged}, {len(data)} samples, loss {loss:.3g}")
-    env.close()
-    elapsed = time.monotonic() - started
-    out.mkdir(parents=True, exist_ok=True)
+    student.load_actor(actors[-1])
+    student._optimizer.load_state_dict(saved["optimizer"])
+    student._rng.bit_generator.state = saved["rng"]
+    history[:] = saved["history"]
+    return student, list(actors), list(digests), float(saved["wall_seconds"])
+
+
+def write_checkpoint(
+    path: Path,
+    config: ImitationConfig,
+    student: Student,
+    history: Sequence[dict[str, Any]],
+    actors: Sequence[dict[str, Any]],
+    digests: Sequence[str],
+    wall_seconds: float,
+) -> None:
+    """Save an unfinished run after a round (replaced atomically, so a kill leaves the previous one).
+
+    Args:
+        actors: The student's weights after each round so far (round r's data were collected by ``actors[r - 1]``).
+        digests: Each round's data digest (:meth:`Demonstrations.digest`), checked when they are replayed.
+        wall_seconds: Training time so far, over every invocation (s).
+    """
+    import torch
+
+    state = {
+        "format": 1,
+        "config": json.dumps(config.to_json(), sort_keys=True),
+        "history": json.dumps(list(history)),
+        "digests": list(digests),
+        "wall_seconds": float(wall_seconds),
+        "network_accel": json.dumps(student.network_accel.tolist()),
+        "normalization": json.dumps(student.normalizer.to_json()),
+        "actors": list(actors),
+        "optimizer": student._optimizer.state_dict(),
+        "rng": json.dumps(student._rng.bit_generator.state),
+    }
+    partial = path.with_name(path.name + ".partial")
+    torch.save(state, partial)
+    os.replace(partial, path)
+
+
+def read_checkpoint(path: Path, config: ImitationConfig) -> dict[str, Any]:
+    """A checkpoint written by :func:`write_checkpoint` for ``config``, its JSON fields decoded.
+
+    Raises:
+        ValueError: It cannot be read, or it was written for another config (the differing fields are named).
+    """
+    import torch
+
+    try:
+        state = torch.load(path, weights_only=True)
+        theirs = json.loads(state["config"])
+    except (OSError, RuntimeError, KeyError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{path} is not an imitation checkpoint ({exc}); delete it to start again") from exc
+    mine = json.loads(json.dumps(config.to_json(), sort_keys=True))
+    differ = sorted(k for k in mine.keys() | theirs.keys() if mine.get(k) != theirs.get(k))
+    if differ:
+        raise ValueError(
+            f"{path} was written for another config (differs in {differ}: "
+            f"{ {k: theirs.get(k) for k in differ} }); resume with those settings or choose another out directory"
+        )
+    return {
+        **state,
+        "history": json.loads(state["history"]),
+        "network_accel": json.loads(state["network_accel"]),
+        "normalization": json.loads(state["normalization"]),
+        "rng": json.loads(state["rng"]),
+    }
+
+
+def _write_student(
+    config: ImitationConfig,
+    out: Path,
+    student: Student,
+    history: Sequence[dict[str, Any]],
+    samples: int,
+    elapsed: float,
+) -> None:
+    """model.zip and manifest.json for the trained student, its validation and its training curve."""
+    from baselines.learning.train import validate
+
     student.model.save(out / MODEL_ZIP)
     env_steps = sum(int(h.get("steps", 0)) for h in history)
     manifest = {
@@ -365,13 +544,13 @@ def train_student(config: ImitationConfig, out: Path, log: Callable[[str], None]
         "content_sha256": "",
         "imitation": {
             **config.to_json(),
-            "samples": len(data),
+            "samples": samples,
             "env_steps": env_steps,
             "wall_seconds": elapsed,
-            "history": history,
+            "history": list(history),
         },
         "hyperparameters": {k: config.to_json()[k] for k in ("net", "epochs", "batch_size", "learning_rate")},
-        "history": history,
+        "history": list(history),
         "command": imitation_command(config, out),
         "seed": config.seed,
         "versions": versions(),
@@ -382,12 +561,9 @@ def train_student(config: ImitationConfig, out: Path, log: Callable[[str], None]
     write_json(out / MANIFEST, manifest)
     # Validated as it loads (the fixed-order network), so the recorded returns replay bit for bit.
     pairs = [(TRAIN_SCENARIO, s) for s in VALIDATION_SEEDS[: config.validation_episodes]]
-    validation = validate(load_policy(out), pairs)
-    manifest["validation"] = validation
+    manifest["validation"] = validate(load_policy(out), pairs)
     write_json(out / MANIFEST, manifest)
     plot_rounds(out, history)
-    log(f"imitate: {out} done in {elapsed:.0f} s: {env_steps} env steps, validation RMS {validation['rms_error']}")
-    return out
 
 
 def plot_rounds(directory: Path, history: Sequence[dict[str, Any]]) -> None:
@@ -437,7 +613,12 @@ def main(argv: Sequence[str]) -> int:
     parser = argparse.ArgumentParser(
         prog="puma-train imitate", description="Train a pure network policy by behaviour cloning or DAgger"
     )
-    parser.add_argument("--out", type=Path, required=True, help="the model directory to write")
+    parser.add_argument(
+        "--out",
+        type=Path,
+        required=True,
+        help=f"the model directory to write (a run left there is resumed from {CHECKPOINT})",
+    )
     defaults = ImitationConfig("ctc")
     parsers: dict[str, Callable[[str], Any]] = {"observation_extras": _tuple_of(str), "net": _tuple_of(int)}
     for f in dataclasses.fields(ImitationConfig):
@@ -454,6 +635,9 @@ def main(argv: Sequence[str]) -> int:
         parser.error(str(exc))
     if (args.out / MANIFEST).exists():
         parser.error(f"{args.out} already holds a model; choose another --out")
-    train_student(config, args.out)
+    try:
+        train_student(config, args.out)
+    except ValueError as exc:
+        parser.error(str(exc))
     print(json.dumps(json.loads((args.out / MANIFEST).read_text())["validation"]["rms_error"]))
     return 0
