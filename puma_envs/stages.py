@@ -50,7 +50,7 @@ def offset_at(values: np.ndarray, table: np.ndarray, k: int, has: bool) -> np.nd
 
     On the single env's hot path, where slicing a row it does not need costs more than the test.
     """
-    return values + table[k] if has else values
+    return with_offset(values, table[k], True) if has else values
 
 
 def within_bounds(config: EnvConfig, state: np.ndarray) -> Any:
