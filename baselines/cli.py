@@ -177,14 +177,16 @@ class Perf(Subcommand):
 
     def add_arguments(self, parser: argparse.ArgumentParser) -> None:
         parser.add_argument("--out", type=Path, default=Path("results/perf"))
+        from baselines.bench.perf import REPEATS, RESETS, RSS_CYCLES, STEPS
+
         parser.add_argument(
-            "--repeats", type=_at_least(1), default=5, help="interleaved repetitions of every step-rate loop"
+            "--repeats", type=_at_least(1), default=REPEATS, help="interleaved repetitions of every step-rate loop"
         )
-        parser.add_argument("--steps", type=_at_least(1), default=5000, help="control periods per step-rate loop")
-        parser.add_argument("--resets", type=_at_least(1), default=30, help="resets per scenario")
+        parser.add_argument("--steps", type=_at_least(1), default=STEPS, help="control periods per step-rate loop")
+        parser.add_argument("--resets", type=_at_least(1), default=RESETS, help="resets per scenario")
         # Memory is compared with the 10th cycle.
         parser.add_argument(
-            "--rss-cycles", type=_at_least(10), default=1000, help="make/reset/close cycles for the memory check"
+            "--rss-cycles", type=_at_least(10), default=RSS_CYCLES, help="make/reset/close cycles for the memory check"
         )
         parser.add_argument(
             "--against",

@@ -39,6 +39,9 @@ def test_perf_writes_medians_and_ratios_of_its_own_samples(tmp_path: Path) -> No
     assert len(data["paper_episode_s"]) == 6
     assert set(data["rss_mb"]) == {"10"}
     assert "| torque, nominal |" in text and (tmp_path / "perf.md").read_text().endswith(text + "\n")
+    # The page names the command that made it, with every setting that is not the default.
+    made_by = f"Made by `puma-bench perf --out {tmp_path} --repeats 2 --steps 300 --resets 3 --rss-cycles 10`."
+    assert made_by in (tmp_path / "perf.md").read_text()
     assert data["vector_rss_mb_per_arm"] > 0
     vector = data["vector"]["torque, N=2"]
     assert vector["rate"]["max"] >= vector["rate"]["median"] >= vector["rate"]["min"] > 0

@@ -39,6 +39,18 @@ from puma_envs.vector import PumaTrackingVectorEnv
 
 CONTROLLERS = CONTROLLER_NAMES
 PAPER_SCENARIOS = ("paper-tracking", "paper-output-disturbance", "paper-model-error")
+REPEATS = 5
+"""Interleaved repetitions of every step-rate loop (``--repeats``), and passes of each checkout with ``--against``."""
+
+STEPS = 5000
+"""Control periods per step-rate loop (``--steps``)."""
+
+RESETS = 30
+"""Resets timed per scenario (``--resets``)."""
+
+RSS_CYCLES = 1000
+"""make/reset/close cycles of the memory check (``--rss-cycles``)."""
+
 STEP_CASES: tuple[tuple[str, str, str, int], ...] = (
     ("torque, nominal", "PumaTracking-v0", "paper-tracking", 1),
     ("outer loop, nominal", "PumaTrackingOuterLoop-v0", "paper-tracking", 1),
@@ -329,10 +341,10 @@ def step_rates(repeats: int, steps: int, vector_sizes: Sequence[int], log: Calla
 
 
 def measure(
-    repeats: int = 5,
-    steps: int = 5000,
-    resets: int = 30,
-    rss_cycles: int = 1000,
+    repeats: int = REPEATS,
+    steps: int = STEPS,
+    resets: int = RESETS,
+    rss_cycles: int = RSS_CYCLES,
     log: Callable[[str], None] = print,
     vector_sizes: Sequence[int] = VECTOR_SIZES,
     ppo_envs: int = PPO_ENVS,
@@ -567,10 +579,10 @@ def report(results: dict[str, Any]) -> str:
 
 def run(
     out: Path,
-    repeats: int = 5,
-    steps: int = 5000,
-    resets: int = 30,
-    rss_cycles: int = 1000,
+    repeats: int = REPEATS,
+    steps: int = STEPS,
+    resets: int = RESETS,
+    rss_cycles: int = RSS_CYCLES,
     vector_sizes: Sequence[int] = VECTOR_SIZES,
     ppo_envs: int = PPO_ENVS,
     against: Path | None = None,
@@ -580,7 +592,9 @@ def run(
     results = measure(repeats, steps, resets, rss_cycles, vector_sizes=vector_sizes, ppo_envs=ppo_envs, against=against)
     (out / "perf.json").write_text(json.dumps(results, indent=2) + "\n")
     text = report(results)
-    command = f"puma-bench perf --out {out}" + (f" --steps {steps}" if steps != 5000 else "")
+    settings = (("repeats", repeats, REPEATS), ("steps", steps, STEPS), ("resets", resets, RESETS))
+    command = f"puma-bench perf --out {out}" + "".join(f" --{k} {v}" for k, v, default in settings if v != default)
+    command += f" --rss-cycles {rss_cycles}" if rss_cycles != RSS_CYCLES else ""
     command += f" --against {against}" if against is not None else ""
     (out / "perf.md").write_text(f"# puma-bench perf\n\nMade by `{command}`.\n\n{text}\n")
     return text
