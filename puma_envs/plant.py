@@ -60,6 +60,16 @@ def load_body(
         return int(client.loadURDF(str(path), useFixedBase=True, flags=flags))
 
 
+def joint_state_row(states: Sequence[tuple[Any, ...]]) -> tuple[float, ...]:
+    """(q, qd) as 12 floats from ``pybullet.getJointStates`` of the six joints (rad, rad/s).
+
+    Unpacked by position, which is as strict as ``zip(*states, strict=True)`` (six states of four
+    fields, or a ValueError) at half its cost: this runs after every physics step.
+    """
+    (q0, v0, _, _), (q1, v1, _, _), (q2, v2, _, _), (q3, v3, _, _), (q4, v4, _, _), (q5, v5, _, _) = states
+    return (q0, q1, q2, q3, q4, q5, v0, v1, v2, v3, v4, v5)
+
+
 class BulletPlant:
     """PyBullet simulation of the arm, stepped one control period at a time.
 
@@ -157,9 +167,8 @@ class BulletPlant:
         return tau.tolist()
 
     def _read_state(self) -> None:
-        positions, speeds, _, _ = zip(*self._get_joint_states(), strict=True)
         # One fresh (12,) array per read; q and qd are views into it.
-        self._state = np.array(positions + speeds)
+        self._state = np.array(joint_state_row(self._get_joint_states()))
         self._q = self._state[:N_JOINTS]
         self._qd = self._state[N_JOINTS:]
 
@@ -298,8 +307,7 @@ class PlantBatch:
                 set_torques, step_simulation, get_joint_states = calls[arm]
                 set_torques(forces=forces)
                 step_simulation()
-                positions, speeds, _, _ = zip(*get_joint_states(), strict=True)
-                rows.append(positions + speeds)
+                rows.append(joint_state_row(get_joint_states()))
             state = np.array(rows)
         return state
 
