@@ -34,6 +34,17 @@ VERDICT_BEGIN, VERDICT_END = "<!-- verdict:begin (scripts/update_readme.py) -->"
 SPEED_BEGIN, SPEED_END = "<!-- speed:begin (scripts/update_readme.py) -->", "<!-- speed:end -->"
 TARGETS_BEGIN = "<!-- vector-targets:begin (scripts/update_readme.py) -->"
 TARGETS_END = "<!-- vector-targets:end -->"
+BUDGETS_BEGIN = "<!-- controller-budgets:begin (scripts/update_readme.py) -->"
+BUDGETS_END = "<!-- controller-budgets:end -->"
+CONTROLLER_BUDGETS_US = {
+    "ctc-paper": 10.0,
+    "ctc": 10.0,
+    "pfc": 15.0,
+    "pfc-robust": 20.0,
+    "adaptive-ctc": 50.0,
+    "dob-ctc": 50.0,
+}
+"""Each law's budget of ``predict`` time per control step (µs), against perf's median."""
 SPEED_ARMS = (16, 64)
 """The native vector env sizes of the README's speed table."""
 
@@ -143,6 +154,17 @@ def vector_targets_block(root: Path = ROOT) -> str:
     ppo = data["ppo"]
     value = _median_ratio(ppo["native"]["learn"]["samples"], ppo["dummy"]["learn"]["samples"])
     rows.append(row(f"PPO env-steps/s, {data['ppo_envs']} envs, NativeVecEnv vs DummyVecEnv", value, PPO_TARGET))
+    return "\n".join(rows)
+
+
+def controller_budgets_block(root: Path = ROOT) -> str:
+    """docs/performance.md's table of each law's median ``predict`` time against its budget, from perf.json."""
+    data = json.loads((root / "docs" / "perf" / "perf.json").read_text())["controller_us"]
+    rows = ["| controller | median µs per step | budget µs | status |", "|---|---|---|---|"]
+    for name, budget in CONTROLLER_BUDGETS_US.items():
+        if name in data:
+            median = data[name]["median_us"]
+            rows.append(f"| {name} | {median:.3g} | ≤ {budget:g} | {'met' if median <= budget else '**not met**'} |")
     return "\n".join(rows)
 
 
@@ -286,6 +308,7 @@ def sections() -> list[tuple[str, str, str]]:
         (VERDICT_BEGIN, VERDICT_END, verdict_block()),
         (SPEED_BEGIN, SPEED_END, speed_block()),
         (TARGETS_BEGIN, TARGETS_END, vector_targets_block()),
+        (BUDGETS_BEGIN, BUDGETS_END, controller_budgets_block()),
     ]
     out += [(*paper_markers(slug), paper_block(slug)) for slug in PAPER_SECTIONS]
     return out

@@ -30,8 +30,9 @@ def _update_readme() -> ModuleType:
         ("VERDICT_BEGIN", "VERDICT_END", "verdict_block"),  # the headline: docs/compare's verdict sections
         ("SPEED_BEGIN", "SPEED_END", "speed_block"),  # the README's speed table: docs/perf/perf.json
         ("TARGETS_BEGIN", "TARGETS_END", "vector_targets_block"),  # docs/performance.md: the vector env's targets
+        ("BUDGETS_BEGIN", "BUDGETS_END", "controller_budgets_block"),  # docs/performance.md: the laws' step budgets
     ],
-    ids=["compare", "perf", "throughput", "mutation", "cpu", "verdict", "speed", "vector-targets"],
+    ids=["compare", "perf", "throughput", "mutation", "cpu", "verdict", "speed", "vector-targets", "budgets"],
 )
 def test_readme_section_is_the_generated_one(begin: str, end: str, block: str) -> None:
     """README.md between each pair of markers equals scripts/update_readme.py's block from the generated docs."""
