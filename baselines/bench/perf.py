@@ -592,9 +592,13 @@ def run(
     results = measure(repeats, steps, resets, rss_cycles, vector_sizes=vector_sizes, ppo_envs=ppo_envs, against=against)
     (out / "perf.json").write_text(json.dumps(results, indent=2) + "\n")
     text = report(results)
-    settings = (("repeats", repeats, REPEATS), ("steps", steps, STEPS), ("resets", resets, RESETS))
+    settings = (
+        ("repeats", repeats, REPEATS),
+        ("steps", steps, STEPS),
+        ("resets", resets, RESETS),
+        ("rss-cycles", rss_cycles, RSS_CYCLES),
+    )
     command = f"puma-bench perf --out {out}" + "".join(f" --{k} {v}" for k, v, default in settings if v != default)
-    command += f" --rss-cycles {rss_cycles}" if rss_cycles != RSS_CYCLES else ""
     command += f" --against {against}" if against is not None else ""
     (out / "perf.md").write_text(f"# puma-bench perf\n\nMade by `{command}`.\n\n{text}\n")
     return text

@@ -316,6 +316,15 @@ class Student:
         """Set the actor's weights in place (the student's policy follows)."""
         self.model.policy.actor.load_state_dict(state)
 
+    def training_state(self) -> dict[str, Any]:
+        """What a fit carries from one round to the next: Adam's state and the batch RNG's (JSON text)."""
+        return {"optimizer": self._optimizer.state_dict(), "rng": json.dumps(self._rng.bit_generator.state)}
+
+    def restore_training(self, optimizer: dict[str, Any], rng: dict[str, Any]) -> None:
+        """Continue from a :meth:`training_state` (its RNG state decoded)."""
+        self._optimizer.load_state_dict(optimizer)
+        self._rng.bit_generator.state = rng
+
     def _actor_parameters(self) -> list[Any]:
         actor = self.model.policy.actor
         return [*actor.latent_pi.parameters(), *actor.mu.parameters()]
@@ -402,11 +411,10 @@ def train_student(config: ImitationConfig, out: Path, log: Callable[[str], None]
         log(f"imitate: round {r}, {diverged}, {len(data)} samples, loss {loss:.3g}")
     env.close()
     elapsed = wall_before + time.monotonic() - started
-    _write_student(config, out, student, history, len(data), elapsed)
+    manifest = _write_student(config, out, student, history, len(data), elapsed)
     (out / CHECKPOINT).unlink()
-    env_steps = sum(int(h.get("steps", 0)) for h in history)
-    rms = json.loads((out / MANIFEST).read_text())["validation"]["rms_error"]
-    log(f"imitate: {out} done in {elapsed:.0f} s: {env_steps} env steps, validation RMS {rms}")
+    steps, rms = manifest["total_timesteps"], manifest["validation"]["rms_error"]
+    log(f"imitate: {out} done in {elapsed:.0f} s: {steps} env steps, validation RMS {rms}")
     return out
 
 
@@ -452,8 +460,7 @@ def _resume(
             f" numerics or another code version); delete {CHECKPOINT} to start the run again"
         )
     student.load_actor(actors[-1])
-    student._optimizer.load_state_dict(saved["optimizer"])
-    student._rng.bit_generator.state = saved["rng"]
+    student.restore_training(saved["optimizer"], saved["rng"])
     history[:] = saved["history"]
     return student, list(actors), list(digests), float(saved["wall_seconds"])
 
@@ -485,8 +492,7 @@ def write_checkpoint(
         "network_accel": json.dumps(student.network_accel.tolist()),
         "normalization": json.dumps(student.normalizer.to_json()),
         "actors": list(actors),
-        "optimizer": student._optimizer.state_dict(),
-        "rng": json.dumps(student._rng.bit_generator.state),
+        **student.training_state(),
     }
     partial = path.with_name(path.name + ".partial")
     torch.save(state, partial)
@@ -529,8 +535,12 @@ def _write_student(
     history: Sequence[dict[str, Any]],
     samples: int,
     elapsed: float,
-) -> None:
-    """model.zip and manifest.json for the trained student, its validation and its training curve."""
+) -> dict[str, Any]:
+    """model.zip and manifest.json for the trained student, its validation and its training curve.
+
+    Returns:
+        The manifest as written.
+    """
     from baselines.learning.train import validate
 
     student.model.save(out / MODEL_ZIP)
@@ -564,6 +574,7 @@ def _write_student(
     manifest["validation"] = validate(load_policy(out), pairs)
     write_json(out / MANIFEST, manifest)
     plot_rounds(out, history)
+    return manifest
 
 
 def plot_rounds(directory: Path, history: Sequence[dict[str, Any]]) -> None:
@@ -633,8 +644,6 @@ def main(argv: Sequence[str]) -> int:
         config = ImitationConfig(**values)
     except ValueError as exc:
         parser.error(str(exc))
-    if (args.out / MANIFEST).exists():
-        parser.error(f"{args.out} already holds a model; choose another --out")
     try:
         train_student(config, args.out)
     except ValueError as exc:
