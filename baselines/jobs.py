@@ -11,14 +11,13 @@ finished keys on a rerun.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import hashlib
 import json
 import multiprocessing
 import os
 import re
 import shutil
-from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,6 +26,7 @@ from typing import Any
 import numpy as np
 
 import puma_envs
+from baselines.code_digest import record_code_digest
 from baselines.evaluate import EpisodeRecord, run_episode
 from baselines.learning.learned import read_manifest, training_budget
 from baselines.metrics import episode_metrics
@@ -46,55 +46,6 @@ TRACE_DECIMATION = 5
 
 def _canonical(data: Any) -> str:
     return json.dumps(data, sort_keys=True, separators=(",", ":"), allow_nan=False)
-
-
-RECORD_CODE = (
-    "puma_envs",
-    "controllers",
-    "baselines/evaluate.py",
-    "baselines/metrics.py",
-    "baselines/jobs.py",
-    "baselines/results.py",
-    "baselines/sources.py",
-    "baselines/learning/learned.py",
-    "baselines/learning/stack.py",
-    "baselines/learning/external.py",
-    "baselines/learning/exported.py",
-)
-"""What computes a job's record, relative to the repository root: the env, the controllers,
-the evaluator, the metrics, the job runner, its result type, the policy sources, the model loader
-and its fixed-order network (a package means all its ``.py`` files and the URDF asset)."""
-
-
-def source_digest(root: Path, parts: Sequence[str] = RECORD_CODE) -> str:
-    """SHA-256 (16 hex digits) of the named source files under ``root``, by relative path and content.
-
-    A copy of the same tree elsewhere gives the same digest; any changed byte, or
-    an added or removed file, gives another.
-
-    Raises:
-        ValueError: If a named part is missing.
-    """
-    files: list[Path] = []
-    for part in parts:
-        path = root / part
-        if path.is_dir():
-            files += sorted(p for p in path.rglob("*") if p.suffix in (".py", ".urdf") and "__pycache__" not in p.parts)
-        elif path.is_file():
-            files.append(path)
-        else:
-            raise ValueError(f"{path}: part of the record code {list(parts)} is missing")
-    digest = hashlib.sha256()
-    for path in files:
-        digest.update(path.relative_to(root).as_posix().encode() + b"\0")
-        digest.update(hashlib.sha256(path.read_bytes()).digest())
-    return digest.hexdigest()[:16]
-
-
-@functools.lru_cache(maxsize=1)
-def record_code_digest() -> str:
-    """:func:`source_digest` of this installation (computed once per process)."""
-    return source_digest(Path(__file__).resolve().parent.parent)
 
 
 def configuration_key(manifest: Mapping[str, Any]) -> str:
@@ -127,6 +78,8 @@ class PolicySpec:
             configuration are reported together over their seeds.
         configuration_key: For a model, a hash of its manifest's configuration without the seed.
         residual_on: For a residual model, its classical base law (reports compare it with that law).
+        residual_budget: For a residual trained with an error budget (rad), that budget: on the nominal arm
+            the residual moves the error by at most about this much, whatever the network does.
         budget: For a model, its policy period and training cost
             (:func:`~baselines.learning.learned.training_budget`), as sorted pairs.
     """
@@ -136,6 +89,7 @@ class PolicySpec:
     configuration: str = ""
     configuration_key: str = ""
     residual_on: str = ""
+    residual_budget: float = 0.0
     budget: tuple[tuple[str, Any], ...] = ()
 
     def __post_init__(self) -> None:
@@ -195,6 +149,7 @@ class PolicySpec:
             configuration=re.sub(r"-s\d+$", "", path.name),
             configuration_key=configuration_key(manifest),
             residual_on=str(manifest.get("stack", {}).get("residual_on") or ""),
+            residual_budget=float(manifest.get("config", {}).get("residual_budget") or 0.0),
             budget=tuple(sorted(training_budget(manifest).items())),
         )
 
@@ -228,13 +183,16 @@ class Job:
         # never reuses an old result.
         return {
             "policy": {
-                "name": self.policy.name,
+                # The directory's (or file's) name, never its path: the same model in another
+                # checkout has the same job, and its content enters the key by its hash.
+                "name": self.policy.source.recorded_name,
                 "label": self.policy.label,
                 "sha256": self.policy.model_sha256,
                 # Only when set, so the keys of plain controllers' jobs stay what they were.
                 **({"options": dict(self.policy.options)} if self.policy.options else {}),
                 **({"configuration": self.policy.configuration} if self.policy.configuration else {}),
                 **({"residual_on": self.policy.residual_on} if self.policy.residual_on else {}),
+                **({"residual_budget": self.policy.residual_budget} if self.policy.residual_budget else {}),
                 **({"kind": self.policy.source.recorded_kind} if self.policy.source.recorded_kind else {}),
                 **({"budget": dict(self.policy.budget)} if self.policy.budget else {}),
             },

@@ -70,6 +70,11 @@ class PolicySource(ABC):
         """The policy's name in tables when none is given."""
         return self.name
 
+    @property
+    def recorded_name(self) -> str:
+        """What a job's record and key call the policy: what it names, never where it lies on this machine."""
+        return self.name
+
     def digest(self) -> str:
         """A content hash of what the source names ("" for a registered law, which the code digest covers)."""
         return ""
@@ -158,6 +163,10 @@ class ModelSource(PolicySource):
     def default_label(self) -> str:
         return Path(self.path).name
 
+    @property
+    def recorded_name(self) -> str:
+        return Path(self.path).name
+
     def digest(self) -> str:
         return self.sha256
 
@@ -190,6 +199,10 @@ class _SavedRun(PolicySource):
     @property
     def default_label(self) -> str:
         return Path(self.path).name.removesuffix(".zip")
+
+    @property
+    def recorded_name(self) -> str:
+        return Path(self.path).name
 
     def digest(self) -> str:
         return self.sha256

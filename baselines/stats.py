@@ -45,6 +45,23 @@ def iqm(scores: np.ndarray) -> float:
     return float(np.mean(x[cut : x.size - cut]))
 
 
+def _score_matrix(scores: np.ndarray, reps: int, confidence: float) -> np.ndarray:
+    """``scores`` as a float (runs, tasks) matrix, the bootstrap's settings checked."""
+    x = np.asarray(scores, dtype=float)
+    if x.ndim != 2 or x.size == 0:
+        raise ValueError(f"scores must be a non-empty (runs, tasks) matrix, got shape {x.shape}")
+    if not 0.0 < confidence < 1.0 or reps < 1:
+        raise ValueError(f"need 0 < confidence < 1 and reps >= 1, got {confidence}, {reps}")
+    return x
+
+
+def _percentiles(values: Sequence[float], confidence: float) -> tuple[float, float]:
+    """The equal-tailed percentile interval of bootstrap replicates."""
+    tail = 100.0 * (1.0 - confidence) / 2.0
+    low, high = np.percentile(np.asarray(values, dtype=float), [tail, 100.0 - tail])
+    return float(low), float(high)
+
+
 def stratified_bootstrap_ci(
     scores: np.ndarray,
     rng: np.random.Generator,
@@ -64,18 +81,42 @@ def stratified_bootstrap_ci(
     Returns:
         (low, high). With one run there is nothing to resample and the interval is the point.
     """
-    x = np.asarray(scores, dtype=float)
-    if x.ndim != 2 or x.size == 0:
-        raise ValueError(f"scores must be a non-empty (runs, tasks) matrix, got shape {x.shape}")
-    if not 0.0 < confidence < 1.0 or reps < 1:
-        raise ValueError(f"need 0 < confidence < 1 and reps >= 1, got {confidence}, {reps}")
+    x = _score_matrix(scores, reps, confidence)
     runs, tasks = x.shape
     picks = rng.integers(0, runs, size=(reps, runs, tasks))
     columns = np.arange(tasks)[None, None, :]
-    values = np.array([statistic(x[picks[k], columns[0]]) for k in range(reps)])
-    tail = 100.0 * (1.0 - confidence) / 2.0
-    low, high = np.percentile(values, [tail, 100.0 - tail])
-    return float(low), float(high)
+    return _percentiles([statistic(x[picks[k], columns[0]]) for k in range(reps)], confidence)
+
+
+def episode_and_seed_bootstrap_ci(
+    scores: np.ndarray,
+    rng: np.random.Generator,
+    statistic: Callable[[np.ndarray], float] = iqm,
+    reps: int = BOOTSTRAP_REPS,
+    confidence: float = CONFIDENCE,
+) -> tuple[float, float]:
+    """Percentile confidence interval of ``statistic`` resampling the tasks, then the runs within each drawn task.
+
+    :func:`stratified_bootstrap_ci` holds the tasks fixed: its interval is about these
+    20 episodes. The held-out episodes are themselves draws from a scenario
+    distribution, so this two-stage bootstrap also draws the tasks with replacement:
+    its interval is about the distribution, and it is wider when episodes differ.
+
+    Args:
+        scores: Errors, shape (runs, tasks).
+        rng: The generator the resampling draws from.
+        statistic: Maps a (runs, tasks) matrix to a number.
+        reps: Bootstrap replicates (>= 1).
+        confidence: In (0, 1).
+
+    Returns:
+        (low, high).
+    """
+    x = _score_matrix(scores, reps, confidence)
+    runs, tasks = x.shape
+    columns = rng.integers(0, tasks, size=(reps, 1, tasks))
+    picks = rng.integers(0, runs, size=(reps, runs, tasks))
+    return _percentiles([statistic(x[picks[k], columns[k]]) for k in range(reps)], confidence)
 
 
 def probability_of_improvement(x: np.ndarray, y: np.ndarray) -> float:

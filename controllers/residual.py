@@ -29,6 +29,11 @@ from puma_envs.model import RigidBodyModel
 from puma_envs.numerics import total
 from puma_envs.spec import per_joint_array
 
+BUDGET_SLACK = 1.02
+"""How far past its error budget a residual may move the nominal arm's error (x the budget): the bound
+|e| <= max|a| / K_P is for the continuous loop; the 1 ms discretization and ``dob-ctc``'s observer
+coupling add up to 2 % (a bang-bang residual at full authority, ``tests/test_residual.py``)."""
+
 DEFAULT_RESIDUAL_FRACTION = 0.25
 """Default residual bound as a fraction of :data:`~puma_envs.constants.PEAK_TORQUES`
 (torque mode) or of the acceleration that torque gives each joint alone at the

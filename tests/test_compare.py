@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 
 import puma_envs
-from baselines.bench.compare import ENV_ID, comparison_jobs, report
+from baselines.bench.compare import ENV_ID, comparison_jobs
+from baselines.bench.pages import report
 from baselines.jobs import PolicySpec, ResultsFile, make_job, run_jobs
-from baselines.results import EpisodeResult
 from baselines.sources import ModelSource
 from tests.conftest import episode_result
 
@@ -178,14 +178,14 @@ def _manifest_dir(root: Path, name: str, seed: int, net: list[int]) -> Path:
 
 def test_seeds_of_one_configuration_are_grouped_and_a_mismatch_is_refused(tmp_path: Path) -> None:
     """x-s0 and x-s1 with equal settings form configuration x; a different setting under one name is an error."""
-    from baselines.bench.compare import configurations
+    from baselines.bench.records import RecordSet
 
     same = [_manifest_dir(tmp_path, f"x-s{s}", s, [64, 64]) for s in (0, 1)]
     jobs = comparison_jobs(same, ["paper"])
     labels = {j.policy.label: j.policy.configuration for j in jobs if isinstance(j.policy.source, ModelSource)}
     assert labels == {"x-s0": "x", "x-s1": "x"}
     records = [episode_result(j.policy.label, j.scenario, j.seed, j.to_json()["policy"], 0.0) for j in jobs]
-    assert configurations(records) == {"x": ["x-s0", "x-s1"]}
+    assert RecordSet(records).configurations["x"].labels == ("x-s0", "x-s1")
     other = _manifest_dir(tmp_path, "x-s2", 2, [256, 256])
     with pytest.raises(ValueError, match="only the seed may differ"):
         comparison_jobs([*same, other], ["paper"])
@@ -193,47 +193,29 @@ def test_seeds_of_one_configuration_are_grouped_and_a_mismatch_is_refused(tmp_pa
 
 def test_the_seed_table_is_computed_from_the_records() -> None:
     """The IQM and P(improvement) columns equal baselines.stats on the records' score matrices."""
-    from baselines.bench.compare import score_matrix, seeds_table
-    from baselines.stats import iqm, probability_of_improvement
+    from baselines.bench.pages import seeds_table
+    from baselines.bench.records import RecordSet
+    from baselines.stats import episode_and_seed_bootstrap_ci, iqm, probability_of_improvement, stratified_bootstrap_ci
 
     pairs = puma_envs.evaluation_suite("robustness")
     rng = np.random.default_rng(5)
     records = []
-    for policy, config, scale in (("ctc", "", 1.0), ("m-s0", "m", 0.5), ("m-s1", "m", 2.0)):
+    for policy, config, scale in (("ctc", "", 1.0), ("m-s0", "m", 0.5), ("m-s1", "m", 2.0), ("m-s2", "m", 1.0)):
         for scenario, seed in pairs:
-            spec = {"name": policy, **({"configuration": config} if config else {})}
+            spec = {"name": policy, **({"configuration": config, "budget": {"method": "sac"}} if config else {})}
             records.append(episode_result(policy, scenario, seed, spec, float(scale * rng.uniform(0.5, 1.5))))
-    text = seeds_table(records, "robustness")
-    scores = score_matrix(records, ["m-s0", "m-s1"], "robustness")
-    assert f"{iqm(scores):.3g} [" in text
-    assert f"| {probability_of_improvement(scores, score_matrix(records, ['ctc'], 'robustness')):.2f} |" in text
+    indexed = RecordSet(records)
+    text = seeds_table(indexed, "robustness")
+    scores = indexed.scores(["m-s0", "m-s1", "m-s2"], "robustness")
+    seeds = stratified_bootstrap_ci(scores, np.random.default_rng(0))
+    both = episode_and_seed_bootstrap_ci(scores, np.random.default_rng(0))
+    assert f"| {iqm(scores):.3g} | [{seeds[0]:.3g}, {seeds[1]:.3g}] | [{both[0]:.3g}, {both[1]:.3g}] |" in text
+    assert f"| {probability_of_improvement(scores, indexed.scores(['ctc'], 'robustness')):.2f} |" in text
 
 
-def test_a_changed_controller_or_env_invalidates_old_records(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """The record-code digest is the tree's: a copy keeps it, an edited controller or env file changes it,
-    and a job whose digest changed is run again instead of reusing its old record."""
-    import shutil
-
+def test_a_changed_code_digest_invalidates_old_records(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A job whose record-code digest changed (tests/test_code_digest.py) is run again instead of reusing its record."""
     import baselines.jobs as jobs_module
-    from baselines.jobs import RECORD_CODE, source_digest
-
-    root = Path(__file__).resolve().parent.parent
-    copy = tmp_path / "tree"
-    for part in RECORD_CODE:
-        src, dst = root / part, copy / part
-        if src.is_dir():
-            shutil.copytree(src, dst, ignore=shutil.ignore_patterns("__pycache__"))
-        else:
-            dst.parent.mkdir(parents=True, exist_ok=True)
-            shutil.copyfile(src, dst)
-    assert source_digest(copy) == source_digest(root)
-    for edited in ("controllers/ctc.py", "puma_envs/env.py"):
-        path = copy / edited
-        original = path.read_bytes()
-        path.write_bytes(original + b"\n# a change\n")
-        assert source_digest(copy) != source_digest(root)
-        path.write_bytes(original)
-    assert source_digest(copy) == source_digest(root)
 
     job = make_job(PolicySpec.classical("ctc"), "paper-tracking", 0)
     results = ResultsFile(tmp_path / "r.jsonl")
@@ -244,129 +226,3 @@ def test_a_changed_controller_or_env_invalidates_old_records(tmp_path: Path, mon
     assert old_key in results and rerun.key != old_key and rerun.key not in results
     run_jobs([rerun], results, progress=False)
     assert len(results.records) == 2
-
-
-def _verdict_records(residual_scale: float, seeds: int) -> list[EpisodeResult]:
-    """Synthetic records: classical laws and a residual configuration on robustness, generalization and paper."""
-    rng = np.random.default_rng(3)
-    policies = [("dob-ctc", "", "", 1.0), ("ctc", "", "", 50.0), ("ctc-paper", "", "", 5.0)]
-    policies += [(f"r-s{s}", "r", "dob-ctc", residual_scale) for s in range(seeds)]
-    policies += [("p-s0", "p", "", 40.0)]
-    records = []
-    for policy, config, base, scale in policies:
-        spec = {"name": policy, **({"configuration": config} if config else {})}
-        spec.update({"residual_on": base} if base else {})
-        pairs = [*puma_envs.evaluation_suite("robustness"), *puma_envs.evaluation_suite("generalization")]
-        for scenario, seed in [*pairs, ("paper-tracking", 0)]:
-            err = float(scale * rng.uniform(0.9, 1.1)) * 1e-3
-            records.append(episode_result(policy, scenario, seed, spec, err, overall_max_error=2 * err))
-    return records
-
-
-@pytest.mark.parametrize(("scale", "seeds", "verdict"), [(0.5, 3, "met"), (0.9, 3, "not met"), (0.5, 2, None)])
-def test_the_learning_verdict_is_computed_per_configuration(scale: float, seeds: int, verdict: str | None) -> None:
-    """0.5x the best classical law with 3 seeds meets the robustness target, 0.9x does not, 2 seeds are not judged."""
-    from baselines.bench.compare import learning_verdict, render_verdict
-
-    text = render_verdict(learning_verdict(_verdict_records(scale, seeds)))
-    robust = [line for line in text.splitlines() if line.startswith("- Robustness target")]
-    if verdict is None:
-        assert not robust and "No configuration with 3+ seeds" in text
-    else:
-        assert robust and robust[0].endswith(f"**{verdict}**.")
-        assert "Nominal target, every seed of `r`" in text and "base law `dob-ctc`" in text
-    pure = next(line for line in text.splitlines() if line.startswith("- Pure learner,"))
-    # One seed is listed, never judged: the pure target needs 3+.
-    assert pure.startswith("- Pure learner, best configuration `p` (1 seed(s), 1 ms, target needs 3+)")
-    assert pure.endswith("**not met**.")
-
-
-def _pure_records(scale: float, ctc_scale: float = 1.0) -> list[EpisodeResult]:
-    """Synthetic records: ctc at 1 and 10 ms and a three-seed pure learner acting every 10 ms."""
-    rng = np.random.default_rng(4)
-    pairs = [*puma_envs.evaluation_suite("robustness"), *puma_envs.evaluation_suite("generalization")]
-    budget = {"period_ms": 10.0, "env_steps": 57600.0, "wall_seconds": 120.0, "method": "DAgger from ctc"}
-    records = []
-    for policy, spec, factor in (
-        ("ctc", {"name": "ctc"}, 0.5 * ctc_scale),
-        ("ctc@10ms", {"name": "ctc"}, ctc_scale),
-        *[(f"p-s{s}", {"name": f"p-s{s}", "configuration": "p", "budget": budget}, scale) for s in range(3)],
-    ):
-        for scenario, seed in pairs:
-            records.append(episode_result(policy, scenario, seed, spec, float(factor * rng.uniform(0.95, 1.05))))
-    return records
-
-
-@pytest.mark.parametrize(("scale", "met", "stretch"), [(0.4, True, True), (0.8, True, False), (1.5, False, False)])
-def test_a_pure_learner_is_judged_against_ctc_at_its_own_period(scale: float, met: bool, stretch: bool) -> None:
-    """A 10 ms pure learner meets its target at or below ctc@10ms's median, its stretch at half of it."""
-    from baselines.bench.compare import learning_verdict, render_verdict
-
-    verdict = learning_verdict(_pure_records(scale))
-    assert verdict is not None and verdict.pure_best == "p"
-    assert (verdict.pure_met, verdict.pure_stretch) == (met, stretch)
-    text = render_verdict(verdict)
-    assert "against `ctc@10ms`'s" in text and "| 10 | 57.6k, 2 min |" in text
-    assert "| p | DAgger from ctc |" in text
-
-
-def _period_records(configs: dict[str, tuple[str, str, float]]) -> list[EpisodeResult]:
-    """Synthetic records: dob-ctc and ctc at 1 ms, ctc@10ms, and 3-seed 10 ms configurations.
-
-    ``configs`` maps a configuration to (training method, residual base or "", its error scale).
-    """
-    rng = np.random.default_rng(5)
-    pairs = [*puma_envs.evaluation_suite("robustness"), *puma_envs.evaluation_suite("generalization")]
-    policies: list[tuple[str, dict[str, object], float]] = [
-        ("dob-ctc", {"name": "dob-ctc"}, 0.01),
-        ("ctc", {"name": "ctc"}, 1.0),
-        ("ctc@10ms", {"name": "ctc"}, 1.0),
-    ]
-    for config, (method, base, scale) in configs.items():
-        budget = {"period_ms": 10.0, "env_steps": 1e5, "wall_seconds": 600.0, "method": method}
-        for s in range(3):
-            spec = {"name": f"{config}-s{s}", "configuration": config, "budget": budget}
-            policies.append((f"{config}-s{s}", {**spec, **({"residual_on": base} if base else {})}, scale))
-    return [
-        episode_result(policy, scenario, seed, spec, float(factor * rng.uniform(0.95, 1.05)))
-        for policy, spec, factor in policies
-        for scenario, seed in pairs
-    ]
-
-
-@pytest.mark.parametrize(("scratch_scale", "met"), [(0.9, True), (1.2, False)])
-def test_the_moonshot_is_judged_on_learners_trained_from_scratch_only(scratch_scale: float, met: bool) -> None:
-    """Only an RL-from-scratch configuration can meet the moonshot; imitation and RL from a student are not it."""
-    from baselines.bench.compare import learning_verdict, render_verdict
-
-    configs = {
-        "dagger": ("DAgger from ctc", "", 0.5),
-        "tuned": ("sac from a student (DAgger from ctc)", "", 0.6),
-        "scratch": ("ppo", "", scratch_scale),
-    }
-    verdict = learning_verdict(_period_records(configs))
-    assert verdict is not None and verdict.pure_best == "dagger" and verdict.pure_met
-    assert (verdict.scratch_best, verdict.scratch_met) == ("scratch", met)
-    line = next(x for x in render_verdict(verdict).splitlines() if x.startswith("- Moonshot"))
-    assert "`scratch` (ppo, 3 seed(s), 10 ms)" in line and "against `ctc@10ms`'s" in line
-    assert line.endswith(f"**{'met' if met else 'not met'}**.")
-    without = learning_verdict(_period_records({k: v for k, v in configs.items() if k != "scratch"}))
-    assert without is not None and without.scratch_best is None
-    assert "- Moonshot" not in render_verdict(without)
-
-
-@pytest.mark.parametrize(("scale", "met"), [(0.5, True), (0.8, False)])
-def test_a_residual_is_also_judged_against_the_best_law_at_its_own_period(scale: float, met: bool) -> None:
-    """A 10 ms residual is held to 0.7x ctc@10ms there, beside 0.7x dob-ctc at 1 ms (which it misses here)."""
-    from baselines.bench.compare import learning_verdict, render_verdict
-
-    verdict = learning_verdict(_period_records({"res": ("sac", "dob-ctc", scale)}))
-    assert verdict is not None and verdict.robust_best == "res" and not verdict.robust_met
-    assert verdict.residual_best == "res" and verdict.residual_at_period is not None
-    law, median, ok = verdict.residual_at_period
-    assert law == "ctc@10ms" and 0.95 <= median <= 1.05 and ok is met
-    line = next(x for x in render_verdict(verdict).splitlines() if x.startswith("- Residual target at"))
-    assert "the best classical law run at 10 ms" in line and line.endswith(f"**{'met' if met else 'not met'}**.")
-    # A pure learner is not a residual: no such line.
-    pure = learning_verdict(_period_records({"p": ("DAgger from ctc", "", 0.5)}))
-    assert pure is not None and pure.residual_best is None

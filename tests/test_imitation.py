@@ -74,6 +74,28 @@ def test_a_killed_run_resumes_to_the_model_an_uninterrupted_run_writes(tmp_path:
     mine, theirs = (json.loads((d / "manifest.json").read_text()) for d in (resumed, whole))
     assert mine["imitation"]["history"] == theirs["imitation"]["history"]
     assert mine["validation"]["returns"] == theirs["validation"]["returns"]
+    assert mine["sha256"] == theirs["sha256"] and mine["content_sha256"] == theirs["content_sha256"]
+
+
+def test_a_model_zip_has_the_same_bytes_whenever_it_is_written(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The same weights saved a day apart give the same model.zip bytes: no member carries the wall clock."""
+    import time
+    import zipfile
+
+    from stable_baselines3 import SAC
+
+    from baselines.learning.artifacts import ZIP_EPOCH, save_model
+
+    model = SAC("MlpPolicy", "Pendulum-v1", policy_kwargs={"net_arch": [8]}, seed=0, device="cpu")
+    save_model(model, tmp_path / "now.zip")
+    later = time.time() + 86400.0
+    monkeypatch.setattr(time, "time", lambda: later)
+    save_model(model, tmp_path / "tomorrow.zip")
+    assert (tmp_path / "now.zip").read_bytes() == (tmp_path / "tomorrow.zip").read_bytes()
+    with zipfile.ZipFile(tmp_path / "now.zip") as archive:
+        assert {info.date_time for info in archive.infolist()} == {ZIP_EPOCH}
+        assert archive.namelist()[0] == "data"  # SB3's own member order is kept
+    assert SAC.load(tmp_path / "now.zip", device="cpu").policy.state_dict().keys() == model.policy.state_dict().keys()
 
 
 def test_a_checkpoint_of_another_config_or_that_replays_differently_is_refused(tmp_path: Path) -> None:
@@ -184,6 +206,7 @@ def test_a_models_budget_is_read_from_its_manifest() -> None:
     assert training_budget(student) == {
         "period_ms": 10.0,
         "method": "DAgger from ctc",
+        "training": "imitation",
         "env_steps": 500.0,
         "wall_seconds": 60.0,
     }
@@ -193,10 +216,12 @@ def test_a_models_budget_is_read_from_its_manifest() -> None:
     assert training_budget(resumed)["wall_seconds"] == 10.0 + 5.0  # 1000 -> 1010, then 1015 -> 1020
     older = training_budget(run)  # no invocations: the validations' span, scaled to all the steps
     assert older["wall_seconds"] == 20.0 and older["wall_estimated"] == 1.0
+    assert older["training"] == "rl-from-scratch"
     tuned = {**resumed, "config": {"init_from": "s"}, "student_budget": training_budget(student)}
     assert training_budget(tuned) == {
         "period_ms": 10.0,
         "method": "sac from a student (DAgger from ctc)",
+        "training": "rl-from-student",
         "env_steps": 700.0,
         "wall_seconds": 75.0,
     }

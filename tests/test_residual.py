@@ -8,7 +8,7 @@ import pytest
 
 from controllers.policy import ControllerPolicy
 from controllers.registry import make_policy
-from controllers.residual import ResidualAction, residual_scale
+from controllers.residual import BUDGET_SLACK, ResidualAction, residual_scale
 from puma_envs.actuation import actuate, applied_acceleration
 from puma_envs.constants import N_JOINTS, PEAK_TORQUES
 from tests.conftest import make
@@ -265,8 +265,7 @@ def test_a_residual_within_an_error_budget_moves_the_nominal_arm_at_most_that_bu
     alone = _true_errors(env(), lambda: np.zeros(N_JOINTS))
     pushed = _true_errors(env(), lambda: rng.choice([-1.0, 1.0], N_JOINTS))
     moved = np.max(np.abs(pushed - alone), axis=0)
-    # 2 %: the 1 ms discretization and the observer loop's inertia coupling.
-    assert np.all(moved <= 1.02 * budget), moved
+    assert np.all(moved <= BUDGET_SLACK * budget), moved
     assert np.max(moved) > 0.5 * budget  # the bound is nearly reached: the test can fail
 
 

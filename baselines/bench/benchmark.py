@@ -18,7 +18,8 @@ from typing import Any
 import numpy as np
 
 import puma_envs
-from baselines.bench.compare import ENV_ID, SUITES, report, suite_jobs
+from baselines.bench.compare import ENV_ID, SUITES, suite_jobs
+from baselines.bench.pages import report
 from baselines.jobs import Job, PolicySpec, ResultsFile, read_records, run_jobs
 from baselines.lock import exclusive
 from baselines.results import EpisodeResult
@@ -47,9 +48,10 @@ def suite_summary(records: Sequence[EpisodeResult], suite: str) -> dict[str, Any
     """One suite's leaderboard numbers from a policy's records on it.
 
     Returns:
-        ``episodes``, ``diverged``, ``median_rms_error`` (rad), ``iqm_rms_error`` (rad, a
-        diverged episode scoring pi rad) with its 95 % bootstrap ``iqm_ci`` over episodes, and
-        ``max_error`` (rad).
+        ``episodes``, ``diverged``, ``median_rms_error`` and ``iqm_rms_error`` (rad, a diverged
+        episode scoring pi rad) with its 95 % bootstrap ``iqm_ci`` over episodes,
+        ``median_rms_error_truncated`` (rad, a diverged episode's RMS error over the periods before
+        it diverged) and ``max_error`` (rad).
     """
     from baselines.stats import episode_score, iqm, stratified_bootstrap_ci
 
@@ -64,7 +66,8 @@ def suite_summary(records: Sequence[EpisodeResult], suite: str) -> dict[str, Any
     return {
         "episodes": len(rows),
         "diverged": int(sum(bool(r.diverged) for r in rows)),
-        "median_rms_error": float(np.median([r.overall_rms_error for r in rows])),
+        "median_rms_error": float(np.median(scores)),
+        "median_rms_error_truncated": float(np.median([r.overall_rms_error for r in rows])),
         "iqm_rms_error": float(iqm(scores)),
         "iqm_ci": [float(low), float(high)],
         "max_error": float(max(r.overall_max_error for r in rows)),

@@ -256,6 +256,40 @@ def rss_after_cycles(checkpoints: Sequence[int] = (10, 1000), scenario: str = "t
     return out
 
 
+_VECTOR_MEMORY = """
+import gc, json, sys
+from baselines.bench.perf import VECTOR_CASES, _rss_bytes
+from puma_envs.vector import PumaTrackingVectorEnv
+sizes = json.loads(sys.argv[1])
+modes = {"torque": "torque", "outer loop": "outer_loop"}
+gc.collect()
+before = _rss_bytes()
+vectors = [PumaTrackingVectorEnv(n, action_mode=modes[label], scenario="paper-tracking")
+           for label, _, _ in VECTOR_CASES for n in sizes]
+for vector in vectors:
+    vector.reset(seed=0)
+print(json.dumps((_rss_bytes() - before) / sum(v.num_envs for v in vectors) / 2**20))
+"""
+
+
+def vector_memory_per_arm(vector_sizes: Sequence[int]) -> float:
+    """Resident memory (MB) per arm that the native vector envs of :data:`VECTOR_CASES` hold, once reset.
+
+    Measured in a fresh interpreter: in a process that has already built and
+    freed envs, the allocator hands the new arms pages that are resident
+    already, and the difference can read 0.
+    """
+    done = subprocess.run(
+        [sys.executable, "-c", _VECTOR_MEMORY, json.dumps(list(vector_sizes))],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    if done.returncode != 0:
+        raise RuntimeError(f"the vector env memory probe failed:\n{done.stderr[-2000:]}")
+    return float(json.loads(done.stdout.strip().splitlines()[-1]))
+
+
 def _summary(samples: Sequence[float]) -> dict[str, float]:
     return {"median": statistics.median(samples), "min": min(samples), "max": max(samples)}
 
@@ -279,7 +313,7 @@ def step_rates(repeats: int, steps: int, vector_sizes: Sequence[int], log: Calla
     }
     rates: dict[str, list[float]] = {BARE: [], BARE_FALLING: [], **{label: [] for label in envs}, "Reacher-v5": []}
     ratios: dict[str, list[float]] = {label: [] for label in rates if label != BARE}
-    before = _rss_bytes()
+    per_arm = vector_memory_per_arm(vector_sizes)
     vectors = {
         (label, n): PumaTrackingVectorEnv(n, action_mode=_puma(envs[single]).action_mode, scenario="paper-tracking")
         for label, _, single in VECTOR_CASES
@@ -287,8 +321,6 @@ def step_rates(repeats: int, steps: int, vector_sizes: Sequence[int], log: Calla
     }
     for vector in vectors.values():
         vector.reset(seed=0)
-    # What the arms of every vector env hold together, per arm (a PyBullet client, a plant, its tables).
-    per_arm = (_rss_bytes() - before) / sum(n for _, n in vectors) / 2**20
     singles = {label: single for label, _, single in VECTOR_CASES}
     vector_rates: dict[str, dict[str, list[float]]] = {
         f"{label}, N={n}": {"rate": [], "single": [], "bare": [], "reacher": []} for label, n in vectors

@@ -20,9 +20,10 @@ from pathlib import Path
 from typing import Any
 
 import puma_envs
-from baselines.bench.compare import CLASSICAL_ORDER, ENV_ID
+from baselines.bench.compare import ENV_ID
 from baselines.jobs import Job, PolicySpec, ResultsFile, make_job, run_job, run_jobs
 from baselines.report import markdown_table
+from controllers.registry import CONTROLLER_NAMES
 
 
 def suite_jobs(suite: str) -> list[Job]:
@@ -30,7 +31,7 @@ def suite_jobs(suite: str) -> list[Job]:
     return [
         make_job(PolicySpec.classical(name), scenario, seed, ENV_ID)
         for scenario, seed in puma_envs.evaluation_suite(suite)
-        for name in CLASSICAL_ORDER
+        for name in CONTROLLER_NAMES
     ]
 
 

@@ -7,6 +7,7 @@ import os
 import platform
 import shutil
 import subprocess
+import zipfile
 from collections.abc import Callable
 from importlib import metadata
 from pathlib import Path
@@ -50,6 +51,36 @@ def git_commit() -> str:
         return commit.stdout.strip() + ("+dirty" if status.stdout.strip() else "")
     except (OSError, subprocess.SubprocessError):
         return "unknown"
+
+
+ZIP_EPOCH = (1980, 1, 1, 0, 0, 0)
+"""The modification time every member of a written model zip carries: the earliest a zip can hold."""
+
+
+def fixed_zip(path: Path) -> None:
+    """Rewrite a zip with each member's time set to :data:`ZIP_EPOCH`, in the same order, atomically.
+
+    SB3's ``save`` stamps every member with the wall clock, so the same training
+    written in another 2-second window gives other bytes and another manifest
+    hash. Without the stamps the bytes depend on the contents alone.
+    """
+    with zipfile.ZipFile(path) as archive:
+        members = [(info, archive.read(info)) for info in archive.infolist()]
+    tmp = path.with_name(path.name + ".tmp")
+    with zipfile.ZipFile(tmp, "w") as archive:
+        for info, data in members:
+            fixed = zipfile.ZipInfo(info.filename, date_time=ZIP_EPOCH)
+            fixed.compress_type = info.compress_type
+            fixed.external_attr = info.external_attr
+            fixed.create_system = 3  # Unix, whatever machine writes it
+            archive.writestr(fixed, data)
+    os.replace(tmp, path)
+
+
+def save_model(model: Any, path: Path) -> None:
+    """``model.save(path)`` (SB3) with fixed member times (:func:`fixed_zip`): the same weights, the same bytes."""
+    model.save(path)
+    fixed_zip(path)
 
 
 def _class_name(value: Any) -> str:

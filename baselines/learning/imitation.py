@@ -36,7 +36,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from baselines.learning.artifacts import versions, write_json
+from baselines.learning.artifacts import save_model, versions, write_json
 from baselines.learning.config import MAX_TRAIN_SEED, TRAIN_SCENARIO, VALIDATION_SEEDS
 from baselines.learning.learned import (
     MANIFEST,
@@ -543,7 +543,7 @@ def _write_student(
     """
     from baselines.learning.train import validate
 
-    student.model.save(out / MODEL_ZIP)
+    save_model(student.model, out / MODEL_ZIP)
     env_steps = sum(int(h.get("steps", 0)) for h in history)
     manifest = {
         "format": 1,

@@ -188,6 +188,7 @@ def training_budget(manifest: Mapping[str, Any]) -> dict[str, Any]:
 
     Returns:
         ``method`` (how it was trained: ``"DAgger from ctc"``, ``"sac from a student"``, ``"ppo"``),
+        ``training`` (its kind: ``"imitation"``, ``"rl-from-student"`` or ``"rl-from-scratch"``),
         ``period_ms`` (its policy period), ``env_steps`` (policy steps of training: DAgger's episodes for a
         student, plus the student's for a run started from one) and ``wall_seconds`` (from each invocation's
         start to its last validation, or the imitation's own clock; absent when the manifest cannot tell).
@@ -200,10 +201,12 @@ def training_budget(manifest: Mapping[str, Any]) -> dict[str, Any]:
     if imitation is not None:
         method = "BC" if imitation["method"] == "bc" else "DAgger"
         out["method"] = f"{method} from {Path(imitation['expert']).name}"
+        out["training"] = "imitation"
         out["env_steps"] = float(imitation["env_steps"])
         out["wall_seconds"] = float(imitation["wall_seconds"])
         return out
     out["method"] = str(manifest.get("algorithm", ""))
+    out["training"] = "rl-from-scratch"
     out["env_steps"] = float(manifest.get("total_timesteps", 0))
     invocations, history = manifest.get("invocations", []), manifest.get("history", [])
     starts = [float(i["time"]) for i in invocations if "time" in i]
@@ -223,6 +226,7 @@ def training_budget(manifest: Mapping[str, Any]) -> dict[str, Any]:
     student = manifest.get("config", {}).get("init_from")
     if student:
         out["method"] = f"{out['method']} from a student ({manifest.get('student_budget', {}).get('method', '?')})"
+        out["training"] = "rl-from-student"
         before = manifest.get("student_budget", {})
         out["env_steps"] += float(before.get("env_steps", 0.0))
         if "wall_seconds" in out and "wall_seconds" in before:

@@ -29,7 +29,7 @@ import numpy as np
 
 from baselines.evaluate import run_episode
 from baselines.learning.algorithms import actor_from_student, hyperparameters, training_class, zero_initial_actor
-from baselines.learning.artifacts import git_commit, plot_training_curve, swap_in, versions, write_json
+from baselines.learning.artifacts import git_commit, plot_training_curve, save_model, swap_in, versions, write_json
 from baselines.learning.config import (
     TrainConfig,
     add_arguments,
@@ -139,7 +139,7 @@ class Trainer:
         self.state["num_timesteps"] = int(model.num_timesteps)
 
         def write(tmp: Path) -> None:
-            model.save(tmp / MODEL_ZIP)
+            save_model(model, tmp / MODEL_ZIP)
             if hasattr(model, "replay_buffer") and model.replay_buffer is not None:
                 model.save_replay_buffer(tmp / "replay_buffer.pkl")
             venv.save(str(tmp / "vecnormalize.pkl"))
@@ -211,7 +211,7 @@ class Trainer:
 
             def write(tmp: Path) -> None:
                 # The zip and the statistics it needs travel together, whatever is killed when.
-                model.save(tmp / MODEL_ZIP)
+                save_model(model, tmp / MODEL_ZIP)
                 write_json(tmp / BEST_JSON, self.state["best"])
 
             swap_in(self.out, BEST, write)

@@ -1,0 +1,168 @@
+"""The verdict and the tables judge typed rows by one seed rule, one divergence rule and honest references."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+
+import puma_envs
+from baselines.bench.pages import render, render_verdict, seeds_table, suite_table, winners_table
+from baselines.bench.records import RecordSet, row_kind
+from baselines.bench.verdict import Target, learning_verdict
+from baselines.results import EpisodeResult
+from baselines.stats import iqm
+from tests.conftest import episode_result
+
+HELD = ("robustness", "generalization")
+TRAINING = {"imitation": "DAgger from ctc", "rl-from-student": "sac from a student (DAgger from ctc)"}
+TRAINING.update({"rl-from-scratch": "ppo", "residual": "sac"})
+Row = tuple[str, dict[str, Any], float, dict[str, Any]]
+"""(label, job policy spec, error scale (mrad), env kwargs) of one synthetic policy."""
+
+
+def _law(label: str, scale: float, period_ms: int = 1) -> Row:
+    name = label.split("@")[0]
+    return label, {"name": name}, scale, {"action_repeat": period_ms} if period_ms != 1 else {}
+
+
+def _learned(
+    config: str, scale: float, seeds: int = 3, kind: str = "imitation", base: str = "", budget: float = 0.0
+) -> list[Row]:
+    training = {"period_ms": 10.0, "env_steps": 1e5, "wall_seconds": 600.0, "method": TRAINING[kind]}
+    training["training"] = "rl-from-scratch" if kind == "residual" else kind
+    spec = {"configuration": config, "budget": training}
+    spec.update({"residual_on": base} if base else {})
+    spec.update({"residual_budget": budget} if budget else {})
+    return [(f"{config}-s{s}", {"name": f"{config}-s{s}", **spec}, scale, {}) for s in range(seeds)]
+
+
+def _records(rows: list[Row], diverged: frozenset[str] = frozenset()) -> list[EpisodeResult]:
+    """Synthetic records on robustness, generalization and paper-tracking; ``diverged`` labels diverge on
+    half the robustness pairs (their truncated RMS error stays small)."""
+    rng = np.random.default_rng(5)
+    out = []
+    for label, spec, scale, kwargs in rows:
+        pairs = [*puma_envs.evaluation_suite("robustness"), *puma_envs.evaluation_suite("generalization")]
+        for k, (scenario, seed) in enumerate([*pairs, ("paper-tracking", 0)]):
+            error = float(scale * rng.uniform(0.95, 1.05)) * 1e-3
+            gone = label in diverged and scenario == "robustness" and k % 2 == 0
+            job = {"policy": spec, "env_kwargs": kwargs}
+            fields = {"job": job, "overall_max_error": 2 * error, "diverged": gone}
+            out.append(episode_result(label, scenario, seed, spec, error, **fields))
+    return out
+
+
+CLASSICAL = [_law("dob-ctc", 1.0), _law("ctc", 50.0), _law("ctc-paper", 5.0), _law("ctc@10ms", 50.0, 10)]
+
+
+def test_a_law_at_a_longer_period_is_classical_wherever_it_appears() -> None:
+    """ctc@5ms, better than every learner, is the best classical row, never the best learned one."""
+    rows = [*CLASSICAL, _law("ctc@5ms", 0.01, 5), *_learned("student", 2.0)]
+    records = RecordSet(_records(rows))
+    assert records.configurations["ctc@5ms"].kind == "law-at-period"
+    assert row_kind(records.episode("ctc@5ms", "robustness", 1000)) == "law-at-period"  # type: ignore[arg-type]
+    line = next(x for x in winners_table(records).splitlines() if x.startswith("| generalization |"))
+    assert line.startswith("| generalization | `ctc@5ms` |") and "| `student` | 3 |" in line
+
+
+def test_fewer_than_three_seeds_are_listed_never_best_and_get_no_interval() -> None:
+    """A one-seed configuration ten times better is listed with †, has no interval, and is never named best."""
+    rows = [*CLASSICAL, *_learned("one", 0.1, seeds=1), *_learned("three", 0.5)]
+    records = RecordSet(_records(rows))
+    assert "| `three` | 3 |" in winners_table(records) and "`one`" not in winners_table(records)
+    verdict = learning_verdict(records)
+    assert verdict is not None and verdict.targets[0].subject == "three"
+    assert verdict.summaries["one"].ci_seeds is None and verdict.summaries["one"].ci_episodes is None
+    table = render_verdict(records, verdict)
+    row = next(x for x in table.splitlines() if x.startswith("| one † |"))
+    assert "| – | – |" in row
+    one = next(x for x in seeds_table(records, "robustness").splitlines() if x.startswith("| one † | 1 |"))
+    assert "| – | – |" in one
+    only_few = learning_verdict(RecordSet(_records([*CLASSICAL, *_learned("two", 0.1, seeds=2)])))
+    assert only_few is not None and only_few.targets[0].status == "not judged"
+    assert "`two` (2 seeds)" in only_few.targets[0].measured
+
+
+def test_a_diverged_episode_scores_pi_in_every_median_and_iqm() -> None:
+    """Diverging on half the pairs with a small truncated error: the medians and the IQM read pi, the truncated
+    median is shown beside them labelled so."""
+    rows = [*CLASSICAL, *_learned("flails", 0.1), *_learned("steady", 2.0)]
+    records = RecordSet(_records(rows, diverged=frozenset({"flails-s0", "flails-s1", "flails-s2"})))
+    verdict = learning_verdict(records)
+    assert verdict is not None
+    flails = verdict.summaries["flails"]
+    scores = records.scores(flails.config.labels, "robustness")
+    assert np.all(scores[:, ::2] == np.pi) and np.all(scores[:, 1::2] < 1e-3)
+    assert flails.median == float(np.median(scores)) > 1.5 and flails.iqm == iqm(scores) > 1.0
+    assert flails.tracked_median < 1e-3 and flails.diverged == 30
+    table = suite_table(records, "robustness")
+    row = next(x for x in table.splitlines() if x.startswith("| flails-s0 |"))
+    assert "| 10 | 1.57 | 3.14 |" in row  # 10 of 20 diverged: the median is halfway to pi, the worst pi
+    assert verdict.targets[0].subject == "steady"  # the one that never diverged
+
+
+@pytest.mark.parametrize(("scale", "status"), [(0.5, "met"), (1.2, "not met")])
+def test_a_residual_is_judged_against_the_law_that_runs_inside_it(scale: float, status: str) -> None:
+    """A 10 ms residual on dob-ctc is held to dob-ctc at 1 ms, never to the laws acting every 10 ms."""
+    rows = [*CLASSICAL, *_learned("res", scale, kind="residual", base="dob-ctc")]
+    verdict = learning_verdict(RecordSet(_records(rows)))
+    assert verdict is not None
+    target = next(t for t in verdict.targets if t.name.startswith("Residual"))
+    assert target.subject == "res" and target.status == status
+    assert "`dob-ctc` alone, which acts every control period inside it" in target.reference
+    assert not any("ctc@10ms" in t.reference for t in verdict.targets if t.subject == "res")
+    assert "x `dob-ctc` |" in render_verdict(RecordSet(_records(rows)), verdict)
+
+
+@pytest.mark.parametrize(("budget", "status"), [(1e-3, "guaranteed by the budget"), (0.0, "met")])
+def test_a_target_the_error_budget_guarantees_is_printed_as_guaranteed(budget: float, status: str) -> None:
+    """With an error budget the nominal target and stretch hold whatever the network does: not "met"."""
+    rows = [_law("dob-ctc", 1.0), _law("ctc", 50.0), _law("ctc-paper", 5.0)]
+    rows += _learned("res", 1.5, kind="residual", base="dob-ctc", budget=budget)
+    verdict = learning_verdict(RecordSet(_records(rows)))
+    assert verdict is not None
+    nominal = [t for t in verdict.targets if t.name.startswith("Nominal")]
+    assert [t.status for t in nominal] == [status, status]
+
+
+@pytest.mark.parametrize(("scale", "met"), [(0.4, True), (1.5, False)])
+def test_a_pure_learner_is_judged_against_ctc_at_its_own_period(scale: float, met: bool) -> None:
+    """A 10 ms pure learner meets its target at or below ctc@10ms's median, never against ctc at 1 ms."""
+    rows = [_law("dob-ctc", 1.0), _law("ctc", 25.0), _law("ctc-paper", 5.0), _law("ctc@10ms", 50.0, 10)]
+    rows += _learned("p", 50.0 * scale)
+    records = RecordSet(_records(rows))
+    verdict = learning_verdict(records)
+    assert verdict is not None
+    target = next(t for t in verdict.targets if t.name.startswith("Pure learner"))
+    assert target.subject == "p" and target.status == ("met" if met else "not met")
+    assert "`ctc@10ms`" in target.reference
+    assert "| p | imitation | DAgger from ctc |" in render_verdict(records, verdict)
+
+
+@pytest.mark.parametrize(("scratch_scale", "met"), [(40.0, True), (60.0, False)])
+def test_rl_from_scratch_targets_count_learners_trained_from_scratch_only(scratch_scale: float, met: bool) -> None:
+    """Imitation and RL from a student are never the RL-from-scratch target's subject."""
+    rows = [*CLASSICAL, *_learned("dagger", 20.0), *_learned("tuned", 30.0, kind="rl-from-student")]
+    rows += _learned("scratch", scratch_scale, kind="rl-from-scratch")
+    verdict = learning_verdict(RecordSet(_records(rows)))
+    assert verdict is not None
+    scratch = next(t for t in verdict.targets if t.name.startswith("RL from scratch"))
+    assert scratch.subject == "scratch" and scratch.status == ("met" if met else "not met")
+    moon = next(t for t in verdict.targets if t.name.startswith("Moonshot"))
+    assert moon.subject == "scratch" and moon.status == "not met"  # 40x dob-ctc is not below it
+    without = learning_verdict(RecordSet(_records([*CLASSICAL, *_learned("dagger", 20.0)])))
+    assert without is not None and not any(t.name.startswith(("RL from scratch", "Moonshot")) for t in without.targets)
+
+
+def test_every_verdict_line_is_a_target_and_a_status_outside_the_list_is_refused() -> None:
+    """compare.md's verdict lines are the targets' renderings; a target of another status cannot be made."""
+    records = RecordSet(_records([*CLASSICAL, *_learned("res", 0.5, kind="residual", base="dob-ctc")]))
+    verdict = learning_verdict(records)
+    assert verdict is not None
+    lines = [x for x in render(records).split("## Learning verdict", 1)[1].splitlines() if x.startswith("- ")]
+    assert len(lines) == len(verdict.targets)
+    assert all(line.endswith(f"**{t.status}**.") for line, t in zip(lines, verdict.targets, strict=True))
+    with pytest.raises(ValueError, match="allowed"):
+        Target("x", "y", "z", "w", "v", "probably")
