@@ -229,6 +229,77 @@ def paper_block(slug: str, root: Path = ROOT) -> str:
     return "\n".join(lines[start:end]).strip()
 
 
+PAPER_FINDINGS_BEGIN = "<!-- paper-findings:begin (scripts/update_readme.py) -->"
+PAPER_FINDINGS_END = "<!-- paper-findings:end -->"
+
+
+def _paper_episodes(root: Path) -> dict[tuple[str, str, str], list[dict[str, float]]]:
+    """docs/paper/paper.csv per (setting, scenario, controller): one dict per episode, each column's worst
+    joint (NaN where a joint has no value, as a recovery that never came) and ``diverged`` 0 or 1."""
+    import csv
+    import math
+
+    joints: dict[tuple[str, str, str, str], list[dict[str, str]]] = {}
+    with open(root / "docs" / "paper" / "paper.csv", newline="") as f:
+        for row in csv.DictReader(f):
+            joints.setdefault((row["setting"], row["scenario"], row["controller"], row["seed"]), []).append(row)
+    out: dict[tuple[str, str, str], list[dict[str, float]]] = {}
+    for (setting, scenario, law, _), rows in joints.items():
+        episode = {}
+        for column in ("rms_error", "max_error", "peak_torque", "saturation", "recovery_time", "diverged"):
+            values = [float(r[column]) if r[column] != "" else math.nan for r in rows]
+            episode[column] = math.nan if any(v != v for v in values) else max(values)
+        out.setdefault((setting, scenario, law), []).append(episode)
+    return out
+
+
+def paper_findings_block(root: Path = ROOT) -> str:
+    """The paper reproduction's comparisons as sentences, every number computed from docs/paper/paper.csv."""
+    episodes = _paper_episodes(root)
+
+    def one(setting: str, scenario: str, law: str) -> dict[str, float]:
+        return episodes[(setting, scenario, law)][0]
+
+    def fate(setting: str, scenario: str, law: str) -> str:
+        return "diverges" if one(setting, scenario, law)["diverged"] else "does not diverge"
+
+    def recovery(setting: str, law: str) -> str:
+        ms = one(setting, "paper-output-disturbance", law)["recovery_time"] * 1e3
+        return "never" if ms != ms else f"after {ms:.0f} ms"
+
+    pfc, paper = one("ideal", "paper-tracking", "pfc"), one("ideal", "paper-tracking", "ctc-paper")
+    step = {law: one("ideal", "paper-output-disturbance", law) for law in ("pfc", "ctc-paper")}
+    limited = one("peak-torques", "paper-output-disturbance", "ctc-paper")
+    model = {law: one("ideal", "paper-model-error", law)["max_error"] for law in ("pfc-robust", "ctc-paper", "ctc")}
+    real = [one("realistic-arm", "realistic-arm", law)["max_error"] for law in ("pfc-robust", "ctc", "ctc-paper")]
+    suite = {law: episodes[("robustness", "robustness", law)] for law in ("pfc", "pfc-robust", "ctc-paper")}
+    worst = {law: max(e["max_error"] for e in suite[law]) for law in ("pfc-robust", "ctc-paper")}
+    lines = [
+        f"- Tracking on the exact arm (`paper-tracking`, ideal): peak error {pfc['max_error']:.2g} rad for `pfc`"
+        f" against {paper['max_error']:.2g} rad for `ctc-paper` ({paper['max_error'] / pfc['max_error']:.3g}x"
+        f" smaller); peak torque {pfc['peak_torque']:.1f} against {paper['peak_torque']:.1f} N m.",
+        f"- After the +0.2 rad output step (ideal): peak torque {step['pfc']['peak_torque']:.2g} N m for `pfc`"
+        f" against {step['ctc-paper']['peak_torque']:.2g} N m for `ctc-paper`; back within 0.01 rad on every"
+        f" joint {recovery('ideal', 'pfc')} and {recovery('ideal', 'ctc-paper')}.",
+        f"- The same step with the PUMA peak torques: `ctc-paper` saturates up to {limited['saturation']:.0%} of"
+        f" the time and swings to {limited['max_error']:.2g} rad; the paper's `pfc`"
+        f" {fate('peak-torques', 'paper-output-disturbance', 'pfc')}; `pfc-robust` recovers"
+        f" {recovery('peak-torques', 'pfc-robust')}, `ctc` {recovery('peak-torques', 'ctc')}.",
+        f"- `paper-model-error` (ideal): peak error {model['pfc-robust']:.2g} rad for `pfc-robust`,"
+        f" {model['ctc-paper']:.2g} rad for `ctc-paper` and {model['ctc']:.2g} rad for `ctc`; the paper's `pfc`"
+        f" {fate('ideal', 'paper-model-error', 'pfc')} and peaks at"
+        f" {one('ideal', 'paper-model-error', 'pfc')['max_error']:.2g} rad.",
+        f"- `realistic-arm` (paper model, realistic plant): peak errors {min(real):.2g}–{max(real):.2g} rad for"
+        f" `pfc-robust`, `ctc` and `ctc-paper`,"
+        f" {one('realistic-arm', 'realistic-arm', 'dob-ctc')['max_error']:.2g} rad for `dob-ctc`; the paper's"
+        f" `pfc` {fate('realistic-arm', 'realistic-arm', 'pfc')}.",
+        f"- `robustness` (20 seeds, peak torques): the paper's `pfc` diverges in"
+        f" {sum(int(e['diverged']) for e in suite['pfc'])} of {len(suite['pfc'])} episodes; the worst episode of"
+        f" `pfc-robust` peaks at {worst['pfc-robust']:.2g} rad, that of `ctc-paper` at {worst['ctc-paper']:.2g} rad.",
+    ]
+    return "\n".join(lines)
+
+
 def models_table(root: Path = ROOT) -> str:
     """One row per shipped model, read from its manifest."""
     from baselines.learning.learned import training_budget
@@ -309,6 +380,7 @@ def sections() -> list[tuple[str, str, str]]:
         (SPEED_BEGIN, SPEED_END, speed_block()),
         (TARGETS_BEGIN, TARGETS_END, vector_targets_block()),
         (BUDGETS_BEGIN, BUDGETS_END, controller_budgets_block()),
+        (PAPER_FINDINGS_BEGIN, PAPER_FINDINGS_END, paper_findings_block()),
     ]
     out += [(*paper_markers(slug), paper_block(slug)) for slug in PAPER_SECTIONS]
     return out

@@ -97,3 +97,76 @@ def test_the_readme_examples_run() -> None:
     assert blocks
     for block in blocks:
         exec(compile(block, "README.md", "exec"), {})
+
+
+GENERATED = re.compile(r"<!-- ([\w:-]+):begin.*?-->.*?<!-- \1:end -->", re.S)
+"""A block between a pair of scripts/update_readme.py's markers: made from the records, checked elsewhere."""
+
+NUMBER = re.compile(r"(?<![\w.])(\d+\.\d+(?:e-?\d+)?|\d+(?:\.\d+)?e-?\d+)(?=\s?rad(?!/))")
+"""A number given in rad (not rad/s): how a page would quote an error."""
+
+
+def _significant(token: str) -> int:
+    return len(token.split("e")[0].replace(".", "").lstrip("0"))
+
+
+def _quotable_values() -> dict[str, set[float]]:
+    """Per policy label and configuration name: every median, truncated median, IQM and paper-episode error
+    (rad) the comparison's records give it, as a page could quote them."""
+    from baselines.bench.records import RecordSet
+    from baselines.jobs import read_records
+    from baselines.stats import iqm
+
+    found, _ = read_records(ROOT / "docs" / "compare" / "records.jsonl")
+    records = RecordSet(list(found.values()))
+    values: dict[str, set[float]] = {}
+    for config in records.configurations.values():
+        mine: set[float] = set()
+        for suite in puma_envs.EVALUATION_SUITES:
+            rows = records.on(suite)
+            if all(label in rows for label in config.labels):
+                mine.add(records.median(config, suite))
+                mine.add(float(np.median([r.overall_rms_error for label in config.labels for r in rows[label]])))
+                mine.add(iqm(records.scores(config.labels, suite)))
+        for r in records.records:
+            if r.policy in config.labels and r.scenario.startswith("paper"):
+                mine |= {r.overall_rms_error, r.overall_max_error}
+        for name in (config.name, *config.labels):
+            values.setdefault(name, set()).update(v for v in mine if np.isfinite(v) and v > 0)
+    return values
+
+
+def quoted_results(text: str, values: dict[str, set[float]]) -> list[tuple[str, str]]:
+    """(policy, number) for each error in rad outside the generated blocks that equals, to its own
+    significant digits (two or more), a value of a policy named in the same paragraph."""
+    hits = []
+    for paragraph in re.split(r"\n\s*\n", GENERATED.sub("", text)):
+        names = [n for n in values if re.search(rf"(?<![\w-]){re.escape(n)}(?![\w-])", paragraph, flags=re.I)]
+        for token in NUMBER.findall(paragraph) if names else []:
+            digits, x = _significant(token), float(token)
+            if digits < 2:
+                continue
+            hits += [(n, token) for n in names if any(float(f"{v:.{digits}g}") == x for v in values[n])]
+    return hits
+
+
+def test_no_page_quotes_a_comparison_result_it_did_not_generate() -> None:
+    """Outside the generated blocks, no page of README.md and docs/ quotes a policy's median, IQM or paper error."""
+    values = _quotable_values()
+    quoted = {str(path.relative_to(ROOT)): quoted_results(path.read_text(), values) for path in DOCS}
+    assert {path: hits for path, hits in quoted.items() if hits} == {}
+
+
+def test_the_quote_check_finds_a_quoted_median() -> None:
+    """A sentence giving dob-ctc's robustness median is caught, inside a generated block it is not."""
+    values = _quotable_values()
+    from baselines.bench.records import RecordSet
+    from baselines.jobs import read_records
+
+    found, _ = read_records(ROOT / "docs" / "compare" / "records.jsonl")
+    records = RecordSet(list(found.values()))
+    median = records.median(records.law("dob-ctc"), "robustness")
+    sentence = f"On robustness `dob-ctc` reaches {median:.2g} rad."
+    assert quoted_results(sentence, values) == [("dob-ctc", f"{median:.2g}")]
+    block = f"<!-- compare:begin (scripts/update_readme.py) -->\n{sentence}\n<!-- compare:end -->"
+    assert quoted_results(block, values) == []

@@ -31,8 +31,20 @@ def _update_readme() -> ModuleType:
         ("SPEED_BEGIN", "SPEED_END", "speed_block"),  # the README's speed table: docs/perf/perf.json
         ("TARGETS_BEGIN", "TARGETS_END", "vector_targets_block"),  # docs/performance.md: the vector env's targets
         ("BUDGETS_BEGIN", "BUDGETS_END", "controller_budgets_block"),  # docs/performance.md: the laws' step budgets
+        ("PAPER_FINDINGS_BEGIN", "PAPER_FINDINGS_END", "paper_findings_block"),  # docs/results.md: docs/paper's csv
     ],
-    ids=["compare", "perf", "throughput", "mutation", "cpu", "verdict", "speed", "vector-targets", "budgets"],
+    ids=[
+        "compare",
+        "perf",
+        "throughput",
+        "mutation",
+        "cpu",
+        "verdict",
+        "speed",
+        "vector-targets",
+        "budgets",
+        "paper-findings",
+    ],
 )
 def test_readme_section_is_the_generated_one(begin: str, end: str, block: str) -> None:
     """README.md between each pair of markers equals scripts/update_readme.py's block from the generated docs."""
@@ -50,3 +62,19 @@ def test_readme_paper_tables_are_the_generated_ones(slug: str) -> None:
     document, wanted = module.expected(begin, module.paper_block(slug, ROOT), ROOT)
     inside = document.read_text().split(begin, 1)[1].split(end, 1)[0]
     assert inside.strip() == wanted.strip()
+
+
+def test_the_comparison_page_is_what_its_records_render() -> None:
+    """docs/compare/compare.md equals the pages rendered from docs/compare/records.jsonl, in the job order
+    puma-bench compare lists (so no hand edit and no stale page survives; the blocks above copy this page)."""
+    from baselines.bench.compare import comparison_jobs, shipped_models
+    from baselines.bench.pages import render
+    from baselines.bench.records import RecordSet
+    from baselines.jobs import read_records
+
+    found, _ = read_records(ROOT / "docs" / "compare" / "records.jsonl")
+    by_job = {(r.policy, r.scenario, r.seed, tuple(sorted(r.job["env_kwargs"].items()))): r for r in found.values()}
+    jobs = comparison_jobs(shipped_models(ROOT / "models"))
+    ordered = [by_job[(j.policy.label, j.scenario, j.seed, j.env_kwargs)] for j in jobs]
+    assert len(ordered) == len(found)
+    assert render(RecordSet(ordered)) == (ROOT / "docs" / "compare" / "compare.md").read_text()
