@@ -16,9 +16,11 @@ import numpy as np
 
 from controllers.adaptive import ADAPTATION_RATE, ADAPTIVE_OMEGA, AdaptiveComputedTorqueLaw, AdaptiveGains
 from controllers.ctc import TEXTBOOK_OMEGA, sampled_omega
+from controllers.integral import IntegralComputedTorqueLaw, design
 from controllers.observation import ObservationLayout
 from controllers.observer import DOB_OMEGA, DisturbanceObserverLaw, ObserverGains
 from controllers.policy import (
+    AchievableAcceleration,
     ControllerPolicy,
     ctc_paper_policy,
     ctc_policy,
@@ -27,6 +29,7 @@ from controllers.policy import (
     pfc_robust_policy,
 )
 from puma_envs.constants import N_JOINTS
+from puma_envs.model import RigidBodyModel
 
 
 def _layout_mode_nominal(env: Any) -> tuple[ObservationLayout, str, Any]:
@@ -81,6 +84,21 @@ def dob_ctc_policy(
     period = policy_period(env) if period is None else period
     gains = gains or ObserverGains(omega=sampled_omega(DOB_OMEGA, period))
     make = partial(DisturbanceObserverLaw, nominal, period, gains)
+    return ControllerPolicy(make, layout, mode, nominal, name=name, actuator=base.actuator)
+
+
+def ictc_policy(env: Any, name: str = "ictc", period: float | None = None) -> ControllerPolicy:
+    """``ictc``: computed torque with integral action (:mod:`controllers.integral`), designed for ``period``.
+
+    ``period`` (default: the env's policy period) is the law's sample time: its gains are chosen on
+    the loop sampled at that period, over the train scenario's range of inertia.
+    """
+    layout, mode, nominal = _layout_mode_nominal(env)
+    base = getattr(env, "unwrapped", env)
+    gains = design(nominal, policy_period(env) if period is None else period)
+    accel = None if mode == "torque" else np.asarray(base.action_space.high, dtype=float)
+    achievable = AchievableAcceleration(RigidBodyModel(nominal), base.torque_limits, accel)
+    make = partial(IntegralComputedTorqueLaw, gains, achievable)
     return ControllerPolicy(make, layout, mode, nominal, name=name, actuator=base.actuator)
 
 
@@ -157,6 +175,12 @@ CONTROLLERS: dict[str, ControllerEntry] = {
         # nominal arm (generalization, 8 pairs; ctc there: 2e-4); with the bare model and a slower observer it
         # trails ctc at 10 ms (2.5e-4 against 2.0e-4). Not offered at longer periods until it is sound there.
         control_period_only=True,
+    ),
+    "ictc": ControllerEntry(
+        lambda env, period: ictc_policy(env, period=period),
+        "computed torque with integral action, designed at the policy period over the train scenario's inertia range",
+        # Not a residual base: the error-budget bound is derived for a critically damped PD loop.
+        trainable_base=False,
     ),
 }
 """The classical controllers, in the order reports list them."""
