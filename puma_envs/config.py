@@ -82,6 +82,9 @@ MAX_SUBSTEPS = 100
 MAX_CONTROL_DT = 0.1
 """Longest control period (s)."""
 
+MIN_CONTROL_DT = 1e-4
+"""Shortest control period (s), 10 kHz: a shorter one would lay out episodes of millions of periods at reset."""
+
 MAX_PREVIEW = 10_000
 """Farthest preview offset (control periods)."""
 
@@ -215,7 +218,7 @@ class EnvConfig:
 
     Attributes:
         action_mode: One of :data:`ACTION_MODES`.
-        control_dt: Control period (s), in (0, :data:`MAX_CONTROL_DT`].
+        control_dt: Control period (s), in [:data:`MIN_CONTROL_DT`, :data:`MAX_CONTROL_DT`].
         substeps: Physics steps per control period, 1 to :data:`MAX_SUBSTEPS`.
         action_repeat: Control periods per policy action, 1 to :data:`MAX_ACTION_REPEAT`.
         torque_limits: Actuator saturation (N m) per joint, 6 floats, or None (no saturation).
@@ -271,9 +274,11 @@ class EnvConfig:
             raise ValueError("render_mode='human' needs a display (DISPLAY is not set); use 'rgb_array' or None")
         dt = self.control_dt
         if isinstance(dt, bool) or not isinstance(dt, (int, float, np.integer, np.floating)):
-            raise ValueError(f"control_dt must be a number of seconds in (0, {MAX_CONTROL_DT}], got {dt!r}")
-        if not (np.isfinite(dt) and 0.0 < dt <= MAX_CONTROL_DT):
-            raise ValueError(f"control_dt must be in (0, {MAX_CONTROL_DT}] s, got {dt!r}")
+            raise ValueError(
+                f"control_dt must be a number of seconds in [{MIN_CONTROL_DT}, {MAX_CONTROL_DT}], got {dt!r}"
+            )
+        if not (np.isfinite(dt) and MIN_CONTROL_DT <= dt <= MAX_CONTROL_DT):
+            raise ValueError(f"control_dt must be in [{MIN_CONTROL_DT}, {MAX_CONTROL_DT}] s, got {dt!r}")
         substeps = _count("substeps", self.substeps, MAX_SUBSTEPS)
         action_repeat = _count("action_repeat", self.action_repeat, MAX_ACTION_REPEAT)
         preview, extras, weights = (

@@ -117,7 +117,7 @@ class PumaTrackingEnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray], EzPickle):
         action_mode: One of :data:`ACTION_MODES`.
         scenario: A registered scenario name (``puma_envs.list_scenarios()``), a
             path to a scenario ``.json`` file, or a :class:`~puma_envs.scenario.Scenario`.
-        control_dt: Control period (s), in (0, ``_MAX_CONTROL_DT``]; default
+        control_dt: Control period (s), in [``MIN_CONTROL_DT``, ``MAX_CONTROL_DT``] of :mod:`puma_envs.config`; default
             :data:`~puma_envs.constants.CONTROL_DT`. The inner loop (linearize,
             saturate, disturb, simulate) runs once per control period.
         substeps: Physics steps per control period, 1 to ``_MAX_SUBSTEPS``.

@@ -243,19 +243,22 @@ def test_bad_constructor_arguments_raise_value_error_naming_the_allowed_values(
 
 
 def test_counts_and_bounds_accept_their_documented_edges() -> None:
-    """Closed ends are allowed (action_repeat 1000, control_dt 0.1 s, preview 1 and 10000); limits must be > 0."""
-    from puma_envs.config import MAX_ACTION_REPEAT, MAX_CONTROL_DT, MAX_PREVIEW
+    """Closed ends are allowed (action_repeat 1000, control_dt 1e-4 and 0.1 s, preview 1 and 10000); limits > 0."""
+    from puma_envs.config import MAX_ACTION_REPEAT, MAX_CONTROL_DT, MAX_PREVIEW, MIN_CONTROL_DT
     from puma_envs.env import PumaTrackingEnv
 
     PumaTrackingEnv(action_repeat=MAX_ACTION_REPEAT).close()
     PumaTrackingEnv(torque_limits=0.5, accel_limits=0.5).close()
     PumaTrackingEnv(control_dt=MAX_CONTROL_DT).close()
+    PumaTrackingEnv(control_dt=MIN_CONTROL_DT).close()
     PumaTrackingEnv(preview_steps=(1, MAX_PREVIEW)).close()
     for bad in (
         {"torque_limits": 0.0},
         {"accel_limits": 0.0},
         {"action_repeat": MAX_ACTION_REPEAT + 1},
         {"control_dt": MAX_CONTROL_DT * 1.001},
+        {"control_dt": MIN_CONTROL_DT * 0.999},
+        {"control_dt": 4e-30},  # found by tests/test_fuzz.py: reset laid out 1e29 periods
         {"preview_steps": (1, MAX_PREVIEW + 1)},
         {"preview_steps": (10, 10)},  # strictly increasing: a repeat is refused
     ):

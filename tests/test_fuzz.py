@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -11,7 +13,15 @@ from puma_envs.constants import N_JOINTS
 from puma_envs.env import OBSERVATION_EXTRAS, PumaTrackingEnv
 from puma_envs.scenario import Scenario, ScenarioError
 
-FAST = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+FAST = settings(
+    max_examples=40,
+    deadline=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture],
+    # The same examples on every run, so make test passes or fails the same way everywhere; PUMA_FUZZ_RANDOM=1
+    # draws new ones (a random draw found control_dt=4e-30, now refused).
+    derandomize=os.environ.get("PUMA_FUZZ_RANDOM", "") != "1",
+)
+"""40 examples per property, no deadline (the machine's speed must not matter); PUMA_FUZZ_RANDOM=1 draws new ones."""
 
 numbers = st.one_of(
     st.floats(allow_nan=True, allow_infinity=True),
