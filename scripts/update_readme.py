@@ -59,6 +59,8 @@ def generated_block(root: Path = ROOT) -> str:
     figures = [
         "![robustness curves](docs/compare/robustness_curves.png)",
         "",
+        "![learning curves of RL from scratch](docs/compare/learning_curves.png)",
+        "",
         "![tracking error](docs/compare/tracking_error.png)",
     ]
     training = ["### Training curves", ""] + [f"![{p.parent.name}]({p.relative_to(root).as_posix()})" for p in curves]

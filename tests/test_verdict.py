@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -138,7 +139,9 @@ def test_a_pure_learner_is_judged_against_ctc_at_its_own_period(scale: float, me
     target = next(t for t in verdict.targets if t.name.startswith("Pure learner"))
     assert target.subject == "p" and target.status == ("met" if met else "not met")
     assert "`ctc@10ms`" in target.reference
-    assert "| p | imitation | DAgger from ctc |" in render_verdict(records, verdict)
+    table = render_verdict(records, verdict)
+    assert "| p | imitation | DAgger from ctc |" in table
+    assert "| 10 | 100k, 0.278 h, 10 min |" in table  # env steps, steps x 10 ms, wall time
 
 
 @pytest.mark.parametrize(("scratch_scale", "met"), [(40.0, True), (60.0, False)])
@@ -166,3 +169,33 @@ def test_every_verdict_line_is_a_target_and_a_status_outside_the_list_is_refused
     assert all(line.endswith(f"**{t.status}**.") for line, t in zip(lines, verdict.targets, strict=True))
     with pytest.raises(ValueError, match="allowed"):
         Target("x", "y", "z", "w", "v", "probably")
+
+
+def test_learning_curves_pool_the_seeds_of_each_rl_from_scratch_configuration(tmp_path: Path) -> None:
+    """Three seeds of a PPO run form one curve (median and range, steps and simulated seconds); a student and a
+    residual are left out."""
+    import json
+
+    from baselines.bench.pages import learning_curves, plot_learning_curves
+
+    def model(name: str, extra: dict[str, Any], errors: list[float]) -> Path:
+        history = [{"timesteps": 1000 * (k + 1), "mean_rms_error": e, "mean_return": -e} for k, e in enumerate(errors)]
+        manifest = {"algorithm": "ppo", "sha256": name, "stack": {"env_kwargs": {"action_repeat": 10}}}
+        manifest.update({"history": history, "total_timesteps": 1000 * len(errors), **extra})
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "manifest.json").write_text(json.dumps(manifest))
+        return tmp_path / name
+
+    models = [model(f"scratch-s{s}", {}, [1.0 + s, 0.5 + s, 0.2 + s]) for s in range(3)]
+    models.append(
+        model(
+            "student-s0", {"imitation": {"method": "dagger", "expert": "ctc", "env_steps": 1, "wall_seconds": 1}}, [1.0]
+        )
+    )
+    models.append(model("res-s0", {"stack": {"env_kwargs": {"action_repeat": 10}, "residual_on": "dob-ctc"}}, [1.0]))
+    curves = learning_curves(models)
+    assert list(curves) == ["scratch"] and len(curves["scratch"]) == 3
+    steps, errors, period = curves["scratch"][1]
+    assert steps.tolist() == [1000.0, 2000.0, 3000.0] and errors.tolist() == [2.0, 1.5, 1.2] and period == 0.01
+    assert plot_learning_curves(models, tmp_path / "curves.png") and (tmp_path / "curves.png").stat().st_size > 0
+    assert not plot_learning_curves(models[3:], tmp_path / "none.png") and not (tmp_path / "none.png").exists()

@@ -9,7 +9,8 @@ through :class:`~baselines.bench.records.RecordSet` and judges them with
 Writes, into the output directory: ``records.jsonl`` (one line per episode),
 ``compare.md`` (tables), ``compare.csv`` (one row per episode) and
 ``tracking_error.png``, ``robustness_curves.png`` (RMS error against payload and
-link-inertia scale, from the fixed-grid sweep families).
+link-inertia scale, from the fixed-grid sweep families) and ``learning_curves.png``
+(validation error of the RL-from-scratch models against env steps and simulated time).
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 import puma_envs
-from baselines.bench.pages import HELD_OUT, report
+from baselines.bench.pages import HELD_OUT, plot_learning_curves, report
 from baselines.bench.records import law_label
 from baselines.jobs import CLASSICAL, Job, PolicySpec, ResultsFile, make_job, run_jobs
 from baselines.learning.learned import MANIFEST
@@ -137,4 +138,6 @@ def run(
         log(f"compare: {len(jobs)} episodes, {done} already in {out / 'records.jsonl'}")
         records = run_jobs(jobs, results, executor, workers, progress)
         ordered = [records[job.key] for job in jobs]
-        return report(ordered, out)
+        text = report(ordered, out)
+        plot_learning_curves(models, out / "learning_curves.png")
+        return text

@@ -185,14 +185,16 @@ def seeds_table(records: RecordSet, suite: str) -> str:
 
 
 def _budget_cell(config: Configuration) -> str:
-    """A configuration's training budget: the most any of its seeds took (env steps; wall time on this machine)."""
+    """A configuration's training budget: the most any of its seeds took (env steps; the simulated time they
+    cover, steps x period; wall time on this machine)."""
     steps, wall = config.most("env_steps"), config.most("wall_seconds")
     if not np.isfinite(steps):
         return "–"
+    simulated = f"{steps * config.period_ms / 3.6e6:.3g} h"
     if not np.isfinite(wall):
-        return f"{steps / 1e3:.4g}k, –"
+        return f"{steps / 1e3:.4g}k, {simulated}, –"
     estimated = any(b.get("wall_estimated") for b in config.budgets)
-    return f"{steps / 1e3:.4g}k, {'≈' if estimated else ''}{wall / 60:.3g} min"
+    return f"{steps / 1e3:.4g}k, {simulated}, {'≈' if estimated else ''}{wall / 60:.3g} min"
 
 
 def _reference_cell(records: RecordSet, verdict: Verdict, s: Summary) -> str:
@@ -233,7 +235,7 @@ def verdict_table(records: RecordSet, verdict: Verdict) -> str:
             ]
         )
     header = ["configuration", "kind", "training", "residual on", "seeds", "period (ms)"]
-    header += ["budget per seed: env steps, wall time", f"robustness median (rad) (x `{best}`)"]
+    header += ["budget per seed: env steps, simulated time, wall time", f"robustness median (rad) (x `{best}`)"]
     header += ["robustness median, truncated (rad)", "x its reference law", "robustness IQM (rad)"]
     header += ["95 % CI, seeds", "95 % CI, episodes and seeds", "diverged (robustness / generalization)"]
     header += ["worst seed: paper-tracking peak (rad)", "worst seed: generalization median (rad)"]
@@ -372,6 +374,56 @@ def plot_sweeps(records: RecordSet, path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def learning_curves(models: Sequence[Path]) -> dict[str, list[tuple[np.ndarray, np.ndarray, float]]]:
+    """Per RL-from-scratch configuration, each seed's validation curve: (env steps, the validation episodes'
+    mean RMS over time of the error norm in rad, the policy period in s), read from the manifests."""
+    import re
+
+    from baselines.learning.learned import read_manifest, training_budget
+
+    curves: dict[str, list[tuple[np.ndarray, np.ndarray, float]]] = {}
+    for directory in models:
+        manifest = read_manifest(directory)
+        budget = training_budget(manifest)
+        if budget.get("training") != "rl-from-scratch" or manifest.get("stack", {}).get("residual_on"):
+            continue
+        history = [h for h in manifest.get("history", []) if "mean_rms_error" in h]
+        if not history:
+            continue
+        steps = np.array([float(h["timesteps"]) for h in history])
+        error = np.array([float(h["mean_rms_error"]) for h in history])
+        name = re.sub(r"-s\d+$", "", Path(directory).name)
+        curves.setdefault(name, []).append((steps, error, budget["period_ms"] / 1e3))
+    return curves
+
+
+def plot_learning_curves(models: Sequence[Path], path: Path) -> bool:
+    """Validation RMS error against env steps and against simulated time for every RL-from-scratch
+    configuration: the median over its seeds at each validation and their range. False if there is none."""
+    from baselines.report import _pyplot
+
+    curves = learning_curves(models)
+    if not curves:
+        return False
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
+    for name, seeds in curves.items():
+        length = min(len(steps) for steps, _, _ in seeds)
+        steps = seeds[0][0][:length]
+        errors = np.array([error[:length] for _, error, _ in seeds])
+        label = f"{name} ({len(seeds)} seed{'s' if len(seeds) != 1 else ''})"
+        for ax, x in zip(axes, (steps, steps * seeds[0][2]), strict=True):
+            (line,) = ax.semilogy(x, np.median(errors, axis=0), lw=1.2, label=label)
+            ax.fill_between(x, errors.min(axis=0), errors.max(axis=0), color=line.get_color(), alpha=0.2)
+    axes[0].set_xlabel("env steps (policy actions)")
+    axes[1].set_xlabel("simulated time (s)")
+    for ax in axes:
+        ax.grid(True, which="both", alpha=0.3)
+    fig.suptitle("RL from scratch: validation RMS error (median over seeds, range shaded)")
+    _save_panels(plt, fig, axes, "validation RMS of the error norm (rad)", path)
+    return True
 
 
 def _suite_sections(records: RecordSet) -> list[str]:
