@@ -6,6 +6,7 @@ import json
 from collections.abc import Callable
 from pathlib import Path
 
+import gymnasium
 import numpy as np
 import pytest
 
@@ -78,24 +79,34 @@ def test_a_killed_run_resumes_to_the_model_an_uninterrupted_run_writes(tmp_path:
 
 
 def test_a_model_zip_has_the_same_bytes_whenever_it_is_written(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """The same weights saved a day apart give the same model.zip bytes: no member carries the wall clock."""
+    """The same seeded training run a day later saves the same model.zip bytes: no member carries the wall clock
+    (zip member times, learn's start time, the Monitor's episode times)."""
     import time
     import zipfile
 
     from stable_baselines3 import SAC
+    from stable_baselines3.common.monitor import Monitor
 
     from baselines.learning.artifacts import ZIP_EPOCH, save_model
 
-    model = SAC("MlpPolicy", "Pendulum-v1", policy_kwargs={"net_arch": [8]}, seed=0, device="cpu")
-    save_model(model, tmp_path / "now.zip")
-    later = time.time() + 86400.0
-    monkeypatch.setattr(time, "time", lambda: later)
-    save_model(model, tmp_path / "tomorrow.zip")
-    assert (tmp_path / "now.zip").read_bytes() == (tmp_path / "tomorrow.zip").read_bytes()
+    def train(name: str) -> bytes:
+        env = Monitor(gymnasium.make("Pendulum-v1", max_episode_steps=20))
+        model = SAC("MlpPolicy", env, policy_kwargs={"net_arch": [8]}, learning_starts=10, seed=0, device="cpu")
+        model.learn(60)  # three Monitor episodes, each stamped with its wall time
+        assert model.start_time > 0 and len(model.ep_info_buffer) == 3
+        save_model(model, tmp_path / name)
+        return (tmp_path / name).read_bytes()
+
+    now = train("now.zip")
+    offset = 86400.0
+    real_time, real_ns = time.time, time.time_ns
+    monkeypatch.setattr(time, "time", lambda: real_time() + offset)
+    monkeypatch.setattr(time, "time_ns", lambda: real_ns() + int(offset * 1e9))
+    assert train("tomorrow.zip") == now
     with zipfile.ZipFile(tmp_path / "now.zip") as archive:
         assert {info.date_time for info in archive.infolist()} == {ZIP_EPOCH}
         assert archive.namelist()[0] == "data"  # SB3's own member order is kept
-    assert SAC.load(tmp_path / "now.zip", device="cpu").policy.state_dict().keys() == model.policy.state_dict().keys()
+    assert SAC.load(tmp_path / "now.zip", device="cpu").num_timesteps == 60  # it loads, and resumes from 60
 
 
 def test_a_checkpoint_of_another_config_or_that_replays_differently_is_refused(tmp_path: Path) -> None:

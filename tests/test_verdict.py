@@ -29,9 +29,15 @@ def _law(label: str, scale: float, period_ms: int = 1) -> Row:
 
 
 def _learned(
-    config: str, scale: float, seeds: int = 3, kind: str = "imitation", base: str = "", budget: float = 0.0
+    config: str,
+    scale: float,
+    seeds: int = 3,
+    kind: str = "imitation",
+    base: str = "",
+    budget: float = 0.0,
+    period_ms: float = 10.0,
 ) -> list[Row]:
-    training = {"period_ms": 10.0, "env_steps": 1e5, "wall_seconds": 600.0, "method": TRAINING[kind]}
+    training = {"period_ms": period_ms, "env_steps": 1e5, "wall_seconds": 600.0, "method": TRAINING[kind]}
     training["training"] = "rl-from-scratch" if kind == "residual" else kind
     spec = {"configuration": config, "budget": training}
     spec.update({"residual_on": base} if base else {})
@@ -39,9 +45,11 @@ def _learned(
     return [(f"{config}-s{s}", {"name": f"{config}-s{s}", **spec}, scale, {}) for s in range(seeds)]
 
 
-def _records(rows: list[Row], diverged: frozenset[str] = frozenset()) -> list[EpisodeResult]:
+def _records(
+    rows: list[Row], diverged: frozenset[str] = frozenset(), paper_diverged: frozenset[str] = frozenset()
+) -> list[EpisodeResult]:
     """Synthetic records on robustness, generalization and paper-tracking; ``diverged`` labels diverge on
-    half the robustness pairs (their truncated RMS error stays small)."""
+    half the robustness pairs, ``paper_diverged`` ones on paper-tracking (their truncated errors stay small)."""
     rng = np.random.default_rng(5)
     out = []
     for label, spec, scale, kwargs in rows:
@@ -49,6 +57,7 @@ def _records(rows: list[Row], diverged: frozenset[str] = frozenset()) -> list[Ep
         for k, (scenario, seed) in enumerate([*pairs, ("paper-tracking", 0)]):
             error = float(scale * rng.uniform(0.95, 1.05)) * 1e-3
             gone = label in diverged and scenario == "robustness" and k % 2 == 0
+            gone = gone or (label in paper_diverged and scenario == "paper-tracking")
             job = {"policy": spec, "env_kwargs": kwargs}
             fields = {"job": job, "overall_max_error": 2 * error, "diverged": gone}
             out.append(episode_result(label, scenario, seed, spec, error, **fields))
@@ -128,7 +137,7 @@ def test_a_target_the_error_budget_guarantees_is_printed_as_guaranteed(budget: f
     assert [t.status for t in nominal] == [status, status]
 
 
-@pytest.mark.parametrize(("scale", "met"), [(0.4, True), (1.5, False)])
+@pytest.mark.parametrize(("scale", "met"), [(0.8, True), (1.5, False)])
 def test_a_pure_learner_is_judged_against_ctc_at_its_own_period(scale: float, met: bool) -> None:
     """A 10 ms pure learner meets its target at or below ctc@10ms's median, never against ctc at 1 ms."""
     rows = [_law("dob-ctc", 1.0), _law("ctc", 25.0), _law("ctc-paper", 5.0), _law("ctc@10ms", 50.0, 10)]
@@ -199,3 +208,45 @@ def test_learning_curves_pool_the_seeds_of_each_rl_from_scratch_configuration(tm
     assert steps.tolist() == [1000.0, 2000.0, 3000.0] and errors.tolist() == [2.0, 1.5, 1.2] and period == 0.01
     assert plot_learning_curves(models, tmp_path / "curves.png") and (tmp_path / "curves.png").stat().st_size > 0
     assert not plot_learning_curves(models[3:], tmp_path / "none.png") and not (tmp_path / "none.png").exists()
+
+
+def _targets(rows: list[Row]) -> dict[str, Target]:
+    """The verdict's targets by the part of their name before the colon."""
+    verdict = learning_verdict(RecordSet(_records(rows)))
+    assert verdict is not None
+    return {t.name.split(":")[0]: t for t in verdict.targets}
+
+
+def test_the_moonshot_takes_the_lowest_median_at_any_period_and_can_be_met() -> None:
+    """The moonshot's subject is the from-scratch configuration with the lowest median, whatever its ratio to
+    ctc at its own period; below dob-ctc's median with none diverged it is met."""
+    rows = [_law("dob-ctc", 1.0), _law("ctc", 25.0), _law("ctc-paper", 5.0), _law("ctc@10ms", 50.0, 10)]
+    rows += _learned("a10", 30.0, kind="rl-from-scratch")  # 0.6x ctc@10ms
+    rows += _learned("b1", 20.0, kind="rl-from-scratch", period_ms=1.0)  # 0.8x ctc, the lower median
+    targets = _targets(rows)
+    assert targets["RL from scratch"].subject == "a10" and targets["Moonshot"].subject == "b1"
+    assert targets["Moonshot"].status == "not met"
+    rows += _learned("c1", 0.5, kind="rl-from-scratch", period_ms=1.0)
+    moon = _targets(rows)["Moonshot"]
+    assert (moon.subject, moon.status) == ("c1", "met")
+
+
+def test_a_missing_reference_leaves_the_target_not_judged() -> None:
+    """A 5 ms pure learner with no ctc@5ms row is not judged (not "not met" against NaN)."""
+    rows = [_law("dob-ctc", 1.0), _law("ctc", 25.0), _law("ctc-paper", 5.0)]
+    rows += _learned("p5", 10.0, period_ms=5.0)
+    target = _targets(rows)["Pure learner"]
+    assert target.status == "not judged" and "ctc@5ms" in target.measured and "nan" not in target.measured
+
+
+def test_a_diverged_nominal_episode_fails_the_nominal_target_whatever_its_budget() -> None:
+    """A residual that diverges on paper-tracking (its truncated peak small) does not meet the nominal target,
+    and the budget's bound is not printed where the measurement disagrees with it."""
+    rows = [_law("dob-ctc", 1.0), _law("ctc", 50.0), _law("ctc-paper", 5.0)]
+    rows += _learned("res", 1.5, kind="residual", base="dob-ctc", budget=1e-3)
+    records = RecordSet(_records(rows, paper_diverged=frozenset({"res-s1"})))
+    verdict = learning_verdict(records)
+    assert verdict is not None
+    nominal = next(t for t in verdict.targets if t.name.startswith("Nominal:"))
+    assert records.worst_peak(records.configurations["res"], "paper-tracking") == pytest.approx(np.pi)
+    assert nominal.status == "not met"

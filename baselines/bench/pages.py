@@ -24,6 +24,8 @@ from baselines.bench.records import (
     ROW_KINDS,
     Configuration,
     RecordSet,
+    law_label,
+    peak_score,
 )
 from baselines.bench.verdict import (
     NOMINAL_REFERENCE,
@@ -109,7 +111,7 @@ def suite_table(records: RecordSet, suite: str) -> str:
     for label, rs in rows_by_label.items():
         config = records.of_label[label]
         scores = [episode_score(r) for r in rs]
-        peak = [r.overall_max_error for r in rs]
+        peak = [peak_score(r) for r in rs]
         rows.append(
             [
                 label if config.judged else f"{label} †",
@@ -125,7 +127,7 @@ def suite_table(records: RecordSet, suite: str) -> str:
             ]
         )
     header = ["policy", "kind", "episodes", "diverged", "median (rad)", "worst (rad)", "median, truncated (rad)"]
-    header += ["median peak err (rad)", "worst peak err (rad)", f"median ÷ {best.name if best else 'best'}'s"]
+    header += ["median peak (rad)", "worst peak (rad)", f"median ÷ {best.name if best else 'best'}'s"]
     return markdown_table(header, rows)
 
 
@@ -198,13 +200,16 @@ def _budget_cell(config: Configuration) -> str:
 
 
 def _reference_cell(records: RecordSet, verdict: Verdict, s: Summary) -> str:
-    """The ratio to the row's honest reference: a residual's base law at the control period, else the best
-    law at the learner's period."""
-    if s.config.kind == "residual":
-        law = s.config.base
-        median = records.median(records.law(law), "robustness")
-    else:
-        law, median = verdict.refs.at_period.get(s.config.period_ms, ("", float("nan")))
+    """The ratio to the law the row's own target holds it to: a residual's base law at the control period,
+    a pure learner's ``ctc`` at its period (the best law there is the stretch's, in the next column)."""
+    law = s.config.base if s.config.kind == "residual" else law_label(PURE_REFERENCE, s.config.period_ms)
+    median = records.median(records.law(law), "robustness")
+    return f"{s.median / median:.3g}x `{law}`" if np.isfinite(median) else "–"
+
+
+def _best_at_period_cell(verdict: Verdict, s: Summary) -> str:
+    """The ratio to the best law acting at the row's period (the stretch's reference)."""
+    law, median = verdict.refs.at_period.get(s.config.period_ms, ("", float("nan")))
     return f"{s.median / median:.3g}x `{law}`" if law else "–"
 
 
@@ -226,6 +231,7 @@ def verdict_table(records: RecordSet, verdict: Verdict) -> str:
                 f"{s.median:.3g} ({s.median / verdict.refs.best_law_median:.3g}x)",
                 f"{s.tracked_median:.3g}",
                 _reference_cell(records, verdict, s),
+                _best_at_period_cell(verdict, s),
                 f"{s.iqm:.3g}",
                 _interval(s.ci_seeds),
                 _interval(s.ci_episodes),
@@ -236,7 +242,8 @@ def verdict_table(records: RecordSet, verdict: Verdict) -> str:
         )
     header = ["configuration", "kind", "training", "residual on", "seeds", "period (ms)"]
     header += ["budget per seed: env steps, simulated time, wall time", f"robustness median (rad) (x `{best}`)"]
-    header += ["robustness median, truncated (rad)", "x its reference law", "robustness IQM (rad)"]
+    header += ["robustness median, truncated (rad)", "x its target's law (residual: its base; pure: ctc at its period)"]
+    header += ["x the best law at its period", "robustness IQM (rad)"]
     header += ["95 % CI, seeds", "95 % CI, episodes and seeds", "diverged (robustness / generalization)"]
     header += ["worst seed: paper-tracking peak (rad)", "worst seed: generalization median (rad)"]
     return markdown_table(header, rows)
@@ -314,9 +321,10 @@ def plot_profiles(records: RecordSet, path: Path) -> None:
     taus = np.logspace(-5, 0, 200)
     fig, axes = plt.subplots(1, len(PROFILE_SUITES), figsize=(5.5 * len(PROFILE_SUITES), 4), sharey=True)
     for ax, suite in zip(np.atleast_1d(axes), PROFILE_SUITES, strict=True):
-        for config in records.of_kinds(("law", *LEARNED_KINDS), suite):  # classical solid, learned dashed
+        for config in records.of_kinds((*CLASSICAL_KINDS, *LEARNED_KINDS), suite):  # classical solid, learned dashed
             profile = performance_profile(records.scores(config.labels, suite), taus)
-            ax.semilogx(taus, profile, "-" if config.kind == "law" else "--", label=config.marked, lw=1.2)
+            style = "-" if config.kind in CLASSICAL_KINDS else "--"
+            ax.semilogx(taus, profile, style, label=config.marked, lw=1.2)
         ax.set_title(suite)
         ax.set_xlabel("RMS tracking error tau (rad)")
         ax.grid(True, which="both", alpha=0.3)

@@ -33,6 +33,7 @@ from baselines.report import (
     plot_sensitivity,
     summary_table,
 )
+from baselines.stats import DIVERGED_SCORE
 from controllers.ctc import ComputedTorqueGains
 from controllers.pfc import PAPER_SMOOTHING, PFCDesign, design_pfc
 from controllers.registry import CONTROLLER_NAMES
@@ -174,7 +175,8 @@ def robustness_study(records: Mapping[JobName, EpisodeRecord], out: Path) -> str
         n_seeds = len(chosen)
         metrics = [episode_metrics(r) for r in chosen]
         failures = [r for r in chosen if r.terminated]
-        overall = np.array([m["overall_rms_error"] for m in metrics])
+        # A diverged episode's RMS error covers only the periods before it: it scores pi rad, as in compare.
+        overall = np.array([DIVERGED_SCORE if m["diverged"] else m["overall_rms_error"] for m in metrics])
         worst_joint = np.array([int(np.argmax(m["rms_error"])) + 1 for m in metrics])
         rms[name] = overall
         rows.append(
@@ -184,19 +186,20 @@ def robustness_study(records: Mapping[JobName, EpisodeRecord], out: Path) -> str
                 int(sum(m["diverged"] for m in metrics)),
                 float(np.median(overall)),
                 float(np.max(overall)),
-                float(np.max([m["overall_max_error"] for m in metrics])),
+                float(np.max([DIVERGED_SCORE if m["diverged"] else m["overall_max_error"] for m in metrics])),
                 int(np.bincount(worst_joint, minlength=7).argmax()),
                 _failure_summary(failures),
             ]
         )
-    plot_robustness(rms, out / "robustness.png", f"robustness suite ({n_seeds} seeds, peak torques)", "RMS error (rad)")
+    ylabel = "RMS error (rad; a diverged episode pi)"
+    plot_robustness(rms, out / "robustness.png", f"robustness suite ({n_seeds} seeds, peak torques)", ylabel)
     header = [
         "controller",
         "episodes",
         "diverged",
-        "median RMS err (rad)",
-        "worst RMS err (rad)",
-        "worst peak err (rad)",
+        "median RMS err (rad; diverged = pi)",
+        "worst RMS err (rad; diverged = pi)",
+        "worst peak err (rad; diverged = pi)",
     ]
     return markdown_table([*header, "most often worst joint", "how it fails"], rows)
 

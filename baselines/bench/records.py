@@ -19,7 +19,7 @@ import numpy as np
 import puma_envs
 from baselines.learning.learned import ALGORITHMS
 from baselines.results import EpisodeResult
-from baselines.stats import episode_score
+from baselines.stats import DIVERGED_SCORE, episode_score
 from controllers.registry import CONTROLLER_NAMES
 from puma_envs.constants import CONTROL_DT
 
@@ -48,11 +48,16 @@ MIN_SEEDS = 3
 with fewer it is listed and marked."""
 
 FEW_SEEDS_NOTE = (
-    f"A configuration with fewer than {MIN_SEEDS} training seeds is listed and marked †, never named best"
-    " nor judged; it gets no interval (–), as a bootstrap over one or two seeds cannot say how another seed"
-    " would do."
+    f"A configuration with fewer than {MIN_SEEDS} training seeds (or a policy evaluated from outside, whose seeds"
+    " the benchmark does not know) is listed and marked †, never named best nor judged; it gets no interval (–),"
+    " as a bootstrap over one or two seeds cannot say how another seed would do."
 )
 """The note under every table that lists learned configurations."""
+
+
+def peak_score(record: EpisodeResult) -> float:
+    """An episode's peak error for statistics (rad): its own, or pi rad when it diverged."""
+    return DIVERGED_SCORE if record.diverged else float(record.overall_max_error)
 
 
 def law_label(name: str, period_ms: float) -> str:
@@ -235,11 +240,13 @@ class RecordSet:
         return max(float(np.median([episode_score(r) for r in rows[label]])) for label in config.labels)
 
     def worst_peak(self, config: Configuration | None, scenario: str) -> float:
-        """The largest peak error (rad) over its seeds' episodes of a (seed-0) scenario, NaN if not run."""
+        """The largest peak error (rad) over its seeds' episodes of a (seed-0) scenario, NaN if not run; a
+        diverged episode's peak counts as :data:`~baselines.stats.DIVERGED_SCORE` (its own covers only the
+        periods before it diverged)."""
         if config is None:
             return float("nan")
         found = [self.episode(label, scenario) for label in config.labels]
-        peaks = [r.overall_max_error for r in found if r is not None]
+        peaks = [peak_score(r) for r in found if r is not None]
         return max(peaks) if len(peaks) == len(found) else float("nan")
 
     def _pooled(self, config: Configuration | None, suite: str) -> list[EpisodeResult]:

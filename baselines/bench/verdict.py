@@ -64,8 +64,10 @@ class Summary:
         median: Median score on ``robustness``.
         tracked_median: Median RMS error on ``robustness`` with diverged episodes truncated (labelled so).
         iqm: Interquartile mean of the scores on ``robustness``.
-        ci_seeds: 95 % interval resampling seeds within each episode (None below 3 seeds).
-        ci_episodes: 95 % interval resampling episodes and seeds (None below 3 seeds).
+        ci_seeds: 95 % interval of the IQM resampling seeds within each episode (None below 3 seeds).
+        ci_episodes: 95 % interval of the IQM resampling episodes and seeds (None below 3 seeds).
+        median_ci: 95 % interval of the median resampling seeds within each episode (None below 3 seeds):
+            the robustness rule's.
         diverged: Diverged ``robustness`` episodes; diverged_general: on ``generalization``.
         peak: The worst seed's ``paper-tracking`` peak error; general: its ``generalization`` median.
     """
@@ -76,10 +78,15 @@ class Summary:
     iqm: float
     ci_seeds: tuple[float, float] | None
     ci_episodes: tuple[float, float] | None
+    median_ci: tuple[float, float] | None
     diverged: int
     diverged_general: int
     peak: float
     general: float
+
+
+def _median(scores: np.ndarray) -> float:
+    return float(np.median(scores))
 
 
 def summarize(records: RecordSet, config: Configuration) -> Summary | None:
@@ -88,11 +95,12 @@ def summarize(records: RecordSet, config: Configuration) -> Summary | None:
     if not all(label in rows for label in config.labels):
         return None
     scores = records.scores(config.labels, "robustness")
-    intervals: tuple[tuple[float, float] | None, ...] = (None, None)
+    intervals: tuple[tuple[float, float] | None, ...] = (None, None, None)
     if config.seeds >= MIN_SEEDS:
-        intervals = tuple(
-            interval(scores, np.random.default_rng(REPORT_SEED))
-            for interval in (stratified_bootstrap_ci, episode_and_seed_bootstrap_ci)
+        intervals = (
+            stratified_bootstrap_ci(scores, np.random.default_rng(REPORT_SEED)),
+            episode_and_seed_bootstrap_ci(scores, np.random.default_rng(REPORT_SEED)),
+            stratified_bootstrap_ci(scores, np.random.default_rng(REPORT_SEED), statistic=_median),
         )
     return Summary(
         config=config,
@@ -101,6 +109,7 @@ def summarize(records: RecordSet, config: Configuration) -> Summary | None:
         iqm=iqm(scores),
         ci_seeds=intervals[0],
         ci_episodes=intervals[1],
+        median_ci=intervals[2],
         diverged=records.diverged(config, "robustness"),
         diverged_general=records.diverged(config, "generalization") if records.has("generalization") else 0,
         peak=records.worst_peak(config, "paper-tracking"),
@@ -213,16 +222,17 @@ def _not_judged(name: str, why: str, reference: str, rule: str) -> Target:
 
 
 def _beats(s: Summary, law_median: float) -> bool:
-    """The robustness rule against a law's median: :data:`TARGET_RATIO` x it, the seeds' CI below it, 0 diverged."""
-    high = s.ci_seeds[1] if s.ci_seeds is not None else float("inf")
+    """The robustness rule against a law's median: :data:`TARGET_RATIO` x it, the upper end of the median's
+    95 % interval below it, 0 diverged."""
+    high = s.median_ci[1] if s.median_ci is not None else float("inf")
     return s.diverged == 0 and s.median <= TARGET_RATIO * law_median and high < law_median
 
 
 def _robust_text(s: Summary, law: str, law_median: float) -> str:
-    high = f"{s.ci_seeds[1]:.3g}" if s.ci_seeds is not None else "–"
+    high = f"{s.median_ci[1]:.3g}" if s.median_ci is not None else "–"
     return (
         f"{_seeds(s)}, {s.diverged} diverged: median {s.median:.3g} rad = {s.median / law_median:.3g}x `{law}`,"
-        f" CI upper end {high} rad"
+        f" its 95 % interval's upper end {high} rad"
     )
 
 
@@ -234,7 +244,7 @@ def _guaranteed(s: Summary, base_value: float, limit: float) -> bool:
 
 def robustness_targets(records: RecordSet, refs: References, summaries: Sequence[Summary]) -> list[Target]:
     """The robustness target for the best learned configuration, and its nominal target and stretch."""
-    rule = f"median ≤ {TARGET_RATIO}x, CI upper end below it, none diverged"
+    rule = f"median ≤ {TARGET_RATIO}x, its interval's upper end below it, none diverged"
     reference = f"`{refs.best_law}`, the best law at the control period: {refs.best_law_median:.3g} rad"
     learned = [s for s in summaries if s.config.kind in LEARNED_KINDS]
     best, why = _pick(learned, "learned", lambda s: (s.diverged > 0, s.median))
@@ -248,7 +258,12 @@ def robustness_targets(records: RecordSet, refs: References, summaries: Sequence
     base = records.law(best.config.base) if best.config.base else None
     base_peak, base_general = records.worst_peak(base, "paper-tracking"), records.median(base, "generalization")
     met = best.peak <= refs.nominal_peak and best.general <= refs.nominal_general
-    if _guaranteed(best, base_peak, refs.nominal_peak) and _guaranteed(best, base_general, refs.nominal_general):
+    # A bound read off the design is a claim too: it is printed only where the measurement agrees with it.
+    if (
+        met
+        and _guaranteed(best, base_peak, refs.nominal_peak)
+        and _guaranteed(best, base_general, refs.nominal_general)
+    ):
         status = "guaranteed by the budget"
         measured += f" (its {best.config.residual_budget:g} rad error budget on `{best.config.base}` bounds both)"
     else:
@@ -258,7 +273,7 @@ def robustness_targets(records: RecordSet, refs: References, summaries: Sequence
     if base is not None:
         limits = (NOMINAL_STRETCH * base_peak, NOMINAL_STRETCH * base_general)
         ok = best.peak <= limits[0] and best.general <= limits[1]
-        sure = _guaranteed(best, base_peak, limits[0]) and _guaranteed(best, base_general, limits[1])
+        sure = ok and _guaranteed(best, base_peak, limits[0]) and _guaranteed(best, base_general, limits[1])
         targets.append(
             Target(
                 f"Nominal stretch: within {NOMINAL_STRETCH:g}x its base law",
@@ -278,18 +293,25 @@ def residual_target(records: RecordSet, summaries: Sequence[Summary]) -> list[Ta
     if not residuals:
         return []
     name = "Residual: better than the law that runs inside it"
-    rule = f"median ≤ {TARGET_RATIO}x, CI upper end below it, none diverged"
+    rule = f"median ≤ {TARGET_RATIO}x, its interval's upper end below it, none diverged"
     best, why = _pick(residuals, "residual", lambda s: (s.diverged > 0, s.median))
     if best is None:
         return [_not_judged(name, why, "its base law at the control period", rule)]
     base = records.law(best.config.base)
     base_median = records.median(base, "robustness")
+    if not np.isfinite(base_median):
+        return [_not_judged(name, f"`{best.config.base}` was not run on `robustness`", "its base law", rule)]
     reference = (
         f"`{best.config.base}` alone, which acts every control period inside it while the network corrects it every"
         f" {best.config.period_ms:g} ms: {base_median:.3g} rad"
     )
     measured = _robust_text(best, best.config.base, base_median)
     return [Target(name, best.config.name, measured, reference, rule, _status(_beats(best, base_median)))]
+
+
+def _ratio(value: float, reference: float) -> float:
+    """value / reference, or +inf where the reference is missing (NaN) so that a pick never prefers it."""
+    return value / reference if np.isfinite(reference) and reference > 0 else float("inf")
 
 
 def _pure_ok(s: Summary, ctc_median: float) -> bool:
@@ -311,10 +333,13 @@ def pure_targets(refs: References, summaries: Sequence[Summary]) -> list[Target]
     def ctc(s: Summary) -> tuple[float, float]:
         return refs.ctc_at.get(s.config.period_ms, (float("nan"), float("nan")))
 
-    best, why = _pick(pure, "pure-learner", lambda s: (s.diverged + s.diverged_general, s.median / ctc(s)[0]))
+    best, why = _pick(pure, "pure-learner", lambda s: (s.diverged + s.diverged_general, _ratio(s.median, ctc(s)[0])))
     if best is None:
         return [_not_judged(name, why, f"`{PURE_REFERENCE}` at the learner's period", rule)]
     (ctc_median, ctc_general), period = ctc(best), best.config.period_ms
+    if not np.isfinite(ctc_median):
+        why = f"`{law_label(PURE_REFERENCE, period)}` was not run on `robustness`"
+        return [_not_judged(name, why, f"`{PURE_REFERENCE}` at the learner's period", rule)]
     reference = f"`{law_label(PURE_REFERENCE, period)}`: {ctc_median:.3g} rad"
     targets = [Target(name, best.config.name, _pure_text(best), reference, rule, _status(_pure_ok(best, ctc_median)))]
     law, law_median = refs.at_period.get(period, ("", float("nan")))
@@ -347,23 +372,27 @@ def scratch_targets(refs: References, summaries: Sequence[Summary]) -> list[Targ
     moon = f"Moonshot: RL from scratch below `{refs.best_law}`, at any period"
     rule = "median at or below, no diverged robustness or generalization episode"
 
-    def ratio(s: Summary) -> float:
-        return s.median / refs.ctc_at.get(s.config.period_ms, (float("nan"),))[0]
+    def ctc(s: Summary) -> float:
+        return refs.ctc_at.get(s.config.period_ms, (float("nan"),))[0]
 
-    best, why = _pick(scratch, "RL-from-scratch", lambda s: (s.diverged + s.diverged_general, ratio(s)))
+    best, why = _pick(scratch, "RL-from-scratch", lambda s: (s.diverged + s.diverged_general, _ratio(s.median, ctc(s))))
     moon_ref = f"`{refs.best_law}` at the control period: {refs.best_law_median:.3g} rad"
+    moon_rule = "median below, none diverged"
     if best is None:
         return [
             _not_judged(name, why, f"`{PURE_REFERENCE}` at the learner's period", rule),
-            _not_judged(moon, why, moon_ref, "median below, none diverged"),
+            _not_judged(moon, why, moon_ref, moon_rule),
         ]
-    ctc_median = refs.ctc_at.get(best.config.period_ms, (float("nan"),))[0]
-    reference = f"`{law_label(PURE_REFERENCE, best.config.period_ms)}`: {ctc_median:.3g} rad"
-    under = best.median < refs.best_law_median and best.diverged == 0 and best.diverged_general == 0
-    return [
-        Target(name, best.config.name, _pure_text(best), reference, rule, _status(_pure_ok(best, ctc_median))),
-        Target(moon, best.config.name, _pure_text(best), moon_ref, "median below, none diverged", _status(under)),
-    ]
+    if np.isfinite(ctc(best)):
+        reference = f"`{law_label(PURE_REFERENCE, best.config.period_ms)}`: {ctc(best):.3g} rad"
+        target = Target(name, best.config.name, _pure_text(best), reference, rule, _status(_pure_ok(best, ctc(best))))
+    else:
+        why = f"`{law_label(PURE_REFERENCE, best.config.period_ms)}` was not run on `robustness`"
+        target = _not_judged(name, why, f"`{PURE_REFERENCE}` at the learner's period", rule)
+    # The moonshot's own pick: the lowest median at any period, not the lowest ratio to ctc at its period.
+    low = _pick(scratch, "RL-from-scratch", lambda s: (s.diverged + s.diverged_general, s.median))[0] or best
+    under = low.median < refs.best_law_median and low.diverged == 0 and low.diverged_general == 0
+    return [target, Target(moon, low.config.name, _pure_text(low), moon_ref, moon_rule, _status(under))]
 
 
 def learning_verdict(records: RecordSet) -> Verdict | None:

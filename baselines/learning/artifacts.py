@@ -77,9 +77,16 @@ def fixed_zip(path: Path) -> None:
     os.replace(tmp, path)
 
 
+CLOCK_ATTRIBUTES = ("start_time", "ep_info_buffer", "ep_success_buffer")
+"""What an SB3 model holds of the wall clock: when ``learn`` started (ns), and the recent episodes'
+Monitor infos (each with its wall time ``t``). Left out of a saved zip: they serve logging only, and
+``learn`` sets them up again on a resumed run."""
+
+
 def save_model(model: Any, path: Path) -> None:
-    """``model.save(path)`` (SB3) with fixed member times (:func:`fixed_zip`): the same weights, the same bytes."""
-    model.save(path)
+    """``model.save(path)`` (SB3) without :data:`CLOCK_ATTRIBUTES` and with fixed member times (:func:`fixed_zip`):
+    the same training writes the same bytes whenever it runs."""
+    model.save(path, exclude=list(CLOCK_ATTRIBUTES))
     fixed_zip(path)
 
 
