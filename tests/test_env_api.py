@@ -205,8 +205,8 @@ def test_malformed_actions_raise_value_error(env_id: str, action: np.ndarray, me
     [
         ({"action_mode": "velocity"}, r"action_mode must be one of \('torque', 'outer_loop'\)"),
         ({"scenario": "no-such-scenario"}, "give a registered name"),
-        ({"control_dt": 0.0}, r"control_dt must be in \(0, 0.1\]"),
-        ({"control_dt": float("nan")}, r"control_dt must be in \(0, 0.1\]"),
+        ({"control_dt": 0.0}, r"control_dt must be in \[0.0001, 0.1\]"),
+        ({"control_dt": float("nan")}, r"control_dt must be in \[0.0001, 0.1\]"),
         ({"control_dt": "1ms"}, "control_dt must be a number"),
         ({"substeps": 0}, r"substeps must be an integer in \[1, 100\]"),
         ({"substeps": 2.5}, r"substeps must be an integer in \[1, 100\]"),
