@@ -24,7 +24,8 @@ test: $(STAMP)
 	$(PY) -m ruff check .
 	$(PY) -m ruff format --check .
 	$(PY) -m mypy
-	$(PY) -m pytest -q
+	# Two workers, one per core; the Ray tests share one (xdist_group "ray").
+	$(PY) -m pytest -q -n 2 --dist loadgroup
 
 speed: $(STAMP)
 	$(PY) -m baselines.cli perf --out results/perf

@@ -80,6 +80,7 @@ def test_report_tables_come_from_the_records(tmp_path: Path) -> None:
     assert (tmp_path / "tracking_error.png").exists() and (tmp_path / "compare.csv").exists()
 
 
+@pytest.mark.xdist_group("ray")  # one Ray instance at a time when the suite runs on 2 workers
 @pytest.mark.timeout(300)
 def test_ray_executor_gives_the_same_records_as_serial(tmp_path: Path) -> None:
     """On a local Ray instance on loopback (started by the test) the records equal the serial ones."""

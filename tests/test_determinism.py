@@ -55,6 +55,7 @@ def test_an_async_vector_env_computes_the_same_trace_in_every_copy(parent: np.nd
         assert np.array_equal(copy, parent)
 
 
+@pytest.mark.xdist_group("ray")  # one Ray instance at a time when the suite runs on 2 workers
 @pytest.mark.timeout(300)
 def test_a_ray_worker_computes_the_same_trace(parent: np.ndarray) -> None:
     """A Ray task on a local instance on loopback produces the parent's trace bit for bit."""

@@ -24,6 +24,7 @@ def _can_isolate() -> bool:
     return probe.returncode == 0
 
 
+@pytest.mark.xdist_group("ray")  # one Ray instance at a time when the suite runs on 2 workers
 @pytest.mark.skipif(not _can_isolate(), reason="needs root, unshare and ip (network and mount namespaces)")
 def test_a_two_node_cluster_gives_the_serial_records_without_the_drivers_files(tmp_path: Path) -> None:
     """ray start --head + ray start --address on 127.0.0.1; the worker node cannot see the model directory."""
