@@ -309,7 +309,7 @@ def policy_bundle(job: Job) -> dict[str, bytes] | None:
     return bundle
 
 
-def unpacked(job: Job, bundle: dict[str, bytes] | None) -> Job:
+def unpacked(job: Any, bundle: dict[str, bytes] | None) -> Any:
     """``job`` with its policy's files unpacked from ``bundle`` on this machine (unchanged without a bundle).
 
     The files go once per machine under a directory named by their hash; the
@@ -334,7 +334,7 @@ def unpacked(job: Job, bundle: dict[str, bytes] | None) -> Job:
     return dataclasses.replace(job, files_at=str((root / bundle[""].decode()).resolve()))
 
 
-def _run_unpacked(work: Callable[[Job], Any], job: Job, bundle: dict[str, bytes] | None) -> Any:
+def _run_unpacked(work: Callable[[Any], Any], job: Any, bundle: dict[str, bytes] | None) -> Any:
     """A Ray task: ``work`` on the job with its policy's files unpacked here."""
     return work(unpacked(job, bundle))
 
@@ -409,13 +409,16 @@ class JobError(RuntimeError):
     """A job failed; the message names its policy, scenario and seed, and the cause."""
 
 
-def job_failure(job: Job, exc: BaseException) -> JobError:
-    """The error that reports ``exc`` as the failure of ``job``."""
-    label = job.policy.label or job.policy.name
-    return JobError(f"job {label} on {job.scenario} seed {job.seed} failed: {type(exc).__name__}: {exc}")
+def job_failure(job: Any, exc: BaseException) -> JobError:
+    """The error that reports ``exc`` as the failure of ``job`` (a :class:`Job`, or any work item's ``describe()``)."""
+    if isinstance(job, Job):
+        what = f"job {job.policy.label or job.policy.name} on {job.scenario} seed {job.seed}"
+    else:
+        what = job.describe()
+    return JobError(f"{what} failed: {type(exc).__name__}: {exc}")
 
 
-def _iter_serial(work: Callable[[Job], Any], jobs: list[Job]) -> Iterator[tuple[Job, Any]]:
+def _iter_serial(work: Callable[[Any], Any], jobs: list[Any]) -> Iterator[tuple[Any, Any]]:
     for job in jobs:
         try:
             result = work(job)
@@ -424,7 +427,7 @@ def _iter_serial(work: Callable[[Job], Any], jobs: list[Job]) -> Iterator[tuple[
         yield job, result
 
 
-def _iter_process(work: Callable[[Job], Any], jobs: list[Job], workers: int) -> Iterator[tuple[Job, Any]]:
+def _iter_process(work: Callable[[Any], Any], jobs: list[Any], workers: int) -> Iterator[tuple[Any, Any]]:
     # spawn: a forked child would inherit torch's running threads (unsafe) and PyBullet clients.
     context = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_one_thread_per_worker) as pool:
@@ -442,7 +445,7 @@ def _iter_process(work: Callable[[Job], Any], jobs: list[Job], workers: int) -> 
             raise
 
 
-def _iter_ray(work: Callable[[Job], Any], jobs: list[Job], workers: int) -> Iterator[tuple[Job, Any]]:
+def _iter_ray(work: Callable[[Any], Any], jobs: list[Any], workers: int) -> Iterator[tuple[Any, Any]]:
     """Jobs as Ray tasks: on the cluster named by RAY_ADDRESS if set (or already connected), else a local one."""
     if not os.environ.get("RAY_ADDRESS"):
         # A local instance stays on loopback: without this, read when ray is first imported,
@@ -464,6 +467,9 @@ def _iter_ray(work: Callable[[Job], Any], jobs: list[Job], workers: int) -> Iter
         refs: dict[str, Any] = {}
         pending = {}
         for job in jobs:
+            if not isinstance(job, Job):  # another work item (a training run): it carries what it needs
+                pending[task.remote(work, job, None)] = job
+                continue
             if not job.policy.source.portable:
                 raise ValueError(f"policy {job.policy.label!r} is a Python object of this process: run it serially")
             bundle = policy_bundle(job)
@@ -489,11 +495,13 @@ def _iter_ray(work: Callable[[Job], Any], jobs: list[Job], workers: int) -> Iter
 
 
 def execute(
-    work: Callable[[Job], Any], jobs: list[Job], executor: str = "serial", workers: int = 1
-) -> Iterator[tuple[Job, Any]]:
+    work: Callable[[Any], Any], jobs: list[Any], executor: str = "serial", workers: int = 1
+) -> Iterator[tuple[Any, Any]]:
     """``(job, work(job))`` for every job, in completion order, on the chosen executor.
 
-    ``work`` must be a module-level function (it is pickled to the workers).
+    ``work`` must be a module-level function (it is pickled to the workers). The jobs are
+    :class:`Job` values, or other picklable work items with a ``describe()`` for error messages
+    (``puma-train sweep``'s runs).
 
     Raises:
         ValueError: If the executor or worker count is not allowed.

@@ -31,6 +31,8 @@ MODELS = {
     "a2c-elu": lambda env: sb3.A2C("MlpPolicy", env, policy_kwargs=_small(activation_fn=torch.nn.ELU)),
     "tqc": lambda env: sb3_contrib.TQC("MlpPolicy", env, policy_kwargs=_small()),
     "crossq": lambda env: sb3_contrib.CrossQ("MlpPolicy", env, policy_kwargs=_small()),
+    "ars-linear": lambda env: sb3_contrib.ARS("LinearPolicy", env, policy_kwargs={"with_bias": True}),
+    "ars-mlp-squashed": lambda env: sb3_contrib.ARS("MlpPolicy", env, policy_kwargs=_small()),
 }
 
 

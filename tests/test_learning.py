@@ -37,6 +37,7 @@ def _train(out: Path, algo: str, steps: int, *extra: str) -> dict:
         ("ppo", ("--action-mode", "outer_loop", "--action-repeat", "20")),
         ("tqc", ("--residual-on", "dob-ctc", "--residual-init", "zero")),
         ("crossq", ("--action-mode", "outer_loop")),
+        ("ars", ("--action-scale", "feedback", "--action-center", "feedforward", "--obs-norm", "fixed")),
     ],
 )
 def test_each_algorithm_trains_and_its_model_reproduces_its_validation_return(
@@ -332,6 +333,10 @@ def test_bad_entropy_coefficients_are_refused(text: str) -> None:
         ("--actor-delay", "-1"),
         ("--action-scale", "physics", "--residual-on", "ctc"),
         ("--action-scale", "physics", "--action-mode", "torque"),
+        ("--obs-blocks", "tracking_error"),
+        ("--obs-norm", "fixed", "--obs-blocks", "tracking_error,nope"),
+        ("--obs-norm", "fixed", "--obs-blocks", "q,q"),
+        ("--algo-override", "ars", "--n-envs", "2"),
     ],
 )
 def test_puma_train_refuses_inconsistent_learning_options(tmp_path: Path, extra: tuple[str, ...]) -> None:

@@ -20,6 +20,78 @@ def gaussian_entropy(std: float, dims: int = N_JOINTS) -> float:
     return float(dims * (0.5 * np.log(2.0 * np.pi * np.e) + np.log(std)))
 
 
+ARS_HYPERPARAMETERS: dict[str, Any] = {
+    "n_delta": 16,
+    "n_top": 8,
+    "delta_std": 0.05,
+    "learning_rate": 0.02,
+    "n_eval_episodes": 1,
+    "zero_policy": True,
+}
+"""ARS (Mania et al. 2018, V1-t: no state filter, the top directions): 16 directions, the best 8
+kept, sb3-contrib's defaults for the noise and the step. A zero start is the feedforward alone
+(with ``--action-center feedforward``)."""
+
+PAIR_SEED_LOW = 1_000_000
+"""Episode seeds the paired ARS candidates draw (up to 2**31): above every validation and
+evaluation seed (900-919, 1000 and up), so no training episode is one that judges a model."""
+
+
+def policy_name(config: TrainConfig) -> str:
+    """The SB3 policy class name of a config: a linear policy for ARS, an MLP otherwise."""
+    return "LinearPolicy" if config.algo == "ars" else "MlpPolicy"
+
+
+def _paired_ars(base: Any) -> Any:
+    """sb3-contrib's ARS with common random numbers: candidates w + d and w - d play the same episode.
+
+    The difference of the two returns then measures d's effect, not the luck of two draws of the
+    payload and the model error (Mania et al. evaluate each direction's pair in one worker, on
+    the same start). Each iteration's episode seeds come from (seed, iteration), so a run and its
+    resume draw them alike.
+    """
+    import copy
+    from functools import partial
+
+    import torch
+    from stable_baselines3.common.evaluation import evaluate_policy
+
+    class PairedARS(base):  # type: ignore[misc, valid-type]
+        def evaluate_candidates(self, candidate_weights: Any, callback: Any, async_eval: Any) -> Any:
+            if async_eval is not None:
+                raise ValueError("puma-train's ARS evaluates its candidates in one process (no async_eval)")
+            rng = np.random.default_rng([int(self.seed or 0), int(self._n_updates)])
+            seeds = [int(rng.integers(PAIR_SEED_LOW, 2**31)) for _ in range(self.n_delta)]
+            returns = torch.zeros(self.pop_size, device=self.device)
+            candidate = copy.deepcopy(self.policy)
+            self.ep_info_buffer: Any = []
+            callback.on_rollout_start()
+            for index in range(self.pop_size):
+                candidate.load_from_vector(candidate_weights[index].cpu())
+                self.env.seed(seeds[index % self.n_delta])  # w + d_k and w - d_k: one episode
+                rewards, lengths = evaluate_policy(  # lists: return_episode_rewards
+                    candidate,
+                    self.env,
+                    n_eval_episodes=self.n_eval_episodes,
+                    return_episode_rewards=True,
+                    callback=partial(self._trigger_callback, callback=callback, n_envs=self.env.num_envs),
+                    warn=False,
+                )
+                returns[index] = sum(rewards) + self.alive_bonus_offset * sum(lengths)  # type: ignore[arg-type]
+                self._mimic_monitor_wrapper(rewards, lengths)
+            callback.on_rollout_end()
+            return returns
+
+        def _setup_learn(self, *args: Any, **kwargs: Any) -> Any:
+            # SB3's load() zeroes ``weights`` in _setup_model and then loads the policy's parameters:
+            # resume from the parameters, not from zero.
+            self.weights = torch.nn.utils.parameters_to_vector(self.policy.parameters()).detach()
+            return super()._setup_learn(*args, **kwargs)
+
+    PairedARS.__name__ = PairedARS.__qualname__ = f"Paired{base.__name__}"
+    return PairedARS
+
+
 def training_class(config: TrainConfig) -> Any:
     """The algorithm class to train (and resume) with: SB3's, plus the warm-up options.
 
@@ -31,6 +103,8 @@ def training_class(config: TrainConfig) -> Any:
     plain class: the options only change how it trains.
     """
     base = algorithm_class(config.algo)
+    if config.algo == "ars":
+        return _paired_ars(base)
     if config.warmup == "uniform" and config.actor_delay == 0:
         return base
 
@@ -117,6 +191,10 @@ def zero_initial_actor(model: Any, log_std: float = ZERO_INIT_LOG_STD) -> None:
 
 def hyperparameters(config: TrainConfig) -> dict[str, Any]:
     """The algorithm's keyword arguments (SB3 defaults where not named)."""
+    if config.algo == "ars":
+        # A linear map with a bias, u = W obs + b, clipped to the action box (not squashed).
+        linear = {"with_bias": True, "squash_output": False}
+        return {**ARS_HYPERPARAMETERS, "seed": config.seed, "device": "cpu", "verbose": 0, "policy_kwargs": linear}
     policy_kwargs: dict[str, Any] = {"net_arch": list(config.net)}
     if config.init_from is not None:
         import torch

@@ -28,7 +28,7 @@ from baselines.learning.learned import ALGORITHMS, read_manifest
 from baselines.learning.stack import ACTION_CENTERS, RESIDUAL_CHOICES, PolicyStack
 from controllers.registry import STIFF_BASES, residual_budget_acceleration
 from controllers.residual import residual_fractions
-from puma_envs.config import ACTION_MODES, MAX_ACTION_REPEAT, OBSERVATION_EXTRAS
+from puma_envs.config import ACTION_MODES, MAX_ACTION_REPEAT, OBSERVATION_EXTRAS, observation_layout
 from puma_envs.vector import MAX_NUM_ENVS
 
 TRAIN_SCENARIO = "train"
@@ -69,6 +69,13 @@ WARMUPS = ("uniform", "policy")
 
 RESIDUAL_INITS = ("default", "zero")
 """Initial actors ``puma-train --residual-init`` offers."""
+
+OBS_NORMS = ("running", "fixed")
+"""How a network's observation is normalized (``puma-train --obs-norm``): VecNormalize's running
+statistics, or the fixed physical scales of :mod:`baselines.learning.observation_scale`."""
+
+OBS_BLOCK_NAMES = tuple(observation_layout(1, OBSERVATION_EXTRAS))
+"""Observation blocks ``--obs-blocks`` may name (puma-train's envs carry every extra)."""
 
 VEC_ENVS = ("auto", "native", "dummy")
 """How ``puma-train`` steps its envs (``--vec-env``)."""
@@ -113,6 +120,14 @@ def _parse_fraction(text: str) -> float | tuple[float, ...]:
     except ValueError:
         raise ValueError(f"--residual-fraction: one number or 6 comma-separated ones, got {text!r}") from None
     return parts[0] if len(parts) == 1 else tuple(parts)
+
+
+def _parse_blocks(text: str) -> tuple[str, ...]:
+    blocks = tuple(x for x in text.split(",") if x)
+    unknown = [b for b in blocks if b not in OBS_BLOCK_NAMES]
+    if unknown or not blocks or len(set(blocks)) != len(blocks):
+        raise ValueError(f"--obs-blocks: distinct comma-separated names from {list(OBS_BLOCK_NAMES)}, got {text!r}")
+    return blocks
 
 
 def _join(values: Any) -> str:
@@ -256,6 +271,19 @@ class TrainConfig:
         " of single envs, needed by residual stacks and --nominal-fraction) or 'auto' (native whenever it can"
         f" and there are at least {NATIVE_MIN_ENVS} envs)",
         choices=VEC_ENVS,
+    )
+
+    obs_norm: str = option(
+        "running",
+        help="the network's observation: VecNormalize's running statistics, or 'fixed' physical scales per block"
+        " (baselines.learning.observation_scale)",
+        choices=OBS_NORMS,
+    )
+    obs_blocks: tuple[str, ...] | None = option(
+        None,
+        help="with --obs-norm fixed: the observation blocks the network sees, comma-separated (default: all);"
+        " the others reach it as 0",
+        kind=_parse_blocks,
     )
 
     def __post_init__(self) -> None:
@@ -470,6 +498,14 @@ def _learning(c: TrainConfig) -> None:
             raise ValueError(
                 "--init-from takes the student's stack: give no --residual-on, --action-scale or --action-center"
             )
+    if c.obs_blocks is not None:
+        _parse_blocks(",".join(c.obs_blocks))
+        if c.obs_norm != "fixed":
+            raise ValueError("--obs-blocks needs --obs-norm fixed")
+    if c.obs_norm == "fixed" and c.init_from is not None:
+        raise ValueError("--init-from keeps the student's normalization; give no --obs-norm fixed")
+    if c.algo == "ars" and c.n_envs not in (None, 1):
+        raise ValueError("ars evaluates its candidates one episode at a time: --n-envs 1")
     if c.vec_env == "native" and (reason := native_vector_reason(c)) is not None:
         raise ValueError(f"--vec-env native: {reason}; use --vec-env dummy or auto")
 

@@ -12,8 +12,8 @@ activations. The result is the same on every x86-64 CPU with AVX2 and FMA,
 and is closer to the network's real-number value than float32 is.
 
 Covered: SB3's and sb3-contrib's MLP actors of SAC, TD3, TQC, CrossQ (Batch
-Renorm in evaluation mode), and PPO/A2C (``ActorCriticPolicy``, Gaussian or
-gSDE), on flat ``Box`` observations, with the layers in :data:`LAYERS`.
+Renorm in evaluation mode), PPO/A2C (``ActorCriticPolicy``, Gaussian or
+gSDE) and ARS (linear or MLP, squashed or clipped), on flat ``Box`` observations, with the layers in :data:`LAYERS`.
 Anything else raises :class:`UnsupportedNetworkError`; the loaders then keep
 torch's ``predict`` and say so (``numerics == "torch"``).
 """
@@ -210,6 +210,13 @@ def export(model: Any) -> FixedOrderNetwork:
         if not layers or layers[-1] is not _tanh:
             raise UnsupportedNetworkError("a TD3/DDPG actor whose mu does not end in Tanh")
         return FixedOrderNetwork(tuple(layers[:-1]), True, low, high)
+    if policy_type in ("ARSPolicy", "ARSLinearPolicy"):  # sb3-contrib's ARS: features -> action_net
+        layers = _features(policy, policy.features_extractor) + _layers(policy.action_net, "action_net")
+        if policy.squash_output:  # create_mlp ended the net in Tanh; the squash applies it
+            if not layers or layers[-1] is not _tanh:
+                raise UnsupportedNetworkError("a squashed ARS policy whose action_net does not end in Tanh")
+            return FixedOrderNetwork(tuple(layers[:-1]), True, low, high)
+        return FixedOrderNetwork(tuple(layers), False, low, high)
     if hasattr(policy, "mlp_extractor") and hasattr(policy, "action_net"):  # PPO, A2C
         if type(policy.action_dist).__name__ not in ("DiagGaussianDistribution", "StateDependentNoiseDistribution"):
             raise UnsupportedNetworkError(f"a {type(policy.action_dist).__name__} action distribution")

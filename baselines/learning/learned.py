@@ -26,8 +26,8 @@ from baselines.learning.stack import PolicyStack, centered_offset
 from controllers.residual import to_raw_action
 from puma_envs.constants import CONTROL_DT
 
-ALGORITHMS = ("sac", "td3", "ppo", "tqc", "crossq")
-"""Algorithms ``puma-train`` trains and :func:`load_policy` loads: SB3's, and sb3-contrib's TQC and CrossQ."""
+ALGORITHMS = ("sac", "td3", "ppo", "tqc", "crossq", "ars")
+"""Algorithms ``puma-train`` trains and :func:`load_policy` loads: SB3's, and sb3-contrib's TQC, CrossQ and ARS."""
 
 MANIFEST = "manifest.json"
 MODEL_ZIP = "model.zip"
@@ -37,10 +37,10 @@ def algorithm_class(name: str) -> Any:
     """The SB3 class of an algorithm name in :data:`ALGORITHMS`."""
     if name not in ALGORITHMS:
         raise ValueError(f"unknown algorithm {name!r}; choose one of {ALGORITHMS}")
-    if name in ("tqc", "crossq"):
+    if name in ("tqc", "crossq", "ars"):
         import sb3_contrib
 
-        return {"tqc": sb3_contrib.TQC, "crossq": sb3_contrib.CrossQ}[name]
+        return {"tqc": sb3_contrib.TQC, "crossq": sb3_contrib.CrossQ, "ars": sb3_contrib.ARS}[name]
     import stable_baselines3
 
     return {"sac": stable_baselines3.SAC, "td3": stable_baselines3.TD3, "ppo": stable_baselines3.PPO}[name]
@@ -64,34 +64,47 @@ class ObservationNormalizer:
         var: Running variance per entry.
         clip: Clip bound of the normalized observation.
         epsilon: Added to the variance.
+        keep: Which entries the network sees (bool per entry); the others are fed as 0.
+            None: all of them (see :mod:`baselines.learning.observation_scale`).
     """
 
     mean: np.ndarray
     var: np.ndarray
     clip: float
     epsilon: float
+    keep: np.ndarray | None = None
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
-        return np.clip((obs - self.mean) / np.sqrt(self.var + self.epsilon), -self.clip, self.clip)
+        z = np.clip((obs - self.mean) / np.sqrt(self.var + self.epsilon), -self.clip, self.clip)
+        return z if self.keep is None else np.where(self.keep, z, 0.0)
 
     def to_json(self) -> dict[str, Any]:
-        return {"mean": self.mean.tolist(), "var": self.var.tolist(), "clip": self.clip, "epsilon": self.epsilon}
+        raw = {"mean": self.mean.tolist(), "var": self.var.tolist(), "clip": self.clip, "epsilon": self.epsilon}
+        # Written only when set, so the manifests (and content hashes) of unmasked models keep their bytes.
+        return raw if self.keep is None else {**raw, "keep": self.keep.tolist()}
 
     @classmethod
     def from_json(cls, raw: Mapping[str, Any]) -> ObservationNormalizer:
+        keep = raw.get("keep")
         return cls(
             np.asarray(raw["mean"], dtype=np.float64),
             np.asarray(raw["var"], dtype=np.float64),
             float(raw["clip"]),
             float(raw["epsilon"]),
+            None if keep is None else np.asarray(keep, dtype=bool),
         )
 
     @classmethod
     def from_vec_normalize(cls, venv: Any) -> ObservationNormalizer:
-        """A frozen copy of a ``VecNormalize``'s current observation statistics."""
+        """A frozen copy of a ``VecNormalize``'s current observation statistics (and mask, if it has one)."""
         rms = venv.obs_rms
+        keep = getattr(venv, "keep", None)
         return cls(
-            np.array(rms.mean, dtype=np.float64), np.array(rms.var, dtype=np.float64), venv.clip_obs, venv.epsilon
+            np.array(rms.mean, dtype=np.float64),
+            np.array(rms.var, dtype=np.float64),
+            venv.clip_obs,
+            venv.epsilon,
+            None if keep is None else np.array(keep, dtype=bool),
         )
 
 

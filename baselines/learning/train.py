@@ -28,7 +28,13 @@ from typing import Any
 import numpy as np
 
 from baselines.evaluate import run_episode
-from baselines.learning.algorithms import actor_from_student, hyperparameters, training_class, zero_initial_actor
+from baselines.learning.algorithms import (
+    actor_from_student,
+    hyperparameters,
+    policy_name,
+    training_class,
+    zero_initial_actor,
+)
 from baselines.learning.artifacts import git_commit, plot_training_curve, save_model, swap_in, versions, write_json
 from baselines.learning.config import (
     TrainConfig,
@@ -46,6 +52,7 @@ from baselines.learning.learned import (
     sha256_of,
     training_budget,
 )
+from baselines.learning.observation_scale import FixedNormalize, fixed_statistics
 from baselines.learning.training_env import RESUME_SEED_STRIDE, make_training_env
 
 CHECKPOINT = "checkpoint"
@@ -162,7 +169,8 @@ class Trainer:
                 self.state["best"] = json.loads((self.out / BEST / BEST_JSON).read_text())
             venv = make_training_env(self.config, self.out, self.state["resumes"])
             venv = VecNormalize.load(str(checkpoint / "vecnormalize.pkl"), venv)
-            venv.training = self.config.init_from is None  # a student's normalization stays frozen
+            # A student's normalization and fixed scales stay frozen.
+            venv.training = self.config.init_from is None and self.config.obs_norm == "running"
             # load() re-seeds the env and the generators with the model's seed: give it the resumed one.
             seed = self.config.seed + RESUME_SEED_STRIDE * self.state["resumes"]
             model = cls.load(checkpoint / MODEL_ZIP, env=venv, device="cpu", seed=seed)
@@ -173,7 +181,14 @@ class Trainer:
                 print(f"puma-train: already at {model.num_timesteps} >= --timesteps; finishing there")
             return model, venv
         venv = make_training_env(self.config, self.out)
-        venv = VecNormalize(venv, norm_obs=True, norm_reward=False, clip_obs=10.0, gamma=0.98)
+        if self.config.obs_norm == "fixed":
+            probe = self.stack.make_env()
+            try:
+                venv = FixedNormalize(venv, *fixed_statistics(probe, self.config.obs_blocks))
+            finally:
+                probe.close()
+        else:
+            venv = VecNormalize(venv, norm_obs=True, norm_reward=False, clip_obs=10.0, gamma=0.98)
         params = hyperparameters(self.config)
         if self.config.init_from is not None:
             # The student's normalization, frozen: its actor was fitted on exactly these inputs.
@@ -181,7 +196,7 @@ class Trainer:
             rms: Any = venv.obs_rms
             rms.mean, rms.var = student.mean.copy(), student.var.copy()
             venv.clip_obs, venv.epsilon, venv.training = student.clip, student.epsilon, False
-        model = cls("MlpPolicy", venv, tensorboard_log=str(self.out / "tb"), **params)
+        model = cls(policy_name(self.config), venv, tensorboard_log=str(self.out / "tb"), **params)
         if self.config.residual_init == "zero":
             zero_initial_actor(model)
         if self.config.init_from is not None:
@@ -316,6 +331,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         from baselines.learning.imitation import main as imitate
 
         return imitate(args[1:])
+    if args[:1] == ["sweep"]:
+        from baselines.learning.sweep import main as sweep
+
+        return sweep(args[1:])
     config, out, progress = parse_args(args)
     from baselines.lock import DirectoryBusyError
 

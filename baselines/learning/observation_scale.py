@@ -1,0 +1,113 @@
+"""Fixed, physical observation scales for networks (``puma-train --obs-norm fixed``).
+
+``VecNormalize``'s running statistics are fed by whatever the arm does in
+training. A from-scratch learner's first episodes flail: the tracking error's
+running std reaches 1-3 rad and its rate 7-30 rad/s, so a 1 mrad error reaches
+the network as ~5e-4, below anything it can resolve. Fixed scales do not move:
+each observation block is divided by the size a *tracking* arm gives it
+(:data:`BLOCK_SCALES`), then clipped to +-:data:`FIXED_CLIP`, so 1e-2 rad of
+error is one unit from the first step to the last.
+
+``--obs-blocks`` also chooses which blocks the network sees; the others reach
+it as 0 (a linear policy's search then spends no exploration on, say, absolute
+joint angles). The transform is the frozen
+:class:`~baselines.learning.learned.ObservationNormalizer` with mean 0,
+variance scale^2 and a ``keep`` mask, so evaluation applies exactly what
+training did.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+from stable_baselines3.common.vec_env import VecEnv, VecNormalize
+
+from puma_envs.constants import N_JOINTS
+
+BLOCK_SCALES: Mapping[str, float | tuple[float, ...]] = {
+    "q": 1.0,  # rad
+    "qd": 1.0,  # rad/s
+    "q_ref": 1.0,  # rad
+    "qd_ref": 1.0,  # rad/s
+    "qdd_ref": 10.0,  # rad/s^2
+    "preview": 1.0,  # rad
+    "time": 1.0,  # s
+    # q - q_ref (rad), qd - qd_ref (rad/s), preview - q (rad): a tracking arm's errors.
+    "tracking_error": (1e-2, 0.1, 1e-2),
+    "error_integral": 1e-3,  # rad s
+    "previous_action": 0.01,  # of the action box's bound per joint (rad/s^2 or N m)
+}
+"""One unit of network input per observation block, SI units. The tracking error's three parts
+(position, rate, preview) each get their own scale; ``previous_action`` is a fraction of the
+env's action bound (the box differs between action modes)."""
+
+FIXED_CLIP = 10.0
+"""Normalized inputs are clipped to +-this (VecNormalize's default): 0.1 rad of error is the most a
+network sees, so a diverging arm cannot drive a linear policy's action without bound."""
+
+EPSILON = 1e-8
+"""Added to the variance, as VecNormalize does (it shifts the smallest scale, 1e-3, by 0.5 %)."""
+
+
+def fixed_statistics(env: Any, blocks: Sequence[str] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mean, variance and mask of the fixed scales for an env's observation.
+
+    Args:
+        env: A puma-envs env (any wrapper of one); its observation layout and action bound decide the sizes.
+        blocks: The blocks the network sees (None: every block of the observation).
+
+    Returns:
+        ``(mean, var, keep)``, each of the observation's length: zeros, scale^2 and a bool mask.
+
+    Raises:
+        ValueError: If a block is not in the env's observation (the message names those it has).
+    """
+    base = env.unwrapped
+    layout: Mapping[str, slice] = base.obs_slices
+    chosen = tuple(layout) if blocks is None else tuple(blocks)
+    unknown = [b for b in chosen if b not in layout]
+    if unknown or not chosen:
+        raise ValueError(f"observation blocks {list(unknown) or '(none)'}: choose from {list(layout)}")
+    size = max(s.stop for s in layout.values())
+    scale = np.ones(size)
+    keep = np.zeros(size, dtype=bool)
+    bound = np.asarray(base.action_space.high, dtype=np.float64)
+    for name, where in layout.items():
+        value = BLOCK_SCALES[name]
+        if name == "tracking_error":
+            n_preview = (where.stop - where.start) // N_JOINTS - 2
+            position, rate, preview = value  # type: ignore[misc]
+            scale[where] = np.concatenate(
+                [np.full(N_JOINTS, position), np.full(N_JOINTS, rate), np.full(N_JOINTS * n_preview, preview)]
+            )
+        elif name == "previous_action":
+            scale[where] = float(value) * bound  # type: ignore[arg-type]
+        else:
+            scale[where] = float(value)  # type: ignore[arg-type]
+        keep[where] = name in chosen
+    return np.zeros(size), scale**2, keep
+
+
+class FixedNormalize(VecNormalize):
+    """``VecNormalize`` frozen at fixed scales, with the block mask applied after normalizing.
+
+    Saved and loaded as ``VecNormalize`` is (``VecNormalize.load`` returns this class again);
+    it never updates its statistics and never normalizes rewards.
+
+    Args:
+        venv: The vectorized training env.
+        mean: Observation mean (zeros for :func:`fixed_statistics`).
+        var: Observation variance (scale^2).
+        keep: Entries the network sees; the others are set to 0.
+    """
+
+    def __init__(self, venv: VecEnv, mean: np.ndarray, var: np.ndarray, keep: np.ndarray) -> None:
+        super().__init__(venv, training=False, norm_obs=True, norm_reward=False, clip_obs=FIXED_CLIP, epsilon=EPSILON)
+        rms: Any = self.obs_rms
+        rms.mean, rms.var = np.array(mean, dtype=np.float64), np.array(var, dtype=np.float64)
+        self.keep = np.array(keep, dtype=bool)
+
+    def _normalize_obs(self, obs: np.ndarray, obs_rms: Any) -> np.ndarray:
+        return np.where(self.keep, super()._normalize_obs(obs, obs_rms), 0.0)
