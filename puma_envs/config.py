@@ -229,11 +229,14 @@ class EnvConfig:
             (the others keep :data:`DEFAULT_REWARD_WEIGHTS`).
         render_mode: One of :data:`RENDER_MODES`.
         render_ghost: Draw the reference pose in rendered frames.
+        terminate_error: End the episode, charged as a divergence, when the tracking error's norm
+            ||y - q_ref|| exceeds this (rad); None: only a divergence ends it.
         saturation: ``torque_limits`` as an array, shape (6,), or None.
         action_bound: The action box's bound per joint (torque or acceleration units).
         obs_slices: The observation layout (:func:`observation_layout`).
         effort_scale: 1 / (6 PEAK_TORQUES^2): the effort term is the dot of tau^2 with it.
-        tracking_bound: Largest tracking cost of a period that has not diverged (rad).
+        tracking_bound: Largest tracking cost of a period that has not diverged (rad): ``terminate_error``
+            when it is set, else the joint range's.
         effort_bound: Largest effort cost of a period.
         state_low: Lower divergence bounds of the true state (q, qd), 12 Python floats.
         state_high: Upper divergence bounds, 12 Python floats.
@@ -251,6 +254,7 @@ class EnvConfig:
     reward_weights: Mapping[str, float] = field(default_factory=dict)
     render_mode: str | None = None
     render_ghost: bool = True
+    terminate_error: float | None = None
     saturation: np.ndarray | None = field(init=False, repr=False, compare=False)
     action_bound: np.ndarray = field(init=False, repr=False, compare=False)
     obs_slices: dict[str, slice] = field(init=False, repr=False, compare=False)
@@ -279,6 +283,13 @@ class EnvConfig:
             )
         if not (np.isfinite(dt) and MIN_CONTROL_DT <= dt <= MAX_CONTROL_DT):
             raise ValueError(f"control_dt must be in [{MIN_CONTROL_DT}, {MAX_CONTROL_DT}] s, got {dt!r}")
+        limit = self.terminate_error
+        if limit is not None and (
+            isinstance(limit, bool)
+            or not isinstance(limit, (int, float, np.integer, np.floating))
+            or not (np.isfinite(limit) and limit > 0.0)
+        ):
+            raise ValueError(f"terminate_error must be None or a finite number of rad > 0, got {limit!r}")
         substeps = _count("substeps", self.substeps, MAX_SUBSTEPS)
         action_repeat = _count("action_repeat", self.action_repeat, MAX_ACTION_REPEAT)
         preview, extras, weights = (
@@ -291,6 +302,7 @@ class EnvConfig:
         torque_bound = saturation if saturation is not None else np.full(N_JOINTS, UNSATURATED_TORQUE_BOUND)
         effort_scale = 1.0 / np.asarray(PEAK_TORQUES) ** 2 / N_JOINTS
         speed = np.full(N_JOINTS, DIVERGENCE_SPEED)
+        reach = norm(np.asarray(JOINT_UPPER) - np.asarray(JOINT_LOWER) + DIVERGENCE_MARGIN + OUTPUT_AMPLITUDE.high)
         normalized = {
             "control_dt": float(dt),
             "substeps": substeps,
@@ -301,15 +313,15 @@ class EnvConfig:
             "observation_extras": extras,
             "reward_weights": weights,
             "render_ghost": bool(self.render_ghost),
+            "terminate_error": None if limit is None else float(limit),
             "saturation": saturation,
             "action_bound": accel if self.action_mode == "outer_loop" else torque_bound,
             "obs_slices": observation_layout(len(preview), extras),
             "effort_scale": effort_scale,
             # Per-period bounds of the cost terms (see the env's step): a state that has not
-            # diverged cannot cost more, which is what makes dying early never pay.
-            "tracking_bound": norm(
-                np.asarray(JOINT_UPPER) - np.asarray(JOINT_LOWER) + DIVERGENCE_MARGIN + OUTPUT_AMPLITUDE.high
-            ),
+            # diverged cannot cost more, which is what makes dying early never pay. Under
+            # terminate_error no surviving period's error exceeds it, so the charge shrinks with it.
+            "tracking_bound": reach if limit is None else min(reach, float(limit)),
             "effort_bound": float(dot(torque_bound * torque_bound, effort_scale)),
             "state_low": tuple(np.concatenate([Q_LOW, -speed]).tolist()),
             "state_high": tuple(np.concatenate([Q_HIGH, speed]).tolist()),

@@ -170,6 +170,7 @@ class PumaTrackingEnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray], EzPickle):
         reward_weights: Mapping[str, float] | None = None,
         render_mode: str | None = None,
         render_ghost: bool = True,
+        terminate_error: float | None = None,
     ) -> None:
         arguments: dict[str, Any] = {
             "action_mode": action_mode,
@@ -183,6 +184,7 @@ class PumaTrackingEnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray], EzPickle):
             "reward_weights": reward_weights,
             "render_mode": render_mode,
             "render_ghost": render_ghost,
+            "terminate_error": terminate_error,
         }
         EzPickle.__init__(self, scenario=scenario, **arguments)
         # Validate everything before building anything, so a bad call leaves no
@@ -425,8 +427,9 @@ class PumaTrackingEnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray], EzPickle):
             else:
                 actuation = drive(actuator, held, self._q_meas, self._qd_meas, nominal)
             disturbance = self._simulate(actuation.torque)
-            diverged = not stages.within_bounds(config, self._state_true)
-            error = self._charge(terms, actuation.torque, diverged)
+            error = self._y - self._tables.ref_q[self._step]
+            diverged = not stages.healthy(config, self._state_true, error)
+            self._charge(terms, actuation.torque, diverged, error)
             if trace is not None:
                 self._record(trace, actuation, disturbance, error)
             if diverged:
@@ -463,13 +466,12 @@ class PumaTrackingEnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray], EzPickle):
         self._measure()
         return disturbance
 
-    def _charge(self, terms: dict[str, float], tau: np.ndarray, diverged: bool) -> np.ndarray:
-        """Accumulate one control period's weighted, time-integrated cost terms; returns the error y - q_ref."""
+    def _charge(self, terms: dict[str, float], tau: np.ndarray, diverged: bool, error: np.ndarray) -> None:
+        """Accumulate one control period's weighted, time-integrated cost terms (``error``: y - q_ref)."""
         k, tables = self._step, self._tables
-        error = self._y - tables.ref_q[k]
         if diverged:
             terms["divergence"] -= stages.divergence_cost(self.config, tables.velocity_bound, tables.n_steps - k)
-            return error
+            return
         velocity_error = self._qd_true - tables.ref_qd[k] if self._velocity_observed else None
         tracking, velocity, effort = stages.period_costs(self.config, error, velocity_error, tau, tables.velocity_bound)
         terms["tracking"] -= tracking
@@ -477,7 +479,6 @@ class PumaTrackingEnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray], EzPickle):
             # Skipped at weight 0: 0.0 - 0 * v * dt leaves the term at exactly 0.0 anyway.
             terms["velocity"] -= velocity
         terms["effort"] -= effort
-        return error
 
     def _integrate_error(self) -> None:
         """Advance the ``error_integral`` observation block by one period (the step calls it when it is observed)."""
@@ -531,7 +532,8 @@ class PumaTrackingEnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray], EzPickle):
         return info
 
     def _divergence_reason(self) -> str:
-        return divergence_reason(self._state_true)
+        error = self._y - self._tables.ref_q[self._step]
+        return divergence_reason(self._state_true, error, self.config.terminate_error)
 
     def _safe_observation(self) -> np.ndarray:
         """The last observation of a diverged episode, made finite and in bounds (NaN -> 0, the rest clipped)."""

@@ -70,6 +70,26 @@ def within_bounds(config: EnvConfig, state: np.ndarray) -> Any:
     return ((low <= state) & (state <= high)).all(axis=1)
 
 
+def healthy(config: EnvConfig, state: np.ndarray, error: np.ndarray) -> Any:
+    """Not ended: :func:`within_bounds`, and the error's norm within ``terminate_error`` when that is set.
+
+    Args:
+        state: True (q, qd), shape (12,) or (N, 12).
+        error: y - q_ref (rad), shape (6,) or (N, 6): the error the tracking cost charges.
+
+    Returns:
+        A bool for one arm, shape (N,) for a batch.
+    """
+    within = within_bounds(config, state)
+    limit = config.terminate_error
+    if limit is None:
+        return within
+    squared = dot(error, error)
+    if type(squared) is float:
+        return within and math.sqrt(squared) <= limit  # NaN compares False: ended
+    return within & (np.sqrt(squared) <= limit)
+
+
 def period_costs(
     config: EnvConfig, error: np.ndarray, velocity_error: np.ndarray | None, tau: np.ndarray, velocity_bound: Any
 ) -> tuple[Any, Any, Any]:
@@ -173,9 +193,13 @@ def integrated_error(config: EnvConfig, integral: np.ndarray, q_measured: np.nda
     return integral + (q_measured - q_ref) * config.control_dt
 
 
-def divergence_reason(state: np.ndarray) -> str:
-    """Why a true state (q, qd), shape (12,), counts as diverged (``info["termination_reason"]``)."""
+def divergence_reason(state: np.ndarray, error: np.ndarray | None = None, limit: float | None = None) -> str:
+    """Why an arm's episode ended (``info["termination_reason"]``): its true state (q, qd), shape (12,),
+    or, within bounds, its error y - q_ref, shape (6,), beyond ``terminate_error`` (``limit``)."""
     q, qd = state[:N_JOINTS], state[N_JOINTS:]
+    inside = np.isfinite(state).all() and not ((q < Q_LOW) | (q > Q_HIGH)).any()
+    if inside and not (np.abs(qd) > DIVERGENCE_SPEED).any() and error is not None and limit is not None:
+        return f"tracking error {float(np.sqrt(np.sum(error * error))):.4g} rad beyond terminate_error {limit:g} rad"
     if not np.isfinite(state).all():
         return "non-finite joint state"
     beyond = (q < Q_LOW) | (q > Q_HIGH)

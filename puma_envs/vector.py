@@ -378,11 +378,12 @@ class PumaTrackingVectorEnv(ConfiguredEnv, VectorEnv, EzPickle):
         y = stages.with_offset(q, row[:, self._output_at], self._has_output[select])
         measurement = stages.with_offset(state, row[:, self._offset_at], self._has_measurement_offset[select])
         self._measurement[select] = measurement
-        within = stages.within_bounds(self.config, state)
-        any_diverged = not within.all()
         ref_q = row[:, :N_JOINTS]
+        error = y - ref_q
+        within = stages.healthy(self.config, state, error)
+        any_diverged = not within.all()
         return {
-            "error": y - ref_q,
+            "error": error,
             "true_error": q - ref_q,
             "torque": tau,
             "disturbance_torque": disturbance,
@@ -506,7 +507,7 @@ class PumaTrackingVectorEnv(ConfiguredEnv, VectorEnv, EzPickle):
             reasons = np.full(n, None, dtype=object)
             reason_mask = np.zeros(n, dtype=bool)
             for arm in arms[diverged]:
-                reasons[arm] = divergence_reason(self._state[arm])
+                reasons[arm] = divergence_reason(self._state[arm], infos["error"][arm], self.config.terminate_error)
                 reason_mask[arm] = True
             infos["termination_reason"], infos["_termination_reason"] = reasons, reason_mask
         return infos

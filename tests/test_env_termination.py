@@ -126,3 +126,39 @@ def test_a_diverged_observation_is_clipped_into_the_box_from_below_too() -> None
         obs[env.unwrapped.obs_slices["qd"]][5] == env.unwrapped.observation_space.low[env.unwrapped.obs_slices["qd"]][5]
     )
     env.close()
+
+
+def test_terminate_error_ends_the_episode_on_the_first_period_beyond_it() -> None:
+    """With terminate_error, the first period whose ||y - q_ref|| exceeds it ends the episode, no earlier one did,
+    and its charge is the divergence charge with the tracking bound shrunk to the threshold."""
+    limit = 0.3
+    env = make("PumaTrackingOuterLoop-v0", scenario="train", terminate_error=limit)
+    base = env.unwrapped
+    env.reset(seed=3)
+    errors = []
+    for _ in range(4000):
+        _, reward, terminated, truncated, info = env.step(np.zeros(N_JOINTS))
+        errors.append(float(np.linalg.norm(info["error"])))
+        if terminated or truncated:
+            break
+    assert terminated and not truncated, "the feedforward alone was meant to drift off"
+    assert errors[-1] > limit and max(errors[:-1]) <= limit
+    assert info["termination_reason"].startswith(f"tracking error {errors[-1]:.4g} rad beyond terminate_error")
+    config = base.config
+    assert config.tracking_bound == limit
+    left = base.tables.n_steps - base._step
+    bound = limit + config.reward_weights["effort"] * config.effort_bound + config.reward_weights["divergence"]
+    assert reward == info["reward_terms"]["divergence"]
+    assert reward == pytest.approx(-(left + 1) * base.control_dt * bound, rel=1e-12)
+    env.close()
+
+
+def test_without_terminate_error_the_same_drift_runs_on() -> None:
+    """The default (None) keeps the v0 rule: the same drift is not ended by its tracking error."""
+    env = make("PumaTrackingOuterLoop-v0", scenario="train")
+    env.reset(seed=3)
+    for _ in range(200):
+        _, _, terminated, _, info = env.step(np.zeros(N_JOINTS))
+        assert not terminated
+    assert np.linalg.norm(info["error"]) > 0.3
+    env.close()

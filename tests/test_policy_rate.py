@@ -119,6 +119,42 @@ def test_dying_early_never_pays_in_any_state(rng: np.random.Generator, torque_li
     env.close()
 
 
+def test_dying_early_never_pays_under_terminate_error(rng: np.random.Generator) -> None:
+    """With terminate_error, no surviving state (error within it) costs more per period than the charge per period
+    left, though that charge shrinks with the threshold."""
+    limit = 0.2
+    env = make(scenario="train", reward_weights=ALL_WEIGHTS, terminate_error=limit)
+    env.reset(seed=1)
+    charge = _divergence_cost_per_period(env)
+    assert charge < _divergence_cost_per_period_of(make(scenario="train", reward_weights=ALL_WEIGHTS))
+    base = env.unwrapped
+    worst, survived = 0.0, 0
+    for i in range(300):
+        env.reset(seed=i)
+        # States near the reference (inside the error ball), fast or slow, under big or small torques.
+        direction = rng.normal(size=N_JOINTS)
+        q = base.tables.ref_q[0] + direction / np.linalg.norm(direction) * limit * rng.uniform(0.5, 0.99)
+        qd = rng.uniform(-1.0, 1.0, N_JOINTS) * rng.choice([0.1, 300.0])
+        base.plant.reset(q, qd)
+        base._measure()
+        action = rng.uniform(-1.0, 1.0, N_JOINTS) * env.action_space.high * rng.choice([1e-6, 1e-4, 1e-2, 1.0])
+        _, reward, terminated, _, _ = env.step(action)
+        if not terminated:
+            survived += 1
+            worst = max(worst, -reward / base.control_dt)
+    assert survived > 60
+    assert 0.0 < worst < charge
+    env.close()
+
+
+def _divergence_cost_per_period_of(env: gym.Env) -> float:
+    env.reset(seed=1)
+    try:
+        return _divergence_cost_per_period(env)
+    finally:
+        env.close()
+
+
 def test_divergence_penalty_exceeds_the_old_one_rad_bound() -> None:
     """A 3 rad error (beyond the old unit penalty) still costs less per period than dying does."""
     env = make(reward_weights={"tracking": 1.0, "effort": 0.0, "divergence": 0.0})

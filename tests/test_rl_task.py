@@ -105,3 +105,33 @@ def test_a_loaded_ars_model_resumes_its_search_from_its_weights(tmp_path: Path) 
     loaded._setup_learn(total_timesteps=10)
     torch.testing.assert_close(loaded.weights, vector)
     venv.close()
+
+
+@pytest.mark.parametrize("vec_env", ["dummy", "native"])
+def test_terminate_error_shapes_the_training_episodes_only(tmp_path: Path, vec_env: str) -> None:
+    """--terminate-error ends training episodes at the threshold; the stack that validation, manifests and
+    evaluation build keeps the env's default."""
+    config = TrainConfig(
+        algo="ppo",
+        timesteps=10,
+        terminate_error=0.05,
+        action_scale="feedback",
+        action_center="feedforward",
+        vec_env=vec_env,
+        n_envs=2,
+    )
+    assert "terminate_error" not in config.stack().env_kwargs
+    venv = make_training_env(config, tmp_path)
+    venv.reset()
+    reasons: list[str] = []
+    for _ in range(400):
+        _, _, dones, infos = venv.step(np.zeros((2, N_JOINTS), dtype=np.float32))
+        reasons += [info.get("termination_reason") for info, done in zip(infos, dones, strict=True) if done]
+        if len(reasons) >= 2:
+            break
+    assert len(reasons) >= 2
+    if vec_env == "dummy":
+        assert all("beyond terminate_error 0.05 rad" in str(r) for r in reasons)
+    else:  # NativeVecEnv passes on the monitor's keys only: ask the arms' shared config
+        assert venv.venv.vector.config.terminate_error == 0.05  # type: ignore[attr-defined]
+    venv.close()

@@ -141,3 +141,11 @@ def test_a_workers_files_land_as_a_model_directory_elsewhere(tmp_path: Path) -> 
     land(driver, files)
     assert sorted(p.name for p in Path(driver.out).iterdir()) == sorted(files)
     assert load_policy(driver.out).predict(load_policy(run.out).make_env("train").reset(seed=0)[0])[0].shape == (6,)
+
+
+@pytest.mark.parametrize(
+    "path", sorted(Path(__file__).resolve().parents[1].glob("sweeps/*.toml")), ids=lambda p: p.name
+)
+def test_every_shipped_sweep_file_loads(path: Path, tmp_path: Path) -> None:
+    """The sweep files in sweeps/ parse and every run's options are accepted."""
+    assert load_sweep(path, tmp_path)

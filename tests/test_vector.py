@@ -164,6 +164,22 @@ def test_randomized_arms_with_mixed_terminations_match_single_envs(
     assert terminations >= 2, "the actions were meant to make some arms diverge"
 
 
+def test_arms_ended_by_terminate_error_match_single_envs() -> None:
+    """terminate_error ends arms at different periods; every output, the reason included, is the single env's."""
+    terminations, _ = run_against_single_envs(
+        "PumaTrackingOuterLoop-v0",
+        4,
+        120,
+        seed=5,
+        scale=0.3,
+        scenario="train",
+        action_repeat=5,
+        observation_extras=OBSERVATION_EXTRAS,
+        terminate_error=0.1,
+    )
+    assert terminations >= 2, "the threshold was meant to end some arms"
+
+
 def test_unsaturated_substepped_arms_with_velocity_cost_payloads_and_no_preview_match_single_envs() -> None:
     """torque_limits=None, 2 substeps, a velocity weight, no preview, payloads, action_repeat 7 and divergences."""
     terminations, _ = run_against_single_envs(

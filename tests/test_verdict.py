@@ -36,8 +36,9 @@ def _learned(
     base: str = "",
     budget: float = 0.0,
     period_ms: float = 10.0,
+    method: str | None = None,
 ) -> list[Row]:
-    training = {"period_ms": period_ms, "env_steps": 1e5, "wall_seconds": 600.0, "method": TRAINING[kind]}
+    training = {"period_ms": period_ms, "env_steps": 1e5, "wall_seconds": 600.0, "method": method or TRAINING[kind]}
     training["training"] = "rl-from-scratch" if kind == "residual" else kind
     spec = {"configuration": config, "budget": training}
     spec.update({"residual_on": base} if base else {})
@@ -229,6 +230,19 @@ def test_the_moonshot_takes_the_lowest_median_at_any_period_and_can_be_met() -> 
     rows += _learned("c1", 0.5, kind="rl-from-scratch", period_ms=1.0)
     moon = _targets(rows)["Moonshot"]
     assert (moon.subject, moon.status) == ("c1", "met")
+
+
+def test_a_linear_policy_meets_the_any_algorithm_line_only() -> None:
+    """An ARS (linear) configuration is judged on the any-algorithm line; the deep-network line takes only deep ones."""
+    rows = [_law("dob-ctc", 1.0), _law("ctc", 25.0), _law("ctc-paper", 5.0), _law("ctc@10ms", 50.0, 10)]
+    rows += _learned("linear", 20.0, kind="rl-from-scratch", method="ars")
+    targets = _targets(rows)
+    assert (targets["RL from scratch"].subject, targets["RL from scratch"].status) == ("linear", "met")
+    deep = targets["RL from scratch with a deep network"]
+    assert deep.status == "not judged" and "linear" not in deep.measured
+    rows += _learned("mlp", 60.0, kind="rl-from-scratch", method="ppo")
+    deep = _targets(rows)["RL from scratch with a deep network"]
+    assert (deep.subject, deep.status) == ("mlp", "not met")
 
 
 def test_a_missing_reference_leaves_the_target_not_judged() -> None:

@@ -29,6 +29,7 @@ from baselines.bench.records import (
     RecordSet,
     law_label,
 )
+from baselines.learning.learned import LINEAR_ALGORITHMS
 from baselines.stats import episode_and_seed_bootstrap_ci, iqm, stratified_bootstrap_ci
 from controllers.residual import BUDGET_SLACK
 
@@ -364,35 +365,47 @@ def pure_targets(refs: References, summaries: Sequence[Summary]) -> list[Target]
 
 
 def scratch_targets(refs: References, summaries: Sequence[Summary]) -> list[Target]:
-    """RL from scratch: the pure learner's target, and the moonshot below the best law at the control period."""
+    """RL from scratch: the pure learner's target for any algorithm and for a deep network, and the moonshot."""
     scratch = [s for s in summaries if s.config.kind == "rl-from-scratch"]
     if not scratch:
         return []
-    name = f"RL from scratch: at or below `{PURE_REFERENCE}` at its own period"
+    deep = [s for s in scratch if s.config.method not in LINEAR_ALGORITHMS]
+    targets = [
+        _scratch_target(refs, f"RL from scratch: at or below `{PURE_REFERENCE}` at its own period", scratch),
+        _scratch_target(
+            refs, f"RL from scratch with a deep network: at or below `{PURE_REFERENCE}` at its own period", deep
+        ),
+    ]
     moon = f"Moonshot: RL from scratch below `{refs.best_law}`, at any period"
+    moon_ref = f"`{refs.best_law}` at the control period: {refs.best_law_median:.3g} rad"
+    moon_rule = "median below, none diverged"
+    # The moonshot's own pick: the lowest median at any period, not the lowest ratio to ctc at its period.
+    low, why = _pick(scratch, "RL-from-scratch", lambda s: (s.diverged + s.diverged_general, s.median))
+    if low is None:
+        return [*targets, _not_judged(moon, why, moon_ref, moon_rule)]
+    under = low.median < refs.best_law_median and low.diverged == 0 and low.diverged_general == 0
+    return [*targets, Target(moon, low.config.name, _pure_text(low), moon_ref, moon_rule, _status(under))]
+
+
+def _scratch_target(refs: References, name: str, pool: Sequence[Summary]) -> Target:
+    """The best of ``pool`` (fewest diverged, then the lowest ratio to ``ctc`` at its period) against that law."""
     rule = "median at or below, no diverged robustness or generalization episode"
+    reference = f"`{PURE_REFERENCE}` at the learner's period"
 
     def ctc(s: Summary) -> float:
         return refs.ctc_at.get(s.config.period_ms, (float("nan"),))[0]
 
-    best, why = _pick(scratch, "RL-from-scratch", lambda s: (s.diverged + s.diverged_general, _ratio(s.median, ctc(s))))
-    moon_ref = f"`{refs.best_law}` at the control period: {refs.best_law_median:.3g} rad"
-    moon_rule = "median below, none diverged"
+    best, why = _pick(
+        pool, "such RL-from-scratch", lambda s: (s.diverged + s.diverged_general, _ratio(s.median, ctc(s)))
+    )
     if best is None:
-        return [
-            _not_judged(name, why, f"`{PURE_REFERENCE}` at the learner's period", rule),
-            _not_judged(moon, why, moon_ref, moon_rule),
-        ]
-    if np.isfinite(ctc(best)):
-        reference = f"`{law_label(PURE_REFERENCE, best.config.period_ms)}`: {ctc(best):.3g} rad"
-        target = Target(name, best.config.name, _pure_text(best), reference, rule, _status(_pure_ok(best, ctc(best))))
-    else:
-        why = f"`{law_label(PURE_REFERENCE, best.config.period_ms)}` was not run on `robustness`"
-        target = _not_judged(name, why, f"`{PURE_REFERENCE}` at the learner's period", rule)
-    # The moonshot's own pick: the lowest median at any period, not the lowest ratio to ctc at its period.
-    low = _pick(scratch, "RL-from-scratch", lambda s: (s.diverged + s.diverged_general, s.median))[0] or best
-    under = low.median < refs.best_law_median and low.diverged == 0 and low.diverged_general == 0
-    return [target, Target(moon, low.config.name, _pure_text(low), moon_ref, moon_rule, _status(under))]
+        return _not_judged(name, why, reference, rule)
+    if not np.isfinite(ctc(best)):
+        return _not_judged(
+            name, f"`{law_label(PURE_REFERENCE, best.config.period_ms)}` was not run on `robustness`", reference, rule
+        )
+    reference = f"`{law_label(PURE_REFERENCE, best.config.period_ms)}`: {ctc(best):.3g} rad"
+    return Target(name, best.config.name, _pure_text(best), reference, rule, _status(_pure_ok(best, ctc(best))))
 
 
 def learning_verdict(records: RecordSet) -> Verdict | None:

@@ -286,6 +286,13 @@ class TrainConfig:
         kind=_parse_blocks,
     )
 
+    terminate_error: float | None = option(
+        None,
+        help="end a training episode, charged as a divergence, when ||y - q_ref|| exceeds this (rad);"
+        " validation and evaluation keep the env's default",
+        kind=float,
+    )
+
     def __post_init__(self) -> None:
         # Strings, as a command line gives them, become values; then every option and rule is checked.
         for spec in fields(self):
@@ -498,6 +505,8 @@ def _learning(c: TrainConfig) -> None:
             raise ValueError(
                 "--init-from takes the student's stack: give no --residual-on, --action-scale or --action-center"
             )
+    if c.terminate_error is not None and not (np.isfinite(c.terminate_error) and c.terminate_error > 0.0):
+        raise ValueError(f"--terminate-error must be a finite number of rad > 0, got {c.terminate_error}")
     if c.obs_blocks is not None:
         _parse_blocks(",".join(c.obs_blocks))
         if c.obs_norm != "fixed":

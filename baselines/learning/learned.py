@@ -29,6 +29,9 @@ from puma_envs.constants import CONTROL_DT
 ALGORITHMS = ("sac", "td3", "ppo", "tqc", "crossq", "ars")
 """Algorithms ``puma-train`` trains and :func:`load_policy` loads: SB3's, and sb3-contrib's TQC, CrossQ and ARS."""
 
+LINEAR_ALGORITHMS = ("ars",)
+"""Algorithms of :data:`ALGORITHMS` that puma-train trains with a linear policy (not a deep network)."""
+
 MANIFEST = "manifest.json"
 MODEL_ZIP = "model.zip"
 

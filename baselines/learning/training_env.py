@@ -46,6 +46,9 @@ def make_training_env(config: TrainConfig, out: Path, resumes: int = 0, scenario
     stack = config.stack()
     if scenario is not None:
         stack = dataclasses.replace(stack, env_kwargs={**stack.env_kwargs, "scenario": scenario})
+    if config.terminate_error is not None:
+        # Training's episodes only: the stack (what validation, the manifest and evaluation build) keeps v0's rule.
+        stack = dataclasses.replace(stack, env_kwargs={**stack.env_kwargs, "terminate_error": config.terminate_error})
     n_envs = config.envs
     seed = config.seed + RESUME_SEED_STRIDE * resumes
     if config.native:
