@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -96,27 +98,41 @@ def test_dying_early_never_pays_in_any_state(rng: np.random.Generator, torque_li
     env = make(scenario="train", **kwargs)
     env.reset(seed=1)
     charge = _divergence_cost_per_period(env)
-    base = env.unwrapped
     low, high = np.asarray(JOINT_LOWER) - np.pi, np.asarray(JOINT_UPPER) + np.pi
-    worst, survived = 0.0, 0
-    for i in range(300):
-        env.reset(seed=i)
+
+    def extreme(_: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         # The most expensive survivable states: joints at the edge of the bounds, fast, big torques.
         corner = np.where(rng.random(N_JOINTS) < 0.5, low, high) * 0.99
         q = np.where(rng.random(N_JOINTS) < 0.5, corner, rng.uniform(low, high))
         # ... moving inwards, so they are still inside after the step.
-        qd = -np.sign(q) * rng.uniform(0.0, 1.0, N_JOINTS) * rng.choice([0.1, 300.0])
-        base.plant.reset(q, qd)
+        return q, -np.sign(q) * rng.uniform(0.0, 1.0, N_JOINTS) * rng.choice([0.1, 300.0])
+
+    worst, survived = _worst_surviving_cost(env, rng, extreme)
+    assert survived > 60
+    assert 0.0 < worst < charge
+    env.close()
+
+
+def _worst_surviving_cost(
+    env: gym.Env, rng: np.random.Generator, state: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
+) -> tuple[float, int]:
+    """The largest cost per second of one step from 300 generated states that survive it, and how many did.
+
+    ``state(q_ref)`` gives (q, qd) for an episode whose first reference is q_ref; each step's action is
+    random at a random scale (full torque spins the light wrist past the speed bound within a step).
+    """
+    base = env.unwrapped
+    worst, survived = 0.0, 0
+    for i in range(300):
+        env.reset(seed=i)
+        base.plant.reset(*state(base.tables.ref_q[0]))
         base._measure()
-        # Full torque spins the light wrist past the speed bound within a step; scale it down at random.
         action = rng.uniform(-1.0, 1.0, N_JOINTS) * env.action_space.high * rng.choice([1e-6, 1e-4, 1e-2, 1.0])
         _, reward, terminated, _, _ = env.step(action)
         if not terminated:
             survived += 1
             worst = max(worst, -reward / base.control_dt)
-    assert survived > 60
-    assert 0.0 < worst < charge
-    env.close()
+    return worst, survived
 
 
 def test_dying_early_never_pays_under_terminate_error(rng: np.random.Generator) -> None:
@@ -127,21 +143,14 @@ def test_dying_early_never_pays_under_terminate_error(rng: np.random.Generator) 
     env.reset(seed=1)
     charge = _divergence_cost_per_period(env)
     assert charge < _divergence_cost_per_period_of(make(scenario="train", reward_weights=ALL_WEIGHTS))
-    base = env.unwrapped
-    worst, survived = 0.0, 0
-    for i in range(300):
-        env.reset(seed=i)
-        # States near the reference (inside the error ball), fast or slow, under big or small torques.
+
+    def near(q_ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        # States near the reference (inside the error ball), fast or slow.
         direction = rng.normal(size=N_JOINTS)
-        q = base.tables.ref_q[0] + direction / np.linalg.norm(direction) * limit * rng.uniform(0.5, 0.99)
-        qd = rng.uniform(-1.0, 1.0, N_JOINTS) * rng.choice([0.1, 300.0])
-        base.plant.reset(q, qd)
-        base._measure()
-        action = rng.uniform(-1.0, 1.0, N_JOINTS) * env.action_space.high * rng.choice([1e-6, 1e-4, 1e-2, 1.0])
-        _, reward, terminated, _, _ = env.step(action)
-        if not terminated:
-            survived += 1
-            worst = max(worst, -reward / base.control_dt)
+        q = q_ref + direction / np.linalg.norm(direction) * limit * rng.uniform(0.5, 0.99)
+        return q, rng.uniform(-1.0, 1.0, N_JOINTS) * rng.choice([0.1, 300.0])
+
+    worst, survived = _worst_surviving_cost(env, rng, near)
     assert survived > 60
     assert 0.0 < worst < charge
     env.close()
