@@ -337,6 +337,10 @@ def test_bad_entropy_coefficients_are_refused(text: str) -> None:
         ("--obs-norm", "fixed", "--obs-blocks", "tracking_error,nope"),
         ("--obs-norm", "fixed", "--obs-blocks", "q,q"),
         ("--algo-override", "ars", "--n-envs", "2"),
+        ("--ars-noise", "0.01"),
+        ("--algo-override", "ars", "--ars-step", "0"),
+        ("--algo-override", "ars", "--ars-noise", "nan"),
+        ("--terminate-error", "-1"),
     ],
 )
 def test_puma_train_refuses_inconsistent_learning_options(tmp_path: Path, extra: tuple[str, ...]) -> None:

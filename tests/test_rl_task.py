@@ -135,3 +135,12 @@ def test_terminate_error_shapes_the_training_episodes_only(tmp_path: Path, vec_e
     else:  # NativeVecEnv passes on the monitor's keys only: ask the arms' shared config
         assert venv.venv.vector.config.terminate_error == 0.05  # type: ignore[attr-defined]
     venv.close()
+
+
+def test_the_ars_noise_and_step_options_reach_the_algorithm(tmp_path: Path) -> None:
+    """--ars-noise and --ars-step are sb3-contrib's delta_std and learning_rate of the model built."""
+    config = _config(ars_noise=0.003, ars_step=0.004)
+    venv = _fixed_venv(config, tmp_path)
+    model = training_class(config)(policy_name(config), venv, **hyperparameters(config))
+    assert model.delta_std_schedule(1.0) == 0.003 and model.lr_schedule(1.0) == 0.004
+    venv.close()

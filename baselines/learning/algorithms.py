@@ -20,17 +20,10 @@ def gaussian_entropy(std: float, dims: int = N_JOINTS) -> float:
     return float(dims * (0.5 * np.log(2.0 * np.pi * np.e) + np.log(std)))
 
 
-ARS_HYPERPARAMETERS: dict[str, Any] = {
-    "n_delta": 16,
-    "n_top": 8,
-    "delta_std": 0.05,
-    "learning_rate": 0.02,
-    "n_eval_episodes": 1,
-    "zero_policy": True,
-}
+ARS_HYPERPARAMETERS: dict[str, Any] = {"n_delta": 16, "n_top": 8, "n_eval_episodes": 1, "zero_policy": True}
 """ARS (Mania et al. 2018, V1-t: no state filter, the top directions): 16 directions, the best 8
-kept, sb3-contrib's defaults for the noise and the step. A zero start is the feedforward alone
-(with ``--action-center feedforward``)."""
+kept; the noise and the step are ``--ars-noise`` and ``--ars-step`` (sb3-contrib's defaults, 0.05
+and 0.02, unless given). A zero start is the feedforward alone (with ``--action-center feedforward``)."""
 
 PAIR_SEED_LOW = 1_000_000
 """Episode seeds the paired ARS candidates draw (up to 2**31): above every validation and
@@ -194,7 +187,15 @@ def hyperparameters(config: TrainConfig) -> dict[str, Any]:
     if config.algo == "ars":
         # A linear map with a bias, u = W obs + b, clipped to the action box (not squashed).
         linear = {"with_bias": True, "squash_output": False}
-        return {**ARS_HYPERPARAMETERS, "seed": config.seed, "device": "cpu", "verbose": 0, "policy_kwargs": linear}
+        return {
+            **ARS_HYPERPARAMETERS,
+            "delta_std": config.ars_noise,
+            "learning_rate": config.ars_step,
+            "seed": config.seed,
+            "device": "cpu",
+            "verbose": 0,
+            "policy_kwargs": linear,
+        }
     policy_kwargs: dict[str, Any] = {"net_arch": list(config.net)}
     if config.init_from is not None:
         import torch

@@ -286,6 +286,10 @@ class TrainConfig:
         kind=_parse_blocks,
     )
 
+    ars_noise: float = option(
+        0.05, help="ARS: the std of the parameter noise (sb3-contrib's delta_std), in network-input units", kind=float
+    )
+    ars_step: float = option(0.02, help="ARS: the step size (sb3-contrib's learning_rate)", kind=float)
     terminate_error: float | None = option(
         None,
         help="end a training episode, charged as a divergence, when ||y - q_ref|| exceeds this (rad);"
@@ -505,6 +509,12 @@ def _learning(c: TrainConfig) -> None:
             raise ValueError(
                 "--init-from takes the student's stack: give no --residual-on, --action-scale or --action-center"
             )
+    for name in ("ars_noise", "ars_step"):
+        value = getattr(c, name)
+        if not (np.isfinite(value) and value > 0.0):
+            raise ValueError(f"--{_flag(name)} must be a finite number > 0, got {value}")
+        if c.algo != "ars" and value != next(f.default for f in fields(c) if f.name == name):
+            raise ValueError(f"--{_flag(name)} applies to ars, not {c.algo}")
     if c.terminate_error is not None and not (np.isfinite(c.terminate_error) and c.terminate_error > 0.0):
         raise ValueError(f"--terminate-error must be a finite number of rad > 0, got {c.terminate_error}")
     if c.obs_blocks is not None:
