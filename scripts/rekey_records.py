@@ -8,8 +8,9 @@ Every record's key includes the digest of the code that evaluation runs
 result (a new algorithm's loader, say), this script re-keys the old records
 instead: it rebuilds the comparison's jobs, matches each old record to its job
 by everything but the code digest (policy, scenario, seed, env arguments,
-trace), and first re-runs ``--check`` records drawn at random, classical and
-learned, refusing to write anything if a single measured field differs. Jobs
+trace), and first re-runs ``--check`` records drawn at random from all of them
+(two thirds are learned), refusing to write anything if a single measured field
+differs. The file is replaced whole, never rewritten in place. Jobs
 with no old record (a new model) are left for ``puma-bench compare`` to run.
 """
 
@@ -17,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 from typing import Any
@@ -52,7 +54,9 @@ def rekey(path: Path, check: int, seed: int = 0) -> str:
         json.dumps({**record, "job": job.to_json(), "key": job.key}, sort_keys=True, separators=(",", ":")) + "\n"
         for record, job in matched
     )
-    path.write_text(text, encoding="utf-8")
+    staging = path.with_name(path.name + ".rekey")
+    staging.write_text(text, encoding="utf-8")
+    os.replace(staging, path)
     missing = len(jobs) - len({job.key for _, job in matched})
     return f"rekey: {len(matched)} records re-keyed ({check} re-run and equal); {missing} jobs have no record yet"
 

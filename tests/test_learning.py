@@ -336,11 +336,14 @@ def test_bad_entropy_coefficients_are_refused(text: str) -> None:
         ("--obs-blocks", "tracking_error"),
         ("--obs-norm", "fixed", "--obs-blocks", "tracking_error,nope"),
         ("--obs-norm", "fixed", "--obs-blocks", "q,q"),
-        ("--algo-override", "ars", "--n-envs", "2"),
+        ("--algo-override", "ars", "--n-envs", "2", "--obs-norm", "fixed"),
+        ("--algo-override", "ars"),  # running statistics
+        ("--algo-override", "ars", "--obs-norm", "fixed", "--residual-on", "ctc", "--residual-init", "zero"),
         ("--ars-noise", "0.01"),
-        ("--algo-override", "ars", "--ars-step", "0"),
-        ("--algo-override", "ars", "--ars-noise", "nan"),
+        ("--algo-override", "ars", "--obs-norm", "fixed", "--ars-step", "0"),
+        ("--algo-override", "ars", "--obs-norm", "fixed", "--ars-noise", "nan"),
         ("--terminate-error", "-1"),
+        ("--terminate-error", "0.2"),  # below train's largest output step (0.245 rad)
     ],
 )
 def test_puma_train_refuses_inconsistent_learning_options(tmp_path: Path, extra: tuple[str, ...]) -> None:

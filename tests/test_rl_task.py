@@ -114,7 +114,7 @@ def test_terminate_error_shapes_the_training_episodes_only(tmp_path: Path, vec_e
     config = TrainConfig(
         algo="ppo",
         timesteps=10,
-        terminate_error=0.05,
+        terminate_error=0.3,
         action_scale="feedback",
         action_center="feedforward",
         vec_env=vec_env,
@@ -126,14 +126,16 @@ def test_terminate_error_shapes_the_training_episodes_only(tmp_path: Path, vec_e
     reasons: list[str] = []
     for _ in range(400):
         _, _, dones, infos = venv.step(np.zeros((2, N_JOINTS), dtype=np.float32))
-        reasons += [info.get("termination_reason") for info, done in zip(infos, dones, strict=True) if done]
+        ended = [info for info, done in zip(infos, dones, strict=True) if done]
+        assert not any(info.get("TimeLimit.truncated") for info in ended), "ended by the clock, not the threshold"
+        reasons += [info.get("termination_reason") for info in ended]
         if len(reasons) >= 2:
             break
     assert len(reasons) >= 2
     if vec_env == "dummy":
-        assert all("beyond terminate_error 0.05 rad" in str(r) for r in reasons)
+        assert all("beyond terminate_error 0.3 rad" in str(r) for r in reasons)
     else:  # NativeVecEnv passes on the monitor's keys only: ask the arms' shared config
-        assert venv.venv.vector.config.terminate_error == 0.05  # type: ignore[attr-defined]
+        assert venv.venv.vector.config.terminate_error == 0.3  # type: ignore[attr-defined]
     venv.close()
 
 
@@ -144,3 +146,24 @@ def test_the_ars_noise_and_step_options_reach_the_algorithm(tmp_path: Path) -> N
     model = training_class(config)(policy_name(config), venv, **hyperparameters(config))
     assert model.delta_std_schedule(1.0) == 0.003 and model.lr_schedule(1.0) == 0.004
     venv.close()
+
+
+def test_an_ars_checkpoint_waits_for_the_iterations_end() -> None:
+    """A checkpoint due inside an ARS iteration is taken at the next rollout's start, between iterations."""
+    from types import SimpleNamespace
+
+    from baselines.learning.callbacks import CheckpointCallback
+
+    calls: list[int] = []
+    model = SimpleNamespace(num_timesteps=0)
+    hook = CheckpointCallback(100, 100, lambda m: calls.append(m.num_timesteps), at_rollout_start=True)
+    hook.model = model  # type: ignore[assignment]
+    model.num_timesteps = 150
+    hook._on_step()
+    assert calls == []
+    hook._on_rollout_start()
+    assert calls == [150] and hook.next_call == 200
+    every_step = CheckpointCallback(100, 100, lambda m: calls.append(-m.num_timesteps))
+    every_step.model = model  # type: ignore[assignment]
+    every_step._on_step()
+    assert calls == [150, -150]

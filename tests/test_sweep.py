@@ -89,6 +89,7 @@ def test_a_sweep_resumes_an_interrupted_run_from_its_checkpoint(
             "run 'bad' seed 0: --action-scale",
         ),
         ("\n[runs.tiny]\nseeds = [950]\n", r"run 'tiny' seed 950: --seed must be in \[0, 899\]"),
+        ("seeds = [0]\n[runs.tiny]\nseeds = [1]\n", "seeds belong to each"),
     ],
 )
 def test_a_bad_sweep_file_is_refused_whole_before_anything_trains(tmp_path: Path, runs: str, message: str) -> None:
@@ -149,3 +150,31 @@ def test_a_workers_files_land_as_a_model_directory_elsewhere(tmp_path: Path) -> 
 def test_every_shipped_sweep_file_loads(path: Path, tmp_path: Path) -> None:
     """The sweep files in sweeps/ parse and every run's options are accepted."""
     assert load_sweep(path, tmp_path)
+
+
+def test_a_model_from_before_an_option_existed_counts_as_finished(tmp_path: Path) -> None:
+    """A finished manifest whose config lacks options added since (at their defaults) is not trained again."""
+    from baselines.learning.sweep import finished
+
+    (run,) = load_sweep(_write(tmp_path, "\n[runs.tiny]\nseeds = [0]\n"), tmp_path / "models")
+    run_sweep([run])
+    path = Path(run.out) / MANIFEST
+    manifest = json.loads(path.read_text())
+    for name in ("obs_norm", "obs_blocks", "ars_noise", "ars_step", "terminate_error"):
+        del manifest["config"][name]
+    path.write_text(json.dumps(manifest))
+    assert finished(run)
+    manifest["config"]["gamma_typo"] = 1
+    path.write_text(json.dumps(manifest))
+    assert not finished(run)
+
+
+def test_a_directory_of_other_settings_is_refused_before_anything_trains(tmp_path: Path) -> None:
+    """A run whose directory holds another config stops the sweep before any run trains, naming the options."""
+    path = _write(tmp_path, "\n[runs.a]\nseeds = [0]\n[runs.b]\nseeds = [0]\n")
+    a, b = load_sweep(path, tmp_path / "models")
+    Path(b.out).mkdir(parents=True)
+    (Path(b.out) / "config.json").write_text(json.dumps({**b.config, "action_repeat": 20}))
+    with pytest.raises(ValueError, match=r"b-s0 holds a run with other settings \(action_repeat\)"):
+        run_sweep([a, b])
+    assert not Path(a.out).exists()

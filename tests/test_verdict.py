@@ -239,7 +239,7 @@ def test_a_linear_policy_meets_the_any_algorithm_line_only() -> None:
     targets = _targets(rows)
     assert (targets["RL from scratch"].subject, targets["RL from scratch"].status) == ("linear", "met")
     deep = targets["RL from scratch with a deep network"]
-    assert deep.status == "not judged" and "linear" not in deep.measured
+    assert deep.status == "not judged" and deep.measured == "no such RL-from-scratch configuration was run"
     rows += _learned("mlp", 60.0, kind="rl-from-scratch", method="ppo")
     deep = _targets(rows)["RL from scratch with a deep network"]
     assert (deep.subject, deep.status) == ("mlp", "not met")

@@ -395,6 +395,8 @@ def _scratch_target(refs: References, name: str, pool: Sequence[Summary]) -> Tar
     def ctc(s: Summary) -> float:
         return refs.ctc_at.get(s.config.period_ms, (float("nan"),))[0]
 
+    if not pool:
+        return _not_judged(name, "no such RL-from-scratch configuration was run", reference, rule)
     best, why = _pick(
         pool, "such RL-from-scratch", lambda s: (s.diverged + s.diverged_general, _ratio(s.median, ctc(s)))
     )

@@ -39,9 +39,9 @@ def _paired_ars(base: Any) -> Any:
     """sb3-contrib's ARS with common random numbers: candidates w + d and w - d play the same episode.
 
     The difference of the two returns then measures d's effect, not the luck of two draws of the
-    payload and the model error (Mania et al. evaluate each direction's pair in one worker, on
-    the same start). Each iteration's episode seeds come from (seed, iteration), so a run and its
-    resume draw them alike.
+    payload and the model error. Each iteration's episode seeds come from (the model's seed,
+    iteration): reproducible for a run, and new after a resume, which is seeded anew as every
+    puma-train resume is.
     """
     import copy
     from functools import partial

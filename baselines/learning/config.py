@@ -29,6 +29,7 @@ from baselines.learning.stack import ACTION_CENTERS, RESIDUAL_CHOICES, PolicySta
 from controllers.registry import STIFF_BASES, residual_budget_acceleration
 from controllers.residual import residual_fractions
 from puma_envs.config import ACTION_MODES, MAX_ACTION_REPEAT, OBSERVATION_EXTRAS, observation_layout
+from puma_envs.constants import N_JOINTS
 from puma_envs.vector import MAX_NUM_ENVS
 
 TRAIN_SCENARIO = "train"
@@ -415,6 +416,19 @@ def native_vector_reason(config: TrainConfig) -> str | None:
 # -- the rules between options, each raising the message puma-train prints ---------------------------
 
 
+def largest_output_step(scenario: str) -> float:
+    """The largest ||output offset|| (rad) a registered scenario's output steps can add up to at once."""
+    from puma_envs.disturbance import OutputStep
+    from puma_envs.scenario import SCENARIOS
+    from puma_envs.spec import Uniform
+
+    total = np.zeros(N_JOINTS)
+    for event in SCENARIOS[scenario].disturbances:
+        if isinstance(event, OutputStep):
+            total += [max(abs(a.low), abs(a.high)) if isinstance(a, Uniform) else abs(a) for a in event.amplitude]
+    return float(np.linalg.norm(total))
+
+
 def _whole(name: str, value: Any, low: int, high: int | None = None) -> None:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low or (high and value > high):
         allowed = f"in [{low}, {high}]" if high is not None else f">= {low}"
@@ -515,16 +529,29 @@ def _learning(c: TrainConfig) -> None:
             raise ValueError(f"--{_flag(name)} must be a finite number > 0, got {value}")
         if c.algo != "ars" and value != next(f.default for f in fields(c) if f.name == name):
             raise ValueError(f"--{_flag(name)} applies to ars, not {c.algo}")
-    if c.terminate_error is not None and not (np.isfinite(c.terminate_error) and c.terminate_error > 0.0):
-        raise ValueError(f"--terminate-error must be a finite number of rad > 0, got {c.terminate_error}")
+    if c.terminate_error is not None:
+        # The threshold reads ||y - q_ref||, which an output step moves at once: below the largest step
+        # it would end episodes for the disturbance, not for what the policy did.
+        floor = max(largest_output_step(TRAIN_SCENARIO), largest_output_step(NOMINAL_SCENARIO))
+        if not (np.isfinite(c.terminate_error) and c.terminate_error > floor):
+            raise ValueError(
+                f"--terminate-error must be a finite number of rad above {floor:.3g}, the largest output step"
+                f" of {TRAIN_SCENARIO} (||y - q_ref|| jumps by up to that), got {c.terminate_error}"
+            )
     if c.obs_blocks is not None:
         _parse_blocks(",".join(c.obs_blocks))
         if c.obs_norm != "fixed":
             raise ValueError("--obs-blocks needs --obs-norm fixed")
     if c.obs_norm == "fixed" and c.init_from is not None:
         raise ValueError("--init-from keeps the student's normalization; give no --obs-norm fixed")
-    if c.algo == "ars" and c.n_envs not in (None, 1):
-        raise ValueError("ars evaluates its candidates one episode at a time: --n-envs 1")
+    if c.algo == "ars":
+        if c.n_envs not in (None, 1):
+            raise ValueError("ars evaluates its candidates one episode at a time: --n-envs 1")
+        if c.obs_norm != "fixed":
+            # Running statistics move while the candidates play: w + d and w - d would see different inputs.
+            raise ValueError("ars pairs its candidates on one episode and needs fixed inputs: --obs-norm fixed")
+        if c.residual_init != "default":
+            raise ValueError("ars starts at zero weights already (the feedforward or the base law): no --residual-init")
     if c.vec_env == "native" and (reason := native_vector_reason(c)) is not None:
         raise ValueError(f"--vec-env native: {reason}; use --vec-env dummy or auto")
 

@@ -22,7 +22,10 @@ checkpoints. The executors are :func:`baselines.jobs.execute`'s, as for
 ``puma-bench compare``: ``serial``, ``process`` (local worker processes) or
 ``ray`` (a local cluster, or the one RAY_ADDRESS names). A worker sends the
 finished directory's files back, so on a cluster every model lands in ``out``
-on the driver's machine.
+on the driver's machine. A worker trains in ``out``'s path on its own machine:
+on a cluster without a shared filesystem, a run's checkpoints stay on the node
+that ran it, so a run killed there resumes only if it lands on that node again
+(otherwise it starts over), and ``init_from`` must name a student every node has.
 """
 
 from __future__ import annotations
@@ -33,7 +36,7 @@ import re
 import sys
 import tomllib
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, fields
+from dataclasses import MISSING, dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -99,6 +102,10 @@ def load_sweep(path: Path, out: Path | None = None) -> list[SweepRun]:
     defaults, runs = raw.get("defaults", {}), raw.get("runs", {})
     if not isinstance(defaults, dict) or not isinstance(runs, dict) or not runs:
         raise _fail(path, "needs a [runs.<name>] table per configuration (and an optional [defaults] table)")
+    if "seeds" in defaults or "seed" in defaults:
+        raise _fail(path, "seeds belong to each [runs.<name>] table ('seeds = [0, 1, 2]'), not to [defaults]")
+    if out is None and not isinstance(raw.get("out", "models"), str):
+        raise _fail(path, f"'out' must be a directory path (a string), got {raw['out']!r}")
     options = {f.name for f in fields(TrainConfig)}
     root = Path(out if out is not None else raw.get("out", "models")).resolve()
     result = []
@@ -127,17 +134,40 @@ def load_sweep(path: Path, out: Path | None = None) -> list[SweepRun]:
 
 
 def finished(run: SweepRun) -> bool:
-    """Whether the run's directory holds a finished model of its config (at least its steps)."""
+    """Whether the run's directory holds a finished model of its config (at least its steps).
+
+    A manifest written before an option existed has that option at its default, as a resumed
+    ``puma-train`` reads it.
+    """
     path = Path(run.out) / MANIFEST
     if not path.is_file():
         return False
     try:
         manifest = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        theirs = TrainConfig.from_json({**_defaults(), **manifest.get("config", {})}).to_json()
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, TypeError, ValueError):
         return False
-    theirs = {k: v for k, v in manifest.get("config", {}).items() if k != "timesteps"}
-    mine = {k: v for k, v in run.config.items() if k != "timesteps"}
-    return theirs == mine and int(manifest.get("total_timesteps", 0)) >= int(run.config["timesteps"])
+    same = {k: v for k, v in theirs.items() if k != "timesteps"} == {
+        k: v for k, v in run.config.items() if k != "timesteps"
+    }
+    return same and int(manifest.get("total_timesteps", 0)) >= int(run.config["timesteps"])
+
+
+def _defaults() -> dict[str, Any]:
+    return {f.name: f.default for f in fields(TrainConfig) if f.default is not MISSING}
+
+
+def _conflict(run: SweepRun) -> str | None:
+    """Why the run's directory holds a run of other settings (as ``puma-train`` would refuse it), or None."""
+    path = Path(run.out) / "config.json"
+    if not path.is_file():
+        return None
+    try:
+        theirs = {**_defaults(), **json.loads(path.read_text(encoding="utf-8"))}
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        return f"{path} is unreadable ({exc})"
+    differ = sorted(k for k in run.config if k != "timesteps" and theirs.get(k) != run.config[k])
+    return f"{run.out} holds a run with other settings ({', '.join(differ)})" if differ else None
 
 
 def train_run(run: SweepRun) -> dict[str, bytes]:
@@ -168,8 +198,15 @@ def land(run: SweepRun, files: Mapping[str, bytes]) -> None:
 
 
 def run_sweep(runs: Sequence[SweepRun], executor: str = "serial", workers: int = 1) -> list[tuple[SweepRun, str]]:
-    """Train every unfinished run on the executor; ``(run, "finished" | "trained")`` for each, in file order."""
+    """Train every unfinished run on the executor; ``(run, "finished" | "trained")`` for each, in file order.
+
+    Raises:
+        ValueError: If a run's directory holds a run of other settings (before anything trains).
+    """
     todo = [run for run in runs if not finished(run)]
+    conflicts = [why for run in todo if (why := _conflict(run)) is not None]
+    if conflicts:  # before anything trains: a clash found mid-sweep would leave it half done
+        raise ValueError("; ".join(conflicts) + "; use another out or the same options")
     for run, files in execute(train_run, todo, executor, workers):
         land(run, files)
         print(f"puma-train sweep: {Path(run.out).name} done", flush=True)
@@ -190,9 +227,10 @@ def main(argv: Sequence[str]) -> int:
         parser.error(f"--workers must be >= 1, got {args.workers}")
     try:
         runs = load_sweep(args.file, args.out)
+        statuses = run_sweep(runs, args.executor, args.workers)
     except ValueError as exc:
         parser.error(str(exc))
-    for run, status in run_sweep(runs, args.executor, args.workers):
+    for run, status in statuses:
         print(f"{Path(run.out).name}: {status}")
     return 0
 

@@ -269,6 +269,7 @@ class Trainer:
                     config.checkpoint_every,
                     self._next(config.checkpoint_every),
                     lambda m: self._save_checkpoint(m, venv),
+                    at_rollout_start=config.algo == "ars",  # between iterations, never inside one
                 ),
             ]
         )
