@@ -61,7 +61,7 @@ class SweepRun:
     Attributes:
         name: The configuration's name (the model directory is ``<name>-s<seed>``).
         config: Its :meth:`~baselines.learning.config.TrainConfig.to_json`.
-        out: The model directory (absolute).
+        out: The model directory (relative to the working directory, or absolute, as the file or --out gave it).
     """
 
     name: str
@@ -107,7 +107,9 @@ def load_sweep(path: Path, out: Path | None = None) -> list[SweepRun]:
     if out is None and not isinstance(raw.get("out", "models"), str):
         raise _fail(path, f"'out' must be a directory path (a string), got {raw['out']!r}")
     options = {f.name for f in fields(TrainConfig)}
-    root = Path(out if out is not None else raw.get("out", "models")).resolve()
+    # As given: a relative path stays relative (worker processes share the working directory, and the
+    # recorded commands name no machine's absolute path).
+    root = Path(out if out is not None else raw.get("out", "models"))
     result = []
     for name, table in runs.items():
         if not NAME.match(name) or not isinstance(table, dict):
