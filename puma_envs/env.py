@@ -532,8 +532,9 @@ class PumaTrackingEnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray], EzPickle):
         return info
 
     def _divergence_reason(self) -> str:
-        error = self._y - self._tables.ref_q[self._step]
-        return divergence_reason(self._state_true, error, self.config.terminate_error)
+        return divergence_reason(
+            self._state_true, self._y - self._tables.ref_q[self._step], self.config.terminate_error
+        )
 
     def _safe_observation(self) -> np.ndarray:
         """The last observation of a diverged episode, made finite and in bounds (NaN -> 0, the rest clipped)."""

@@ -199,7 +199,7 @@ def divergence_reason(state: np.ndarray, error: np.ndarray | None = None, limit:
     q, qd = state[:N_JOINTS], state[N_JOINTS:]
     inside = np.isfinite(state).all() and not ((q < Q_LOW) | (q > Q_HIGH)).any()
     if inside and not (np.abs(qd) > DIVERGENCE_SPEED).any() and error is not None and limit is not None:
-        return f"tracking error {float(np.sqrt(np.sum(error * error))):.4g} rad beyond terminate_error {limit:g} rad"
+        return f"tracking error {math.sqrt(dot(error, error)):.4g} rad beyond terminate_error {limit:g} rad"
     if not np.isfinite(state).all():
         return "non-finite joint state"
     beyond = (q < Q_LOW) | (q > Q_HIGH)

@@ -106,8 +106,8 @@ BUGS: tuple[Bug, ...] = (
     Bug(
         "reward tracks the true angle, not the output",
         "puma_envs/env.py",
-        "error = self._y - tables.ref_q[k]",
-        "error = self._q_true - tables.ref_q[k]",
+        "error = self._y - self._tables.ref_q[self._step]",
+        "error = self._q_true - self._tables.ref_q[self._step]",
         "output disturbances stop costing anything",
     ),
     Bug(

@@ -101,7 +101,8 @@ class ObservationNormalizer:
     def from_vec_normalize(cls, venv: Any) -> ObservationNormalizer:
         """A frozen copy of a ``VecNormalize``'s current observation statistics (and mask, if it has one)."""
         rms = venv.obs_rms
-        keep = getattr(venv, "keep", None)
+        # vars(), not getattr: a VecNormalize unpickled without its venv recurses on unknown attributes.
+        keep = vars(venv).get("keep")
         return cls(
             np.array(rms.mean, dtype=np.float64),
             np.array(rms.var, dtype=np.float64),
