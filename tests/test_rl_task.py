@@ -12,7 +12,7 @@ import torch
 from baselines.learning.algorithms import hyperparameters, policy_name, training_class
 from baselines.learning.config import TrainConfig
 from baselines.learning.learned import ObservationNormalizer
-from baselines.learning.observation_scale import FixedNormalize, fixed_statistics
+from baselines.learning.observation_scale import FixedNormalize, fixed_normalize, fixed_statistics
 from baselines.learning.training_env import make_training_env
 from puma_envs.constants import N_JOINTS
 
@@ -32,11 +32,7 @@ def _config(**changes: object) -> TrainConfig:
 
 
 def _fixed_venv(config: TrainConfig, out: Path) -> FixedNormalize:
-    probe = config.stack().make_env()
-    try:
-        return FixedNormalize(make_training_env(config, out), *fixed_statistics(probe, config.obs_blocks))
-    finally:
-        probe.close()
+    return fixed_normalize(make_training_env(config, out), config.stack(), config.obs_blocks)
 
 
 def test_fixed_scales_put_a_centiradian_error_at_one_unit_and_hide_the_unchosen_blocks(tmp_path: Path) -> None:

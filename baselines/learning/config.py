@@ -15,7 +15,7 @@ import argparse
 import dataclasses
 import functools
 import shlex
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import MISSING, dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -381,6 +381,17 @@ class TrainConfig:
             n = max(1, round(self.validation_episodes * self.nominal_fraction))
             pairs += [(NOMINAL_SCENARIO, s) for s in VALIDATION_SEEDS[:n]]
         return pairs
+
+
+def settings_differ(config: TrainConfig, recorded: Mapping[str, Any]) -> list[str]:
+    """The options, ``--timesteps`` aside (it may grow), in which a recorded config differs from ``config``.
+
+    A config recorded before an option existed has that option at its default, as a resumed run reads it.
+    """
+    mine = config.to_json()
+    defaults = {f.name: f.default for f in fields(TrainConfig) if f.default is not MISSING}
+    theirs = {**defaults, **recorded}
+    return sorted(k for k in set(mine) | set(theirs) if k != "timesteps" and mine.get(k) != theirs.get(k))
 
 
 def _flag(name: str) -> str:

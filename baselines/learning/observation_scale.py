@@ -111,3 +111,13 @@ class FixedNormalize(VecNormalize):
 
     def _normalize_obs(self, obs: np.ndarray, obs_rms: Any) -> np.ndarray:
         return np.where(self.keep, super()._normalize_obs(obs, obs_rms), 0.0)
+
+
+def fixed_normalize(venv: VecEnv, stack: Any, blocks: Sequence[str] | None = None) -> FixedNormalize:
+    """``venv`` behind :class:`FixedNormalize` at the fixed scales of ``stack``'s env (a
+    :class:`~baselines.learning.stack.PolicyStack`), showing the network ``blocks`` (None: all)."""
+    probe = stack.make_env()
+    try:
+        return FixedNormalize(venv, *fixed_statistics(probe, blocks))
+    finally:
+        probe.close()

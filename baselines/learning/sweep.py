@@ -36,12 +36,12 @@ import re
 import sys
 import tomllib
 from collections.abc import Mapping, Sequence
-from dataclasses import MISSING, dataclass, fields
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
 from baselines.jobs import EXECUTORS, execute
-from baselines.learning.config import TrainConfig
+from baselines.learning.config import TrainConfig, settings_differ
 from baselines.learning.learned import MANIFEST, MODEL_ZIP
 
 NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
@@ -138,25 +138,18 @@ def load_sweep(path: Path, out: Path | None = None) -> list[SweepRun]:
 def finished(run: SweepRun) -> bool:
     """Whether the run's directory holds a finished model of its config (at least its steps).
 
-    A manifest written before an option existed has that option at its default, as a resumed
-    ``puma-train`` reads it.
+    Its manifest's config is compared as a resumed ``puma-train`` compares one
+    (:func:`~baselines.learning.config.settings_differ`).
     """
     path = Path(run.out) / MANIFEST
     if not path.is_file():
         return False
     try:
         manifest = json.loads(path.read_text(encoding="utf-8"))
-        theirs = TrainConfig.from_json({**_defaults(), **manifest.get("config", {})}).to_json()
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError, TypeError, ValueError):
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
         return False
-    same = {k: v for k, v in theirs.items() if k != "timesteps"} == {
-        k: v for k, v in run.config.items() if k != "timesteps"
-    }
+    same = not settings_differ(run.train_config(), manifest.get("config", {}))
     return same and int(manifest.get("total_timesteps", 0)) >= int(run.config["timesteps"])
-
-
-def _defaults() -> dict[str, Any]:
-    return {f.name: f.default for f in fields(TrainConfig) if f.default is not MISSING}
 
 
 def _conflict(run: SweepRun) -> str | None:
@@ -165,10 +158,10 @@ def _conflict(run: SweepRun) -> str | None:
     if not path.is_file():
         return None
     try:
-        theirs = {**_defaults(), **json.loads(path.read_text(encoding="utf-8"))}
+        recorded = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         return f"{path} is unreadable ({exc})"
-    differ = sorted(k for k in run.config if k != "timesteps" and theirs.get(k) != run.config[k])
+    differ = settings_differ(run.train_config(), recorded)
     return f"{run.out} holds a run with other settings ({', '.join(differ)})" if differ else None
 
 

@@ -15,7 +15,6 @@ and stops at the requested total.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import shlex
 import shutil
@@ -40,6 +39,7 @@ from baselines.learning.config import (
     TrainConfig,
     add_arguments,
     from_arguments,
+    settings_differ,
 )
 from baselines.learning.exported import fixed_order, numerics_of
 from baselines.learning.learned import (
@@ -52,7 +52,7 @@ from baselines.learning.learned import (
     sha256_of,
     training_budget,
 )
-from baselines.learning.observation_scale import FixedNormalize, fixed_statistics
+from baselines.learning.observation_scale import fixed_normalize
 from baselines.learning.training_env import RESUME_SEED_STRIDE, make_training_env
 
 CHECKPOINT = "checkpoint"
@@ -124,13 +124,7 @@ class Trainer:
         path = self.out / "config.json"
         mine = self.config.to_json()
         if path.exists():
-            # Options added after a run started keep their defaults for it.
-            defaults = {
-                f.name: f.default for f in dataclasses.fields(TrainConfig) if f.default is not dataclasses.MISSING
-            }
-            theirs = {**defaults, **json.loads(path.read_text())}
-            # --timesteps may grow: a finished run can be extended.
-            diff = sorted(k for k in set(mine) | set(theirs) if k != "timesteps" and mine.get(k) != theirs.get(k))
+            diff = settings_differ(self.config, json.loads(path.read_text()))
             if diff:
                 raise SystemExit(
                     f"puma-train: {self.out} holds a run with other settings ({', '.join(diff)});"
@@ -182,11 +176,7 @@ class Trainer:
             return model, venv
         venv = make_training_env(self.config, self.out)
         if self.config.obs_norm == "fixed":
-            probe = self.stack.make_env()
-            try:
-                venv = FixedNormalize(venv, *fixed_statistics(probe, self.config.obs_blocks))
-            finally:
-                probe.close()
+            venv = fixed_normalize(venv, self.stack, self.config.obs_blocks)
         else:
             venv = VecNormalize(venv, norm_obs=True, norm_reward=False, clip_obs=10.0, gamma=0.98)
         params = hyperparameters(self.config)
