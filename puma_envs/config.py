@@ -36,6 +36,17 @@ REWARD_TERMS = ("tracking", "velocity", "effort", "divergence")
 DEFAULT_REWARD_WEIGHTS: dict[str, float] = {"tracking": 1.0, "velocity": 0.0, "effort": 1e-3, "divergence": 1.0}
 """Default weights of :data:`REWARD_TERMS` (see :meth:`~puma_envs.env.PumaTrackingEnv.step`)."""
 
+REWARDS = ("cost", "kernel")
+"""What the ``tracking`` term pays each control period. ``cost``: -||y - q_ref|| dt, a cost as large as the
+error (capped by :attr:`EnvConfig.tracking_bound`). ``kernel``: +k(||y - q_ref||) dt with a bounded kernel
+k in (0, 1] (:data:`KERNEL_WIDTHS`), so a surviving period always earns and an ended episode only loses the
+reward it would have earned."""
+
+KERNEL_WIDTHS = (5e-2, 5e-3)
+"""Widths sigma (rad) of the ``kernel`` reward: k(e) = (exp(-(e/sigma_1)^2) + exp(-(e/sigma_2)^2)) / 2.
+The wide one grades an arm that is still finding the reference (its gradient peaks at 35 mrad), the narrow
+one the last millirad (peak at 3.5 mrad), where ``ctc``'s errors lie."""
+
 DEFAULT_PREVIEW_STEPS = (10, 16, 32)
 """Default reference preview (control periods ahead): the paper PFC's coincidence points."""
 
@@ -231,12 +242,13 @@ class EnvConfig:
         render_ghost: Draw the reference pose in rendered frames.
         terminate_error: End the episode, charged as a divergence, when the tracking error's norm
             ||y - q_ref|| exceeds this (rad); None: only a divergence ends it.
+        reward: One of :data:`REWARDS`: what the tracking term pays.
         saturation: ``torque_limits`` as an array, shape (6,), or None.
         action_bound: The action box's bound per joint (torque or acceleration units).
         obs_slices: The observation layout (:func:`observation_layout`).
         effort_scale: 1 / (6 PEAK_TORQUES^2): the effort term is the dot of tau^2 with it.
         tracking_bound: Largest tracking cost of a period that has not diverged (rad): ``terminate_error``
-            when it is set, else the joint range's.
+            when it is set, else the joint range's; 0 under the ``kernel`` reward, which pays, never costs.
         effort_bound: Largest effort cost of a period.
         state_low: Lower divergence bounds of the true state (q, qd), 12 Python floats.
         state_high: Upper divergence bounds, 12 Python floats.
@@ -255,6 +267,7 @@ class EnvConfig:
     render_mode: str | None = None
     render_ghost: bool = True
     terminate_error: float | None = None
+    reward: str = "cost"
     saturation: np.ndarray | None = field(init=False, repr=False, compare=False)
     action_bound: np.ndarray = field(init=False, repr=False, compare=False)
     obs_slices: dict[str, slice] = field(init=False, repr=False, compare=False)
@@ -269,6 +282,8 @@ class EnvConfig:
         # Validate everything before anything is built, so a bad call leaves nothing half-made.
         if self.action_mode not in ACTION_MODES:
             raise ValueError(f"action_mode must be one of {ACTION_MODES}, got {self.action_mode!r}")
+        if self.reward not in REWARDS:
+            raise ValueError(f"reward must be one of {REWARDS}, got {self.reward!r}")
         if self.render_mode not in RENDER_MODES:
             raise ValueError(f"render_mode must be one of {RENDER_MODES}, got {self.render_mode!r}")
         if not isinstance(self.render_ghost, (bool, np.bool_)):
@@ -321,7 +336,8 @@ class EnvConfig:
             # Per-period bounds of the cost terms (see the env's step): a state that has not
             # diverged cannot cost more, which is what makes dying early never pay. Under
             # terminate_error no surviving period's error exceeds it, so the charge shrinks with it.
-            "tracking_bound": reach if limit is None else min(reach, float(limit)),
+            # The kernel's tracking term is a payment, so the worst a surviving period does there is 0.
+            "tracking_bound": 0.0 if self.reward == "kernel" else reach if limit is None else min(reach, float(limit)),
             "effort_bound": float(dot(torque_bound * torque_bound, effort_scale)),
             "state_low": tuple(np.concatenate([Q_LOW, -speed]).tolist()),
             "state_high": tuple(np.concatenate([Q_HIGH, speed]).tolist()),

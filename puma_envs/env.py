@@ -140,6 +140,11 @@ class PumaTrackingEnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray], EzPickle):
             missing terms keep :data:`DEFAULT_REWARD_WEIGHTS`.
         render_mode: One of :data:`RENDER_MODES`.
         render_ghost: Draw a translucent arm at the reference pose q_ref in rendered frames.
+        terminate_error: End the episode, charged as a divergence, on the first
+            period whose ||y - q_ref|| exceeds this (rad); None (default): only a
+            divergence ends it.
+        reward: One of :data:`~puma_envs.config.REWARDS`: ``cost`` (default)
+            charges the tracking error, ``kernel`` pays a bounded k(error) in (0, 1] per second.
 
     Observation (float64, layout in ``obs_slices``): measured q (rad), measured qd
     (rad/s), reference q, qd, qdd now, reference q at each preview step (rad),
@@ -171,6 +176,7 @@ class PumaTrackingEnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray], EzPickle):
         render_mode: str | None = None,
         render_ghost: bool = True,
         terminate_error: float | None = None,
+        reward: str = "cost",
     ) -> None:
         arguments: dict[str, Any] = {
             "action_mode": action_mode,
@@ -185,6 +191,7 @@ class PumaTrackingEnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray], EzPickle):
             "render_mode": render_mode,
             "render_ghost": render_ghost,
             "terminate_error": terminate_error,
+            "reward": reward,
         }
         EzPickle.__init__(self, scenario=scenario, **arguments)
         # Validate everything before building anything, so a bad call leaves no
@@ -389,7 +396,9 @@ class PumaTrackingEnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray], EzPickle):
         return is a time integral and compares across policy rates and control
         periods:
 
-        - ``tracking``: c = ||y - q_ref|| (rad)
+        - ``tracking``: c = ||y - q_ref|| (rad); with ``reward="kernel"`` a payment
+          instead, r = +w k(||y - q_ref||) dt with k in (0, 1]
+          (:data:`~puma_envs.config.REWARDS`)
         - ``velocity``: c = ||qd - qd_ref|| (rad/s)
         - ``effort``: c = mean((tau / PEAK_TORQUES)^2)
         - ``divergence``: on the period that diverges the other terms are 0 and

@@ -19,9 +19,9 @@ from typing import Any
 
 import numpy as np
 
-from puma_envs.config import DIVERGENCE_MARGIN, DIVERGENCE_SPEED, Q_HIGH, Q_LOW, EnvConfig
+from puma_envs.config import DIVERGENCE_MARGIN, DIVERGENCE_SPEED, KERNEL_WIDTHS, Q_HIGH, Q_LOW, EnvConfig
 from puma_envs.constants import N_JOINTS
-from puma_envs.numerics import dot, square_dot
+from puma_envs.numerics import dot, exp, square_dot
 
 PERIOD_KEYS = ("error", "true_error", "torque", "disturbance_torque", "clipped", "saturated", "time")
 """What one control period reports in ``info`` (and, per period, in ``info["trace"]``)."""
@@ -93,7 +93,9 @@ def healthy(config: EnvConfig, state: np.ndarray, error: np.ndarray) -> Any:
 def period_costs(
     config: EnvConfig, error: np.ndarray, velocity_error: np.ndarray | None, tau: np.ndarray, velocity_bound: Any
 ) -> tuple[Any, Any, Any]:
-    """One period's weighted, time-integrated costs (tracking, velocity, effort), each w c dt >= 0.
+    """One period's weighted, time-integrated costs (tracking, velocity, effort), each w c dt >= 0, but for
+    the ``kernel`` reward's tracking term: -w k(||y - q_ref||) dt in [-w dt, 0), a payment
+    (:data:`~puma_envs.config.REWARDS`).
 
     Args:
         error: y - q_ref (rad), shape (6,) or (N, 6).
@@ -108,14 +110,33 @@ def period_costs(
     squared = dot(error, error)
     # The primitives for one arm (Python floats) or a batch (arrays): the same operations, in the same order.
     # min(x, b) is np.minimum(x, b) for every x but NaN second; x comes first here, so NaN propagates in both.
-    sqrt, cap = (math.sqrt, min) if type(squared) is float else (np.sqrt, np.minimum)
-    tracking = cap(sqrt(squared), config.tracking_bound)
+    one_arm = type(squared) is float
+    sqrt, cap = (math.sqrt, min) if one_arm else (np.sqrt, np.minimum)
+    if config.reward == "kernel":
+        tracking = -kernel(squared) if one_arm else -batch_kernel(squared)
+    else:
+        tracking = cap(sqrt(squared), config.tracking_bound)
     velocity: Any = 0.0
     if velocity_error is not None:
         velocity = w["velocity"] * cap(sqrt(dot(velocity_error, velocity_error)), velocity_bound) * dt
     # Only an unsaturated outer loop can exceed the effort bound; the cap keeps the bound true.
     effort = cap(square_dot(tau, config.effort_scale), config.effort_bound)
     return w["tracking"] * tracking * dt, velocity, w["effort"] * effort * dt
+
+
+def kernel(squared: float) -> float:
+    """The ``kernel`` reward's k(e) in (0, 1] from e^2 = ||y - q_ref||^2 (rad^2), widths :data:`KERNEL_WIDTHS`.
+
+    math.exp, as :mod:`puma_envs.numerics` does, so a batch's row (:func:`batch_kernel`) has the same bits.
+    """
+    wide, narrow = KERNEL_WIDTHS
+    return 0.5 * (math.exp(-squared / (wide * wide)) + math.exp(-squared / (narrow * narrow)))
+
+
+def batch_kernel(squared: np.ndarray) -> np.ndarray:
+    """:func:`kernel` of each arm's e^2, shape (N,)."""
+    wide, narrow = KERNEL_WIDTHS
+    return 0.5 * (exp(-squared / (wide * wide)) + exp(-squared / (narrow * narrow)))
 
 
 def total_reward(tracking: Any, velocity: Any, effort: Any, divergence: Any) -> Any:
@@ -130,8 +151,9 @@ def divergence_cost(config: EnvConfig, velocity_bound: Any, periods_left: Any) -
     """The charge of a diverging period: (periods left + 1) dt times the bound of any period's weighted cost.
 
     A diverged state has no meaningful error, so it pays this period and every
-    period left at the bound (joint range + margin + output offset; speed bound;
-    saturation) plus the divergence weight: dying early never pays.
+    period left at the bound (joint range + margin + output offset, or 0 for the
+    ``kernel`` reward, whose tracking term never costs; speed bound; saturation)
+    plus the divergence weight: dying early never pays.
 
     Args:
         velocity_bound: The episode's velocity-cost bound (float or (N,)).

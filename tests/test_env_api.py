@@ -231,6 +231,7 @@ def test_malformed_actions_raise_value_error(env_id: str, action: np.ndarray, me
         ({"terminate_error": 0.0}, "terminate_error must be None or a finite number of rad > 0"),
         ({"terminate_error": float("inf")}, "terminate_error must be None or a finite number of rad > 0"),
         ({"terminate_error": "0.1"}, "terminate_error must be None or a finite number of rad > 0"),
+        ({"reward": "bounded"}, r"reward must be one of \('cost', 'kernel'\)"),
         ({"action_repeat": 2.0}, r"action_repeat must be an integer in \[1, 1000\]"),
         ({"observation_extras": ("memory",)}, r"observation_extras must be a list of distinct names from \('tracking"),
         ({"observation_extras": "error_integral"}, "observation_extras must be a list of distinct names"),

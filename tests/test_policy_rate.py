@@ -156,6 +156,49 @@ def test_dying_early_never_pays_under_terminate_error(rng: np.random.Generator) 
     env.close()
 
 
+def test_dying_early_never_pays_under_the_kernel_reward(rng: np.random.Generator) -> None:
+    """Under the kernel reward a divergence still charges each period left more than any surviving state costs,
+    and its charge drops the tracking bound (the kernel's term only pays)."""
+    env = make(scenario="train", reward_weights=ALL_WEIGHTS, reward="kernel")
+    env.reset(seed=1)
+    charge = _divergence_cost_per_period(env)
+    base = env.unwrapped
+    w = ALL_WEIGHTS
+    expected = w["velocity"] * base.tables.velocity_bound + w["effort"] * base.config.effort_bound + w["divergence"]
+    assert charge == pytest.approx(expected, rel=1e-9)
+
+    def extreme(_: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        low, high = np.asarray(JOINT_LOWER) - np.pi, np.asarray(JOINT_UPPER) + np.pi
+        q = np.where(rng.random(N_JOINTS) < 0.5, low, high) * 0.99
+        return q, -np.sign(q) * rng.uniform(0.0, 1.0, N_JOINTS) * rng.choice([0.1, 300.0])
+
+    worst, survived = _worst_surviving_cost(env, rng, extreme)
+    assert survived > 60
+    assert 0.0 < worst < charge
+    env.close()
+
+
+def test_kernel_reward_pays_the_two_gaussians_of_the_error() -> None:
+    """Under the kernel reward the tracking term of a period is w (exp(-(e/0.05)^2) + exp(-(e/0.005)^2)) / 2 dt,
+    in (0, w dt], with e = ||y - q_ref||; the reward still sums its terms."""
+    env = make("PumaTrackingOuterLoop-v0", scenario="train", reward="kernel", reward_weights={"tracking": 2.0})
+    env.reset(seed=2)
+    paid = []
+    for k in range(150):
+        # A growing drift walks the error through both widths (and stays where exp does not underflow).
+        _, reward, terminated, _, info = env.step(np.full(N_JOINTS, 0.02 * k, dtype=np.float32))
+        assert not terminated
+        e = float(np.linalg.norm(info["error"]))
+        kernel = 0.5 * (np.exp(-((e / 0.05) ** 2)) + np.exp(-((e / 0.005) ** 2)))
+        assert info["reward_terms"]["tracking"] == pytest.approx(2.0 * kernel * CONTROL_DT, rel=1e-12, abs=1e-300)
+        assert reward == pytest.approx(sum(info["reward_terms"].values()), rel=1e-12)
+        paid.append((e, info["reward_terms"]["tracking"]))
+    errors = [e for e, _ in paid]
+    assert min(errors) < 0.002 and 0.05 < max(errors) < 1.0, "the drift was meant to cross both widths"
+    assert all(0.0 < r <= 2.0 * CONTROL_DT for _, r in paid)
+    env.close()
+
+
 def _divergence_cost_per_period_of(env: gym.Env) -> float:
     env.reset(seed=1)
     try:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -103,19 +104,18 @@ def test_a_loaded_ars_model_resumes_its_search_from_its_weights(tmp_path: Path) 
     venv.close()
 
 
+def _two_arms(vec_env: str, **shaping: object) -> TrainConfig:
+    """A pure PPO learner's config on two arms of ``vec_env``, with the training-episode options given."""
+    options: dict[str, object] = {"algo": "ppo", "timesteps": 10, "action_scale": "feedback"}
+    options |= {"action_center": "feedforward", "vec_env": vec_env, "n_envs": 2}
+    return TrainConfig(**options, **shaping)  # type: ignore[arg-type]
+
+
 @pytest.mark.parametrize("vec_env", ["dummy", "native"])
 def test_terminate_error_shapes_the_training_episodes_only(tmp_path: Path, vec_env: str) -> None:
     """--terminate-error ends training episodes at the threshold; the stack that validation, manifests and
     evaluation build keeps the env's default."""
-    config = TrainConfig(
-        algo="ppo",
-        timesteps=10,
-        terminate_error=0.3,
-        action_scale="feedback",
-        action_center="feedforward",
-        vec_env=vec_env,
-        n_envs=2,
-    )
+    config = _two_arms(vec_env, terminate_error=0.3)
     assert "terminate_error" not in config.stack().env_kwargs
     venv = make_training_env(config, tmp_path)
     venv.reset()
@@ -133,6 +133,23 @@ def test_terminate_error_shapes_the_training_episodes_only(tmp_path: Path, vec_e
     else:  # NativeVecEnv passes on the monitor's keys only: ask the arms' shared config
         assert venv.venv.vector.config.terminate_error == 0.3  # type: ignore[attr-defined]
     venv.close()
+
+
+@pytest.mark.parametrize("vec_env", ["dummy", "native"])
+def test_the_kernel_reward_shapes_the_training_episodes_only(tmp_path: Path, vec_env: str) -> None:
+    """--reward kernel makes a training step near the reference pay (a positive reward, the cost's is negative);
+    the stack that validation, manifests and evaluation build keeps the env's cost."""
+    config = _two_arms(vec_env, reward="kernel")
+    assert "reward" not in config.stack().env_kwargs
+    venv = make_training_env(config, tmp_path)
+    venv.reset()
+    # The arms start on the reference: the first step's error is small.
+    assert np.all(venv.step(np.zeros((2, N_JOINTS), dtype=np.float32))[1] > 0.0)
+    baseline = make_training_env(dataclasses.replace(config, reward="cost"), tmp_path / "cost")
+    baseline.reset()
+    assert np.all(baseline.step(np.zeros((2, N_JOINTS), dtype=np.float32))[1] < 0.0)
+    venv.close()
+    baseline.close()
 
 
 def test_the_ars_noise_and_step_options_reach_the_algorithm(tmp_path: Path) -> None:

@@ -180,6 +180,23 @@ def test_arms_ended_by_terminate_error_match_single_envs() -> None:
     assert terminations >= 2, "the threshold was meant to end some arms"
 
 
+def test_arms_under_the_kernel_reward_match_single_envs() -> None:
+    """The kernel reward (math.exp per arm) gives each arm of a batch the single env's bits, divergences included."""
+    terminations, _ = run_against_single_envs(
+        "PumaTrackingOuterLoop-v0",
+        4,
+        120,
+        seed=6,
+        scale=0.3,
+        scenario="train",
+        action_repeat=5,
+        observation_extras=OBSERVATION_EXTRAS,
+        terminate_error=0.1,
+        reward="kernel",
+    )
+    assert terminations >= 2, "the threshold was meant to end some arms"
+
+
 def test_unsaturated_substepped_arms_with_velocity_cost_payloads_and_no_preview_match_single_envs() -> None:
     """torque_limits=None, 2 substeps, a velocity weight, no preview, payloads, action_repeat 7 and divergences."""
     terminations, _ = run_against_single_envs(

@@ -28,7 +28,7 @@ from baselines.learning.learned import ALGORITHMS, read_manifest
 from baselines.learning.stack import ACTION_CENTERS, RESIDUAL_CHOICES, PolicyStack
 from controllers.registry import STIFF_BASES, residual_budget_acceleration
 from controllers.residual import residual_fractions
-from puma_envs.config import ACTION_MODES, MAX_ACTION_REPEAT, OBSERVATION_EXTRAS, observation_layout
+from puma_envs.config import ACTION_MODES, MAX_ACTION_REPEAT, OBSERVATION_EXTRAS, REWARDS, observation_layout
 from puma_envs.constants import N_JOINTS
 from puma_envs.vector import MAX_NUM_ENVS
 
@@ -298,6 +298,32 @@ class TrainConfig:
         kind=float,
     )
 
+    reward: str = option(
+        "cost",
+        help="what a training episode's tracking term pays: cost (-||y - q_ref|| dt) or kernel (a bounded"
+        " +k(||y - q_ref||) dt, k in (0, 1]; puma_envs.config.REWARDS); validation and evaluation measure RMS error",
+        choices=REWARDS,
+    )
+
+    curriculum_start: float | None = option(
+        None,
+        help="a curriculum over the training scenario's difficulty d (puma_envs.difficulty): start at this d in"
+        " [0, 1), raise it by --curriculum-step whenever a validation's success rate reaches --curriculum-bar;"
+        " validation runs at the d reached, the shipped checkpoint is chosen at the highest d;"
+        " default: d = 1 throughout",
+        kind=float,
+    )
+    curriculum_step: float = option(0.25, help="the curriculum's raise of d, (0, 1]", kind=float)
+    curriculum_bar: float = option(
+        0.8, help="the curriculum's bar: the share of validation episodes that must succeed, (0, 1]", kind=float
+    )
+    curriculum_rms: float = option(
+        0.1,
+        help="a validation episode succeeds when it does not diverge and the RMS over time of its error norm"
+        " is below this (rad)",
+        kind=float,
+    )
+
     def __post_init__(self) -> None:
         # Strings, as a command line gives them, become values; then every option and rule is checked.
         for spec in fields(self):
@@ -383,14 +409,23 @@ class TrainConfig:
         return pairs
 
 
+def option_defaults() -> dict[str, Any]:
+    """Every :class:`TrainConfig` option that has a default, with it."""
+    return {f.name: f.default for f in fields(TrainConfig) if f.default is not MISSING}
+
+
+TRAINING_EPISODES_ONLY = ("terminate_error", "reward")
+"""Options that shape the training episodes alone: validation, the manifest's stack and evaluation keep
+the env's defaults, so every model is judged by the same rules."""
+
+
 def settings_differ(config: TrainConfig, recorded: Mapping[str, Any]) -> list[str]:
     """The options, ``--timesteps`` aside (it may grow), in which a recorded config differs from ``config``.
 
     A config recorded before an option existed has that option at its default, as a resumed run reads it.
     """
     mine = config.to_json()
-    defaults = {f.name: f.default for f in fields(TrainConfig) if f.default is not MISSING}
-    theirs = {**defaults, **recorded}
+    theirs = {**option_defaults(), **recorded}
     return sorted(k for k in set(mine) | set(theirs) if k != "timesteps" and mine.get(k) != theirs.get(k))
 
 
@@ -563,8 +598,34 @@ def _learning(c: TrainConfig) -> None:
             raise ValueError("ars pairs its candidates on one episode and needs fixed inputs: --obs-norm fixed")
         if c.residual_init != "default":
             raise ValueError("ars starts at zero weights already (the feedforward or the base law): no --residual-init")
+    _curriculum(c)
     if c.vec_env == "native" and (reason := native_vector_reason(c)) is not None:
         raise ValueError(f"--vec-env native: {reason}; use --vec-env dummy or auto")
+
+
+def _curriculum(c: TrainConfig) -> None:
+    if c.curriculum_start is None:
+        defaults = option_defaults()
+        given = [f"--{_flag(n)}" for n in CURRICULUM_SETTINGS if getattr(c, n) != defaults[n]]
+        if given:
+            raise ValueError(f"{', '.join(given)} shape a curriculum: give --curriculum-start too")
+        return
+    ranges = {
+        "curriculum_start": (0.0, 1.0, "[0, 1)"),
+        "curriculum_step": (0.0, 1.0, "(0, 1]"),
+        "curriculum_bar": (0.0, 1.0, "(0, 1]"),
+    }
+    for name, (low, high, text) in ranges.items():
+        value = getattr(c, name)
+        inside = low <= value < high if name == "curriculum_start" else low < value <= high
+        if not (np.isfinite(value) and inside):
+            raise ValueError(f"--{_flag(name)} must be in {text}, got {value}")
+    if not (np.isfinite(c.curriculum_rms) and c.curriculum_rms > 0.0):
+        raise ValueError(f"--curriculum-rms must be a finite number of rad > 0, got {c.curriculum_rms}")
+
+
+CURRICULUM_SETTINGS = ("curriculum_step", "curriculum_bar", "curriculum_rms")
+"""The options that shape a curriculum once ``--curriculum-start`` turns it on."""
 
 
 _RULES = (_counts, _residual, _learning)

@@ -54,6 +54,8 @@ from baselines.learning.learned import (
 )
 from baselines.learning.observation_scale import fixed_normalize
 from baselines.learning.training_env import RESUME_SEED_STRIDE, make_training_env
+from puma_envs.difficulty import at_difficulty
+from puma_envs.scenario import resolve_scenario
 
 CHECKPOINT = "checkpoint"
 BEST = "best"
@@ -81,17 +83,19 @@ VALIDATION_PREFIX_STEPS = 50
 whose every validation episode diverges (their whole returns amplify any change)."""
 
 
-def validate(policy: LearnedPolicy, pairs: list[tuple[str, int]]) -> dict[str, Any]:
+def validate(policy: LearnedPolicy, pairs: list[tuple[str, int]], difficulty: float | None = None) -> dict[str, Any]:
     """Returns and RMS errors of a policy on the validation pairs (the loader's path, so reproducible).
 
     ``rms_error`` is the RMS over time of the error norm, sqrt(mean_t ||e(t)||^2) (rad),
     sqrt(6) times the per-joint RMS the comparison tables report; ``diverged`` says which
     episodes terminated, and ``prefix_returns`` sums each episode's first
-    :data:`VALIDATION_PREFIX_STEPS` rewards.
+    :data:`VALIDATION_PREFIX_STEPS` rewards. Under a curriculum the pairs' scenarios are
+    drawn at ``difficulty`` (:func:`~puma_envs.difficulty.at_difficulty`), which the result records.
     """
     returns, rms, diverged, prefix = [], [], [], []
     for scenario, seed in pairs:
-        record = run_episode(policy, scenario, seed)
+        drawn: Any = scenario if difficulty is None else at_difficulty(resolve_scenario(scenario), difficulty)
+        record = run_episode(policy, drawn, seed)
         returns.append(float(np.sum(record.reward)))
         prefix.append(float(np.sum(record.reward[:VALIDATION_PREFIX_STEPS])))
         rms.append(float(np.sqrt(np.mean(np.sum(record.error**2, axis=1)))))
@@ -105,7 +109,14 @@ def validate(policy: LearnedPolicy, pairs: list[tuple[str, int]]) -> dict[str, A
         "prefix_steps": VALIDATION_PREFIX_STEPS,
         "prefix_returns": prefix,
         "numerics": numerics_of(policy.model),
+        **({} if difficulty is None else {"difficulty": difficulty}),
     }
+
+
+def succeeded(result: dict[str, Any], rms_bound: float) -> float:
+    """The share of a validation's episodes that did not diverge and kept their RMS error norm below ``rms_bound``."""
+    ok = [not d and r < rms_bound for d, r in zip(result["diverged"], result["rms_error"], strict=True)]
+    return sum(ok) / len(ok)
 
 
 class Trainer:
@@ -118,6 +129,8 @@ class Trainer:
         self.progress = progress
         self.stack = config.stack()
         self.state: dict[str, Any] = {"num_timesteps": 0, "history": [], "best": None, "resumes": 0}
+        if config.curriculum_start is not None:
+            self.state["difficulty"] = config.curriculum_start
 
     # -- checkpoints -------------------------------------------------------------------
     def _check_config(self) -> None:
@@ -161,7 +174,7 @@ class Trainer:
             self.state["resumes"] = self.state.get("resumes", 0) + 1
             if (self.out / BEST / BEST_JSON).exists():  # what best/model.zip really is
                 self.state["best"] = json.loads((self.out / BEST / BEST_JSON).read_text())
-            venv = make_training_env(self.config, self.out, self.state["resumes"])
+            venv = make_training_env(self.config, self.out, self.state["resumes"], difficulty=self.difficulty)
             venv = VecNormalize.load(str(checkpoint / "vecnormalize.pkl"), venv)
             # A student's normalization and fixed scales stay frozen.
             venv.training = self.config.init_from is None and self.config.obs_norm == "running"
@@ -194,11 +207,17 @@ class Trainer:
         return model, venv
 
     # -- validation --------------------------------------------------------------------
+    @property
+    def difficulty(self) -> float | None:
+        """The curriculum's difficulty now (None: no curriculum, full difficulty)."""
+        return self.state.get("difficulty")
+
     def _validate(self, model: Any, venv: Any) -> None:
         normalizer = ObservationNormalizer.from_vec_normalize(venv)
         # Validated as it will be evaluated: by the fixed-order pass, not by torch (baselines.learning.exported).
         policy = LearnedPolicy(fixed_order(model), self.stack, normalizer, name="validation")
-        result = validate(policy, self.config.validation_pairs())
+        d = self.difficulty
+        result = validate(policy, self.config.validation_pairs(), d)
         mean_return = float(np.mean(result["returns"]))
         entry = {
             "timesteps": int(model.num_timesteps),
@@ -206,12 +225,18 @@ class Trainer:
             "mean_rms_error": float(np.mean(result["rms_error"])),
             "wall_time": time.time(),
         }
+        if d is not None:
+            entry["difficulty"] = d
+            entry["success"] = succeeded(result, self.config.curriculum_rms)
         self.state["history"].append(entry)
         if hasattr(model, "_logger"):  # set up by learn(); absent when a finished run is only finalized
             model.logger.record("validation/mean_return", mean_return)
             model.logger.record("validation/mean_rms_error_norm_rad", entry["mean_rms_error"])
+            if d is not None:
+                model.logger.record("curriculum/difficulty", d)
         best = self.state.get("best")
-        if best is None or mean_return > best["mean_return"]:
+        # Returns at different difficulties do not compare: the highest difficulty reached ranks first.
+        if best is None or (1.0 if d is None else d, mean_return) > (best.get("difficulty", 1.0), best["mean_return"]):
             self.state["best"] = {**entry, "validation": result, "normalization": normalizer.to_json()}
 
             def write(tmp: Path) -> None:
@@ -220,6 +245,10 @@ class Trainer:
                 write_json(tmp / BEST_JSON, self.state["best"])
 
             swap_in(self.out, BEST, write)
+        if d is not None and d < 1.0 and entry["success"] >= self.config.curriculum_bar:
+            # Raised after the validation that earned it; the training episodes follow from their next reset.
+            self.state["difficulty"] = min(1.0, d + self.config.curriculum_step)
+            venv.env_method("set_difficulty", self.state["difficulty"])
 
     def run(self) -> Path:
         """Train (or resume) to the requested total, then write the model directory.
@@ -307,6 +336,9 @@ class Trainer:
             "validation": best["validation"],
             "history": self.state["history"],
         }
+        if self.difficulty is not None:
+            # Where the curriculum got to; each history entry has the difficulty it was validated at.
+            manifest["difficulty"] = self.difficulty
         if self.config.init_from is not None:
             # Imitation + RL: the student's cost is part of this model's (training_budget adds it).
             manifest["student_budget"] = training_budget(read_manifest(self.config.init_from))

@@ -11,9 +11,12 @@ import gymnasium as gym
 from baselines.learning.config import (
     NOMINAL_SCENARIO,
     TRAIN_SCENARIO,
+    TRAINING_EPISODES_ONLY,
     TrainConfig,
+    option_defaults,
 )
 from controllers.residual import ResidualCost
+from puma_envs.difficulty import Difficulty
 from puma_envs.mix import ScenarioMix
 
 RESUME_SEED_STRIDE = 100_000
@@ -28,7 +31,9 @@ NATIVE_MONITOR = "monitor_vec"
 """The native vector env's monitor file (every env's episodes; ``monitor_0`` holds env 0's of a DummyVecEnv)."""
 
 
-def make_training_env(config: TrainConfig, out: Path, resumes: int = 0, scenario: str | None = None) -> Any:
+def make_training_env(
+    config: TrainConfig, out: Path, resumes: int = 0, scenario: str | None = None, difficulty: float | None = None
+) -> Any:
     """The vectorized training env (:attr:`TrainConfig.envs` of them), not yet normalized.
 
     Native (:attr:`TrainConfig.native`): the arms of one
@@ -38,7 +43,10 @@ def make_training_env(config: TrainConfig, out: Path, resumes: int = 0, scenario
     and dones. A resumed run seeds its envs with ``seed + RESUME_SEED_STRIDE *
     resumes``, so it draws new episodes instead of replaying the first ones
     (never a validation seed). ``scenario`` replaces the training scenario
-    (benchmarks do; training never does).
+    (benchmarks do; training never does). Under a curriculum
+    (``config.curriculum_start``) the episodes are drawn at ``difficulty``
+    (default: the start), and ``venv.env_method("set_difficulty", d)`` moves it,
+    on either kind of env.
     """
     from stable_baselines3.common.monitor import Monitor, ResultsWriter
     from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
@@ -46,9 +54,11 @@ def make_training_env(config: TrainConfig, out: Path, resumes: int = 0, scenario
     stack = config.stack()
     if scenario is not None:
         stack = dataclasses.replace(stack, env_kwargs={**stack.env_kwargs, "scenario": scenario})
-    if config.terminate_error is not None:
-        # Training's episodes only: the stack (what validation, the manifest and evaluation build) keeps v0's rule.
-        stack = dataclasses.replace(stack, env_kwargs={**stack.env_kwargs, "terminate_error": config.terminate_error})
+    # Training's episodes only: the stack (what validation, the manifest and evaluation build) keeps the env's rules.
+    defaults = option_defaults()
+    changed = {k: getattr(config, k) for k in TRAINING_EPISODES_ONLY if getattr(config, k) != defaults[k]}
+    if changed:
+        stack = dataclasses.replace(stack, env_kwargs={**stack.env_kwargs, **changed})
     n_envs = config.envs
     seed = config.seed + RESUME_SEED_STRIDE * resumes
     if config.native:
@@ -60,6 +70,8 @@ def make_training_env(config: TrainConfig, out: Path, resumes: int = 0, scenario
         action_map = stack.action_map(vector.envs[0])
         native = NativeVecEnv(vector, action_map, info_keys=MONITOR_KEYWORDS, center=stack.center(vector.envs[0]))
         native.seed(seed)
+        if config.curriculum_start is not None:
+            native.set_difficulty(config.curriculum_start if difficulty is None else difficulty)
         monitored = VecMonitor(native, info_keywords=MONITOR_KEYWORDS)
         # VecMonitor would truncate its file; a resumed run appends, as Monitor does below.
         monitored.results_writer = ResultsWriter(
@@ -73,6 +85,8 @@ def make_training_env(config: TrainConfig, out: Path, resumes: int = 0, scenario
     def build(index: int) -> Any:
         def thunk() -> Any:
             env: Any = stack.raw_env()
+            if config.curriculum_start is not None:
+                env = Difficulty(env, config.curriculum_start if difficulty is None else difficulty)
             if config.nominal_fraction > 0:
                 env = ScenarioMix(env, (TRAIN_SCENARIO, NOMINAL_SCENARIO), config.nominal_fraction)
             env = stack.network_env(env)

@@ -20,6 +20,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices,
 
 from baselines.learning.stack import centered_offset
 from controllers.residual import to_raw_action
+from puma_envs.difficulty import at_difficulty, check_difficulty
 from puma_envs.vector import PumaTrackingVectorEnv
 
 
@@ -77,7 +78,20 @@ class NativeVecEnv(VecEnv):
         if action_map is not None:
             action_space = gym.spaces.Box(-1.0, 1.0, action_map[0].shape, dtype=np.float32)
         self._actions: np.ndarray | None = None
+        # The arms' scenario as built, and the difficulty their next episodes are drawn at (None: as built).
+        self._base = vector.envs[0].scenario
+        self._difficulty: float | None = None
         super().__init__(vector.num_envs, vector.single_observation_space, action_space)
+
+    def set_difficulty(self, difficulty: float) -> None:
+        """Draw every arm's episodes from the next reset on at ``difficulty`` in [0, 1]
+        (:class:`~puma_envs.difficulty.Difficulty`'s rule, for the batch)."""
+        self._difficulty = check_difficulty(difficulty)
+
+    def _episode_options(self, options: dict[str, Any]) -> dict[str, Any]:
+        if self._difficulty is None:
+            return options
+        return {**options, "scenario": at_difficulty(self._base, self._difficulty)}
 
     # -- the VecEnv protocol ------------------------------------------------------------
     def reset(self) -> VecEnvObs:
@@ -86,7 +100,7 @@ class NativeVecEnv(VecEnv):
         if any(o != options for o in self._options):
             raise ValueError("NativeVecEnv resets every arm with the same options; got different ones per env")
         seeds = None if all(s is None for s in self._seeds) else list(self._seeds)
-        obs, infos = self.vector.reset(seed=seeds, options=options or None)
+        obs, infos = self.vector.reset(seed=seeds, options=self._episode_options(options) or None)
         self.reset_infos = unbatch_infos(infos, self.num_envs)
         self._reset_seeds()
         self._reset_options()
@@ -114,7 +128,7 @@ class NativeVecEnv(VecEnv):
             # SB3's autoreset is same-step: the finished arms start over now.
             for i in np.flatnonzero(dones).tolist():
                 step_infos[i]["terminal_observation"] = obs[i].copy()
-            fresh, reset_infos = self.vector.reset(options={"reset_mask": dones})
+            fresh, reset_infos = self.vector.reset(options=self._episode_options({"reset_mask": dones}))
             obs[dones] = fresh[dones]
             for i, info in enumerate(unbatch_infos(reset_infos, self.num_envs)):
                 if dones[i]:
@@ -143,6 +157,10 @@ class NativeVecEnv(VecEnv):
     def env_method(
         self, method_name: str, *method_args: Any, indices: VecEnvIndices = None, **method_kwargs: Any
     ) -> list[Any]:
+        if method_name == "set_difficulty" and indices is None:
+            # The one arm method a batch can honour: it changes what the next episodes draw, for every arm.
+            self.set_difficulty(*method_args, **method_kwargs)
+            return [None] * self.num_envs
         raise AttributeError(
             f"NativeVecEnv cannot call {method_name!r} on its arms: the batch holds their step state, and a call"
             " on one arm's env (a reset, an inner loop) would take it out of the batch; use DummyVecEnv"
