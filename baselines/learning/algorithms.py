@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+import json
 from typing import Any
 
 import numpy as np
@@ -146,6 +147,13 @@ def actor_from_student(model: Any, directory: str, log_std: float = ZERO_INIT_LO
         model.actor.log_std.bias.fill_(log_std)
 
 
+def initial_log_std(config: TrainConfig) -> float:
+    """The log-std a zero-initialized actor starts at: ``--hyperparams``' ``log_std_init``, else
+    :data:`ZERO_INIT_LOG_STD`."""
+    given = json.loads(config.hyperparams or "{}")
+    return float(given.get("log_std_init", ZERO_INIT_LOG_STD))
+
+
 def zero_initial_actor(model: Any, log_std: float = ZERO_INIT_LOG_STD) -> None:
     """Make a new model's actor output exactly 0 in the mean with std exp(log_std).
 
@@ -183,7 +191,17 @@ def zero_initial_actor(model: Any, log_std: float = ZERO_INIT_LOG_STD) -> None:
 
 
 def hyperparameters(config: TrainConfig) -> dict[str, Any]:
-    """The algorithm's keyword arguments (SB3 defaults where not named)."""
+    """The algorithm's keyword arguments (SB3 defaults where not named), ``--hyperparams`` over puma-train's own."""
+    own = _own_hyperparameters(config)
+    if config.hyperparams is None:
+        return own
+    given = json.loads(config.hyperparams)
+    if "log_std_init" in given:
+        own["policy_kwargs"] = {**own["policy_kwargs"], "log_std_init": given.pop("log_std_init")}
+    return {**own, **given}
+
+
+def _own_hyperparameters(config: TrainConfig) -> dict[str, Any]:
     if config.algo == "ars":
         # A linear map with a bias, u = W obs + b, clipped to the action box (not squashed).
         linear = {"with_bias": True, "squash_output": False}

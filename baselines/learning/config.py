@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import functools
+import json
 import shlex
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import MISSING, dataclass, field, fields
@@ -129,6 +130,54 @@ def _parse_blocks(text: str) -> tuple[str, ...]:
     if unknown or not blocks or len(set(blocks)) != len(blocks):
         raise ValueError(f"--obs-blocks: distinct comma-separated names from {list(OBS_BLOCK_NAMES)}, got {text!r}")
     return blocks
+
+
+TUNABLE: dict[str, dict[str, type]] = {
+    "ppo": {
+        "learning_rate": float,
+        "n_steps": int,
+        "batch_size": int,
+        "n_epochs": int,
+        "gamma": float,
+        "gae_lambda": float,
+        "clip_range": float,
+        "ent_coef": float,
+        "vf_coef": float,
+        "max_grad_norm": float,
+        "log_std_init": float,
+    },
+    **{
+        algo: {
+            "learning_rate": float,
+            "batch_size": int,
+            "gamma": float,
+            "tau": float,
+            "train_freq": int,
+            "gradient_steps": int,
+        }
+        for algo in ("sac", "td3", "tqc", "crossq")
+    },
+    "ars": {},
+}
+"""The algorithm hyperparameters ``--hyperparams`` may set, per algorithm, with their type (the rest are options
+of their own, or fixed in :func:`~baselines.learning.algorithms.hyperparameters`)."""
+
+UNIT_INTERVAL = ("gamma", "gae_lambda", "tau")
+"""Hyperparameters in (0, 1]; the others are > 0 (``log_std_init`` any finite number)."""
+
+
+def _parse_hyperparams(text: str) -> str:
+    """A JSON object of hyperparameters, returned canonical (sorted keys); names and values checked per algorithm
+    in the rules, where the algorithm is known."""
+    try:
+        values = json.loads(text)
+    except json.JSONDecodeError:
+        raise ValueError(
+            f"--hyperparams must be a JSON object such as '{{\"learning_rate\": 3e-4}}', got {text!r}"
+        ) from None
+    if not isinstance(values, dict):
+        raise ValueError(f"--hyperparams must be a JSON object such as '{{\"learning_rate\": 3e-4}}', got {text!r}")
+    return json.dumps(values, sort_keys=True)
 
 
 def _join(values: Any) -> str:
@@ -305,6 +354,12 @@ class TrainConfig:
         choices=REWARDS,
     )
 
+    hyperparams: str | None = option(
+        None,
+        help="algorithm hyperparameters over puma-train's, as a JSON object (names per algorithm:"
+        ' baselines.learning.config.TUNABLE), e.g. \'{"learning_rate": 3e-4, "n_steps": 1024}\'',
+        kind=_parse_hyperparams,
+    )
     curriculum_start: float | None = option(
         None,
         help="a curriculum over the training scenario's difficulty d (puma_envs.difficulty): start at this d in"
@@ -332,6 +387,8 @@ class TrainConfig:
                 object.__setattr__(self, spec.name, _convert(spec, value))
             elif isinstance(value, list):
                 object.__setattr__(self, spec.name, tuple(value))
+            elif isinstance(value, Mapping):  # a sweep file's inline table
+                object.__setattr__(self, spec.name, _convert(spec, json.dumps(dict(value))))
         for spec in fields(self):
             choices = spec.metadata["choices"]
             value = getattr(self, spec.name)
@@ -599,8 +656,29 @@ def _learning(c: TrainConfig) -> None:
         if c.residual_init != "default":
             raise ValueError("ars starts at zero weights already (the feedforward or the base law): no --residual-init")
     _curriculum(c)
+    _hyperparams(c)
     if c.vec_env == "native" and (reason := native_vector_reason(c)) is not None:
         raise ValueError(f"--vec-env native: {reason}; use --vec-env dummy or auto")
+
+
+def _hyperparams(c: TrainConfig) -> None:
+    if c.hyperparams is None:
+        return
+    allowed = TUNABLE[c.algo]
+    for name, value in json.loads(c.hyperparams).items():
+        if name not in allowed:
+            raise ValueError(f"--hyperparams: {c.algo} takes {sorted(allowed)}, not {name!r}")
+        kind = allowed[name]
+        number = isinstance(value, (int, float)) and not isinstance(value, bool) and np.isfinite(value)
+        if not number or (kind is int and not isinstance(value, int)):
+            raise ValueError(
+                f"--hyperparams: {name} must be {'an integer' if kind is int else 'a number'}, got {value!r}"
+            )
+        if name == "log_std_init":
+            continue
+        high = 1.0 if name in UNIT_INTERVAL else np.inf
+        if not 0.0 < value <= high:
+            raise ValueError(f"--hyperparams: {name} must be in (0, {high:g}], got {value!r}")
 
 
 def _curriculum(c: TrainConfig) -> None:

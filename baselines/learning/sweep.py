@@ -80,6 +80,18 @@ def _fail(path: Path, message: str) -> ValueError:
     return ValueError(f"{path}: {message}")
 
 
+def read_toml(path: Path, kind: str, top_level: Sequence[str]) -> dict[str, Any]:
+    """A TOML file's tables, with only ``top_level`` keys at the top (a ValueError naming the file, else)."""
+    try:
+        raw = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise _fail(path, f"not a readable TOML {kind} file ({exc})") from exc
+    unknown = sorted(set(raw) - set(top_level))
+    if unknown:
+        raise _fail(path, f"unknown top-level keys {unknown}; a {kind} file has {list(top_level)}")
+    return raw
+
+
 def load_sweep(path: Path, out: Path | None = None) -> list[SweepRun]:
     """The runs of a sweep file, every config checked.
 
@@ -92,13 +104,7 @@ def load_sweep(path: Path, out: Path | None = None) -> list[SweepRun]:
         ValueError: If the file is unreadable or not TOML, has unknown keys, a run has no seeds or
             a bad name, or any run's options are refused (the message names the run and the option).
     """
-    try:
-        raw = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise _fail(path, f"not a readable TOML sweep file ({exc})") from exc
-    unknown = sorted(set(raw) - set(TOP_LEVEL))
-    if unknown:
-        raise _fail(path, f"unknown top-level keys {unknown}; a sweep file has {list(TOP_LEVEL)}")
+    raw = read_toml(path, "sweep", TOP_LEVEL)
     defaults, runs = raw.get("defaults", {}), raw.get("runs", {})
     if not isinstance(defaults, dict) or not isinstance(runs, dict) or not runs:
         raise _fail(path, "needs a [runs.<name>] table per configuration (and an optional [defaults] table)")

@@ -20,7 +20,7 @@ import shlex
 import shutil
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +30,7 @@ from baselines.evaluate import run_episode
 from baselines.learning.algorithms import (
     actor_from_student,
     hyperparameters,
+    initial_log_std,
     policy_name,
     training_class,
     zero_initial_actor,
@@ -122,7 +123,17 @@ def succeeded(result: dict[str, Any], rms_bound: float) -> float:
 class Trainer:
     """Runs one config into one output directory, resuming what is there."""
 
-    def __init__(self, config: TrainConfig, out: Path, progress: bool, command: str = "") -> None:
+    def __init__(
+        self,
+        config: TrainConfig,
+        out: Path,
+        progress: bool,
+        command: str = "",
+        on_validation: Callable[[dict[str, Any], dict[str, Any]], None] | None = None,
+    ) -> None:
+        """``on_validation(entry, result)`` hears each validation (its history entry and :func:`validate`'s
+        result) once it is recorded; what it raises stops the run there (a tuner's pruning)."""
+        self.on_validation = on_validation
         self.config = config
         self.command = command
         self.out = out
@@ -201,7 +212,7 @@ class Trainer:
             venv.clip_obs, venv.epsilon, venv.training = student.clip, student.epsilon, False
         model = cls(policy_name(self.config), venv, tensorboard_log=str(self.out / "tb"), **params)
         if self.config.residual_init == "zero":
-            zero_initial_actor(model)
+            zero_initial_actor(model, initial_log_std(self.config))
         if self.config.init_from is not None:
             actor_from_student(model, self.config.init_from)
         return model, venv
@@ -225,6 +236,7 @@ class Trainer:
             "mean_rms_error": float(np.mean(result["rms_error"])),
             "wall_time": time.time(),
         }
+        entry["diverged"] = int(sum(result["diverged"]))
         if d is not None:
             entry["difficulty"] = d
             entry["success"] = succeeded(result, self.config.curriculum_rms)
@@ -249,6 +261,8 @@ class Trainer:
             # Raised after the validation that earned it; the training episodes follow from their next reset.
             self.state["difficulty"] = min(1.0, d + self.config.curriculum_step)
             venv.env_method("set_difficulty", self.state["difficulty"])
+        if self.on_validation is not None:
+            self.on_validation(entry, result)
 
     def run(self) -> Path:
         """Train (or resume) to the requested total, then write the model directory.
@@ -354,6 +368,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         from baselines.learning.imitation import main as imitate
 
         return imitate(args[1:])
+    if args[:1] == ["tune"]:
+        from baselines.learning.tune import main as tune
+
+        return tune(args[1:])
     if args[:1] == ["sweep"]:
         from baselines.learning.sweep import main as sweep
 

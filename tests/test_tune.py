@@ -1,0 +1,121 @@
+"""puma-train tune: an Optuna study over a tuning file, checked up front, resumable, its best a sweep file."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from baselines.learning.learned import read_manifest
+from baselines.learning.sweep import load_sweep
+from baselines.learning.tune import load_tuning, main, run_study, score
+
+TINY = """
+out = "{out}"
+trials = {trials}
+
+[fixed]
+algo = "ppo"
+timesteps = 128
+net = [16, 16]
+n_envs = 2
+validation_episodes = 1
+eval_every = 64
+checkpoint_every = 128
+hyperparams = '{{"n_steps": 64, "batch_size": 64}}'
+
+[space]
+learning_rate = {{low = 1e-5, high = 1e-3, log = true}}
+reward = {{choices = ["cost", "kernel"]}}
+"""
+
+
+def _file(tmp_path: Path, trials: int) -> Path:
+    path = tmp_path / "tiny.toml"
+    path.write_text(TINY.format(out=(tmp_path / "study").as_posix(), trials=trials))
+    return path
+
+
+def test_a_study_trains_its_trials_scores_them_as_the_benchmark_and_resumes(tmp_path: Path) -> None:
+    """Each trial is a puma-train run whose objective is its shipped checkpoint's validation score (pi for a
+    diverged episode); the sampled values reach its config; a rerun adds only the trials still missing;
+    best.toml is a sweep file of the best trial's configuration."""
+    study = run_study(_file(tmp_path, 2))
+    trials = study.trials
+    assert len(trials) == 2
+    for trial in trials:
+        directory = tmp_path / "study" / trial.user_attrs["directory"]
+        manifest = read_manifest(directory)
+        assert trial.value == score(manifest["validation"])
+        config = manifest["config"]
+        assert config["reward"] == trial.params["reward"]
+        hyperparams = json.loads(config["hyperparams"])
+        assert hyperparams == {"n_steps": 64, "batch_size": 64, "learning_rate": trial.params["learning_rate"]}
+    again = run_study(_file(tmp_path, 2))
+    assert len(again.trials) == 2, "a finished study trains nothing more"
+    assert len(run_study(_file(tmp_path, 3)).trials) == 3
+    runs = load_sweep(tmp_path / "study" / "best.toml")
+    assert [r.config["seed"] for r in runs] == [0, 1, 2]
+    winner = min((t for t in run_study(_file(tmp_path, 3)).trials if t.value is not None), key=lambda t: t.value)
+    expected = {k: v for k, v in winner.user_attrs["config"].items() if k != "seed"}
+    assert {k: v for k, v in runs[0].config.items() if k != "seed"} == expected
+
+
+def test_the_score_counts_a_diverged_episode_as_pi() -> None:
+    """score() is the mean of the RMS error norms with pi in place of each diverged episode's."""
+    assert score({"diverged": [False, True], "rms_error": [0.1, 0.01]}) == pytest.approx((0.1 + 3.141592653589793) / 2)
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ("gamma = {low = 0.99, high = 0.9}", "a range"),
+        ("tau = {low = 0.001, high = 0.1}", "not a ppo hyperparameter"),
+        ("wings = {choices = [1, 2]}", "not a ppo hyperparameter"),
+        ("action_repeat = {choices = []}", "a range"),
+        ('net = {choices = ["64,64"]}', "also in"),
+    ],
+)
+def test_a_bad_space_is_refused_before_anything_trains(tmp_path: Path, change: str, message: str) -> None:
+    """Each malformed [space] entry is a ValueError naming the file and the entry; no study directory is made."""
+    path = tmp_path / "bad.toml"
+    path.write_text(TINY.format(out=(tmp_path / "study").as_posix(), trials=1) + change + "\n")
+    with pytest.raises(ValueError, match=message):
+        load_tuning(path)
+    with pytest.raises(SystemExit):
+        main([str(path)])
+    assert not (tmp_path / "study").exists()
+
+
+def test_hyperparams_reach_the_algorithm_and_a_zero_started_actor_keeps_their_log_std(tmp_path: Path) -> None:
+    """--hyperparams' values are the model's (n_steps, learning rate), and --residual-init zero starts PPO's
+    log-std at their log_std_init instead of its own -3."""
+    import torch
+
+    from baselines.learning.algorithms import (
+        hyperparameters,
+        initial_log_std,
+        policy_name,
+        training_class,
+        zero_initial_actor,
+    )
+    from baselines.learning.config import TrainConfig
+    from baselines.learning.training_env import make_training_env
+
+    config = TrainConfig(
+        algo="ppo",
+        timesteps=10,
+        n_envs=2,
+        net=(16, 16),
+        action_scale="feedback",
+        action_center="feedforward",
+        residual_init="zero",
+        hyperparams={"n_steps": 64, "batch_size": 64, "learning_rate": 2e-4, "log_std_init": -2.0},
+    )
+    venv = make_training_env(config, tmp_path)
+    model = training_class(config)(policy_name(config), venv, **hyperparameters(config))
+    zero_initial_actor(model, initial_log_std(config))
+    assert model.n_steps == 64 and model.batch_size == 64 and model.learning_rate == 2e-4
+    torch.testing.assert_close(model.policy.log_std, torch.full_like(model.policy.log_std, -2.0))
+    venv.close()
