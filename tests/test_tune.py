@@ -119,3 +119,40 @@ def test_hyperparams_reach_the_algorithm_and_a_zero_started_actor_keeps_their_lo
     assert model.n_steps == 64 and model.batch_size == 64 and model.learning_rate == 2e-4
     torch.testing.assert_close(model.policy.log_std, torch.full_like(model.policy.log_std, -2.0))
     venv.close()
+
+
+def test_a_curriculum_trial_is_ranked_at_full_difficulty(tmp_path: Path) -> None:
+    """A trial whose curriculum never left d = 0 ships a checkpoint validated at d = 0; its objective is that
+    checkpoint validated again on the full-difficulty pairs, not the easier score."""
+    from baselines.learning.learned import load_policy
+    from baselines.learning.train import validate
+
+    # ARS from zero weights is the feedforward alone: it tracks the exact, undisturbed arm of d = 0.
+    text = f"""
+out = "{(tmp_path / "study").as_posix()}"
+trials = 1
+
+[fixed]
+algo = "ars"
+timesteps = 64
+action_scale = "feedback"
+action_center = "feedforward"
+obs_norm = "fixed"
+validation_episodes = 1
+eval_every = 64
+checkpoint_every = 64
+curriculum_start = 0.0
+curriculum_rms = 1e-9
+
+[space]
+ars_noise = {{low = 0.001, high = 0.002}}
+"""
+    path = tmp_path / "curriculum.toml"
+    path.write_text(text)
+    (trial,) = run_study(path).trials
+    directory = tmp_path / "study" / trial.user_attrs["directory"]
+    manifest = read_manifest(directory)
+    assert manifest["validation"]["difficulty"] == 0.0
+    config_pairs = [tuple(p) for p in manifest["validation"]["pairs"]]
+    full = validate(load_policy(directory), config_pairs)
+    assert trial.value == score(full) != score(manifest["validation"])

@@ -19,17 +19,18 @@ algorithm (it goes into ``--hyperparams``) or any other ``puma-train`` option (`
 ``curriculum_start``, ``net`` as "64,64", ...). A range has ``low`` and ``high`` (integers give an
 integer range) and an optional ``log``; a list of ``choices`` may hold numbers, strings or booleans.
 Every sampled trial is a :class:`~baselines.learning.config.TrainConfig` checked as the command line
-checks it: a trial Optuna proposes that the rules refuse is recorded as failed, with the reason.
+checks it: a trial Optuna proposes that the rules refuse is recorded as pruned, with the reason.
 
 Each trial trains with :class:`~baselines.learning.train.Trainer` into ``out/trial-<number>``. Its
 objective, minimized, is the validation score of the checkpoint it ships: the mean over the validation
-episodes of the RMS error norm (rad), a diverged episode scoring pi, as the benchmark scores it. Every
-validation is reported to the pruner (Optuna's median rule, from the sixth trial and the third
-validation), which stops the trials that trail it. The sampler is TPE seeded by the file's ``seed``
-(default 0). The study lives in ``out/study.db`` (SQLite) with heartbeats, so a killed run, started
-again, marks its stale trial failed and goes on; two processes started on the same file share the
-study. ``out/best.toml`` is then a ``puma-train sweep`` file of the best trial's configuration over
-three seeds.
+episodes of the RMS error norm (rad), a diverged episode scoring pi, as the benchmark scores it, at full
+difficulty (a curriculum's checkpoint chosen below it is validated again at d = 1). Every validation at
+full difficulty is reported to the pruner at its step count (Optuna's median rule, from the sixth trial
+and after two validations' worth of steps), which stops the trials that trail the others there. The
+sampler is TPE seeded by the file's ``seed`` (default 0). The study lives in ``out/study.db``
+(SQLite) with heartbeats, so a killed run, started again, marks its stale trial failed and goes on;
+two processes started on the same file share the study. ``out/best.toml`` is then a
+``puma-train sweep`` file of the best trial's configuration over three seeds.
 """
 
 from __future__ import annotations
@@ -54,7 +55,7 @@ PRUNER_STARTUP_TRIALS = 5
 """Trials that run to the end before the median rule prunes any."""
 
 PRUNER_WARMUP_VALIDATIONS = 2
-"""Validations of a trial before it may be pruned."""
+"""Validations' worth of steps (``eval_every`` each) before a trial may be pruned."""
 
 HEARTBEAT_SECONDS = 60
 """How often a running trial tells the study it is alive; one silent for three beats is failed."""
@@ -151,8 +152,8 @@ def score(validation: Mapping[str, Any]) -> float:
 def _objective(fixed: Mapping[str, Any], space: Mapping[str, Any], out: Path) -> Any:
     import optuna
 
-    from baselines.learning.learned import read_manifest
-    from baselines.learning.train import Trainer
+    from baselines.learning.learned import load_policy, read_manifest
+    from baselines.learning.train import Trainer, validate
 
     def objective(trial: Any) -> float:
         try:
@@ -163,17 +164,20 @@ def _objective(fixed: Mapping[str, Any], space: Mapping[str, Any], out: Path) ->
         directory = out / f"trial-{trial.number}"
         trial.set_user_attr("directory", directory.name)
         trial.set_user_attr("config", config.to_json())
-        validations = 0
 
         def report(entry: dict[str, Any], result: dict[str, Any]) -> None:
-            nonlocal validations
-            trial.report(score(result), validations)
-            validations += 1
+            if entry.get("difficulty", 1.0) < 1.0:
+                return  # a curriculum's easier validations do not compare with other trials'
+            trial.report(score(result), int(entry["timesteps"]))
             if trial.should_prune():
                 raise optuna.TrialPruned(f"pruned at {entry['timesteps']} steps")
 
         Trainer(config, directory, progress=False, command=config.command(directory), on_validation=report).run()
-        return score(read_manifest(directory)["validation"])
+        validation = read_manifest(directory)["validation"]
+        if validation.get("difficulty", 1.0) < 1.0:
+            # A curriculum that never reached full difficulty is still ranked there, as every trial is.
+            validation = validate(load_policy(directory), config.validation_pairs())
+        return score(validation)
 
     return objective
 
@@ -199,7 +203,8 @@ def run_study(path: Path) -> Any:
         direction="minimize",
         sampler=optuna.samplers.TPESampler(seed=spec["seed"]),
         pruner=optuna.pruners.MedianPruner(
-            n_startup_trials=PRUNER_STARTUP_TRIALS, n_warmup_steps=PRUNER_WARMUP_VALIDATIONS
+            n_startup_trials=PRUNER_STARTUP_TRIALS,
+            n_warmup_steps=PRUNER_WARMUP_VALIDATIONS * int(spec["fixed"]["eval_every"]),
         ),
     )
     with warnings.catch_warnings():  # heartbeats are "experimental" in Optuna 4-5, and what resuming needs
