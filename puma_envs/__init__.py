@@ -32,8 +32,21 @@ for _name in SCENARIOS:
     if _name != "paper-tracking" and _name not in _SWEEP_NAMES:
         ENV_IDS[f"PumaTracking{_camel(_name)}-v0"] = {"action_mode": "torque", "scenario": _name}
         ENV_IDS[f"PumaTrackingOuterLoop{_camel(_name)}-v0"] = {"action_mode": "outer_loop", "scenario": _name}
+TRAINING_TASK_V1: dict[str, object] = {
+    "action_mode": "outer_loop",
+    "scenario": "train",
+    "action_repeat": 10,
+    "observation_extras": ("tracking_error", "error_integral"),
+}
+"""``PumaTrackingOuterLoopTrain-v1``: the training scenario with the env-side choices every shipped learner
+that tracks uses: the outer loop, a 10 ms policy period (10 control periods per action) and the tracking-error
+and error-integral observation blocks. The rest of what worked for RL from scratch (fixed observation scales,
+a feedforward-centred action, nominal episodes) belongs to the learner and its wrappers (docs/learning.md)."""
+
+ENV_IDS["PumaTrackingOuterLoopTrain-v1"] = TRAINING_TASK_V1
 """Registered environment ids and the keyword arguments they fix: both action modes
-for every registered scenario, e.g. ``PumaTrackingPaperOutputDisturbance-v0``."""
+for every registered scenario, e.g. ``PumaTrackingPaperOutputDisturbance-v0``, and the
+training task's ``-v1`` (:data:`TRAINING_TASK_V1`)."""
 
 for _env_id, _kwargs in ENV_IDS.items():
     if _env_id not in registry:

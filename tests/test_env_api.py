@@ -132,8 +132,10 @@ def test_same_seed_same_actions_bit_identical_in_two_instances(env_id: str, rng:
         obs, _ = env.reset(seed=42)
         trace = [obs]
         for a in actions:
-            obs, reward, *_ = env.step(a)
+            obs, reward, terminated, truncated, _ = env.step(a)
             trace.extend([obs, np.array([reward])])
+            if terminated or truncated:  # a 10 ms policy runs 300 steps past a random walk's end
+                break
         runs.append(np.concatenate(trace))
         env.close()
     np.testing.assert_array_equal(runs[0], runs[1])

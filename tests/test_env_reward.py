@@ -16,7 +16,9 @@ from tests.conftest import ENV_IDS, make, random_actions
 def test_reward_is_the_sum_of_its_terms(env_id: str, rng: np.random.Generator) -> None:
     """Each term is weight x rate x dt, recomputed from the true state and info; together they are the reward."""
     weights = {"tracking": 1.0, "velocity": 0.1, "effort": 0.01, "divergence": 1.0}
-    env = make(env_id, reward_weights=weights)
+    # One control period per step, whatever the id's policy period, so each term is one period's
+    # (test_policy_rate checks that k periods per step add up to k steps of one).
+    env = make(env_id, reward_weights=weights, action_repeat=1)
     obs, _ = env.reset(seed=0)
     s = env.unwrapped.obs_slices
     for a in random_actions(env, rng, 200):
