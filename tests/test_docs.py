@@ -170,3 +170,17 @@ def test_the_quote_check_finds_a_quoted_median() -> None:
     assert quoted_results(sentence, values) == [("dob-ctc", f"{median:.2g}")]
     block = f"<!-- compare:begin (scripts/update_readme.py) -->\n{sentence}\n<!-- compare:end -->"
     assert quoted_results(block, values) == []
+
+
+def test_the_ablation_page_is_what_its_runs_render() -> None:
+    """docs/ablation.md is scripts/ablation.py's rendering of docs/ablation/*.json, one row per sweep run."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("ablation", ROOT / "scripts" / "ablation.py")
+    assert spec is not None and spec.loader is not None
+    ablation = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ablation)
+    sweep = Path("sweeps/ars-ablation.toml")
+    entries = ablation.load(ROOT / "docs" / "ablation", ROOT / sweep)
+    assert (ROOT / "docs" / "ablation.md").read_text() == ablation.render(entries, sweep)
+    assert entries[0]["changed"] == {} and all(e["changed"] for e in entries[1:])

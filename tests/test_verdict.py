@@ -245,6 +245,20 @@ def test_a_linear_policy_meets_the_any_algorithm_line_only() -> None:
     assert (deep.subject, deep.status) == ("mlp", "not met")
 
 
+@pytest.mark.parametrize(("scale", "met"), [(10.0, True), (20.0, False)])
+def test_the_rl_from_scratch_stretch_holds_the_pick_to_the_best_law_at_its_period(scale: float, met: bool) -> None:
+    """The stretch judges the any-algorithm line's subject against half the best law at its period (ictc@10ms
+    here, better than ctc@10ms), and ten times ctc@10ms's generalization median."""
+    rows = [_law("dob-ctc", 1.0), _law("ctc", 25.0), _law("ctc-paper", 5.0), _law("ctc@10ms", 50.0, 10)]
+    rows += [_law("ictc@10ms", 30.0, 10)]
+    rows += _learned("linear", scale, kind="rl-from-scratch", method="ars")
+    targets = _targets(rows)
+    stretch = targets["RL-from-scratch stretch"]
+    assert stretch.subject == targets["RL from scratch"].subject == "linear"
+    assert "`ictc@10ms`, the best law at 10 ms" in stretch.reference
+    assert stretch.status == ("met" if met else "not met")
+
+
 def test_a_missing_reference_leaves_the_target_not_judged() -> None:
     """A 5 ms pure learner with no ctc@5ms row is not judged (not "not met" against NaN)."""
     rows = [_law("dob-ctc", 1.0), _law("ctc", 25.0), _law("ctc-paper", 5.0)]

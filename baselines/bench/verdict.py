@@ -337,31 +337,36 @@ def pure_targets(refs: References, summaries: Sequence[Summary]) -> list[Target]
     best, why = _pick(pure, "pure-learner", lambda s: (s.diverged + s.diverged_general, _ratio(s.median, ctc(s)[0])))
     if best is None:
         return [_not_judged(name, why, f"`{PURE_REFERENCE}` at the learner's period", rule)]
-    (ctc_median, ctc_general), period = ctc(best), best.config.period_ms
+    ctc_median, period = ctc(best)[0], best.config.period_ms
     if not np.isfinite(ctc_median):
         why = f"`{law_label(PURE_REFERENCE, period)}` was not run on `robustness`"
         return [_not_judged(name, why, f"`{PURE_REFERENCE}` at the learner's period", rule)]
     reference = f"`{law_label(PURE_REFERENCE, period)}`: {ctc_median:.3g} rad"
     targets = [Target(name, best.config.name, _pure_text(best), reference, rule, _status(_pure_ok(best, ctc_median)))]
+    return [*targets, _stretch_target("Pure-learner stretch", refs, best)]
+
+
+def _stretch_target(name: str, refs: References, best: Summary) -> Target:
+    """``best`` within :data:`PURE_STRETCH` x the best law at its period on robustness and :data:`NOMINAL_STRETCH`
+    x ``ctc`` there on generalization, with the must's rule (no episode diverged, at or below ``ctc``)."""
+    period = best.config.period_ms
+    ctc_median, ctc_general = refs.ctc_at.get(period, (float("nan"), float("nan")))
     law, law_median = refs.at_period.get(period, ("", float("nan")))
     ok = (
         _pure_ok(best, ctc_median)
         and best.median <= PURE_STRETCH * law_median
         and best.general <= NOMINAL_STRETCH * ctc_general
     )
-    targets.append(
-        Target(
-            "Pure-learner stretch",
-            best.config.name,
-            f"{best.median / law_median:.3g}x `{law}` on robustness, {best.general / ctc_general:.3g}x"
-            f" `{law_label(PURE_REFERENCE, period)}` on generalization",
-            f"`{law}`, the best law at {period:g} ms: {law_median:.3g} rad; `{law_label(PURE_REFERENCE, period)}`'s"
-            f" generalization median {ctc_general:.3g} rad",
-            f"≤ {PURE_STRETCH:g}x and ≤ {NOMINAL_STRETCH:g}x",
-            _status(ok),
-        )
+    return Target(
+        name,
+        best.config.name,
+        f"{best.median / law_median:.3g}x `{law}` on robustness, {best.general / ctc_general:.3g}x"
+        f" `{law_label(PURE_REFERENCE, period)}` on generalization",
+        f"`{law}`, the best law at {period:g} ms: {law_median:.3g} rad; `{law_label(PURE_REFERENCE, period)}`'s"
+        f" generalization median {ctc_general:.3g} rad",
+        f"≤ {PURE_STRETCH:g}x and ≤ {NOMINAL_STRETCH:g}x",
+        _status(ok),
     )
-    return targets
 
 
 def scratch_targets(refs: References, summaries: Sequence[Summary]) -> list[Target]:
@@ -370,12 +375,16 @@ def scratch_targets(refs: References, summaries: Sequence[Summary]) -> list[Targ
     if not scratch:
         return []
     deep = [s for s in scratch if s.config.method not in LINEAR_ALGORITHMS]
-    targets = [
-        _scratch_target(refs, f"RL from scratch: at or below `{PURE_REFERENCE}` at its own period", scratch),
-        _scratch_target(
-            refs, f"RL from scratch with a deep network: at or below `{PURE_REFERENCE}` at its own period", deep
-        ),
-    ]
+    any_algorithm, picked = _scratch_target(
+        refs, f"RL from scratch: at or below `{PURE_REFERENCE}` at its own period", scratch
+    )
+    targets = [any_algorithm]
+    if picked is not None:
+        targets.append(_stretch_target("RL-from-scratch stretch", refs, picked))
+    deep_target, _ = _scratch_target(
+        refs, f"RL from scratch with a deep network: at or below `{PURE_REFERENCE}` at its own period", deep
+    )
+    targets.append(deep_target)
     moon = f"Moonshot: RL from scratch below `{refs.best_law}`, at any period"
     moon_ref = f"`{refs.best_law}` at the control period: {refs.best_law_median:.3g} rad"
     moon_rule = "median below, none diverged"
@@ -387,8 +396,9 @@ def scratch_targets(refs: References, summaries: Sequence[Summary]) -> list[Targ
     return [*targets, Target(moon, low.config.name, _pure_text(low), moon_ref, moon_rule, _status(under))]
 
 
-def _scratch_target(refs: References, name: str, pool: Sequence[Summary]) -> Target:
-    """The best of ``pool`` (fewest diverged, then the lowest ratio to ``ctc`` at its period) against that law."""
+def _scratch_target(refs: References, name: str, pool: Sequence[Summary]) -> tuple[Target, Summary | None]:
+    """The best of ``pool`` (fewest diverged, then the lowest ratio to ``ctc`` at its period) against that law,
+    and that best (None when nothing was judged)."""
     rule = "median at or below, no diverged robustness or generalization episode"
     reference = f"`{PURE_REFERENCE}` at the learner's period"
 
@@ -396,18 +406,18 @@ def _scratch_target(refs: References, name: str, pool: Sequence[Summary]) -> Tar
         return refs.ctc_at.get(s.config.period_ms, (float("nan"),))[0]
 
     if not pool:
-        return _not_judged(name, "no such RL-from-scratch configuration was run", reference, rule)
+        return _not_judged(name, "no such RL-from-scratch configuration was run", reference, rule), None
     best, why = _pick(
         pool, "such RL-from-scratch", lambda s: (s.diverged + s.diverged_general, _ratio(s.median, ctc(s)))
     )
     if best is None:
-        return _not_judged(name, why, reference, rule)
+        return _not_judged(name, why, reference, rule), None
     if not np.isfinite(ctc(best)):
-        return _not_judged(
-            name, f"`{law_label(PURE_REFERENCE, best.config.period_ms)}` was not run on `robustness`", reference, rule
-        )
+        law = law_label(PURE_REFERENCE, best.config.period_ms)
+        return _not_judged(name, f"`{law}` was not run on `robustness`", reference, rule), None
     reference = f"`{law_label(PURE_REFERENCE, best.config.period_ms)}`: {ctc(best):.3g} rad"
-    return Target(name, best.config.name, _pure_text(best), reference, rule, _status(_pure_ok(best, ctc(best))))
+    status = _status(_pure_ok(best, ctc(best)))
+    return Target(name, best.config.name, _pure_text(best), reference, rule, status), best
 
 
 def learning_verdict(records: RecordSet) -> Verdict | None:
