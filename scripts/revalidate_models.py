@@ -30,7 +30,8 @@ def revalidate(directory: Path) -> str:
     manifest = read_manifest(directory)
     policy = load_policy(directory)  # checks the zip's and the content's hashes
     old = manifest["validation"]
-    new = validate(policy, [(str(s), int(seed)) for s, seed in old["pairs"]])
+    # At the difficulty it was validated at (a curriculum's), so the comparison is like for like.
+    new = validate(policy, [(str(s), int(seed)) for s, seed in old["pairs"]], old.get("difficulty"))
     manifest.setdefault("training_validation", old)
     manifest["validation"] = new
     manifest.setdefault("versions", {})["numerics"] = evaluation_setup()

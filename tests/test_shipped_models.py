@@ -11,6 +11,8 @@ from baselines.bench.compare import shipped_models
 from baselines.evaluate import run_episode
 from baselines.learning.exported import FIXED_ORDER
 from baselines.learning.learned import load_policy, read_manifest, sha256_of
+from puma_envs.difficulty import at_difficulty
+from puma_envs.scenario import resolve_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 MODELS = shipped_models(ROOT / "models")
@@ -44,7 +46,11 @@ def test_shipped_model_reproduces_its_validation_return(model: Path) -> None:
         assert manifest["versions"]["numerics"][key], key
     policy = load_policy(model)
     calm = [i for i, diverged in enumerate(validation["diverged"]) if not diverged]
-    (scenario, seed) = validation["pairs"][calm[0] if calm else 0]
+    (name, seed) = validation["pairs"][calm[0] if calm else 0]
+    # A curriculum's checkpoint was validated at the difficulty it had reached.
+    scenario = (
+        name if "difficulty" not in validation else at_difficulty(resolve_scenario(name), validation["difficulty"])
+    )
     record = run_episode(policy, scenario, seed)
     if calm:
         assert not record.terminated
