@@ -113,7 +113,7 @@ def render(entries: list[dict[str, Any]], sweep: Path) -> str:
             ratio = numbers["median_rms_error"] / base[suite]
             direction = "raised" if ratio > 1 else "lowered"
             parts.append(
-                f"{direction} the {suite} median {ratio:.3g}x ({ref['median_rms_error']:.3g} -> "
+                f"{direction} the {suite} median to {ratio:.3g}x the reference's ({ref['median_rms_error']:.3g} -> "
                 f"{numbers['median_rms_error']:.3g} rad; diverged {ref['diverged']} -> {numbers['diverged']})"
             )
         lines.append(f"- `{entry['run']}`: " + "; ".join(parts) + ".")
