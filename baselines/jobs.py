@@ -51,10 +51,17 @@ def _canonical(data: Any) -> str:
 def configuration_key(manifest: Mapping[str, Any]) -> str:
     """SHA-256 (16 hex digits) of what a model was trained with (algorithm, stack, config), its seed left out.
 
+    The config has every ``puma-train`` option, those its manifest predates at their defaults, so seeds
+    trained before and after an option was added still share the key.
+
     A student of ``puma-train imitate`` is described by its imitation settings; its network action scale
     is left out with the seed, since each seed measures it on its own episodes.
     """
-    config = {k: v for k, v in manifest.get("config", {}).items() if k != "seed"}
+    from baselines.learning.config import option_defaults
+
+    # An option added after a seed was trained is at its default there: filled in, as a resumed run reads it.
+    recorded = {**option_defaults(), **manifest.get("config", {})}
+    config = {k: v for k, v in recorded.items() if k != "seed"}
     stack = manifest.get("stack")
     imitation = manifest.get("imitation")
     if imitation is not None:
