@@ -156,3 +156,12 @@ ars_noise = {{low = 0.001, high = 0.002}}
     config_pairs = [tuple(p) for p in manifest["validation"]["pairs"]]
     full = validate(load_policy(directory), config_pairs)
     assert trial.value == score(full) != score(manifest["validation"])
+
+
+@pytest.mark.parametrize(
+    "path", sorted(Path(__file__).resolve().parents[1].glob("tuning/*.toml")), ids=lambda p: p.name
+)
+def test_every_shipped_tuning_file_loads(path: Path) -> None:
+    """The tuning files in tuning/ parse, their fixed options are accepted and their space is well formed."""
+    spec = load_tuning(path)
+    assert spec["trials"] >= 1 and spec["space"]
