@@ -61,6 +61,7 @@ def make_training_env(
         stack = dataclasses.replace(stack, env_kwargs={**stack.env_kwargs, **changed})
     n_envs = config.envs
     seed = config.seed + RESUME_SEED_STRIDE * resumes
+    start = None if config.curriculum_start is None else (config.curriculum_start if difficulty is None else difficulty)
     if config.native:
         from baselines.learning.vec_env import NativeVecEnv
 
@@ -70,8 +71,8 @@ def make_training_env(
         action_map = stack.action_map(vector.envs[0])
         native = NativeVecEnv(vector, action_map, info_keys=MONITOR_KEYWORDS, center=stack.center(vector.envs[0]))
         native.seed(seed)
-        if config.curriculum_start is not None:
-            native.set_difficulty(config.curriculum_start if difficulty is None else difficulty)
+        if start is not None:
+            native.set_difficulty(start)
         monitored = VecMonitor(native, info_keywords=MONITOR_KEYWORDS)
         # VecMonitor would truncate its file; a resumed run appends, as Monitor does below.
         monitored.results_writer = ResultsWriter(
@@ -85,8 +86,8 @@ def make_training_env(
     def build(index: int) -> Any:
         def thunk() -> Any:
             env: Any = stack.raw_env()
-            if config.curriculum_start is not None:
-                env = Difficulty(env, config.curriculum_start if difficulty is None else difficulty)
+            if start is not None:
+                env = Difficulty(env, start)
             if config.nominal_fraction > 0:
                 env = ScenarioMix(env, (TRAIN_SCENARIO, NOMINAL_SCENARIO), config.nominal_fraction)
             env = stack.network_env(env)
