@@ -37,8 +37,8 @@ def _at_least(low: int) -> Any:
 
 
 def _add_executor(parser: argparse.ArgumentParser, executor: str, workers: int, what: str = "") -> None:
-    """--executor (one of :data:`baselines.jobs.EXECUTORS`) and --workers, as every benchmark takes them."""
-    from baselines.jobs import EXECUTORS
+    """--executor (one of :data:`baselines.executors.EXECUTORS`) and --workers, as every benchmark takes them."""
+    from baselines.executors import EXECUTORS
 
     parser.add_argument("--executor", choices=EXECUTORS, default=executor, help=what or None)
     parser.add_argument("--workers", type=_at_least(1), default=workers, help="worker processes (process, ray)")

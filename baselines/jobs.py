@@ -1,24 +1,21 @@
-"""Evaluation jobs as data, executors that run them, and a results file that survives interruption.
+"""Evaluation jobs as data, and :func:`run_jobs`, which runs them into a results file.
 
 A :class:`Job` is a frozen, picklable value -- which policy, which env, which
 (scenario, seed) -- and its :meth:`Job.key` is a hash of exactly that. A worker
 builds its own env and a fresh policy from the job (:func:`run_job`), so no
-stateful policy ever serves two episodes and every executor computes the same
-record. :class:`ResultsFile` appends one JSON line per finished job and skips
-finished keys on a rerun.
+stateful policy ever serves two episodes and every executor
+(:mod:`baselines.executors`) computes the same record. The records go to a
+:class:`~baselines.results.ResultsFile`, which skips finished keys on a rerun.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import hashlib
-import json
-import multiprocessing
 import os
 import re
 import shutil
-from collections.abc import Callable, Iterable, Iterator, Mapping
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -28,24 +25,18 @@ import numpy as np
 import puma_envs
 from baselines.code_digest import record_code_digest
 from baselines.evaluate import EpisodeRecord, run_episode
+from baselines.executors import execute
 from baselines.learning.learned import read_manifest, training_budget
 from baselines.metrics import episode_metrics
-from baselines.results import EpisodeResult
+from baselines.results import EpisodeResult, ResultsFile, canonical_json
 from baselines.sources import ClassicalSource, ModelSource, PolicySource, source_of
 from controllers.registry import CONTROLLER_NAMES
 
 CLASSICAL = CONTROLLER_NAMES
 """Names a classical :class:`PolicySpec` accepts (the controller registry's)."""
 
-EXECUTORS = ("serial", "process", "ray")
-"""Executors :func:`run_jobs` knows."""
-
 TRACE_DECIMATION = 5
 """Traces kept in a record hold every this many control periods."""
-
-
-def _canonical(data: Any) -> str:
-    return json.dumps(data, sort_keys=True, separators=(",", ":"), allow_nan=False)
 
 
 def configuration_key(manifest: Mapping[str, Any]) -> str:
@@ -70,7 +61,7 @@ def configuration_key(manifest: Mapping[str, Any]) -> str:
         config = {k: v for k, v in imitation.items() if k not in derived}
         stack = {k: v for k, v in (stack or {}).items() if k != "network_accel"}
     described = {"algorithm": manifest.get("algorithm"), "stack": stack, "config": config}
-    return hashlib.sha256(_canonical(described).encode()).hexdigest()[:16]
+    return hashlib.sha256(canonical_json(described).encode()).hexdigest()[:16]
 
 
 @dataclass(frozen=True)
@@ -217,7 +208,26 @@ class Job:
     @property
     def key(self) -> str:
         """SHA-256 (first 24 hex digits) of the job's description."""
-        return hashlib.sha256(_canonical(self.to_json()).encode()).hexdigest()[:24]
+        return hashlib.sha256(canonical_json(self.to_json()).encode()).hexdigest()[:24]
+
+    def describe(self) -> str:
+        """How errors name the job: its policy, scenario and seed."""
+        return f"job {self.policy.label or self.policy.name} on {self.scenario} seed {self.seed}"
+
+    def shipment(self) -> tuple[str, dict[str, bytes]] | None:
+        """The policy's files for a worker on another machine (:class:`~baselines.executors.Shipped`).
+
+        Raises:
+            ValueError: If the policy is a Python object of this process.
+        """
+        if not self.policy.source.portable:
+            raise ValueError(f"policy {self.policy.label!r} is a Python object of this process: run it serially")
+        bundle = policy_bundle(self)
+        return None if bundle is None else (self.policy.name, bundle)
+
+    def arrived(self, bundle: dict[str, bytes]) -> Job:
+        """The job with its policy's files unpacked from ``bundle`` on this machine (:func:`unpacked`)."""
+        return unpacked(self, bundle)
 
 
 def make_job(
@@ -326,7 +336,7 @@ def unpacked(job: Any, bundle: dict[str, bytes] | None) -> Any:
         return job
     import tempfile
 
-    digest = hashlib.sha256(_canonical({k: hashlib.sha256(v).hexdigest() for k, v in bundle.items()}).encode())
+    digest = hashlib.sha256(canonical_json({k: hashlib.sha256(v).hexdigest() for k, v in bundle.items()}).encode())
     root = Path(tempfile.gettempdir()) / BUNDLE_CACHE / digest.hexdigest()[:24]
     if not root.exists():
         staging = root.with_name(root.name + f".{os.getpid()}")
@@ -339,189 +349,6 @@ def unpacked(job: Any, bundle: dict[str, bytes] | None) -> Any:
         except OSError:  # another worker got there first: its copy is the same bytes
             shutil.rmtree(staging, ignore_errors=True)
     return dataclasses.replace(job, files_at=str((root / bundle[""].decode()).resolve()))
-
-
-def _run_unpacked(work: Callable[[Any], Any], job: Any, bundle: dict[str, bytes] | None) -> Any:
-    """A Ray task: ``work`` on the job with its policy's files unpacked here."""
-    return work(unpacked(job, bundle))
-
-
-def read_records(path: Path) -> tuple[dict[str, EpisodeResult], int]:
-    """The whole records of a results file by job key, read only, and the length of the part they fill.
-
-    Everything after the last newline is a write cut short (by a kill, or by a run
-    still appending); it is left out.
-
-    Raises:
-        ValueError: Naming the file and line, if a whole line is not a result record.
-    """
-    data = path.read_bytes()
-    good = data.rfind(b"\n") + 1
-    records: dict[str, EpisodeResult] = {}
-    for number, line in enumerate(data[:good].splitlines(), start=1):
-        if line.strip():
-            try:
-                record = EpisodeResult.from_json(json.loads(line))
-                records[record.key] = record
-            except (json.JSONDecodeError, ValueError, TypeError, AttributeError) as exc:
-                raise ValueError(f"{path}:{number}: not a result record ({exc}); move the file aside") from exc
-    return records, good
-
-
-class ResultsFile:
-    """An append-only JSON-lines file of job results, keyed by :attr:`Job.key`.
-
-    Each result is written as one complete line with a single ``write`` and
-    flushed to disk. A line cut short by a kill is dropped (and truncated away)
-    when the file is opened, so the file always holds whole records.
-    """
-
-    def __init__(self, path: Path) -> None:
-        self.path = path
-        path.parent.mkdir(parents=True, exist_ok=True)
-        self.records: dict[str, EpisodeResult] = {}
-        if path.exists():
-            self._load()
-
-    def _load(self) -> None:
-        self.records, good = read_records(self.path)
-        if good < self.path.stat().st_size:
-            with open(self.path, "r+b") as f:
-                f.truncate(good)
-
-    def __contains__(self, key: str) -> bool:
-        return key in self.records
-
-    def add(self, record: EpisodeResult) -> None:
-        """Append one result as a whole line, flushed to disk."""
-        line = (_canonical(record.to_json()) + "\n").encode()
-        with open(self.path, "ab") as f:
-            f.write(line)
-            f.flush()
-            os.fsync(f.fileno())
-        self.records[record.key] = record
-
-
-def _one_thread_per_worker() -> None:
-    """Worker start: torch (imported later, for a learned policy) takes one thread, not one per core.
-
-    N workers with N threads each would oversubscribe the cores (Ray does the
-    same for its tasks).
-    """
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-    os.environ.setdefault("MKL_NUM_THREADS", "1")
-
-
-class JobError(RuntimeError):
-    """A job failed; the message names its policy, scenario and seed, and the cause."""
-
-
-def job_failure(job: Any, exc: BaseException) -> JobError:
-    """The error that reports ``exc`` as the failure of ``job`` (a :class:`Job`, or any work item's ``describe()``)."""
-    if isinstance(job, Job):
-        what = f"job {job.policy.label or job.policy.name} on {job.scenario} seed {job.seed}"
-    else:
-        what = job.describe()
-    return JobError(f"{what} failed: {type(exc).__name__}: {exc}")
-
-
-def _iter_serial(work: Callable[[Any], Any], jobs: list[Any]) -> Iterator[tuple[Any, Any]]:
-    for job in jobs:
-        try:
-            result = work(job)
-        except Exception as exc:
-            raise job_failure(job, exc) from exc
-        yield job, result
-
-
-def _iter_process(work: Callable[[Any], Any], jobs: list[Any], workers: int) -> Iterator[tuple[Any, Any]]:
-    # spawn: a forked child would inherit torch's running threads (unsafe) and PyBullet clients.
-    context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_one_thread_per_worker) as pool:
-        futures = {pool.submit(work, job): job for job in jobs}
-        try:
-            for future in as_completed(futures):
-                try:
-                    result = future.result()
-                except Exception as exc:
-                    raise job_failure(futures[future], exc) from exc
-                yield futures[future], result
-        except BaseException:
-            # A failed job (or a stopped consumer) ends the run: queued jobs never start.
-            pool.shutdown(wait=True, cancel_futures=True)
-            raise
-
-
-def _iter_ray(work: Callable[[Any], Any], jobs: list[Any], workers: int) -> Iterator[tuple[Any, Any]]:
-    """Jobs as Ray tasks: on the cluster named by RAY_ADDRESS if set (or already connected), else a local one."""
-    if not os.environ.get("RAY_ADDRESS"):
-        # A local instance stays on loopback: without this, read when ray is first imported,
-        # Ray 2.60 advertises the machine's interface address (measured).
-        os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
-    import ray
-
-    started = False
-    if not ray.is_initialized():
-        if os.environ.get("RAY_ADDRESS"):
-            ray.init()
-        else:
-            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
-        started = True
-    try:
-        # A worker may run on a machine without the driver's files: each policy's files travel as
-        # bytes through the object store, one copy per distinct policy.
-        task = ray.remote(num_cpus=1)(_run_unpacked)
-        refs: dict[str, Any] = {}
-        pending = {}
-        for job in jobs:
-            if not isinstance(job, Job):  # another work item (a training run): it carries what it needs
-                pending[task.remote(work, job, None)] = job
-                continue
-            if not job.policy.source.portable:
-                raise ValueError(f"policy {job.policy.label!r} is a Python object of this process: run it serially")
-            bundle = policy_bundle(job)
-            if bundle is not None and job.policy.name not in refs:
-                refs[job.policy.name] = ray.put(bundle)
-            pending[task.remote(work, job, refs.get(job.policy.name))] = job
-        try:
-            while pending:
-                done, _ = ray.wait(list(pending), num_returns=1)
-                job = pending.pop(done[0])
-                try:
-                    result = ray.get(done[0])
-                except Exception as exc:
-                    raise job_failure(job, exc) from exc
-                yield job, result
-        except BaseException:
-            for ref in pending:  # a failed job ends the run: the rest are cancelled
-                ray.cancel(ref, force=True)
-            raise
-    finally:
-        if started:
-            ray.shutdown()
-
-
-def execute(
-    work: Callable[[Any], Any], jobs: list[Any], executor: str = "serial", workers: int = 1
-) -> Iterator[tuple[Any, Any]]:
-    """``(job, work(job))`` for every job, in completion order, on the chosen executor.
-
-    ``work`` must be a module-level function (it is pickled to the workers). The jobs are
-    :class:`Job` values, or other picklable work items with a ``describe()`` for error messages
-    (``puma-train sweep``'s runs).
-
-    Raises:
-        ValueError: If the executor or worker count is not allowed.
-    """
-    if executor not in EXECUTORS:
-        raise ValueError(f"executor must be one of {EXECUTORS}, got {executor!r}")
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise ValueError(f"workers must be a positive integer, got {workers!r}")
-    if executor == "serial":
-        return _iter_serial(work, jobs)
-    if executor == "process":
-        return _iter_process(work, jobs, workers)
-    return _iter_ray(work, jobs, workers)
 
 
 def run_jobs(
@@ -538,7 +365,7 @@ def run_jobs(
     Args:
         jobs: The jobs (duplicates run once).
         results: Where finished records live.
-        executor: One of :data:`EXECUTORS`.
+        executor: One of :data:`baselines.executors.EXECUTORS`.
         workers: Worker processes for ``process``; CPUs of the local cluster ``ray`` starts
             (ignored when RAY_ADDRESS names an existing cluster).
         progress: Show a progress bar (episodes done, rate, ETA).

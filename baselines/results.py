@@ -1,16 +1,26 @@
-"""One benchmark episode's result as a typed value: what ``records.jsonl`` holds, line by line.
+"""One benchmark episode's result as a typed value, and the results file that holds them line by line.
 
 :class:`EpisodeResult` is what :func:`baselines.jobs.run_job` returns, what a
-results file stores and what the comparison's tables read. Its JSON form
-(:meth:`EpisodeResult.to_json`) is the file's line, key for key, so records written
-before this type existed read back unchanged.
+:class:`ResultsFile` (``records.jsonl``) stores and what the comparison's tables
+read. Its JSON form (:meth:`EpisodeResult.to_json`) is the file's line, key for
+key, so records written before this type existed read back unchanged. The file
+appends one line per finished job and skips finished keys on a rerun.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import json
+import os
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
+
+
+def canonical_json(data: Any) -> str:
+    """``data`` as one line of JSON with sorted keys and no NaN: what keys hash and what the file holds."""
+    return json.dumps(data, sort_keys=True, separators=(",", ":"), allow_nan=False)
+
 
 PerJoint = list[float | None]
 """A value per joint (six); None where the episode left nothing finite to measure (JSON has no NaN)."""
@@ -103,3 +113,59 @@ class EpisodeResult:
 _FIELDS = frozenset(field.name for field in dataclasses.fields(EpisodeResult))
 _OPTIONAL = ("trace_time", "trace_error")
 _REQUIRED = _FIELDS - set(_OPTIONAL)
+
+
+def read_records(path: Path) -> tuple[dict[str, EpisodeResult], int]:
+    """The whole records of a results file by job key, read only, and the length of the part they fill.
+
+    Everything after the last newline is a write cut short (by a kill, or by a run
+    still appending); it is left out.
+
+    Raises:
+        ValueError: Naming the file and line, if a whole line is not a result record.
+    """
+    data = path.read_bytes()
+    good = data.rfind(b"\n") + 1
+    records: dict[str, EpisodeResult] = {}
+    for number, line in enumerate(data[:good].splitlines(), start=1):
+        if line.strip():
+            try:
+                record = EpisodeResult.from_json(json.loads(line))
+                records[record.key] = record
+            except (json.JSONDecodeError, ValueError, TypeError, AttributeError) as exc:
+                raise ValueError(f"{path}:{number}: not a result record ({exc}); move the file aside") from exc
+    return records, good
+
+
+class ResultsFile:
+    """An append-only JSON-lines file of job results, keyed by :attr:`Job.key`.
+
+    Each result is written as one complete line with a single ``write`` and
+    flushed to disk. A line cut short by a kill is dropped (and truncated away)
+    when the file is opened, so the file always holds whole records.
+    """
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        path.parent.mkdir(parents=True, exist_ok=True)
+        self.records: dict[str, EpisodeResult] = {}
+        if path.exists():
+            self._load()
+
+    def _load(self) -> None:
+        self.records, good = read_records(self.path)
+        if good < self.path.stat().st_size:
+            with open(self.path, "r+b") as f:
+                f.truncate(good)
+
+    def __contains__(self, key: str) -> bool:
+        return key in self.records
+
+    def add(self, record: EpisodeResult) -> None:
+        """Append one result as a whole line, flushed to disk."""
+        line = (canonical_json(record.to_json()) + "\n").encode()
+        with open(self.path, "ab") as f:
+            f.write(line)
+            f.flush()
+            os.fsync(f.fileno())
+        self.records[record.key] = record

@@ -38,10 +38,11 @@ TRAINING_TASK_V1: dict[str, object] = {
     "action_repeat": 10,
     "observation_extras": ("tracking_error", "error_integral"),
 }
-"""``PumaTrackingOuterLoopTrain-v1``: the training scenario with the env-side choices every shipped learner
-that tracks uses: the outer loop, a 10 ms policy period (10 control periods per action) and the tracking-error
-and error-integral observation blocks. The rest of what worked for RL from scratch (fixed observation scales,
-a feedforward-centred action, nominal episodes) belongs to the learner and its wrappers (docs/learning.md)."""
+"""``PumaTrackingOuterLoopTrain-v1``: the training scenario with the env-side choices RL from scratch tracked
+with: the outer loop, a 10 ms policy period (10 control periods per action) and the tracking-error and
+error-integral observation blocks offered (a learner may read only some of them, as ``--obs-blocks`` does).
+The rest of what worked (fixed observation scales, a feedforward-centred action, nominal episodes) belongs
+to the learner and its wrappers (docs/learning.md)."""
 
 ENV_IDS["PumaTrackingOuterLoopTrain-v1"] = TRAINING_TASK_V1
 """Registered environment ids and the keyword arguments they fix: both action modes

@@ -112,10 +112,7 @@ def period_costs(
     # min(x, b) is np.minimum(x, b) for every x but NaN second; x comes first here, so NaN propagates in both.
     one_arm = type(squared) is float
     sqrt, cap = (math.sqrt, min) if one_arm else (np.sqrt, np.minimum)
-    if config.reward == "kernel":
-        tracking = -kernel(squared) if one_arm else -batch_kernel(squared)
-    else:
-        tracking = cap(sqrt(squared), config.tracking_bound)
+    tracking = -kernel(squared) if config.reward == "kernel" else cap(sqrt(squared), config.tracking_bound)
     velocity: Any = 0.0
     if velocity_error is not None:
         velocity = w["velocity"] * cap(sqrt(dot(velocity_error, velocity_error)), velocity_bound) * dt
@@ -124,19 +121,15 @@ def period_costs(
     return w["tracking"] * tracking * dt, velocity, w["effort"] * effort * dt
 
 
-def kernel(squared: float) -> float:
+def kernel(squared: Any) -> Any:
     """The ``kernel`` reward's k(e) in (0, 1] from e^2 = ||y - q_ref||^2 (rad^2), widths :data:`KERNEL_WIDTHS`.
 
-    math.exp, as :mod:`puma_envs.numerics` does, so a batch's row (:func:`batch_kernel`) has the same bits.
+    A float for one arm (math.exp), shape (N,) for a batch (:func:`~puma_envs.numerics.exp`, math.exp per
+    element), so a batch's row has the one arm's bits.
     """
     wide, narrow = KERNEL_WIDTHS
-    return 0.5 * (math.exp(-squared / (wide * wide)) + math.exp(-squared / (narrow * narrow)))
-
-
-def batch_kernel(squared: np.ndarray) -> np.ndarray:
-    """:func:`kernel` of each arm's e^2, shape (N,)."""
-    wide, narrow = KERNEL_WIDTHS
-    return 0.5 * (exp(-squared / (wide * wide)) + exp(-squared / (narrow * narrow)))
+    e = math.exp if type(squared) is float else exp
+    return 0.5 * (e(-squared / (wide * wide)) + e(-squared / (narrow * narrow)))
 
 
 def total_reward(tracking: Any, velocity: Any, effort: Any, divergence: Any) -> Any:

@@ -22,7 +22,7 @@ import sys
 import time
 from pathlib import Path
 
-from baselines.jobs import read_records
+from baselines.results import read_records
 from puma_envs.numerics import CPU_CONFIGURATIONS, numeric_setup
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -17,7 +17,8 @@ import pytest
 import puma_envs
 from baselines.bench.compare import ENV_ID, comparison_jobs
 from baselines.bench.pages import report
-from baselines.jobs import PolicySpec, ResultsFile, make_job, run_jobs
+from baselines.jobs import PolicySpec, make_job, run_jobs
+from baselines.results import ResultsFile
 from baselines.sources import ModelSource
 from tests.conftest import episode_result
 
@@ -163,7 +164,7 @@ def _torch_threads(job: object) -> int:
 @pytest.mark.timeout(300)
 def test_process_workers_give_torch_one_thread_each() -> None:
     """Two process workers on two cores must not each start a thread per core for a learned policy."""
-    from baselines.jobs import execute
+    from baselines.executors import execute
 
     results = [threads for _, threads in execute(_torch_threads, _jobs()[:2], "process", 2)]
     assert results == [1, 1]

@@ -114,7 +114,7 @@ def _quotable_values() -> dict[str, set[float]]:
     """Per policy label and configuration name: every median, truncated median, IQM and paper-episode error
     (rad) the comparison's records give it, as a page could quote them."""
     from baselines.bench.records import RecordSet
-    from baselines.jobs import read_records
+    from baselines.results import read_records
     from baselines.stats import iqm
 
     found, _ = read_records(ROOT / "docs" / "compare" / "records.jsonl")
@@ -161,7 +161,7 @@ def test_the_quote_check_finds_a_quoted_median() -> None:
     """A sentence giving dob-ctc's robustness median is caught, inside a generated block it is not."""
     values = _quotable_values()
     from baselines.bench.records import RecordSet
-    from baselines.jobs import read_records
+    from baselines.results import read_records
 
     found, _ = read_records(ROOT / "docs" / "compare" / "records.jsonl")
     records = RecordSet(list(found.values()))

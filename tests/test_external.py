@@ -15,8 +15,9 @@ import pytest
 
 from baselines.bench.benchmark import evaluate_policy, evaluation_jobs
 from baselines.cli import main as bench_main
-from baselines.jobs import JobError, PolicySpec, ResultsFile, make_job, run_job
-from baselines.results import EpisodeResult
+from baselines.executors import JobError
+from baselines.jobs import PolicySpec, make_job, run_job
+from baselines.results import EpisodeResult, ResultsFile
 from baselines.sources import spec_kind
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -40,7 +40,8 @@ def test_a_two_node_cluster_gives_the_serial_records_without_the_drivers_files(t
             f"""
             import json, sys
             from pathlib import Path
-            from baselines.jobs import PolicySpec, ResultsFile, make_job, run_jobs
+            from baselines.jobs import PolicySpec, make_job, run_jobs
+            from baselines.results import ResultsFile
             import puma_envs
             pairs = puma_envs.evaluation_suite("paper")
             policies = [PolicySpec.classical("ctc"), PolicySpec.model(Path({str(models / MODEL.name)!r}))]

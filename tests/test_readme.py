@@ -70,7 +70,7 @@ def test_the_comparison_page_is_what_its_records_render() -> None:
     from baselines.bench.compare import comparison_jobs, shipped_models
     from baselines.bench.pages import render
     from baselines.bench.records import RecordSet
-    from baselines.jobs import read_records
+    from baselines.results import read_records
 
     found, _ = read_records(ROOT / "docs" / "compare" / "records.jsonl")
     by_job = {(r.policy, r.scenario, r.seed, tuple(sorted(r.job["env_kwargs"].items()))): r for r in found.values()}

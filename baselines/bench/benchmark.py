@@ -20,9 +20,9 @@ import numpy as np
 import puma_envs
 from baselines.bench.compare import ENV_ID, SUITES, suite_jobs
 from baselines.bench.pages import report
-from baselines.jobs import Job, PolicySpec, ResultsFile, read_records, run_jobs
+from baselines.jobs import Job, PolicySpec, run_jobs
 from baselines.lock import exclusive
-from baselines.results import EpisodeResult
+from baselines.results import EpisodeResult, ResultsFile, read_records
 from baselines.sources import CallableSource
 
 DEFAULT_BASELINE = Path("docs/compare/records.jsonl")
@@ -116,7 +116,7 @@ def evaluate_policy(
 
     Raises:
         ValueError: If the spec, a suite or the label is not allowed.
-        baselines.jobs.JobError: If the policy fails in an episode; the message names the policy, scenario,
+        baselines.executors.JobError: If the policy fails in an episode; the message names the policy, scenario,
             seed and cause (records already written stay).
     """
     out = Path(out)

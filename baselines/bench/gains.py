@@ -30,7 +30,7 @@ import gymnasium as gym
 import numpy as np
 
 from baselines.evaluate import run_episode
-from baselines.jobs import execute
+from baselines.executors import execute
 from baselines.report import markdown_table
 from controllers.ctc import loop_inertia
 from controllers.observer import DOB_OMEGA, OBSERVER_MARGIN, ObserverGains, default_observer_gain

@@ -22,7 +22,8 @@ import numpy as np
 
 import puma_envs
 from baselines.evaluate import EpisodeRecord
-from baselines.jobs import Job, PolicySpec, execute, make_job, run_job_record
+from baselines.executors import execute
+from baselines.jobs import Job, PolicySpec, make_job, run_job_record
 from baselines.metrics import episode_metrics
 from baselines.report import (
     CsvLog,

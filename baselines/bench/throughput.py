@@ -21,8 +21,9 @@ from typing import Any
 
 import puma_envs
 from baselines.bench.compare import ENV_ID
-from baselines.jobs import Job, PolicySpec, ResultsFile, make_job, run_job, run_jobs
+from baselines.jobs import Job, PolicySpec, make_job, run_job, run_jobs
 from baselines.report import markdown_table
+from baselines.results import ResultsFile
 from controllers.registry import CONTROLLER_NAMES
 
 

@@ -18,7 +18,7 @@ options with ``_`` for ``-``). Every run's config is built and checked before an
 trains, so a bad file writes nothing. Each run is one ``puma-train`` in its own
 directory (:class:`~baselines.learning.train.Trainer`): a sweep that is killed
 and started again skips the finished models and resumes the others from their
-checkpoints. The executors are :func:`baselines.jobs.execute`'s, as for
+checkpoints. The executors are :func:`baselines.executors.execute`'s, as for
 ``puma-bench compare``: ``serial``, ``process`` (local worker processes) or
 ``ray`` (a local cluster, or the one RAY_ADDRESS names). A worker sends the
 finished directory's files back, so on a cluster every model lands in ``out``
@@ -40,7 +40,7 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
-from baselines.jobs import EXECUTORS, execute
+from baselines.executors import EXECUTORS, execute
 from baselines.learning.config import TrainConfig, settings_differ
 from baselines.learning.learned import MANIFEST, MODEL_ZIP
 
@@ -56,7 +56,7 @@ TOP_LEVEL = ("out", "defaults", "runs")
 
 @dataclass(frozen=True)
 class SweepRun:
-    """One training run of a sweep: a picklable work item for :func:`baselines.jobs.execute`.
+    """One training run of a sweep: a picklable work item for :func:`baselines.executors.execute`.
 
     Attributes:
         name: The configuration's name (the model directory is ``<name>-s<seed>``).
