@@ -14,8 +14,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-import puma_envs  # noqa: F401  (registers the environments)
 from controllers.policy import Policy
+from puma_envs import DEFAULT_ENV_ID  # importing the package registers the environments
 
 
 @dataclass
@@ -106,7 +106,7 @@ def run_episode(
     policy: Policy,
     scenario: str,
     seed: int,
-    env_id: str = "PumaTrackingOuterLoop-v0",
+    env_id: str = DEFAULT_ENV_ID,
     env_kwargs: Mapping[str, Any] | None = None,
     label: str | None = None,
 ) -> EpisodeRecord:
@@ -178,7 +178,7 @@ def run_episode(
 def evaluate(
     make_policy: Callable[[gym.Env], Policy],
     pairs: list[tuple[str, int]],
-    env_id: str = "PumaTrackingOuterLoop-v0",
+    env_id: str = DEFAULT_ENV_ID,
     env_kwargs: Mapping[str, Any] | None = None,
     label: str | None = None,
     on_episode: Callable[[EpisodeRecord], None] | None = None,

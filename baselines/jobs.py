@@ -13,7 +13,6 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import os
-import re
 import shutil
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
@@ -26,7 +25,6 @@ import puma_envs
 from baselines.code_digest import record_code_digest
 from baselines.evaluate import EpisodeRecord, run_episode
 from baselines.executors import execute
-from baselines.learning.learned import read_manifest, training_budget
 from baselines.metrics import episode_metrics
 from baselines.results import EpisodeResult, ResultsFile, canonical_json
 from baselines.sources import ClassicalSource, ModelSource, PolicySource, source_of
@@ -37,31 +35,6 @@ CLASSICAL = CONTROLLER_NAMES
 
 TRACE_DECIMATION = 5
 """Traces kept in a record hold every this many control periods."""
-
-
-def configuration_key(manifest: Mapping[str, Any]) -> str:
-    """SHA-256 (16 hex digits) of what a model was trained with (algorithm, stack, config), its seed left out.
-
-    The config has every ``puma-train`` option, those its manifest predates at their defaults, so seeds
-    trained before and after an option was added still share the key.
-
-    A student of ``puma-train imitate`` is described by its imitation settings; its network action scale
-    is left out with the seed, since each seed measures it on its own episodes.
-    """
-    from baselines.learning.config import option_defaults
-
-    # An option added after a seed was trained is at its default there: filled in, as a resumed run reads it.
-    recorded = {**option_defaults(), **manifest.get("config", {})}
-    config = {k: v for k, v in recorded.items() if k != "seed"}
-    stack = manifest.get("stack")
-    imitation = manifest.get("imitation")
-    if imitation is not None:
-        # A student's settings; its action scale and the rest are measured from its own seed's episodes.
-        derived = ("seed", "samples", "env_steps", "wall_seconds", "history")
-        config = {k: v for k, v in imitation.items() if k not in derived}
-        stack = {k: v for k, v in (stack or {}).items() if k != "network_accel"}
-    described = {"algorithm": manifest.get("algorithm"), "stack": stack, "config": config}
-    return hashlib.sha256(canonical_json(described).encode()).hexdigest()[:16]
 
 
 @dataclass(frozen=True)
@@ -106,8 +79,8 @@ class PolicySpec:
 
     @property
     def options(self) -> tuple[tuple[str, float], ...]:
-        """A classical source's changed design fields (empty otherwise)."""
-        return getattr(self.source, "options", ())
+        """The law's changed design fields (a classical source's; empty for every other kind)."""
+        return self.source.design_options
 
     @classmethod
     def external(cls, spec: str, label: str = "") -> PolicySpec:
@@ -117,9 +90,7 @@ class PolicySpec:
             ValueError: If the spec names nothing accepted (the message lists what is).
         """
         source = source_of(spec)
-        if isinstance(source, ModelSource):
-            return dataclasses.replace(cls.model(source.path), label=label or Path(source.path).name)
-        return cls(source, label)
+        return cls(source, label or source.default_label, **source.spec_fields())
 
     @classmethod
     def classical(cls, name: str, options: Mapping[str, float] | None = None, label: str = "") -> PolicySpec:
@@ -128,7 +99,8 @@ class PolicySpec:
         Args:
             name: One of :data:`CLASSICAL`.
             options: For ``pfc`` only: fields of :class:`~controllers.pfc.PFCDesign`
-                among :data:`baselines.sources.PFC_OPTIONS` (the rest keep the paper's design).
+                among its registry entry's ``design_options`` (:data:`controllers.registry.PFC_DESIGN_OPTIONS`;
+                the rest keep the paper's design).
             label: Name in tables (default: ``name``).
 
         Raises:
@@ -139,17 +111,8 @@ class PolicySpec:
     @classmethod
     def model(cls, directory: str | Path) -> PolicySpec:
         """A trained model directory (its manifest is read, nothing unpickled)."""
-        manifest = read_manifest(directory)
-        path = Path(directory).resolve()
-        return cls(
-            ModelSource.of(path),
-            label=path.name,
-            configuration=re.sub(r"-s\d+$", "", path.name),
-            configuration_key=configuration_key(manifest),
-            residual_on=str(manifest.get("stack", {}).get("residual_on") or ""),
-            residual_budget=float(manifest.get("config", {}).get("residual_budget") or 0.0),
-            budget=tuple(sorted(training_budget(manifest).items())),
-        )
+        source = ModelSource.of(Path(directory).resolve())
+        return cls(source, source.default_label, **source.spec_fields())
 
 
 @dataclass(frozen=True)
@@ -170,7 +133,7 @@ class Job:
     policy: PolicySpec
     scenario: str
     seed: int
-    env_id: str = "PumaTrackingOuterLoop-v0"
+    env_id: str = puma_envs.DEFAULT_ENV_ID
     env_kwargs: tuple[tuple[str, Any], ...] = field(default_factory=tuple)
     keep_trace: bool = False
     files_at: str = field(default="", compare=False)
@@ -234,7 +197,7 @@ def make_job(
     policy: PolicySpec,
     scenario: str,
     seed: int,
-    env_id: str = "PumaTrackingOuterLoop-v0",
+    env_id: str = puma_envs.DEFAULT_ENV_ID,
     env_kwargs: Mapping[str, Any] | None = None,
     keep_trace: bool = False,
 ) -> Job:

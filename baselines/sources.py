@@ -33,17 +33,17 @@ from pathlib import Path
 from typing import Any, ClassVar
 
 import gymnasium as gym
-import numpy as np
 
 from baselines.learning import external
-from baselines.learning.learned import MANIFEST, MODEL_ZIP, load_policy, read_manifest
-from controllers.observation import ObservationLayout
-from controllers.pfc import PAPER_SMOOTHING, PFCDesign
-from controllers.policy import pfc_policy
-from controllers.registry import CONTROLLER_NAMES, make_policy
-
-PFC_OPTIONS = ("smoothing", "error_window", "error_degree")
-"""PFC design fields a classical source may change."""
+from baselines.learning.learned import (
+    MANIFEST,
+    MODEL_ZIP,
+    configuration_key,
+    load_policy,
+    read_manifest,
+    training_budget,
+)
+from controllers.registry import CONTROLLER_NAMES, check_design_options, make_policy
 
 
 class PolicySource(ABC):
@@ -87,6 +87,15 @@ class PolicySource(ABC):
         """The same source, read from a copy of its files whose named part is at ``path``."""
         return self
 
+    @property
+    def design_options(self) -> tuple[tuple[str, float], ...]:
+        """A law's changed design fields, as sorted pairs (empty but for a classical source)."""
+        return ()
+
+    def spec_fields(self) -> dict[str, Any]:
+        """What a :class:`~baselines.jobs.PolicySpec` of this source records beside it (none but a model's)."""
+        return {}
+
     @abstractmethod
     def build(self, env_id: str, env_kwargs: Mapping[str, Any], scenario: str, label: str) -> Any:
         """A fresh policy (SB3's ``predict``) for an episode of ``scenario`` in ``env_id``."""
@@ -99,44 +108,27 @@ def _probe(env_id: str, env_kwargs: Mapping[str, Any], scenario: str) -> gym.Env
 
 @dataclass(frozen=True)
 class ClassicalSource(PolicySource):
-    """A registered classical law; ``pfc`` may change :data:`PFC_OPTIONS` of its design."""
+    """A registered classical law, with changed design options its registry entry declares (``pfc``'s)."""
 
     law: str
     options: tuple[tuple[str, float], ...] = ()
     kind: ClassVar[str] = "classical"
 
     def __post_init__(self) -> None:
-        if self.law not in CONTROLLER_NAMES:
-            raise ValueError(f"unknown controller {self.law!r}; choose one of {list(CONTROLLER_NAMES)}")
-        options = dict(self.options)
-        if options and self.law != "pfc":
-            raise ValueError(f"design options apply to 'pfc' only, got {sorted(options)} for {self.law!r}")
-        unknown = sorted(set(options) - set(PFC_OPTIONS))
-        if unknown:
-            raise ValueError(f"unknown pfc design options {unknown}; allowed: {list(PFC_OPTIONS)}")
-        for key, value in options.items():
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
-                raise ValueError(f"pfc design option {key!r} must be a finite number, got {value!r}")
+        check_design_options(self.law, dict(self.options))
 
     @property
     def name(self) -> str:
         return self.law
 
+    @property
+    def design_options(self) -> tuple[tuple[str, float], ...]:
+        return self.options
+
     def build(self, env_id: str, env_kwargs: Mapping[str, Any], scenario: str, label: str) -> Any:
         probe = _probe(env_id, env_kwargs, scenario)
         try:
-            if not self.options:
-                return make_policy(self.law, probe)
-            layout = ObservationLayout.from_env(probe)
-            options = dict(self.options)
-            design = PFCDesign(
-                ts=layout.control_dt,
-                smoothing=float(options.get("smoothing", PAPER_SMOOTHING)),
-                error_window=int(options.get("error_window", PFCDesign.error_window)),
-                error_degree=int(options.get("error_degree", PFCDesign.error_degree)),
-            )
-            base: Any = probe.unwrapped
-            return pfc_policy(layout, getattr(base, "action_mode", "outer_loop"), base.nominal_model.arm, design=design)
+            return make_policy(self.law, probe, options=dict(self.options))
         finally:
             probe.close()
 
@@ -175,6 +167,17 @@ class ModelSource(PolicySource):
 
     def located(self, path: Path) -> ModelSource:
         return dataclasses.replace(self, path=str(path))
+
+    def spec_fields(self) -> dict[str, Any]:
+        """The directory's training configuration (name and key), residual base and budget, and cost."""
+        manifest = read_manifest(self.path)
+        return {
+            "configuration": re.sub(r"-s\d+$", "", Path(self.path).name),
+            "configuration_key": configuration_key(manifest),
+            "residual_on": str(manifest.get("stack", {}).get("residual_on") or ""),
+            "residual_budget": float(manifest.get("config", {}).get("residual_budget") or 0.0),
+            "budget": tuple(sorted(training_budget(manifest).items())),
+        }
 
     def build(self, env_id: str, env_kwargs: Mapping[str, Any], scenario: str, label: str) -> Any:
         return load_policy(self.path, name=label)

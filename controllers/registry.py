@@ -7,7 +7,7 @@ layout, action mode, actuator bounds and nominal model.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from functools import partial
 from typing import Any
@@ -19,6 +19,7 @@ from controllers.ctc import TEXTBOOK_OMEGA, sampled_omega
 from controllers.integral import IntegralComputedTorqueLaw, design
 from controllers.observation import ObservationLayout
 from controllers.observer import DOB_OMEGA, DisturbanceObserverLaw, ObserverGains
+from controllers.pfc import PAPER_SMOOTHING, PFCDesign
 from controllers.policy import (
     AchievableAcceleration,
     ControllerPolicy,
@@ -106,6 +107,22 @@ def _ctc(env: Any, period: float) -> ControllerPolicy:
     return ctc_policy(*_layout_mode_nominal(env), omega=sampled_omega(TEXTBOOK_OMEGA, period))
 
 
+PFC_DESIGN_OPTIONS = ("smoothing", "error_window", "error_degree")
+"""The :class:`~controllers.pfc.PFCDesign` fields a caller may change on ``pfc`` (the rest keep the paper's)."""
+
+
+def _pfc_designed(env: Any, period: float, options: Mapping[str, float]) -> ControllerPolicy:
+    """``pfc`` with some of :data:`PFC_DESIGN_OPTIONS` changed, designed at the env's control period."""
+    layout, mode, nominal = _layout_mode_nominal(env)
+    design = PFCDesign(
+        ts=layout.control_dt,
+        smoothing=float(options.get("smoothing", PAPER_SMOOTHING)),
+        error_window=int(options.get("error_window", PFCDesign.error_window)),
+        error_degree=int(options.get("error_degree", PFCDesign.error_degree)),
+    )
+    return pfc_policy(layout, mode, nominal, design=design)
+
+
 @dataclass(frozen=True)
 class ControllerEntry:
     """A registered classical controller.
@@ -120,6 +137,9 @@ class ControllerEntry:
             Table 4 gains are not critically damped) or whose error dynamics a
             residual changes (``adaptive-ctc`` adapts to it). Sizes residual
             authority (:func:`residual_budget_acceleration`).
+        control_period_only: Whether the law acts every control period only (not redesigned for longer ones).
+        design_options: The design fields a caller may change (:func:`make_policy`'s ``options``).
+        build_designed: Makes the policy with changed design options (for a law that has any).
     """
 
     build: Callable[[Any, float], ControllerPolicy]
@@ -127,6 +147,8 @@ class ControllerEntry:
     trainable_base: bool = True
     stiffness: tuple[float, ...] | None = None
     control_period_only: bool = False
+    design_options: tuple[str, ...] = ()
+    build_designed: Callable[[Any, float, Mapping[str, float]], ControllerPolicy] | None = None
 
 
 def _squared(omega: float | tuple[float, ...]) -> tuple[float, ...]:
@@ -151,6 +173,8 @@ CONTROLLERS: dict[str, ControllerEntry] = {
         trainable_base=False,  # it diverges under the training distribution's saturation and model error
         # Its model and coincidence points are 1 ms steps, read from the 1 ms preview.
         control_period_only=True,
+        design_options=PFC_DESIGN_OPTIONS,
+        build_designed=_pfc_designed,
     ),
     "pfc-robust": ControllerEntry(
         lambda env, period: pfc_robust_policy(env),
@@ -198,7 +222,29 @@ TRAINABLE_BASES: tuple[str, ...] = tuple(name for name, entry in CONTROLLERS.ite
 """The bases ``puma-train --residual-on`` offers."""
 
 
-def make_policy(name: str, env: Any, period: float | None = None) -> ControllerPolicy:
+def check_design_options(name: str, options: Mapping[str, Any]) -> None:
+    """Refuse design options the registered law ``name`` does not declare, or that are not finite numbers.
+
+    Raises:
+        ValueError: Naming the law, the refused options and the ones it allows.
+    """
+    if name not in CONTROLLERS:
+        raise ValueError(f"unknown controller {name!r}; choose one of {list(CONTROLLER_NAMES)}")
+    allowed = CONTROLLERS[name].design_options
+    if options and not allowed:
+        with_options = [n for n, e in CONTROLLERS.items() if e.design_options]
+        raise ValueError(f"{name!r} has no design options (got {sorted(options)}); laws with some: {with_options}")
+    unknown = sorted(set(options) - set(allowed))
+    if unknown:
+        raise ValueError(f"unknown {name} design options {unknown}; allowed: {list(allowed)}")
+    for key, value in options.items():
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
+            raise ValueError(f"{name} design option {key!r} must be a finite number, got {value!r}")
+
+
+def make_policy(
+    name: str, env: Any, period: float | None = None, options: Mapping[str, float] | None = None
+) -> ControllerPolicy:
     """Build a registered classical controller (:data:`CONTROLLER_NAMES`) for an env, designed for its period.
 
     Args:
@@ -206,13 +252,14 @@ def make_policy(name: str, env: Any, period: float | None = None) -> ControllerP
         env: The env it acts in.
         period: The law's sample period (s); default the env's policy period (``action_repeat``
             control periods). An inner loop run every control period passes ``control_dt``.
+        options: Changed design fields, among the law's ``design_options`` (none: its own design).
 
     Raises:
-        ValueError: If the name is unknown (the message lists the controllers), or the law is not
-            sound at the period (the message names the law, the period and the longest it supports).
+        ValueError: If the name is unknown (the message lists the controllers), an option is not the
+            law's (the message lists its options), or the law is not sound at the period (the message
+            names the law, the period and the longest it supports).
     """
-    if name not in CONTROLLERS:
-        raise ValueError(f"unknown controller {name!r}; choose one of {list(CONTROLLER_NAMES)}")
+    check_design_options(name, options or {})
     entry = CONTROLLERS[name]
     period = policy_period(env) if period is None else float(period)
     control_dt = float(getattr(env, "unwrapped", env).control_dt)
@@ -222,6 +269,8 @@ def make_policy(name: str, env: Any, period: float | None = None) -> ControllerP
             f" the env's control period, {control_dt * 1e3:g} ms (use action_repeat=1, or a law that follows"
             f" the period: {list(RATE_AWARE)})"
         )
+    if options and entry.build_designed is not None:
+        return entry.build_designed(env, period, options)
     return entry.build(env, period)
 
 

@@ -22,10 +22,13 @@ def _camel(name: str) -> str:
     return "".join(part.capitalize() for part in name.split("-"))
 
 
-ENV_IDS: dict[str, dict[str, object]] = {
-    "PumaTracking-v0": {"action_mode": "torque"},
-    "PumaTrackingOuterLoop-v0": {"action_mode": "outer_loop"},
-}
+ENV_ID_OF_MODE: dict[str, str] = {"torque": "PumaTracking-v0", "outer_loop": "PumaTrackingOuterLoop-v0"}
+"""The default env id of each action mode (the paper's tracking scenario)."""
+
+DEFAULT_ENV_ID: str = ENV_ID_OF_MODE["outer_loop"]
+"""The env id a classical law, a job or a benchmark runs in unless told otherwise: the outer loop."""
+
+ENV_IDS: dict[str, dict[str, object]] = {env_id: {"action_mode": mode} for mode, env_id in ENV_ID_OF_MODE.items()}
 _SWEEP_NAMES = {s.name for family in SWEEPS.values() for s in family.values()}
 for _name in SCENARIOS:
     # The default ids above already use paper-tracking; sweep points resolve by name only.
@@ -60,7 +63,9 @@ for _env_id, _kwargs in ENV_IDS.items():
 
 __all__ = [
     "ACTION_MODES",
+    "DEFAULT_ENV_ID",
     "ENV_IDS",
+    "ENV_ID_OF_MODE",
     "EVALUATION_SUITES",
     "PAPER_ARM",
     "PUMA560_URDF",

@@ -21,6 +21,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+from puma_envs import ENV_ID_OF_MODE
+
 LOOP = """
 import sys, gymnasium as gym, puma_envs
 from baselines.bench.step_probe import env_step_rate, vector_rate
@@ -35,12 +37,7 @@ else:
         env_step_rate(env, 20000)
 """
 
-CASES = (
-    ("PumaTracking-v0", 0),
-    ("PumaTrackingOuterLoop-v0", 0),
-    ("PumaTracking-v0", 16),
-    ("PumaTrackingOuterLoop-v0", 16),
-)
+CASES = tuple((ENV_ID_OF_MODE[mode], arms) for arms in (0, 16) for mode in ("torque", "outer_loop"))
 """(env id, arms): a single env (0), or the native vector env with that many arms."""
 
 

@@ -724,3 +724,31 @@ def test_an_observation_layout_must_have_every_block_a_law_reads() -> None:
     del slices["qd_ref"]
     with pytest.raises(ValueError, match="qd_ref"):
         ObservationLayout(slices, layout.preview_steps, layout.control_dt)
+
+
+def test_design_options_are_the_registry_entrys_and_change_only_their_fields() -> None:
+    """pfc with a changed smoothing acts as pfc_policy with that design; undeclared options are refused by name."""
+    from controllers.pfc import PAPER_SMOOTHING
+    from controllers.registry import CONTROLLERS, PFC_DESIGN_OPTIONS
+
+    assert CONTROLLERS["pfc"].design_options == PFC_DESIGN_OPTIONS
+    env = gym.make("PumaTrackingOuterLoop-v0")
+    obs, _ = env.reset(seed=0)
+    layout = ObservationLayout.from_env(env)
+    smoothing = PAPER_SMOOTHING + 0.3
+    changed = make_policy("pfc", env, options={"smoothing": smoothing})
+    direct = pfc_policy(layout, "outer_loop", design=PFCDesign(ts=layout.control_dt, smoothing=smoothing))
+    paper = make_policy("pfc", env)
+    trajectories: list[list[np.ndarray]] = [[], [], []]
+    for _ in range(50):  # the changed policy drives; all three see its observations
+        actions = [policy.predict(obs, deterministic=True)[0] for policy in (changed, direct, paper)]
+        for trajectory, action in zip(trajectories, actions, strict=True):
+            trajectory.append(action)
+        obs, *_ = env.step(actions[0])
+    np.testing.assert_array_equal(trajectories[0], trajectories[1])
+    assert not np.array_equal(trajectories[0], trajectories[2])
+    with pytest.raises(ValueError, match=r"unknown pfc design options \['coincidence'\]; allowed"):
+        make_policy("pfc", env, options={"coincidence": 3})
+    with pytest.raises(ValueError, match=r"'ctc' has no design options .*laws with some: \['pfc'\]"):
+        make_policy("ctc", env, options={"smoothing": 0.5})
+    env.close()

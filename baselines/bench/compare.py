@@ -36,7 +36,7 @@ SUITES = (
     "robustness-realistic",
     "generalization-realistic",
 )
-ENV_ID = "PumaTrackingOuterLoop-v0"
+ENV_ID = puma_envs.DEFAULT_ENV_ID
 """Classical controllers run in outer-loop mode at the env defaults (PUMA peak torques, 1 kHz)."""
 
 

@@ -35,6 +35,7 @@ from baselines.report import markdown_table
 from controllers.ctc import loop_inertia
 from controllers.observer import DOB_OMEGA, OBSERVER_MARGIN, ObserverGains, default_observer_gain
 from controllers.registry import dob_ctc_policy
+from puma_envs import DEFAULT_ENV_ID
 
 OMEGAS = (30.0, 45.0, 60.0, 80.0, 100.0, 120.0)
 """Bandwidths (rad/s) of joints 1-5 on the grid; joint 6 gets twice each."""
@@ -45,7 +46,7 @@ MARGINS = (0.25, 0.5, 0.75, 1.0, 1.25, 1.5)
 TRAINING_SEEDS = tuple(range(10))
 """``robustness`` seeds the sweep runs: training seeds, disjoint from the evaluation suite's."""
 
-ENV_ID = "PumaTrackingOuterLoop-v0"
+ENV_ID = DEFAULT_ENV_ID
 
 
 def _gains(env: gym.Env, omega: float, margin: float) -> ObserverGains:

@@ -55,8 +55,9 @@ ERROR_FITS = ((3, 2), (20, 2), (20, 0))
 """(window, degree) of the PFC error-extrapolation study, each at smoothing 0 and the paper's."""
 TRACK_AND_REJECT = ("paper-tracking", "paper-output-disturbance")
 """The two episodes of every PFC design study (ideal arm)."""
-ENV_ID = "PumaTrackingOuterLoop-v0"
-COMPUTE_ENV_IDS = {"outer_loop": "PumaTrackingOuterLoop-v0", "torque": "PumaTracking-v0"}
+ENV_ID = puma_envs.DEFAULT_ENV_ID
+# The outer loop first, as the compute table lists the modes.
+COMPUTE_ENV_IDS = {mode: puma_envs.ENV_ID_OF_MODE[mode] for mode in ("outer_loop", "torque")}
 
 JobName = tuple[Hashable, ...]
 """A job's place in the reproduction, e.g. ``("main", "ideal", "paper-tracking", "pfc")``."""

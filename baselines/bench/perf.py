@@ -48,16 +48,19 @@ STEPS = 5000
 RESETS = 30
 """Resets timed per scenario (``--resets``)."""
 
+TORQUE, OUTER = puma_envs.ENV_ID_OF_MODE["torque"], puma_envs.ENV_ID_OF_MODE["outer_loop"]
+"""The default env id of each action mode, the step-rate rows' subjects."""
+
 RSS_CYCLES = 1000
 """make/reset/close cycles of the memory check (``--rss-cycles``)."""
 
 STEP_CASES: tuple[tuple[str, str, str, int], ...] = (
-    ("torque, nominal", "PumaTracking-v0", "paper-tracking", 1),
-    ("outer loop, nominal", "PumaTrackingOuterLoop-v0", "paper-tracking", 1),
-    ("torque, robustness", "PumaTracking-v0", "robustness", 1),
-    ("outer loop, robustness", "PumaTrackingOuterLoop-v0", "robustness", 1),
-    ("torque, nominal, action_repeat=10", "PumaTracking-v0", "paper-tracking", 10),
-    ("outer loop, nominal, action_repeat=10", "PumaTrackingOuterLoop-v0", "paper-tracking", 10),
+    ("torque, nominal", TORQUE, "paper-tracking", 1),
+    ("outer loop, nominal", OUTER, "paper-tracking", 1),
+    ("torque, robustness", TORQUE, "robustness", 1),
+    ("outer loop, robustness", OUTER, "robustness", 1),
+    ("torque, nominal, action_repeat=10", TORQUE, "paper-tracking", 10),
+    ("outer loop, nominal, action_repeat=10", OUTER, "paper-tracking", 10),
 )
 """(label, env id, scenario, action_repeat) of each ``gym.make`` step-rate row."""
 
@@ -69,7 +72,7 @@ RESET_SCENARIOS = ("paper-tracking", "robustness", "train")
 
 
 def _start_pose() -> np.ndarray:
-    env = gym.make("PumaTracking-v0")
+    env = gym.make(TORQUE)
     obs, _ = env.reset(seed=0)
     env.close()
     return np.asarray(obs[:N_JOINTS])
@@ -116,8 +119,8 @@ VECTOR_SIZES = (1, 4, 8, 16, 64)
 """Arms per native vector env in the vector rows."""
 
 VECTOR_CASES = (
-    ("torque", "PumaTracking-v0", "torque, nominal"),
-    ("outer loop", "PumaTrackingOuterLoop-v0", "outer loop, nominal"),
+    ("torque", TORQUE, "torque, nominal"),
+    ("outer loop", OUTER, "outer loop, nominal"),
 )
 """(label, env id, the single-env row it is compared with)."""
 
@@ -203,7 +206,7 @@ def reacher_rate(steps: int) -> float | None:
 
 def reset_times(scenario: str, n: int, seed: int = 0) -> list[float]:
     """Wall time (s) of each of ``n`` seeded resets on one env."""
-    env = gym.make("PumaTracking-v0", scenario=scenario)
+    env = gym.make(TORQUE, scenario=scenario)
     env.reset(seed=seed)
     times = []
     for i in range(n):
@@ -224,7 +227,7 @@ def controller_cost(name: str, scenario: str = "paper-output-disturbance") -> di
 
     The evaluator times every ``predict`` call of the episode (``EpisodeRecord.step_time``).
     """
-    record = _classical_episode(name, scenario, "PumaTracking-v0")
+    record = _classical_episode(name, scenario, TORQUE)
     return {
         "steps": float(len(record.reward)),
         "median_us": record.step_time_median * 1e6,
@@ -235,7 +238,7 @@ def controller_cost(name: str, scenario: str = "paper-output-disturbance") -> di
 def paper_wall_time(name: str, scenario: str) -> float:
     """Wall time (s) of one paper episode of a controller, env construction included."""
     tic = time.perf_counter()
-    _classical_episode(name, scenario, "PumaTrackingOuterLoop-v0")
+    _classical_episode(name, scenario, OUTER)
     return time.perf_counter() - tic
 
 
@@ -248,7 +251,7 @@ def rss_after_cycles(checkpoints: Sequence[int] = (10, 1000), scenario: str = "t
     """Resident memory (bytes) after each number of make/reset/close cycles; Linux only (reads /proc)."""
     out: dict[int, int] = {}
     for cycle in range(1, max(checkpoints) + 1):
-        env = gym.make("PumaTracking-v0", scenario=scenario)
+        env = gym.make(TORQUE, scenario=scenario)
         env.reset(seed=cycle)
         env.close()
         if cycle in checkpoints:
@@ -430,8 +433,8 @@ def measure(
 
 AGAINST_STEP_CASES = (
     *STEP_CASES[:4],
-    ("torque, robustness, action_repeat=10", "PumaTracking-v0", "robustness", 10),
-    ("outer loop, robustness, action_repeat=10", "PumaTrackingOuterLoop-v0", "robustness", 10),
+    ("torque, robustness, action_repeat=10", TORQUE, "robustness", 10),
+    ("outer loop, robustness, action_repeat=10", OUTER, "robustness", 10),
 )
 """Single-env rows timed in both checkouts by ``--against``: each action mode, nominal and randomized, 1 and 10."""
 

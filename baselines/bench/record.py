@@ -65,7 +65,7 @@ def record(
     seeds: Sequence[int],
     out: Path,
     env_kwargs: Mapping[str, Any] | None = None,
-    env_id: str = "PumaTrackingOuterLoop-v0",
+    env_id: str = puma_envs.DEFAULT_ENV_ID,
 ) -> dict[str, Any]:
     """Record the policy's episodes on (scenario, seed) for every seed into a Minari dataset under ``out``.
 

@@ -21,6 +21,7 @@ import gymnasium as gym
 import numpy as np
 
 from controllers.registry import make_policy
+from puma_envs import DEFAULT_ENV_ID
 
 ACTION_SCALE_LAW = "ctc"
 """The classical law whose commands size the scale: textbook computed torque, the
@@ -81,7 +82,7 @@ def commanded_accelerations(
 
 
 def physical_action_scale(
-    env_id: str = "PumaTrackingOuterLoop-v0",
+    env_id: str = DEFAULT_ENV_ID,
     scenario: str = "train",
     law: str = ACTION_SCALE_LAW,
     seeds: Sequence[int] = ACTION_SCALE_SEEDS,

@@ -49,6 +49,7 @@ from baselines.learning.learned import (
 )
 from baselines.learning.stack import PolicyStack
 from controllers.registry import CONTROLLER_NAMES, make_policy
+from puma_envs import DEFAULT_ENV_ID
 from puma_envs.config import OBSERVATION_EXTRAS
 
 IMITATION_METHODS = ("bc", "dagger")
@@ -145,7 +146,7 @@ class ImitationConfig:
             ) from exc
         kwargs = summary.get("env_kwargs", {})
         theirs = (summary.get("env_id"), kwargs.get("action_repeat", 1), tuple(kwargs.get("observation_extras", ())))
-        mine = ("PumaTrackingOuterLoop-v0", self.action_repeat, tuple(self.observation_extras))
+        mine = (DEFAULT_ENV_ID, self.action_repeat, tuple(self.observation_extras))
         if theirs != mine:
             raise ValueError(
                 f"dataset {directory} was recorded with (env id, action_repeat, observation_extras) = {theirs};"
@@ -155,7 +156,7 @@ class ImitationConfig:
     def stack(self, network_accel: np.ndarray) -> PolicyStack:
         """The student's stack for a network action scale (rad/s^2 per joint)."""
         return PolicyStack(
-            env_id="PumaTrackingOuterLoop-v0",
+            env_id=DEFAULT_ENV_ID,
             env_kwargs={
                 "scenario": TRAIN_SCENARIO,
                 "action_repeat": self.action_repeat,

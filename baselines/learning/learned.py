@@ -23,6 +23,7 @@ import numpy as np
 
 from baselines.learning.exported import fixed_order
 from baselines.learning.stack import PolicyStack, centered_offset
+from baselines.results import canonical_json
 from controllers.residual import to_raw_action
 from puma_envs.constants import CONTROL_DT
 
@@ -198,6 +199,31 @@ def read_manifest(directory: str | Path) -> dict[str, Any]:
         if key not in manifest:
             raise ValueError(f"{path}: manifest lacks {key!r}")
     return manifest
+
+
+def configuration_key(manifest: Mapping[str, Any]) -> str:
+    """SHA-256 (16 hex digits) of what a model was trained with (algorithm, stack, config), its seed left out.
+
+    The config has every ``puma-train`` option, those its manifest predates at their defaults, so seeds
+    trained before and after an option was added still share the key.
+
+    A student of ``puma-train imitate`` is described by its imitation settings; its network action scale
+    is left out with the seed, since each seed measures it on its own episodes.
+    """
+    from baselines.learning.config import option_defaults
+
+    # An option added after a seed was trained is at its default there: filled in, as a resumed run reads it.
+    recorded = {**option_defaults(), **manifest.get("config", {})}
+    config = {k: v for k, v in recorded.items() if k != "seed"}
+    stack = manifest.get("stack")
+    imitation = manifest.get("imitation")
+    if imitation is not None:
+        # A student's settings; its action scale and the rest are measured from its own seed's episodes.
+        derived = ("seed", "samples", "env_steps", "wall_seconds", "history")
+        config = {k: v for k, v in imitation.items() if k not in derived}
+        stack = {k: v for k, v in (stack or {}).items() if k != "network_accel"}
+    described = {"algorithm": manifest.get("algorithm"), "stack": stack, "config": config}
+    return hashlib.sha256(canonical_json(described).encode()).hexdigest()[:16]
 
 
 def training_budget(manifest: Mapping[str, Any]) -> dict[str, Any]:
