@@ -35,14 +35,8 @@ from typing import Any, ClassVar
 import gymnasium as gym
 
 from baselines.learning import external
-from baselines.learning.learned import (
-    MANIFEST,
-    MODEL_ZIP,
-    configuration_key,
-    load_policy,
-    read_manifest,
-    training_budget,
-)
+from baselines.learning.learned import load_policy
+from baselines.learning.manifest import MANIFEST, MODEL_ZIP, configuration_key, read_manifest, training_budget
 from controllers.registry import CONTROLLER_NAMES, check_design_options, make_policy
 
 

@@ -31,7 +31,7 @@ def evaluate(sweep: Path, out: Path, results: Path, workers: int) -> list[dict[s
     """Evaluate every run of ``sweep`` and write its JSON into ``out``; returns them, the reference first."""
     from baselines.bench.benchmark import evaluate_policy
     from baselines.learning.config import settings_differ
-    from baselines.learning.learned import read_manifest, training_budget
+    from baselines.learning.manifest import read_manifest, training_budget
     from baselines.learning.sweep import load_sweep
 
     runs = load_sweep(sweep)

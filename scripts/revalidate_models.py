@@ -21,13 +21,14 @@ import json
 from pathlib import Path
 
 from baselines.learning.exported import evaluation_setup
-from baselines.learning.learned import MANIFEST, load_policy, read_manifest
+from baselines.learning.learned import load_policy
+from baselines.learning.manifest import MANIFEST, read_manifest
 from baselines.learning.train import validate
 
 
 def revalidate(directory: Path) -> str:
     """Re-validate one model directory; returns a line saying what changed."""
-    manifest = read_manifest(directory)
+    manifest = dict(read_manifest(directory).data)
     policy = load_policy(directory)  # checks the zip's and the content's hashes
     old = manifest["validation"]
     # At the difficulty it was validated at (a curriculum's), so the comparison is like for like.

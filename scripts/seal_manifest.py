@@ -15,12 +15,12 @@ import json
 import sys
 from pathlib import Path
 
-from baselines.learning.learned import MANIFEST, MODEL_ZIP, content_sha256, read_manifest
+from baselines.learning.manifest import MANIFEST, MODEL_ZIP, content_sha256, read_manifest
 
 
 def seal(directory: Path) -> str:
     """Seal one model directory; returns what was done."""
-    manifest = read_manifest(directory)
+    manifest = dict(read_manifest(directory).data)
     actual = hashlib.sha256((directory / MODEL_ZIP).read_bytes()).hexdigest()
     if actual != manifest["sha256"]:
         raise ValueError(f"{directory / MODEL_ZIP}: sha256 {actual} differs from the manifest's; not sealing")

@@ -304,7 +304,7 @@ def paper_findings_block(root: Path = ROOT) -> str:
 
 def models_table(root: Path = ROOT) -> str:
     """One row per shipped model, read from its manifest."""
-    from baselines.learning.learned import training_budget
+    from baselines.learning.manifest import read_manifest, training_budget
 
     rows = [
         "| model | training | env | residual on | period (ms) | trained steps | shipped checkpoint"
@@ -312,7 +312,7 @@ def models_table(root: Path = ROOT) -> str:
         "|---|---|---|---|---|---|---|---|",
     ]
     for path in sorted((root / "models").glob("*/manifest.json")):
-        m = json.loads(path.read_text())
+        m = read_manifest(path.parent)
         stack, budget = m["stack"], training_budget(m)
         mean = sum(m["validation"]["returns"]) / len(m["validation"]["returns"])
         selected = m.get("selected_at_timesteps", m["total_timesteps"])

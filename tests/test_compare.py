@@ -196,12 +196,13 @@ def test_seeds_of_one_configuration_are_grouped_and_a_mismatch_is_refused(tmp_pa
 def test_a_seed_trained_before_an_option_existed_groups_with_one_that_records_its_default(tmp_path: Path) -> None:
     """A manifest without an option (written before it was added) has the same configuration key as one that
     records the option at its default; at another value it is a different configuration."""
-    from baselines.learning.learned import configuration_key
+    from baselines.learning.manifest import Manifest, configuration_key
 
     base = {"algorithm": "ars", "stack": {"env_id": ENV_ID}, "sha256": "a", "config": {"seed": 0, "net": [64, 64]}}
     later = {**base, "config": {**base["config"], "seed": 1, "hyperparams": None, "reward": "cost"}}
     other = {**base, "config": {**base["config"], "seed": 2, "reward": "kernel"}}
-    assert configuration_key(base) == configuration_key(later) != configuration_key(other)
+    keys = [configuration_key(Manifest.from_json(m)) for m in (base, later, other)]
+    assert keys[0] == keys[1] != keys[2]
 
 
 def test_the_seed_table_is_computed_from_the_records() -> None:

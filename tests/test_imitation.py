@@ -40,6 +40,7 @@ def test_a_dagger_student_is_an_ordinary_model_directory(tmp_path: Path) -> None
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["algorithm"] == "sac" and manifest["stack"]["action_center"] == "feedforward"
     assert manifest["imitation"]["env_steps"] == manifest["total_timesteps"] > 0
+    assert (manifest["format"], manifest["trainer"]) == (2, "puma-train imitate")
     assert [h["round"] for h in manifest["imitation"]["history"]] == [0, 1]
     policy = load_policy(out)
     again = validate(policy, [tuple(p) for p in manifest["validation"]["pairs"]])
@@ -210,10 +211,14 @@ def test_bad_imitation_settings_are_refused(overrides: dict[str, object], messag
 
 def test_a_models_budget_is_read_from_its_manifest() -> None:
     """Imitation's own clock; a run's invocations up to its last validation; a student's cost added to its RL run."""
-    from baselines.learning.learned import training_budget
+    from baselines.learning.manifest import Manifest, training_budget
+
+    def manifest(**fields: object) -> Manifest:
+        return Manifest.from_json({"algorithm": "sac", "sha256": "0" * 64, **fields})
 
     stack = {"env_kwargs": {"action_repeat": 10}}
-    student = {"stack": stack, "imitation": {"method": "dagger", "expert": "ctc", "env_steps": 500, "wall_seconds": 60}}
+    settings = {"method": "dagger", "expert": "ctc", "env_steps": 500, "wall_seconds": 60}
+    student = manifest(stack=stack, imitation=settings)
     assert training_budget(student) == {
         "period_ms": 10.0,
         "method": "DAgger from ctc",
@@ -222,13 +227,13 @@ def test_a_models_budget_is_read_from_its_manifest() -> None:
         "wall_seconds": 60.0,
     }
     history = [{"timesteps": 100, "wall_time": 1010.0}, {"timesteps": 200, "wall_time": 1020.0}]
-    run = {"stack": stack, "algorithm": "sac", "total_timesteps": 200, "history": history}
+    run = {"stack": stack, "total_timesteps": 200, "history": history}
     resumed = {**run, "invocations": [{"time": 1000.0}, {"time": 1015.0}]}
-    assert training_budget(resumed)["wall_seconds"] == 10.0 + 5.0  # 1000 -> 1010, then 1015 -> 1020
-    older = training_budget(run)  # no invocations: the validations' span, scaled to all the steps
+    assert training_budget(manifest(**resumed))["wall_seconds"] == 10.0 + 5.0  # 1000 -> 1010, then 1015 -> 1020
+    older = training_budget(manifest(**run))  # no invocations: the validations' span, scaled to all the steps
     assert older["wall_seconds"] == 20.0 and older["wall_estimated"] == 1.0
     assert older["training"] == "rl-from-scratch"
-    tuned = {**resumed, "config": {"init_from": "s"}, "student_budget": training_budget(student)}
+    tuned = manifest(**resumed, config={"init_from": "s"}, student_budget=training_budget(student))
     assert training_budget(tuned) == {
         "period_ms": 10.0,
         "method": "sac from a student (DAgger from ctc)",

@@ -16,7 +16,8 @@ import numpy as np
 import pytest
 
 from baselines.evaluate import run_episode
-from baselines.learning.learned import MODEL_ZIP, load_policy, read_manifest
+from baselines.learning.learned import load_policy
+from baselines.learning.manifest import MODEL_ZIP, Manifest, read_manifest
 from baselines.learning.train import main as train_main
 from controllers.registry import make_policy
 from puma_envs.constants import N_JOINTS
@@ -24,7 +25,7 @@ from puma_envs.constants import N_JOINTS
 TINY = ["--net", "16,16", "--validation-episodes", "1", "--learning-starts", "50", "--no-progress"]
 
 
-def _train(out: Path, algo: str, steps: int, *extra: str) -> dict:
+def _train(out: Path, algo: str, steps: int, *extra: str) -> Manifest:
     assert train_main(["--algo", algo, "--timesteps", str(steps), "--out", str(out), *TINY, *extra]) == 0
     return read_manifest(out)
 
@@ -46,6 +47,7 @@ def test_each_algorithm_trains_and_its_model_reproduces_its_validation_return(
     """A few hundred steps of each algorithm give a model whose loaded form reproduces its validation return exactly."""
     manifest = _train(tmp_path, algo, 300, "--eval-every", "150", "--checkpoint-every", "200", *extra)
     assert manifest["total_timesteps"] >= 300
+    assert (manifest["format"], manifest.trainer, manifest.is_student) == (2, "puma-train", False)
     assert (tmp_path / "training_curve.png").stat().st_size > 1000
     assert manifest["versions"]["stable-baselines3"] != "not installed"
     assert manifest["command"].startswith("puma-train --algo " + algo)

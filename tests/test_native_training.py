@@ -134,7 +134,7 @@ def test_auto_picks_native_only_where_it_runs_and_pays() -> None:
 
 def test_puma_train_on_the_native_env_trains_resumes_and_logs_every_env(tmp_path: Path) -> None:
     """puma-train --n-envs 8 --vec-env native: trains, resumes to a larger --timesteps, monitors every env."""
-    from baselines.learning.learned import read_manifest
+    from baselines.learning.manifest import read_manifest
     from baselines.learning.train import main as train_main
     from baselines.learning.training_env import NATIVE_MONITOR
 

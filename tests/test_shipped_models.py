@@ -10,7 +10,8 @@ import pytest
 from baselines.bench.compare import shipped_models
 from baselines.evaluate import run_episode
 from baselines.learning.exported import FIXED_ORDER
-from baselines.learning.learned import load_policy, read_manifest, sha256_of
+from baselines.learning.learned import load_policy, sha256_of
+from baselines.learning.manifest import read_manifest
 from puma_envs.difficulty import at_difficulty
 from puma_envs.scenario import resolve_scenario
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from baselines.learning.learned import MANIFEST, MODEL_ZIP, read_manifest
+from baselines.learning.manifest import MANIFEST, MODEL_ZIP, read_manifest
 from baselines.learning.sweep import load_sweep, run_sweep
 from baselines.learning.train import main as train_main
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from baselines.learning.learned import read_manifest
+from baselines.learning.manifest import read_manifest
 from baselines.learning.sweep import load_sweep
 from baselines.learning.tune import load_tuning, main, run_study, score
 

@@ -9,7 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from baselines.learning.learned import load_policy, read_manifest
+from baselines.learning.learned import load_policy
+from baselines.learning.manifest import read_manifest
 from baselines.learning.stack import ENV_ARGUMENTS, PolicyStack
 from puma_envs.scenario import ScenarioError, resolve_scenario
 

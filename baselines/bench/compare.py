@@ -23,7 +23,7 @@ import puma_envs
 from baselines.bench.pages import HELD_OUT, plot_learning_curves, report
 from baselines.bench.records import law_label
 from baselines.jobs import CLASSICAL, Job, PolicySpec, make_job, run_jobs
-from baselines.learning.learned import MANIFEST
+from baselines.learning.manifest import MANIFEST
 from baselines.results import ResultsFile
 from controllers.registry import CONTROLLER_NAMES, RATE_AWARE
 

@@ -389,7 +389,7 @@ def learning_curves(models: Sequence[Path]) -> dict[str, list[tuple[np.ndarray, 
     mean RMS over time of the error norm in rad, the policy period in s), read from the manifests."""
     import re
 
-    from baselines.learning.learned import read_manifest, training_budget
+    from baselines.learning.manifest import read_manifest, training_budget
 
     curves: dict[str, list[tuple[np.ndarray, np.ndarray, float]]] = {}
     for directory in models:

@@ -12,7 +12,8 @@ from baselines.learning.config import (
     ENTROPY_ALGORITHMS,
     TrainConfig,
 )
-from baselines.learning.learned import algorithm_class, read_manifest
+from baselines.learning.learned import algorithm_class
+from baselines.learning.manifest import read_manifest
 from puma_envs.constants import N_JOINTS
 
 
@@ -220,7 +221,7 @@ def _own_hyperparameters(config: TrainConfig) -> dict[str, Any]:
 
         # The student's actor: its layers and tanh activations.
         policy_kwargs = {
-            "net_arch": read_manifest(config.init_from)["imitation"]["net"],
+            "net_arch": read_manifest(config.init_from).imitation["net"],
             "activation_fn": torch.nn.Tanh,
         }
     common = {"gamma": 0.98, "seed": config.seed, "device": "cpu", "verbose": 0, "policy_kwargs": policy_kwargs}

@@ -17,7 +17,7 @@ import numpy as np
 
 from baselines.learning.config import TrainConfig
 from baselines.learning.exported import evaluation_setup
-from baselines.learning.learned import MANIFEST
+from baselines.learning.manifest import MANIFEST
 from baselines.learning.training_env import NATIVE_MONITOR
 
 

@@ -25,7 +25,8 @@ import numpy as np
 
 import puma_envs
 from baselines.learning.action_scale import physical_action_scale
-from baselines.learning.learned import ALGORITHMS, read_manifest
+from baselines.learning.learned import ALGORITHMS
+from baselines.learning.manifest import read_manifest
 from baselines.learning.stack import ACTION_CENTERS, RESIDUAL_CHOICES, PolicyStack
 from controllers.registry import STIFF_BASES, residual_budget_acceleration
 from controllers.residual import residual_fractions
@@ -613,7 +614,7 @@ def _learning(c: TrainConfig) -> None:
             manifest = read_manifest(c.init_from)
         except ValueError as exc:
             raise ValueError(f"--init-from: {exc}") from None
-        if manifest.get("algorithm") != c.algo or "imitation" not in manifest:
+        if manifest.algorithm != c.algo or not manifest.is_student:
             raise ValueError(
                 f"--init-from must be a student of puma-train imitate (a {c.algo} actor), got {c.init_from}"
             )

@@ -38,15 +38,8 @@ import numpy as np
 
 from baselines.learning.artifacts import save_model, versions, write_json
 from baselines.learning.config import MAX_TRAIN_SEED, TRAIN_SCENARIO, VALIDATION_SEEDS
-from baselines.learning.learned import (
-    MANIFEST,
-    MODEL_ZIP,
-    LearnedPolicy,
-    ObservationNormalizer,
-    content_sha256,
-    load_policy,
-    sha256_of,
-)
+from baselines.learning.learned import LearnedPolicy, ObservationNormalizer, load_policy, sha256_of
+from baselines.learning.manifest import IMITATION_TRAINER, MANIFEST, MODEL_ZIP, sealed
 from baselines.learning.stack import PolicyStack
 from controllers.registry import CONTROLLER_NAMES, make_policy
 from puma_envs import DEFAULT_ENV_ID
@@ -546,13 +539,11 @@ def _write_student(
 
     save_model(student.model, out / MODEL_ZIP)
     env_steps = sum(int(h.get("steps", 0)) for h in history)
-    manifest = {
-        "format": 1,
+    fields = {
         "algorithm": "sac",
         "stack": student.stack.to_json(),
         "normalization": student.normalizer.to_json(),
         "sha256": sha256_of(out / MODEL_ZIP),
-        "content_sha256": "",
         "imitation": {
             **config.to_json(),
             "samples": samples,
@@ -568,7 +559,7 @@ def _write_student(
         "total_timesteps": env_steps,
         "selected_at_timesteps": env_steps,  # the student after its last round
     }
-    manifest["content_sha256"] = content_sha256(manifest)
+    manifest = sealed(IMITATION_TRAINER, fields).data
     write_json(out / MANIFEST, manifest)
     # Validated as it loads (the fixed-order network), so the recorded returns replay bit for bit.
     pairs = [(TRAIN_SCENARIO, s) for s in VALIDATION_SEEDS[: config.validation_episodes]]

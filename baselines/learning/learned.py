@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import hashlib
 import io
-import json
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,19 +21,15 @@ import gymnasium as gym
 import numpy as np
 
 from baselines.learning.exported import fixed_order
+from baselines.learning.manifest import MANIFEST, MODEL_ZIP, content_sha256, read_manifest
 from baselines.learning.stack import PolicyStack, centered_offset
-from baselines.results import canonical_json
 from controllers.residual import to_raw_action
-from puma_envs.constants import CONTROL_DT
 
 ALGORITHMS = ("sac", "td3", "ppo", "tqc", "crossq", "ars")
 """Algorithms ``puma-train`` trains and :func:`load_policy` loads: SB3's, and sb3-contrib's TQC, CrossQ and ARS."""
 
 LINEAR_ALGORITHMS = ("ars",)
 """Algorithms of :data:`ALGORITHMS` that puma-train trains with a linear policy (not a deep network)."""
-
-MANIFEST = "manifest.json"
-MODEL_ZIP = "model.zip"
 
 
 def algorithm_class(name: str) -> Any:
@@ -180,115 +175,6 @@ def normalized_predict(
     obs = np.asarray(observation, dtype=np.float64)
     net_obs = normalizer(obs) if normalizer is not None else obs
     return model.predict(net_obs, state=state, episode_start=episode_start, deterministic=deterministic)
-
-
-def read_manifest(directory: str | Path) -> dict[str, Any]:
-    """A model directory's manifest (JSON only).
-
-    Raises:
-        ValueError: If the directory has no readable manifest.
-    """
-    path = Path(directory) / MANIFEST
-    try:
-        manifest = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ValueError(f"{path}: not a readable model manifest (a UTF-8 JSON file; {exc})") from exc
-    if not isinstance(manifest, dict):
-        raise ValueError(f"{path}: a model manifest is a JSON object, got {type(manifest).__name__}")
-    for key in ("algorithm", "stack", "sha256"):
-        if key not in manifest:
-            raise ValueError(f"{path}: manifest lacks {key!r}")
-    return manifest
-
-
-def configuration_key(manifest: Mapping[str, Any]) -> str:
-    """SHA-256 (16 hex digits) of what a model was trained with (algorithm, stack, config), its seed left out.
-
-    The config has every ``puma-train`` option, those its manifest predates at their defaults, so seeds
-    trained before and after an option was added still share the key.
-
-    A student of ``puma-train imitate`` is described by its imitation settings; its network action scale
-    is left out with the seed, since each seed measures it on its own episodes.
-    """
-    from baselines.learning.config import option_defaults
-
-    # An option added after a seed was trained is at its default there: filled in, as a resumed run reads it.
-    recorded = {**option_defaults(), **manifest.get("config", {})}
-    config = {k: v for k, v in recorded.items() if k != "seed"}
-    stack = manifest.get("stack")
-    imitation = manifest.get("imitation")
-    if imitation is not None:
-        # A student's settings; its action scale and the rest are measured from its own seed's episodes.
-        derived = ("seed", "samples", "env_steps", "wall_seconds", "history")
-        config = {k: v for k, v in imitation.items() if k not in derived}
-        stack = {k: v for k, v in (stack or {}).items() if k != "network_accel"}
-    described = {"algorithm": manifest.get("algorithm"), "stack": stack, "config": config}
-    return hashlib.sha256(canonical_json(described).encode()).hexdigest()[:16]
-
-
-def training_budget(manifest: Mapping[str, Any]) -> dict[str, Any]:
-    """What training a model cost and the period it acts at, from its manifest.
-
-    Returns:
-        ``method`` (how it was trained: ``"DAgger from ctc"``, ``"sac from a student"``, ``"ppo"``),
-        ``training`` (its kind: ``"imitation"``, ``"rl-from-student"`` or ``"rl-from-scratch"``),
-        ``period_ms`` (its policy period), ``env_steps`` (policy steps of training: DAgger's episodes for a
-        student, plus the student's for a run started from one) and ``wall_seconds`` (from each invocation's
-        start to its last validation, or the imitation's own clock; absent when the manifest cannot tell).
-    """
-    kwargs = manifest.get("stack", {}).get("env_kwargs", {})
-    out: dict[str, Any] = {
-        "period_ms": float(kwargs.get("action_repeat", 1)) * float(kwargs.get("control_dt", CONTROL_DT)) * 1e3
-    }
-    imitation = manifest.get("imitation")
-    if imitation is not None:
-        method = "BC" if imitation["method"] == "bc" else "DAgger"
-        out["method"] = f"{method} from {Path(imitation['expert']).name}"
-        out["training"] = "imitation"
-        out["env_steps"] = float(imitation["env_steps"])
-        out["wall_seconds"] = float(imitation["wall_seconds"])
-        return out
-    out["method"] = str(manifest.get("algorithm", ""))
-    out["training"] = "rl-from-scratch"
-    out["env_steps"] = float(manifest.get("total_timesteps", 0))
-    invocations, history = manifest.get("invocations", []), manifest.get("history", [])
-    starts = [float(i["time"]) for i in invocations if "time" in i]
-    walls = [float(h["wall_time"]) for h in history if "wall_time" in h]
-    if starts and walls and len(walls) == len(history) and starts[0] <= walls[0]:
-        wall = 0.0
-        for k, start in enumerate(starts):
-            end = starts[k + 1] if k + 1 < len(starts) else float("inf")
-            inside = [w for w in walls if start <= w < end]
-            wall += max(inside) - start if inside else 0.0
-        out["wall_seconds"] = wall
-    elif len(walls) >= 2 and len(walls) == len(history) and history[-1]["timesteps"] > history[0]["timesteps"]:
-        # Older manifests recorded no start: the validations' span, scaled to every step.
-        first, last = history[0]["timesteps"], history[-1]["timesteps"]
-        out["wall_seconds"] = (walls[-1] - walls[0]) * last / (last - first)
-        out["wall_estimated"] = 1.0
-    student = manifest.get("config", {}).get("init_from")
-    if student:
-        out["method"] = f"{out['method']} from a student ({manifest.get('student_budget', {}).get('method', '?')})"
-        out["training"] = "rl-from-student"
-        before = manifest.get("student_budget", {})
-        out["env_steps"] += float(before.get("env_steps", 0.0))
-        if "wall_seconds" in out and "wall_seconds" in before:
-            out["wall_seconds"] += float(before["wall_seconds"])
-    return out
-
-
-def content_sha256(manifest: dict[str, Any]) -> str:
-    """SHA-256 of what a model directory means: its zip's hash, its stack and its normalization.
-
-    ``load_policy`` checks it, so an edited stack (another env, residual base or
-    action scale) or normalization is refused like a changed zip.
-    """
-    described = {
-        "model": manifest["sha256"],
-        "stack": manifest["stack"],
-        "normalization": manifest.get("normalization"),
-    }
-    return hashlib.sha256(json.dumps(described, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
 
 
 def verified_model_bytes(directory: str | Path) -> bytes:

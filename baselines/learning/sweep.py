@@ -42,7 +42,7 @@ from typing import Any
 
 from baselines.executors import EXECUTORS, execute
 from baselines.learning.config import TrainConfig, settings_differ
-from baselines.learning.learned import MANIFEST, MODEL_ZIP
+from baselines.learning.manifest import MANIFEST, MODEL_ZIP
 
 NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 """A run's name: it becomes a directory name."""

@@ -43,16 +43,8 @@ from baselines.learning.config import (
     settings_differ,
 )
 from baselines.learning.exported import fixed_order, numerics_of
-from baselines.learning.learned import (
-    MANIFEST,
-    MODEL_ZIP,
-    LearnedPolicy,
-    ObservationNormalizer,
-    content_sha256,
-    read_manifest,
-    sha256_of,
-    training_budget,
-)
+from baselines.learning.learned import LearnedPolicy, ObservationNormalizer, sha256_of
+from baselines.learning.manifest import MANIFEST, MODEL_ZIP, RL_TRAINER, read_manifest, sealed, training_budget
 from baselines.learning.observation_scale import fixed_normalize
 from baselines.learning.training_env import RESUME_SEED_STRIDE, make_training_env
 from puma_envs.difficulty import at_difficulty
@@ -330,13 +322,11 @@ class Trainer:
         best_json = self.out / BEST / BEST_JSON
         best = json.loads(best_json.read_text()) if best_json.exists() else self.state["best"]
         shutil.copyfile(self.out / BEST / MODEL_ZIP, self.out / MODEL_ZIP)
-        manifest = {
-            "format": 1,
+        fields = {
             "algorithm": self.config.algo,
             "stack": self.stack.to_json(),
             "normalization": best["normalization"],
             "sha256": sha256_of(self.out / MODEL_ZIP),
-            "content_sha256": "",  # set below, once the manifest it hashes is complete
             "config": self.config.to_json(),
             "hyperparameters": {k: v for k, v in hyperparameters(self.config).items() if k != "device"},
             # The configuration as one command; the literal invocations (with resumes) follow.
@@ -352,12 +342,12 @@ class Trainer:
         }
         if self.difficulty is not None:
             # Where the curriculum got to; each history entry has the difficulty it was validated at.
-            manifest["difficulty"] = self.difficulty
+            fields["difficulty"] = self.difficulty
         if self.config.init_from is not None:
             # Imitation + RL: the student's cost is part of this model's (training_budget adds it).
-            manifest["student_budget"] = training_budget(read_manifest(self.config.init_from))
-        manifest["content_sha256"] = content_sha256(manifest)
-        write_json(self.out / MANIFEST, manifest)
+            fields["student_budget"] = training_budget(read_manifest(self.config.init_from))
+        manifest = sealed(RL_TRAINER, fields)
+        write_json(self.out / MANIFEST, manifest.data)
         plot_training_curve(self.out)
         return self.out
 

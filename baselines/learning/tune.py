@@ -152,7 +152,8 @@ def score(validation: Mapping[str, Any]) -> float:
 def _objective(fixed: Mapping[str, Any], space: Mapping[str, Any], out: Path) -> Any:
     import optuna
 
-    from baselines.learning.learned import load_policy, read_manifest
+    from baselines.learning.learned import load_policy
+    from baselines.learning.manifest import read_manifest
     from baselines.learning.train import Trainer, validate
 
     def objective(trial: Any) -> float:
