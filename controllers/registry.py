@@ -138,6 +138,7 @@ class ControllerEntry:
             residual changes (``adaptive-ctc`` adapts to it). Sizes residual
             authority (:func:`residual_budget_acceleration`).
         control_period_only: Whether the law acts every control period only (not redesigned for longer ones).
+        model_based: Whether the law learns or estimates what its model misses (adaptation, an observer).
         design_options: The design fields a caller may change (:func:`make_policy`'s ``options``).
         build_designed: Makes the policy with changed design options (for a law that has any).
     """
@@ -147,6 +148,7 @@ class ControllerEntry:
     trainable_base: bool = True
     stiffness: tuple[float, ...] | None = None
     control_period_only: bool = False
+    model_based: bool = False
     design_options: tuple[str, ...] = ()
     build_designed: Callable[[Any, float, Mapping[str, float]], ControllerPolicy] | None = None
 
@@ -189,6 +191,7 @@ CONTROLLERS: dict[str, ControllerEntry] = {
         # Redesigned for 5 ms (bandwidth and rate cut, adapt_ctc_policy) it still diverged on 8 of 8 generalization
         # pairs; at 2 ms it tracked. Not offered at longer periods until it is sound there.
         control_period_only=True,
+        model_based=True,
     ),
     "dob-ctc": ControllerEntry(
         lambda env, period: dob_ctc_policy(env, period=period),
@@ -199,6 +202,7 @@ CONTROLLERS: dict[str, ControllerEntry] = {
         # nominal arm (generalization, 8 pairs; ctc there: 2e-4); with the bare model and a slower observer it
         # trails ctc at 10 ms (2.5e-4 against 2.0e-4). Not offered at longer periods until it is sound there.
         control_period_only=True,
+        model_based=True,
     ),
     "ictc": ControllerEntry(
         lambda env, period: ictc_policy(env, period=period),
@@ -220,6 +224,9 @@ RESIDUAL_BASES: tuple[str, ...] = CONTROLLER_NAMES
 
 TRAINABLE_BASES: tuple[str, ...] = tuple(name for name, entry in CONTROLLERS.items() if entry.trainable_base)
 """The bases ``puma-train --residual-on`` offers."""
+
+MODEL_BASED: tuple[str, ...] = tuple(name for name, entry in CONTROLLERS.items() if entry.model_based)
+"""The laws that learn or estimate what the model misses (the verdict's classical line judges them)."""
 
 
 def check_design_options(name: str, options: Mapping[str, Any]) -> None:

@@ -9,7 +9,15 @@ from gymnasium.envs.registration import register, registry
 
 from puma_envs.env import ACTION_MODES, PumaTrackingEnv
 from puma_envs.model import PAPER_ARM, ArmParameters, RigidBodyModel
-from puma_envs.scenario import EVALUATION_SUITES, SCENARIOS, SWEEPS, Scenario, evaluation_suite, list_scenarios
+from puma_envs.scenario import (
+    EVALUATION_SUITES,
+    SCENARIOS,
+    SWEEPS,
+    Scenario,
+    Suite,
+    evaluation_suite,
+    list_scenarios,
+)
 from puma_envs.urdf import shipped_urdf_path
 
 __version__ = "0.1.0"
@@ -74,6 +82,7 @@ __all__ = [
     "PumaTrackingEnv",
     "RigidBodyModel",
     "Scenario",
+    "Suite",
     "evaluation_suite",
     "list_scenarios",
 ]

@@ -546,16 +546,70 @@ registry's scenarios but get no env ids of their own."""
 for _family in SWEEPS.values():
     SCENARIOS.update({_s.name: _s for _s in _family.values()})
 
-EVALUATION_SUITES: dict[str, tuple[tuple[str, int], ...]] = {
-    "paper": tuple((name, 0) for name in ("paper-tracking", "paper-output-disturbance", "paper-model-error")),
-    "robustness": tuple(("robustness", seed) for seed in range(1000, 1020)),
-    "generalization": tuple(("generalization", seed) for seed in range(2000, 2020)),
-    "robustness-realistic": tuple(("robustness-realistic", seed) for seed in range(3000, 3020)),
-    "generalization-realistic": tuple(("generalization-realistic", seed) for seed in range(4000, 4020)),
-    **{family: tuple((s.name, 0) for s in points.values()) for family, points in SWEEPS.items()},
+
+@dataclass(frozen=True)
+class Suite:
+    """An evaluation suite: fixed (scenario, seed) pairs, and what they are for.
+
+    Attributes:
+        name: The suite's name.
+        pairs: Its (scenario name, reset seed) pairs.
+        purpose: One line on what it measures.
+        held_out: Drawn from distributions (and seeds) training never sees: each gets a table of its own
+            and the verdict judges on them.
+        perturbed: With model error and disturbances (a robustness suite), not the exact arm.
+        realistic: On the realistic arm (gear-reflected inertia, friction), not the paper's.
+    """
+
+    name: str
+    pairs: tuple[tuple[str, int], ...]
+    purpose: str
+    held_out: bool = False
+    perturbed: bool = False
+    realistic: bool = False
+
+
+def _seeded(name: str, first: int) -> tuple[tuple[str, int], ...]:
+    return tuple((name, seed) for seed in range(first, first + 20))
+
+
+EVALUATION_SUITES: dict[str, Suite] = {
+    suite.name: suite
+    for suite in (
+        Suite(
+            "paper",
+            tuple((name, 0) for name in ("paper-tracking", "paper-output-disturbance", "paper-model-error")),
+            "the paper's three experiments",
+        ),
+        Suite("robustness", _seeded("robustness", 1000), "the perturbed paper arm", held_out=True, perturbed=True),
+        Suite("generalization", _seeded("generalization", 2000), "the paper arm, modelled exactly", held_out=True),
+        Suite(
+            "robustness-realistic",
+            _seeded("robustness-realistic", 3000),
+            "the perturbed realistic arm",
+            held_out=True,
+            perturbed=True,
+            realistic=True,
+        ),
+        Suite(
+            "generalization-realistic",
+            _seeded("generalization-realistic", 4000),
+            "the realistic arm, modelled exactly",
+            held_out=True,
+            realistic=True,
+        ),
+        *(
+            Suite(
+                family,
+                tuple((s.name, 0) for s in points.values()),
+                f"the {family.removeprefix('sweep-')} grid of the robustness curves",
+            )
+            for family, points in SWEEPS.items()
+        ),
+    )
 }
-"""Fixed (scenario, seed) lists for evaluation. Training scripts should use the
-``train`` scenario with seeds below 1000, so evaluation seeds stay held out."""
+"""The evaluation suites by name: fixed (scenario, seed) pairs and their roles. Training scripts should use
+the ``train`` scenario with seeds below 1000, so evaluation seeds stay held out."""
 
 
 def list_scenarios() -> list[str]:
@@ -590,4 +644,4 @@ def evaluation_suite(name: str) -> tuple[tuple[str, int], ...]:
     """
     if name not in EVALUATION_SUITES:
         raise ValueError(f"unknown evaluation suite {name!r}; suites: {sorted(EVALUATION_SUITES)}")
-    return EVALUATION_SUITES[name]
+    return EVALUATION_SUITES[name].pairs

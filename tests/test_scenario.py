@@ -349,3 +349,16 @@ def test_schedule_handed_out_in_info_is_read_only() -> None:
     with pytest.raises(ValueError, match="read-only"):
         info["disturbance_torque"][0] = 1e3
     env.close()
+
+
+def test_each_suite_declares_its_roles_and_the_reports_read_them() -> None:
+    """The held-out, realistic and profiled suites of the pages are the registry's flags, not lists of their own."""
+    from baselines.bench.pages import HELD_OUT, PROFILE_SUITES, REALISTIC_SUITES
+    from puma_envs.scenario import Suite
+
+    assert all(isinstance(s, Suite) and s.name == n and s.pairs and s.purpose for n, s in EVALUATION_SUITES.items())
+    assert HELD_OUT == ("robustness", "generalization", "robustness-realistic", "generalization-realistic")
+    assert set(REALISTIC_SUITES) == {n for n in HELD_OUT if "realistic" in n}
+    assert set(PROFILE_SUITES) == {n for n in HELD_OUT if n.startswith("robustness")}
+    # Held out from training: no evaluation seed of a held-out suite is a training seed (below 1000).
+    assert all(seed >= 1000 for n in HELD_OUT for _, seed in EVALUATION_SUITES[n].pairs)

@@ -27,15 +27,8 @@ from baselines.learning.manifest import MANIFEST
 from baselines.results import ResultsFile
 from controllers.registry import CONTROLLER_NAMES, RATE_AWARE
 
-SUITES = (
-    "paper",
-    "robustness",
-    "generalization",
-    "sweep-payload",
-    "sweep-inertia",
-    "robustness-realistic",
-    "generalization-realistic",
-)
+SUITES = tuple(puma_envs.EVALUATION_SUITES)
+"""The suites ``puma-bench compare`` runs by default: every registered one."""
 ENV_ID = puma_envs.DEFAULT_ENV_ID
 """Classical controllers run in outer-loop mode at the env defaults (PUMA peak torques, 1 kHz)."""
 

@@ -41,12 +41,12 @@ from baselines.report import markdown_table
 from baselines.results import EpisodeResult
 from baselines.stats import DIVERGED_SCORE, episode_score
 
-HELD_OUT = ("robustness", "generalization", "robustness-realistic", "generalization-realistic")
-"""The held-out suites that get a table of their own."""
-REALISTIC_SUITES = ("robustness-realistic", "generalization-realistic")
-"""Suites on the realistic arm: learned models trained on the paper arm run there as they are."""
-PROFILE_SUITES = ("robustness", "robustness-realistic")
-"""Suites whose performance profiles go into ``performance_profile.png``."""
+HELD_OUT = tuple(name for name, suite in puma_envs.EVALUATION_SUITES.items() if suite.held_out)
+"""The held-out suites, each with a table of its own (the registry's ``held_out``)."""
+REALISTIC_SUITES = tuple(s for s in HELD_OUT if puma_envs.EVALUATION_SUITES[s].realistic)
+"""Held-out suites on the realistic arm: learned models trained on the paper arm run there as they are."""
+PROFILE_SUITES = tuple(s for s in HELD_OUT if puma_envs.EVALUATION_SUITES[s].perturbed)
+"""The perturbed held-out suites, whose performance profiles go into ``performance_profile.png``."""
 
 SCORE_NOTE = (
     f"Every median, IQM, interval, profile and ranking scores a diverged episode {DIVERGED_SCORE:.3g} rad (pi);"

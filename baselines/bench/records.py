@@ -168,7 +168,7 @@ class RecordSet:
 
     def __init__(self, records: Sequence[EpisodeResult]) -> None:
         self.records = tuple(records)
-        suites = {pair: suite for suite, pairs in puma_envs.EVALUATION_SUITES.items() for pair in pairs}
+        suites = {pair: name for name, suite in puma_envs.EVALUATION_SUITES.items() for pair in suite.pairs}
         self._suite = {r.key: suites.get(r.pair, "") for r in self.records}
         seen = list(dict.fromkeys(r.policy for r in self.records))
         self.labels = [p for p in CONTROLLER_NAMES if p in seen] + [p for p in seen if p not in CONTROLLER_NAMES]

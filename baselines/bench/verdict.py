@@ -31,6 +31,7 @@ from baselines.bench.records import (
 )
 from baselines.learning.learned import LINEAR_ALGORITHMS
 from baselines.stats import episode_and_seed_bootstrap_ci, iqm, stratified_bootstrap_ci
+from controllers.registry import MODEL_BASED
 from controllers.residual import BUDGET_SLACK
 
 TARGET_RATIO = 0.70
@@ -46,8 +47,6 @@ no diverged robustness or generalization episode."""
 PURE_STRETCH = 0.5
 """The pure learner's stretch: at most this fraction of the best law at its period on robustness, and its
 generalization median within :data:`NOMINAL_STRETCH` x ``ctc``'s there."""
-MODEL_BASED = ("adaptive-ctc", "dob-ctc")
-"""The laws that learn or estimate what the model misses, judged by :func:`classical_targets`."""
 CLASSICAL_TARGET = 0.1
 """The model-based laws' target: robustness median and ``paper-model-error`` RMS at most this x ``pfc-robust``'s."""
 REPORT_SEED = 0
