@@ -164,35 +164,21 @@ def test_randomized_arms_with_mixed_terminations_match_single_envs(
     assert terminations >= 2, "the actions were meant to make some arms diverge"
 
 
-def test_arms_ended_by_terminate_error_match_single_envs() -> None:
-    """terminate_error ends arms at different periods; every output, the reason included, is the single env's."""
+@pytest.mark.parametrize(("seed", "reward"), [(5, "cost"), (6, "kernel")])
+def test_arms_ended_by_terminate_error_match_single_envs(seed: int, reward: str) -> None:
+    """terminate_error ends arms at different periods; under either reward (the kernel's math.exp per arm)
+    every output, the reason included, is the single env's."""
     terminations, _ = run_against_single_envs(
         "PumaTrackingOuterLoop-v0",
         4,
         120,
-        seed=5,
+        seed=seed,
         scale=0.3,
         scenario="train",
         action_repeat=5,
         observation_extras=OBSERVATION_EXTRAS,
         terminate_error=0.1,
-    )
-    assert terminations >= 2, "the threshold was meant to end some arms"
-
-
-def test_arms_under_the_kernel_reward_match_single_envs() -> None:
-    """The kernel reward (math.exp per arm) gives each arm of a batch the single env's bits, divergences included."""
-    terminations, _ = run_against_single_envs(
-        "PumaTrackingOuterLoop-v0",
-        4,
-        120,
-        seed=6,
-        scale=0.3,
-        scenario="train",
-        action_repeat=5,
-        observation_extras=OBSERVATION_EXTRAS,
-        terminate_error=0.1,
-        reward="kernel",
+        reward=reward,
     )
     assert terminations >= 2, "the threshold was meant to end some arms"
 

@@ -9,7 +9,7 @@ holding the RMS error of a diverged episode's truncated part says so.
 from __future__ import annotations
 
 import csv
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -312,42 +312,56 @@ def _save_panels(plt: Any, fig: Any, axes: Any, ylabel: str, path: Path) -> None
     plt.close(fig)
 
 
-def plot_profiles(records: RecordSet, path: Path) -> None:
-    """Performance profiles: fraction of (seed, episode) runs with a score at or below tau, per configuration."""
+def _panel_figure(
+    panels: Sequence[str],
+    width: float,
+    height: float,
+    labels: tuple[str, str],
+    path: Path,
+    draw: Callable[[Any, str], None],
+) -> None:
+    """One panel per name, side by side with a shared y axis: ``draw(ax, name)`` fills each, titled by the name
+    and gridded, with the x and y labels ``labels``; then the figure is written."""
     from baselines.report import _pyplot
-    from baselines.stats import performance_profile
 
     plt = _pyplot()
+    fig, axes = plt.subplots(1, len(panels), figsize=(width * len(panels), height), sharey=True)
+    for ax, panel in zip(np.atleast_1d(axes), panels, strict=True):
+        draw(ax, panel)
+        ax.set_title(panel)
+        ax.set_xlabel(labels[0])
+        ax.grid(True, which="both", alpha=0.3)
+    _save_panels(plt, fig, axes, labels[1], path)
+
+
+def plot_profiles(records: RecordSet, path: Path) -> None:
+    """Performance profiles: fraction of (seed, episode) runs with a score at or below tau, per configuration."""
+    from baselines.stats import performance_profile
+
     taus = np.logspace(-5, 0, 200)
-    fig, axes = plt.subplots(1, len(PROFILE_SUITES), figsize=(5.5 * len(PROFILE_SUITES), 4), sharey=True)
-    for ax, suite in zip(np.atleast_1d(axes), PROFILE_SUITES, strict=True):
+
+    def draw(ax: Any, suite: str) -> None:
         for config in records.of_kinds((*CLASSICAL_KINDS, *LEARNED_KINDS), suite):  # classical solid, learned dashed
             profile = performance_profile(records.scores(config.labels, suite), taus)
             style = "-" if config.kind in CLASSICAL_KINDS else "--"
             ax.semilogx(taus, profile, style, label=config.marked, lw=1.2)
-        ax.set_title(suite)
-        ax.set_xlabel("RMS tracking error tau (rad)")
-        ax.grid(True, which="both", alpha=0.3)
-    _save_panels(plt, fig, axes, "fraction of runs with error <= tau", path)
+
+    labels = ("RMS tracking error tau (rad)", "fraction of runs with error <= tau")
+    _panel_figure(PROFILE_SUITES, 5.5, 4, labels, path, draw)
 
 
 def plot_tracking(records: RecordSet, path: Path) -> None:
     """Max-over-joints |error| against time on the three paper scenarios, one line per policy."""
-    from baselines.report import _pyplot
 
-    plt = _pyplot()
-    scenarios = [s for s, _ in puma_envs.evaluation_suite("paper")]
-    fig, axes = plt.subplots(1, len(scenarios), figsize=(5 * len(scenarios), 3.8), sharey=True)
-    for ax, scenario in zip(np.atleast_1d(axes), scenarios, strict=True):
+    def draw(ax: Any, scenario: str) -> None:
         for label in records.labels:
             r = records.episode(label, scenario)
             if r is not None and r.trace_error is not None:
                 err = np.max(np.abs(np.asarray(r.trace_error, dtype=float)), axis=1)
                 ax.semilogy(r.trace_time, np.maximum(err, 1e-9), label=label, lw=1)
-        ax.set_title(scenario)
-        ax.set_xlabel("time (s)")
-        ax.grid(True, which="both", alpha=0.3)
-    _save_panels(plt, fig, axes, "max joint |y - q_ref| (rad)", path)
+
+    scenarios = [s for s, _ in puma_envs.evaluation_suite("paper")]
+    _panel_figure(scenarios, 5, 3.8, ("time (s)", "max joint |y - q_ref| (rad)"), path, draw)
 
 
 def plot_sweeps(records: RecordSet, path: Path) -> None:
