@@ -35,8 +35,9 @@ from typing import Any, ClassVar
 import gymnasium as gym
 
 from baselines.learning import external
+from baselines.learning.config import configuration_key
 from baselines.learning.learned import load_policy
-from baselines.learning.manifest import MANIFEST, MODEL_ZIP, configuration_key, read_manifest, training_budget
+from baselines.learning.manifest import MANIFEST, MODEL_ZIP, read_manifest, training_budget
 from controllers.registry import CONTROLLER_NAMES, check_design_options, make_policy
 
 

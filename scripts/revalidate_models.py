@@ -23,7 +23,7 @@ from pathlib import Path
 from baselines.learning.exported import evaluation_setup
 from baselines.learning.learned import load_policy
 from baselines.learning.manifest import MANIFEST, read_manifest
-from baselines.learning.train import validate
+from baselines.learning.validation import validate
 
 
 def revalidate(directory: Path) -> str:

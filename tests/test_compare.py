@@ -196,7 +196,8 @@ def test_seeds_of_one_configuration_are_grouped_and_a_mismatch_is_refused(tmp_pa
 def test_a_seed_trained_before_an_option_existed_groups_with_one_that_records_its_default(tmp_path: Path) -> None:
     """A manifest without an option (written before it was added) has the same configuration key as one that
     records the option at its default; at another value it is a different configuration."""
-    from baselines.learning.manifest import Manifest, configuration_key
+    from baselines.learning.config import configuration_key
+    from baselines.learning.manifest import Manifest
 
     base = {"algorithm": "ars", "stack": {"env_id": ENV_ID}, "sha256": "a", "config": {"seed": 0, "net": [64, 64]}}
     later = {**base, "config": {**base["config"], "seed": 1, "hyperparams": None, "reward": "cost"}}

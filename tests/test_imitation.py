@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 import puma_envs
-from baselines.bench.record import load, read_demonstrations, record
+from baselines.bench.record import record
+from baselines.datasets import load, read_demonstrations
 from baselines.evaluate import run_episode
 from baselines.jobs import PolicySpec, make_job, run_job
 from baselines.learning.imitation import (
@@ -23,7 +24,7 @@ from baselines.learning.imitation import (
     train_student,
 )
 from baselines.learning.learned import load_policy
-from baselines.learning.train import validate
+from baselines.learning.validation import validate
 
 STUDENT_KWARGS = {"action_repeat": 10, "observation_extras": ["tracking_error"]}
 """The env a default student acts in (what a dataset must be recorded with to train one)."""

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 
+from baselines.learning.cli import main as puma_train
 from baselines.learning.manifest import MANIFEST, MODEL_ZIP, read_manifest
 from baselines.learning.sweep import load_sweep, run_sweep
 from baselines.learning.train import main as train_main
@@ -105,11 +106,11 @@ def test_the_command_line_reports_each_run_and_refuses_a_bad_file(
 ) -> None:
     """puma-train sweep prints one status line per run; an unreadable file is a usage error (exit 2)."""
     path = _write(tmp_path, "\n[runs.tiny]\nseeds = [2]\n")
-    assert train_main(["sweep", str(path), "--out", str(tmp_path / "m")]) == 0
+    assert puma_train(["sweep", str(path), "--out", str(tmp_path / "m")]) == 0
     assert "tiny-s2: trained" in capsys.readouterr().out
     (tmp_path / "bad.toml").write_text("[runs\n")
     with pytest.raises(SystemExit) as exc:
-        train_main(["sweep", str(tmp_path / "bad.toml")])
+        puma_train(["sweep", str(tmp_path / "bad.toml")])
     assert exc.value.code == 2
     assert json.loads((tmp_path / "m" / "tiny-s2" / MANIFEST).read_text())["seed"] == 2
 

@@ -125,7 +125,7 @@ def test_a_curriculum_trial_is_ranked_at_full_difficulty(tmp_path: Path) -> None
     """A trial whose curriculum never left d = 0 ships a checkpoint validated at d = 0; its objective is that
     checkpoint validated again on the full-difficulty pairs, not the easier score."""
     from baselines.learning.learned import load_policy
-    from baselines.learning.train import validate
+    from baselines.learning.validation import validate
 
     # ARS from zero weights is the feedforward alone: it tracks the exact, undisturbed arm of d = 0.
     text = f"""

@@ -6,7 +6,7 @@ law), recorded by Minari's ``DataCollector``: observations, actions, rewards,
 terminations and truncations, exactly as the env returned them. The dataset's metadata
 holds the scenario, the seeds, the env id and kwargs and the policy's provenance (its
 spec and digest), and ``puma_dataset.json`` beside it names the dataset, so
-``puma-train imitate --dataset DIR`` and :func:`read_demonstrations` find it.
+``puma-train imitate --dataset DIR`` and :func:`baselines.datasets.read_demonstrations` find it.
 
 Minari is an optional extra (``pip install puma-envs[data]``).
 """
@@ -14,9 +14,7 @@ Minari is an optional extra (``pip install puma-envs[data]``).
 from __future__ import annotations
 
 import json
-import os
-from collections.abc import Iterator, Mapping, Sequence
-from contextlib import contextmanager
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -24,39 +22,9 @@ import gymnasium as gym
 import numpy as np
 
 import puma_envs
+from baselines.datasets import DATASET_FILE, dataset_id, dataset_root, minari_module
 from baselines.jobs import PolicySpec, build_policy, make_job
 from baselines.learning.artifacts import git_commit
-
-DATASET_FILE = "puma_dataset.json"
-"""Written beside the dataset: its id and what it holds (so a directory names its dataset)."""
-
-
-def _minari() -> Any:
-    try:
-        import minari
-    except ImportError as exc:
-        raise RuntimeError("recording datasets needs Minari: pip install 'puma-envs[data]' (minari[hdf5])") from exc
-    return minari
-
-
-@contextmanager
-def dataset_root(directory: Path) -> Iterator[None]:
-    """Minari's dataset root set to ``directory`` while inside (its ``MINARI_DATASETS_PATH``)."""
-    before = os.environ.get("MINARI_DATASETS_PATH")
-    os.environ["MINARI_DATASETS_PATH"] = str(directory.resolve())
-    try:
-        yield
-    finally:
-        if before is None:
-            del os.environ["MINARI_DATASETS_PATH"]
-        else:
-            os.environ["MINARI_DATASETS_PATH"] = before
-
-
-def dataset_id(policy: str, scenario: str) -> str:
-    """Minari's ``namespace/name-vN`` id of a policy's episodes on a scenario."""
-    safe = "".join(c if c.isalnum() or c in "-_" else "-" for c in f"{policy}-{scenario}")
-    return f"puma/{safe}-v0"
 
 
 def record(
@@ -83,7 +51,7 @@ def record(
     Raises:
         ValueError: If the spec or scenario is not allowed, or ``out`` already holds a dataset.
     """
-    minari = _minari()
+    minari = minari_module()
     if scenario not in puma_envs.SCENARIOS:
         raise ValueError(f"unknown scenario {scenario!r}; choose one of {sorted(puma_envs.SCENARIOS)}")
     if (out / DATASET_FILE).exists():
@@ -160,29 +128,3 @@ def record(
     summary = {"dataset_id": identifier, "episodes": len(seeds), "steps": steps, **metadata}
     (out / DATASET_FILE).write_text(json.dumps(summary, indent=2) + "\n")
     return summary
-
-
-def load(directory: Path) -> Any:
-    """The Minari dataset a ``puma-bench record`` directory holds (``minari.load_dataset`` on its root)."""
-    minari = _minari()
-    try:
-        summary = json.loads((directory / DATASET_FILE).read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise ValueError(f"{directory}: not a dataset written by puma-bench record ({DATASET_FILE}: {exc})") from exc
-    with dataset_root(directory):
-        return minari.load_dataset(summary["dataset_id"])
-
-
-def read_demonstrations(directory: Path) -> tuple[np.ndarray, np.ndarray]:
-    """Every (observation, action) pair of a recorded dataset, the observation the action was taken at.
-
-    Returns:
-        Observations (n, obs_dim) and actions (n, 6), raw env units, episodes in order.
-    """
-    dataset = load(directory)
-    observations, actions = [], []
-    for episode in dataset.iterate_episodes():
-        # An episode holds one observation more than actions: the last one, after the last action.
-        observations.append(np.asarray(episode.observations[:-1], dtype=np.float64))
-        actions.append(np.asarray(episode.actions, dtype=np.float64))
-    return np.concatenate(observations), np.concatenate(actions)

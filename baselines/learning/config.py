@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import functools
+import hashlib
 import json
 import shlex
 from collections.abc import Callable, Mapping, Sequence
@@ -26,8 +27,9 @@ import numpy as np
 import puma_envs
 from baselines.learning.action_scale import physical_action_scale
 from baselines.learning.learned import ALGORITHMS
-from baselines.learning.manifest import read_manifest
+from baselines.learning.manifest import Manifest, read_manifest
 from baselines.learning.stack import ACTION_CENTERS, RESIDUAL_CHOICES, PolicyStack
+from baselines.results import canonical_json
 from controllers.registry import STIFF_BASES, residual_budget_acceleration
 from controllers.residual import residual_fractions
 from puma_envs.config import ACTION_MODES, MAX_ACTION_REPEAT, OBSERVATION_EXTRAS, REWARDS, observation_layout
@@ -734,3 +736,26 @@ def from_arguments(args: argparse.Namespace) -> TrainConfig:
     """The config of parsed ``puma-train`` options (a ``ValueError`` names the offending option)."""
     given = {spec.name: getattr(args, spec.name) for spec in fields(TrainConfig)}
     return TrainConfig(**{name: value for name, value in given.items() if value is not None})
+
+
+def configuration_key(manifest: Manifest) -> str:
+    """SHA-256 (16 hex digits) of what a model was trained with (algorithm, stack, config), its seed left out.
+
+    The config has every ``puma-train`` option, those its manifest predates at their defaults, so seeds
+    trained before and after an option was added still share the key.
+
+    A student of ``puma-train imitate`` is described by its imitation settings; its network action scale
+    is left out with the seed, since each seed measures it on its own episodes.
+    """
+    stack: Any = manifest.get("stack")
+    if manifest.is_student:
+        # A student's settings; its action scale and the rest are measured from its own seed's episodes.
+        derived = ("seed", "samples", "env_steps", "wall_seconds", "history")
+        config = {k: v for k, v in manifest.imitation.items() if k not in derived}
+        stack = {k: v for k, v in (stack or {}).items() if k != "network_accel"}
+    else:
+        # An option added after a seed was trained is at its default there: filled in, as a resumed run reads it.
+        recorded = {**option_defaults(), **manifest.config}
+        config = {k: v for k, v in recorded.items() if k != "seed"}
+    described = {"algorithm": manifest.get("algorithm"), "stack": stack, "config": config}
+    return hashlib.sha256(canonical_json(described).encode()).hexdigest()[:16]

@@ -129,7 +129,7 @@ class ImitationConfig:
 
     def _check_dataset(self, directory: Path) -> None:
         """A recorded dataset must hold the student's observations: its env, action repeat and extras."""
-        from baselines.bench.record import DATASET_FILE
+        from baselines.datasets import DATASET_FILE
 
         try:
             summary = json.loads((directory / DATASET_FILE).read_text())
@@ -415,7 +415,7 @@ def train_student(config: ImitationConfig, out: Path, log: Callable[[str], None]
 def _first_round(config: ImitationConfig, env: gym.Env, expert: Expert, data: Demonstrations) -> dict[str, Any]:
     """Round 0 into ``data``: the recorded dataset, or the expert's own episodes; returns its history entry."""
     if config.dataset is not None:
-        from baselines.bench.record import read_demonstrations
+        from baselines.datasets import read_demonstrations
 
         for obs, action in zip(*read_demonstrations(Path(config.dataset)), strict=True):
             data.add(obs, action)
@@ -535,7 +535,7 @@ def _write_student(
     Returns:
         The manifest as written.
     """
-    from baselines.learning.train import validate
+    from baselines.learning.validation import validate
 
     save_model(student.model, out / MODEL_ZIP)
     env_steps = sum(int(h.get("steps", 0)) for h in history)

@@ -20,7 +20,6 @@ from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
-from baselines.results import canonical_json
 from puma_envs.constants import CONTROL_DT
 
 MANIFEST = "manifest.json"
@@ -157,31 +156,6 @@ def sealed(trainer: str, fields: Mapping[str, Any]) -> Manifest:
     data = {"format": MANIFEST_FORMAT, "trainer": trainer, **fields}
     data["content_sha256"] = content_sha256(data)
     return Manifest.from_json(data, f"{trainer}'s manifest")
-
-
-def configuration_key(manifest: Manifest) -> str:
-    """SHA-256 (16 hex digits) of what a model was trained with (algorithm, stack, config), its seed left out.
-
-    The config has every ``puma-train`` option, those its manifest predates at their defaults, so seeds
-    trained before and after an option was added still share the key.
-
-    A student of ``puma-train imitate`` is described by its imitation settings; its network action scale
-    is left out with the seed, since each seed measures it on its own episodes.
-    """
-    from baselines.learning.config import option_defaults
-
-    stack: Any = manifest.get("stack")
-    if manifest.is_student:
-        # A student's settings; its action scale and the rest are measured from its own seed's episodes.
-        derived = ("seed", "samples", "env_steps", "wall_seconds", "history")
-        config = {k: v for k, v in manifest.imitation.items() if k not in derived}
-        stack = {k: v for k, v in (stack or {}).items() if k != "network_accel"}
-    else:
-        # An option added after a seed was trained is at its default there: filled in, as a resumed run reads it.
-        recorded = {**option_defaults(), **manifest.config}
-        config = {k: v for k, v in recorded.items() if k != "seed"}
-    described = {"algorithm": manifest.get("algorithm"), "stack": stack, "config": config}
-    return hashlib.sha256(canonical_json(described).encode()).hexdigest()[:16]
 
 
 def training_budget(manifest: Manifest) -> dict[str, Any]:

@@ -26,7 +26,6 @@ from typing import Any
 
 import numpy as np
 
-from baselines.evaluate import run_episode
 from baselines.learning.algorithms import (
     actor_from_student,
     hyperparameters,
@@ -42,13 +41,12 @@ from baselines.learning.config import (
     from_arguments,
     settings_differ,
 )
-from baselines.learning.exported import fixed_order, numerics_of
+from baselines.learning.exported import fixed_order
 from baselines.learning.learned import LearnedPolicy, ObservationNormalizer, sha256_of
 from baselines.learning.manifest import MANIFEST, MODEL_ZIP, RL_TRAINER, read_manifest, sealed, training_budget
 from baselines.learning.observation_scale import fixed_normalize
 from baselines.learning.training_env import RESUME_SEED_STRIDE, make_training_env
-from puma_envs.difficulty import at_difficulty
-from puma_envs.scenario import resolve_scenario
+from baselines.learning.validation import succeeded, validate
 
 CHECKPOINT = "checkpoint"
 BEST = "best"
@@ -69,47 +67,6 @@ def parse_args(argv: Sequence[str] | None) -> tuple[TrainConfig, Path, bool]:
     except ValueError as exc:
         parser.error(str(exc))
     return config, args.out, not args.no_progress
-
-
-VALIDATION_PREFIX_STEPS = 50
-"""Policy steps whose summed reward :func:`validate` also records: a replay check for models
-whose every validation episode diverges (their whole returns amplify any change)."""
-
-
-def validate(policy: LearnedPolicy, pairs: list[tuple[str, int]], difficulty: float | None = None) -> dict[str, Any]:
-    """Returns and RMS errors of a policy on the validation pairs (the loader's path, so reproducible).
-
-    ``rms_error`` is the RMS over time of the error norm, sqrt(mean_t ||e(t)||^2) (rad),
-    sqrt(6) times the per-joint RMS the comparison tables report; ``diverged`` says which
-    episodes terminated, and ``prefix_returns`` sums each episode's first
-    :data:`VALIDATION_PREFIX_STEPS` rewards. Under a curriculum the pairs' scenarios are
-    drawn at ``difficulty`` (:func:`~puma_envs.difficulty.at_difficulty`), which the result records.
-    """
-    returns, rms, diverged, prefix = [], [], [], []
-    for scenario, seed in pairs:
-        drawn: Any = scenario if difficulty is None else at_difficulty(resolve_scenario(scenario), difficulty)
-        record = run_episode(policy, drawn, seed)
-        returns.append(float(np.sum(record.reward)))
-        prefix.append(float(np.sum(record.reward[:VALIDATION_PREFIX_STEPS])))
-        rms.append(float(np.sqrt(np.mean(np.sum(record.error**2, axis=1)))))
-        diverged.append(bool(record.terminated))
-    return {
-        "pairs": [list(p) for p in pairs],
-        "returns": returns,
-        "rms_error": rms,
-        # A diverged (chaotic) episode amplifies any last-bit change; tests pin a pair that did not diverge.
-        "diverged": diverged,
-        "prefix_steps": VALIDATION_PREFIX_STEPS,
-        "prefix_returns": prefix,
-        "numerics": numerics_of(policy.model),
-        **({} if difficulty is None else {"difficulty": difficulty}),
-    }
-
-
-def succeeded(result: dict[str, Any], rms_bound: float) -> float:
-    """The share of a validation's episodes that did not diverge and kept their RMS error norm below ``rms_bound``."""
-    ok = [not d and r < rms_bound for d, r in zip(result["diverged"], result["rms_error"], strict=True)]
-    return sum(ok) / len(ok)
 
 
 class Trainer:
@@ -353,19 +310,8 @@ class Trainer:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Train one configuration (``puma-train [options]``; the subcommands are :mod:`baselines.learning.cli`'s)."""
     args = list(sys.argv[1:] if argv is None else argv)
-    if args[:1] == ["imitate"]:
-        from baselines.learning.imitation import main as imitate
-
-        return imitate(args[1:])
-    if args[:1] == ["tune"]:
-        from baselines.learning.tune import main as tune
-
-        return tune(args[1:])
-    if args[:1] == ["sweep"]:
-        from baselines.learning.sweep import main as sweep
-
-        return sweep(args[1:])
     config, out, progress = parse_args(args)
     from baselines.lock import DirectoryBusyError
 

@@ -154,7 +154,8 @@ def _objective(fixed: Mapping[str, Any], space: Mapping[str, Any], out: Path) ->
 
     from baselines.learning.learned import load_policy
     from baselines.learning.manifest import read_manifest
-    from baselines.learning.train import Trainer, validate
+    from baselines.learning.train import Trainer
+    from baselines.learning.validation import validate
 
     def objective(trial: Any) -> float:
         try:
