@@ -18,9 +18,11 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
+from puma_envs import observation
 from puma_envs.constants import CONTROL_DT, JOINT_LOWER, JOINT_UPPER, N_JOINTS, PEAK_TORQUES
 from puma_envs.disturbance import OUTPUT_AMPLITUDE
 from puma_envs.numerics import dot, norm
+from puma_envs.observation import OBSERVATION_EXTRAS
 from puma_envs.spec import per_joint_array
 
 ACTION_MODES = ("torque", "outer_loop")
@@ -50,12 +52,6 @@ one the last millirad (peak at 3.5 mrad), where ``ctc``'s errors lie."""
 DEFAULT_PREVIEW_STEPS = (10, 16, 32)
 """Default reference preview (control periods ahead): the paper PFC's coincidence points."""
 
-OBSERVATION_EXTRAS = ("tracking_error", "error_integral", "previous_action")
-"""Opt-in observation blocks, appended after ``time`` in this order: ``tracking_error``
-(measured q - q_ref, qd - qd_ref and preview - q), ``error_integral`` (time integral of
-measured q - q_ref since reset) and ``previous_action`` (the last action given to
-``step``, clipped to the box)."""
-
 DEFAULT_ACCEL_LIMIT = 1e4
 """Default outer-loop action bound (rad/s^2, every joint). Wide enough for eq. 18's
 response to the paper's output step (``PAPER_OUTPUT_STEP`` times the largest
@@ -77,15 +73,6 @@ Q_LOW = np.asarray(JOINT_LOWER) - DIVERGENCE_MARGIN
 
 Q_HIGH = np.asarray(JOINT_UPPER) + DIVERGENCE_MARGIN
 """The divergence bound above each joint angle (rad)."""
-
-OBS_ACCEL_BOUND = 1e6
-"""Bound of the reference-acceleration entries of the observation space (rad/s^2)."""
-
-OBS_TIME_BOUND = 1e6
-"""Bound of the time entry of the observation space (s)."""
-
-OBS_INTEGRAL_BOUND = 1e6
-"""Bound of the ``error_integral`` entries of the observation space (rad s)."""
 
 MAX_SUBSTEPS = 100
 """Most physics steps per control period."""
@@ -170,50 +157,11 @@ def _weights(weights: Mapping[str, float] | None) -> ReadOnlyWeights:
     return ReadOnlyWeights(out)
 
 
-def observation_layout(n_preview: int, extras: Sequence[str] = ()) -> dict[str, slice]:
-    """The observation's blocks by name, in order, as slices of the flat vector."""
-    sizes = {
-        "q": N_JOINTS,
-        "qd": N_JOINTS,
-        "q_ref": N_JOINTS,
-        "qd_ref": N_JOINTS,
-        "qdd_ref": N_JOINTS,
-        "preview": N_JOINTS * n_preview,
-        "time": 1,
-    }
-    extra_sizes = {
-        "tracking_error": N_JOINTS * (2 + n_preview),
-        "error_integral": N_JOINTS,
-        "previous_action": N_JOINTS,
-    }
-    sizes.update({name: extra_sizes[name] for name in extras})
-    out, start = {}, 0
-    for name, size in sizes.items():
-        out[name] = slice(start, start + size)
-        start += size
-    return out
-
-
 def observation_box(layout: Mapping[str, slice], action_bound: np.ndarray) -> spaces.Box:
-    """Finite bounds that hold any observation of a non-diverged episode."""
+    """Finite bounds that hold any observation of a non-diverged episode (as :mod:`puma_envs.observation` declares)."""
     reach = np.maximum(np.abs(JOINT_LOWER), np.abs(JOINT_UPPER)) + 2.0 * DIVERGENCE_MARGIN
-    n_preview = (layout["preview"].stop - layout["preview"].start) // N_JOINTS
     speed = np.full(N_JOINTS, 2.0 * DIVERGENCE_SPEED)
-    blocks = {
-        "q": reach,
-        "qd": speed,
-        "q_ref": reach,
-        "qd_ref": speed,
-        "qdd_ref": np.full(N_JOINTS, OBS_ACCEL_BOUND),
-        "preview": np.tile(reach, n_preview),
-        "time": [OBS_TIME_BOUND],
-        "tracking_error": np.concatenate([2.0 * reach, 2.0 * speed, np.tile(2.0 * reach, n_preview)]),
-        "error_integral": np.full(N_JOINTS, OBS_INTEGRAL_BOUND),
-        "previous_action": action_bound,
-    }
-    high = np.concatenate([blocks[name] for name in layout])
-    low = -high
-    low[layout["time"]] = 0.0
+    low, high = observation.bounds(layout, {"reach": reach, "speed": speed, "action": action_bound})
     return spaces.Box(low, high, dtype=np.float64)
 
 
@@ -245,7 +193,7 @@ class EnvConfig:
         reward: One of :data:`REWARDS`: what the tracking term pays.
         saturation: ``torque_limits`` as an array, shape (6,), or None.
         action_bound: The action box's bound per joint (torque or acceleration units).
-        obs_slices: The observation layout (:func:`observation_layout`).
+        obs_slices: The observation layout (:func:`puma_envs.observation.layout`).
         effort_scale: 1 / (6 PEAK_TORQUES^2): the effort term is the dot of tau^2 with it.
         tracking_bound: Largest tracking cost of a period that has not diverged (rad): ``terminate_error``
             when it is set, else the joint range's; 0 under the ``kernel`` reward, which pays, never costs.
@@ -331,7 +279,7 @@ class EnvConfig:
             "terminate_error": None if limit is None else float(limit),
             "saturation": saturation,
             "action_bound": accel if self.action_mode == "outer_loop" else torque_bound,
-            "obs_slices": observation_layout(len(preview), extras),
+            "obs_slices": observation.layout(len(preview), extras),
             "effort_scale": effort_scale,
             # Per-period bounds of the cost terms (see the env's step): a state that has not
             # diverged cannot cost more, which is what makes dying early never pay. Under
@@ -402,7 +350,7 @@ class ConfiguredEnv:
 
     @property
     def obs_slices(self) -> dict[str, slice]:
-        """The observation layout (:func:`observation_layout`)."""
+        """The observation layout (:func:`puma_envs.observation.layout`)."""
         return self.config.obs_slices
 
     @property

@@ -22,6 +22,7 @@ import numpy as np
 from puma_envs.config import DIVERGENCE_MARGIN, DIVERGENCE_SPEED, KERNEL_WIDTHS, Q_HIGH, Q_LOW, EnvConfig
 from puma_envs.constants import N_JOINTS
 from puma_envs.numerics import dot, exp, square_dot
+from puma_envs.observation import assemble
 
 PERIOD_KEYS = ("error", "true_error", "torque", "disturbance_torque", "clipped", "saturated", "time")
 """What one control period reports in ``info`` (and, per period, in ``info["trace"]``)."""
@@ -169,33 +170,10 @@ def observation(
     error_integral: np.ndarray,
     previous_action: np.ndarray,
 ) -> np.ndarray:
-    """The observation: measurement, reference row, then the extras (:data:`~puma_envs.config.OBSERVATION_EXTRAS`).
-
-    Args:
-        measurement: Measured (q, qd), shape (12,) or (N, 12).
-        ref_row: The period's reference row (``EpisodeTables.ref_rows``), (width,) or (N, width).
-        error_integral: Integral of measured q - q_ref since reset (rad s).
-        previous_action: The last action, clipped to the box.
-    """
-    extras = config.observation_extras
-    if not extras:
-        return np.concatenate((measurement, ref_row), axis=-1)
-    blocks = [measurement, ref_row]
-    for name in extras:
-        if name == "tracking_error":
-            q = measurement[..., :N_JOINTS]
-            n_preview = len(config.preview_steps)
-            preview = ref_row[..., 3 * N_JOINTS : 3 * N_JOINTS + N_JOINTS * n_preview]
-            blocks += [
-                q - ref_row[..., :N_JOINTS],
-                measurement[..., N_JOINTS:] - ref_row[..., N_JOINTS : 2 * N_JOINTS],
-                preview - np.tile(q, (1,) * (q.ndim - 1) + (n_preview,)),
-            ]
-        elif name == "error_integral":
-            blocks.append(error_integral)
-        else:
-            blocks.append(previous_action)
-    return np.concatenate(blocks, axis=-1)
+    """The observation of one arm or a batch (:func:`puma_envs.observation.assemble` for the config's blocks)."""
+    return assemble(
+        config.observation_extras, len(config.preview_steps), measurement, ref_row, error_integral, previous_action
+    )
 
 
 def safe_observation(low: np.ndarray, high: np.ndarray, obs: np.ndarray) -> np.ndarray:

@@ -15,6 +15,7 @@ import numpy as np
 from puma_envs.config import DIVERGENCE_SPEED, EnvConfig
 from puma_envs.constants import N_JOINTS
 from puma_envs.numerics import norm
+from puma_envs.observation import reference_row
 from puma_envs.scenario import Episode
 
 
@@ -63,15 +64,24 @@ def lay_out(episode: Episode, config: EnvConfig) -> EpisodeTables:
     q, qd, qdd = episode.reference.sample(t)
     steps = np.arange(n_steps + 1)
     preview = [q[steps + k] for k in preview_steps]
+    ref_preview = np.hstack(preview) if preview else np.zeros((len(steps), 0))
     schedule = episode.schedule
     # The measurement of (q, qd): output offset and noise on q, noise on qd.
     measurement = np.hstack([schedule.output_offset + schedule.position_noise, schedule.velocity_noise])
     tables = EpisodeTables(
         n_steps=n_steps,
-        ref_rows=np.hstack([q[steps], qd[steps], qdd[steps], *preview, t[steps, None]]),
+        ref_rows=reference_row(
+            {
+                "q_ref": q[steps],
+                "qd_ref": qd[steps],
+                "qdd_ref": qdd[steps],
+                "preview": ref_preview,
+                "time": t[steps, None],
+            }
+        ),
         ref_q=q[steps],
         ref_qd=qd[steps],
-        ref_preview=np.hstack(preview) if preview else np.zeros((len(steps), 0)),
+        ref_preview=ref_preview,
         input_torque=schedule.input_torque,
         output_offset=schedule.output_offset,
         measurement_offset=measurement,

@@ -34,6 +34,8 @@ VERDICT_BEGIN, VERDICT_END = "<!-- verdict:begin (scripts/update_readme.py) -->"
 SPEED_BEGIN, SPEED_END = "<!-- speed:begin (scripts/update_readme.py) -->", "<!-- speed:end -->"
 TARGETS_BEGIN = "<!-- vector-targets:begin (scripts/update_readme.py) -->"
 TARGETS_END = "<!-- vector-targets:end -->"
+OBSERVATION_BEGIN = "<!-- observation:begin (scripts/update_readme.py) -->"
+OBSERVATION_END = "<!-- observation:end -->"
 BUDGETS_BEGIN = "<!-- controller-budgets:begin (scripts/update_readme.py) -->"
 BUDGETS_END = "<!-- controller-budgets:end -->"
 CONTROLLER_BUDGETS_US = {
@@ -157,6 +159,13 @@ def vector_targets_block(root: Path = ROOT) -> str:
     value = _median_ratio(ppo["native"]["learn"]["samples"], ppo["dummy"]["learn"]["samples"])
     rows.append(row(f"PPO env-steps/s, {data['ppo_envs']} envs, NativeVecEnv vs DummyVecEnv", value, PPO_TARGET))
     return "\n".join(rows)
+
+
+def observation_block(root: Path = ROOT) -> str:
+    """docs/environment.md's observation table: the blocks as puma_envs.observation declares them."""
+    from puma_envs.observation import table
+
+    return table()
 
 
 def controller_budgets_block(root: Path = ROOT) -> str:
@@ -382,6 +391,7 @@ def sections() -> list[tuple[str, str, str]]:
         (SPEED_BEGIN, SPEED_END, speed_block()),
         (TARGETS_BEGIN, TARGETS_END, vector_targets_block()),
         (BUDGETS_BEGIN, BUDGETS_END, controller_budgets_block()),
+        (OBSERVATION_BEGIN, OBSERVATION_END, observation_block()),
         (PAPER_FINDINGS_BEGIN, PAPER_FINDINGS_END, paper_findings_block()),
     ]
     out += [(*paper_markers(slug), paper_block(slug)) for slug in PAPER_SECTIONS]

@@ -31,6 +31,7 @@ def _update_readme() -> ModuleType:
         ("SPEED_BEGIN", "SPEED_END", "speed_block"),  # the README's speed table: docs/perf/perf.json
         ("TARGETS_BEGIN", "TARGETS_END", "vector_targets_block"),  # docs/performance.md: the vector env's targets
         ("BUDGETS_BEGIN", "BUDGETS_END", "controller_budgets_block"),  # docs/performance.md: the laws' step budgets
+        ("OBSERVATION_BEGIN", "OBSERVATION_END", "observation_block"),  # docs/environment.md: puma_envs.observation
         ("PAPER_FINDINGS_BEGIN", "PAPER_FINDINGS_END", "paper_findings_block"),  # docs/results.md: docs/paper's csv
     ],
     ids=[
@@ -43,6 +44,7 @@ def _update_readme() -> ModuleType:
         "speed",
         "vector-targets",
         "budgets",
+        "observation",
         "paper-findings",
     ],
 )

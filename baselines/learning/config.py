@@ -32,8 +32,9 @@ from baselines.learning.stack import ACTION_CENTERS, RESIDUAL_CHOICES, PolicySta
 from baselines.results import canonical_json
 from controllers.registry import STIFF_BASES, residual_budget_acceleration
 from controllers.residual import residual_fractions
-from puma_envs.config import ACTION_MODES, MAX_ACTION_REPEAT, OBSERVATION_EXTRAS, REWARDS, observation_layout
+from puma_envs.config import ACTION_MODES, MAX_ACTION_REPEAT, OBSERVATION_EXTRAS, REWARDS
 from puma_envs.constants import N_JOINTS
+from puma_envs.observation import BLOCK_NAMES
 from puma_envs.vector import MAX_NUM_ENVS
 
 TRAIN_SCENARIO = "train"
@@ -79,7 +80,6 @@ OBS_NORMS = ("running", "fixed")
 """How a network's observation is normalized (``puma-train --obs-norm``): VecNormalize's running
 statistics, or the fixed physical scales of :mod:`baselines.learning.observation_scale`."""
 
-OBS_BLOCK_NAMES = tuple(observation_layout(1, OBSERVATION_EXTRAS))
 """Observation blocks ``--obs-blocks`` may name (puma-train's envs carry every extra)."""
 
 VEC_ENVS = ("auto", "native", "dummy")
@@ -129,9 +129,9 @@ def _parse_fraction(text: str) -> float | tuple[float, ...]:
 
 def _parse_blocks(text: str) -> tuple[str, ...]:
     blocks = tuple(x for x in text.split(",") if x)
-    unknown = [b for b in blocks if b not in OBS_BLOCK_NAMES]
+    unknown = [b for b in blocks if b not in BLOCK_NAMES]
     if unknown or not blocks or len(set(blocks)) != len(blocks):
-        raise ValueError(f"--obs-blocks: distinct comma-separated names from {list(OBS_BLOCK_NAMES)}, got {text!r}")
+        raise ValueError(f"--obs-blocks: distinct comma-separated names from {list(BLOCK_NAMES)}, got {text!r}")
     return blocks
 
 

@@ -5,7 +5,7 @@ training. A from-scratch learner's first episodes flail: the tracking error's
 running std reaches 1-3 rad and its rate 7-30 rad/s, so a 1 mrad error reaches
 the network as ~5e-4, below anything it can resolve. Fixed scales do not move:
 each observation block is divided by the size a *tracking* arm gives it
-(:data:`BLOCK_SCALES`), then clipped to +-:data:`FIXED_CLIP`, so 1e-2 rad of
+(each part's ``scale`` in :data:`puma_envs.observation.BLOCKS`), then clipped to +-:data:`FIXED_CLIP`, so 1e-2 rad of
 error is one unit from the first step to the last.
 
 ``--obs-blocks`` also chooses which blocks the network sees; the others reach
@@ -24,24 +24,7 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
-from puma_envs.constants import N_JOINTS
-
-BLOCK_SCALES: Mapping[str, float | tuple[float, ...]] = {
-    "q": 1.0,  # rad
-    "qd": 1.0,  # rad/s
-    "q_ref": 1.0,  # rad
-    "qd_ref": 1.0,  # rad/s
-    "qdd_ref": 10.0,  # rad/s^2
-    "preview": 1.0,  # rad
-    "time": 1.0,  # s
-    # q - q_ref (rad), qd - qd_ref (rad/s), preview - q (rad): a tracking arm's errors.
-    "tracking_error": (1e-2, 0.1, 1e-2),
-    "error_integral": 1e-3,  # rad s
-    "previous_action": 0.01,  # of the action box's bound per joint (rad/s^2 or N m)
-}
-"""One unit of network input per observation block, SI units. The tracking error's three parts
-(position, rate, preview) each get their own scale; ``previous_action`` is a fraction of the
-env's action bound (the box differs between action modes)."""
+from puma_envs import observation
 
 FIXED_CLIP = 10.0
 """Normalized inputs are clipped to +-this (VecNormalize's default): 0.1 rad of error is the most a
@@ -70,24 +53,12 @@ def fixed_statistics(env: Any, blocks: Sequence[str] | None = None) -> tuple[np.
     unknown = [b for b in chosen if b not in layout]
     if unknown or not chosen:
         raise ValueError(f"observation blocks {list(unknown) or '(none)'}: choose from {list(layout)}")
-    size = max(s.stop for s in layout.values())
-    scale = np.ones(size)
-    keep = np.zeros(size, dtype=bool)
     bound = np.asarray(base.action_space.high, dtype=np.float64)
-    for name, where in layout.items():
-        value = BLOCK_SCALES[name]
-        if name == "tracking_error":
-            n_preview = (where.stop - where.start) // N_JOINTS - 2
-            position, rate, preview = value  # type: ignore[misc]
-            scale[where] = np.concatenate(
-                [np.full(N_JOINTS, position), np.full(N_JOINTS, rate), np.full(N_JOINTS * n_preview, preview)]
-            )
-        elif name == "previous_action":
-            scale[where] = float(value) * bound  # type: ignore[arg-type]
-        else:
-            scale[where] = float(value)  # type: ignore[arg-type]
-        keep[where] = name in chosen
-    return np.zeros(size), scale**2, keep
+    scale = observation.scales(layout, bound)
+    keep = np.zeros(scale.shape, dtype=bool)
+    for name in chosen:
+        keep[layout[name]] = True
+    return np.zeros(scale.shape), scale**2, keep
 
 
 class FixedNormalize(VecNormalize):
