@@ -19,7 +19,7 @@ import numpy as np
 from gymnasium.utils import EzPickle
 
 from puma_envs import stages
-from puma_envs.actuation import Actuation, Actuator, clip, drive
+from puma_envs.actuation import Actuator
 from puma_envs.config import (
     ACTION_MODES,
     DEFAULT_ACCEL_LIMIT,
@@ -37,6 +37,7 @@ from puma_envs.config import (
 )
 from puma_envs.constants import CONTROL_DT, N_JOINTS, PEAK_TORQUES
 from puma_envs.model import RigidBodyModel
+from puma_envs.period import Arms, Held
 from puma_envs.plant import BulletPlant
 from puma_envs.render import Scene
 from puma_envs.scenario import Episode, Scenario, resolve_scenario
@@ -207,10 +208,6 @@ class PumaTrackingEnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray], EzPickle):
         self.actuator = Actuator(
             action_bound=config.action_bound, torque_limits=config.saturation, linearize=config.linearize
         )
-        self._observation_low, self._observation_high = self.observation_space.low, self.observation_space.high
-        self._error_integral_observed = "error_integral" in config.observation_extras
-        self._previous_action_observed = "previous_action" in config.observation_extras
-        self._velocity_observed = config.reward_weights["velocity"] != 0.0
         self._plant = BulletPlant(control_dt=config.control_dt, substeps=config.substeps)
         # The human GUI opens with the env; an rgb_array scene at the first frame.
         self._scene: Scene | None = Scene(gui=True, ghost=config.render_ghost) if render_mode == "human" else None
@@ -218,17 +215,9 @@ class PumaTrackingEnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray], EzPickle):
         self._inner_loop: InnerLoop | None = None
         self._episode: Episode | None = None
         self._tables: EpisodeTables = EMPTY_TABLES
-        self._step = 0
         self._done = True
-        self._payload_events: list[tuple[int, float, float]] = []
-        self._next_event = -1
-        # What the last control period measured (see _measure).
-        self._state_true = self._measurement = np.zeros(2 * N_JOINTS)
-        self._q_true = self._qd_true = self._y = self._q_meas = self._qd_meas = np.zeros(N_JOINTS)
-        # Running sums of the episode.
-        self._error_integral = np.zeros(N_JOINTS)
-        self._previous_action = np.zeros(N_JOINTS)
-        self._returns = dict.fromkeys(REWARD_TERMS, 0.0)
+        # The episode's state and its control period (one arm of puma_envs.period).
+        self._arms = Arms(config, self.actuator, self._plant)
 
     @property
     def scenario(self) -> Scenario:
@@ -238,7 +227,12 @@ class PumaTrackingEnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray], EzPickle):
     @property
     def time(self) -> float:
         """Simulated time since reset (s): control periods done times ``control_dt``."""
-        return self._step * self.control_dt
+        return self._arms.k * self.control_dt
+
+    @property
+    def periods_done(self) -> int:
+        """Control periods since reset."""
+        return int(self._arms.k)
 
     @property
     def episode(self) -> Episode | None:
@@ -320,15 +314,9 @@ class PumaTrackingEnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray], EzPickle):
             self._nominal = RigidBodyModel(episode.nominal)
         self._episode = episode
         tables = self._tables = lay_out(episode, self.config)
-        self._payload_events = list(tables.payload_events)
-        self._next_event = self._payload_events[0][0] if self._payload_events else -1
-        self._step = 0
         self._done = False
-        self._error_integral = np.zeros(N_JOINTS)
-        self._previous_action = np.zeros(N_JOINTS)
-        self._returns = dict.fromkeys(REWARD_TERMS, 0.0)
         self._plant.reset(episode.q0, episode.qd0)
-        self._measure()
+        self._arms.adopt(0, tables, self._nominal, self._plant.state_vector())
         summary = episode.summary()
         info = {
             "scenario": scenario.name,
@@ -336,12 +324,21 @@ class PumaTrackingEnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray], EzPickle):
             "episode_digest": summary["digest"],
             "schedule": summary,
         }
-        obs = self._observation()
+        obs = self._arms.observe()
         if self._inner_loop is not None:
             self._inner_loop.reset(obs)
         if self.render_mode == "human":
             self.render()
         return obs, info
+
+    def place(self, q: np.ndarray, qd: np.ndarray) -> None:
+        """Put the arm at joint angles q (rad) and speeds qd (rad/s), shape (6,), mid-episode, and measure it there.
+
+        For tests and diagnostics (a state a policy could not reach, such as one beyond the divergence
+        bounds); the episode, its period and its schedules go on from where they are.
+        """
+        self._plant.reset(q, qd)
+        self._arms.place(self._plant.state_vector())
 
     @property
     def tables(self) -> EpisodeTables:
@@ -351,39 +348,12 @@ class PumaTrackingEnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray], EzPickle):
     @property
     def measurement(self) -> np.ndarray:
         """The last measured (q, qd), shape (12,): the true state plus output offset and sensor noise."""
-        return self._measurement
+        return self._arms.measurement
 
     @property
     def inner_loop(self) -> InnerLoop | None:
         """The law run every control period (:meth:`set_inner_loop`), or None."""
         return self._inner_loop
-
-    def _apply_payload_events(self) -> None:
-        """The plant picks up the payloads due before this control interval."""
-        due, self._next_event = due_payloads(self._payload_events, self._step)
-        for mass, offset in due:
-            self._plant.pick_up(mass, offset)
-
-    def _measure(self) -> None:
-        """Read the plant; form the controlled output y and the measurement."""
-        k, tables = self._step, self._tables
-        self._state_true = self._plant.state_vector()
-        self._q_true, self._qd_true = self._plant.joint_state()
-        self._y = stages.offset_at(self._q_true, tables.output_offset, k, tables.has_output)
-        self._measurement = stages.offset_at(
-            self._state_true, tables.measurement_offset, k, tables.has_measurement_offset
-        )
-        self._q_meas = self._measurement[:N_JOINTS]
-        self._qd_meas = self._measurement[N_JOINTS:]
-
-    def _observation(self) -> np.ndarray:
-        return stages.observation(
-            self.config,
-            self._measurement,
-            self._tables.ref_rows[self._step],
-            self._error_integral,
-            self._previous_action,
-        )
 
     # -- the step -------------------------------------------------------------------------
     def step(self, action: np.ndarray) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
@@ -422,132 +392,42 @@ class PumaTrackingEnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray], EzPickle):
         if self._done:
             raise RuntimeError("the episode is over (or never started): call reset() first")
         action = _checked_action(action)
-        terms = dict.fromkeys(REWARD_TERMS, 0.0)
-        config = self.config
-        repeat = config.action_repeat
-        trace: dict[str, list[Any]] | None = {k: [] for k in stages.PERIOD_KEYS} if repeat > 1 else None
-        # Without an inner loop the command is the action for every period: clipped once.
-        actuator, nominal = self.actuator, self._nominal
-        held = clip(actuator, action) if self._inner_loop is None else None
-        n_steps, integrate = self._tables.n_steps, self._error_integral_observed
-        for _ in range(repeat):
-            if held is None:
-                actuation = self._inner_actuation(action)
-            else:
-                actuation = drive(actuator, held, self._q_meas, self._qd_meas, nominal)
-            disturbance = self._simulate(actuation.torque)
-            error = self._y - self._tables.ref_q[self._step]
-            diverged = not stages.healthy(config, self._state_true, error)
-            self._charge(terms, actuation.torque, diverged, error)
-            if trace is not None:
-                self._record(trace, actuation, disturbance, error)
-            if diverged:
-                break
-            if integrate:
-                self._integrate_error()
-            if self._step >= n_steps:
-                break  # an episode that ends inside a policy period makes its last step shorter
-        self._remember(action)
-        truncated = self._step >= n_steps and not diverged
-        self._done = diverged or truncated
-        info = self._step_info(actuation, disturbance, error, terms, trace)
-        reward = stages.total_reward(terms["tracking"], terms["velocity"], terms["effort"], terms["divergence"])
+        arms, loop = self._arms, self._inner_loop
+        held = arms.hold(action, command=None if loop is None else lambda a: loop.command(arms.observe(), a))
+        self._done = held.diverged or held.truncated
+        info = self._step_info(held)
         if self.render_mode == "human":
             self.render()  # Gymnasium's convention: the window follows every step
-        if diverged:
-            info["termination_reason"] = self._divergence_reason()
-            return self._safe_observation(), reward, True, False, info
-        return self._observation(), reward, False, truncated, info
+        if held.diverged:
+            info["termination_reason"] = divergence_reason(arms.state, info["error"], self.config.terminate_error)
+            return arms.observe(diverged=True), held.reward, True, False, info
+        return arms.observe(), held.reward, False, held.truncated, info
 
-    def _inner_actuation(self, action: np.ndarray) -> Actuation:
-        """This period's actuation under an inner loop: its command from the action, clipped, linearized, saturated."""
-        command = self._inner_loop.command(self._observation(), action)  # type: ignore[union-attr]
-        return drive(self.actuator, clip(self.actuator, command), self._q_meas, self._qd_meas, self._nominal)
-
-    def _simulate(self, tau: np.ndarray) -> np.ndarray:
-        """Add the scheduled input disturbance, pick up payloads, step the plant, measure."""
-        tables = self._tables
-        disturbance = tables.input_torque[self._step]
-        if self._step == self._next_event:
-            self._apply_payload_events()
-        self._plant.step(stages.with_offset(tau, disturbance, tables.has_input))
-        self._step += 1
-        self._measure()
-        return disturbance
-
-    def _charge(self, terms: dict[str, float], tau: np.ndarray, diverged: bool, error: np.ndarray) -> None:
-        """Accumulate one control period's weighted, time-integrated cost terms (``error``: y - q_ref)."""
-        k, tables = self._step, self._tables
-        if diverged:
-            terms["divergence"] -= stages.divergence_cost(self.config, tables.velocity_bound, tables.n_steps - k)
-            return
-        velocity_error = self._qd_true - tables.ref_qd[k] if self._velocity_observed else None
-        tracking, velocity, effort = stages.period_costs(self.config, error, velocity_error, tau, tables.velocity_bound)
-        terms["tracking"] -= tracking
-        if velocity_error is not None:
-            # Skipped at weight 0: 0.0 - 0 * v * dt leaves the term at exactly 0.0 anyway.
-            terms["velocity"] -= velocity
-        terms["effort"] -= effort
-
-    def _integrate_error(self) -> None:
-        """Advance the ``error_integral`` observation block by one period (the step calls it when it is observed)."""
-        q_ref = self._tables.ref_q[self._step]
-        self._error_integral = stages.integrated_error(self.config, self._error_integral, self._q_meas, q_ref)
-
-    def _remember(self, action: np.ndarray) -> None:
-        """Keep the action for the ``previous_action`` block, clipped to the box the observation space promises."""
-        if self._previous_action_observed:
-            # A fresh array: the actuation's own command may be the torque an info holds.
-            self._previous_action = clip(self.actuator, action)[0]
-
-    def _period_info(self, actuation: Actuation, disturbance: np.ndarray, error: np.ndarray) -> dict[str, Any]:
-        """What one control period did, as the info keys report it."""
-        return {
+    def _step_info(self, held: Held) -> dict[str, Any]:
+        """The step's info: the last period, the reward terms (nested and flat), the trace of every period."""
+        periods = held.periods
+        error, true_error, torque, disturbance, clipped, saturated, time, _, _ = periods[-1][1]
+        # stages.PERIOD_KEYS spelled out: a dict display costs a third of dict(zip(...)) on the hot path.
+        info = {
             "error": error,
-            "true_error": self._q_true - self._tables.ref_q[self._step],
-            "torque": actuation.torque,
+            "true_error": true_error,
+            "torque": torque,
             "disturbance_torque": disturbance,
-            "clipped": actuation.clipped,
-            "saturated": actuation.saturated,
-            "time": self._step * self.config.control_dt,
+            "clipped": clipped,
+            "saturated": saturated,
+            "time": time,
         }
-
-    def _record(
-        self, trace: dict[str, list[Any]], actuation: Actuation, disturbance: np.ndarray, error: np.ndarray
-    ) -> None:
-        """Append one period's info to the step's trace."""
-        for key, value in self._period_info(actuation, disturbance, error).items():
-            trace[key].append(value)
-
-    def _step_info(
-        self,
-        actuation: Actuation,
-        disturbance: np.ndarray,
-        error: np.ndarray,
-        terms: dict[str, float],
-        trace: dict[str, list[Any]] | None,
-    ) -> dict[str, Any]:
-        """The step's info: the last period, the reward terms (nested and flat), the trace."""
-        info = self._period_info(actuation, disturbance, error)
+        terms, returns = held.terms, self._arms.returns
         info["reward_terms"] = terms
-        returns = self._returns
         for name, reward_key, return_key in _FLAT_REWARD_KEYS:
-            value = terms[name]
-            returns[name] += value
-            info[reward_key] = value
+            info[reward_key] = terms[name]
             info[return_key] = returns[name]
-        if trace is not None:
-            info["trace"] = {key: np.asarray(values) for key, values in trace.items()}
+        if self.config.action_repeat > 1:
+            info["trace"] = {
+                key: np.asarray([period[index] for _, period in periods])
+                for index, key in enumerate(stages.PERIOD_KEYS)
+            }
         return info
-
-    def _divergence_reason(self) -> str:
-        return divergence_reason(
-            self._state_true, self._y - self._tables.ref_q[self._step], self.config.terminate_error
-        )
-
-    def _safe_observation(self) -> np.ndarray:
-        """The last observation of a diverged episode, made finite and in bounds (NaN -> 0, the rest clipped)."""
-        return stages.safe_observation(self._observation_low, self._observation_high, self._observation())
 
     # -- rendering and teardown ----------------------------------------------------------
     def render(self) -> np.ndarray | None:
@@ -563,7 +443,7 @@ class PumaTrackingEnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray], EzPickle):
         if self._scene is None:
             self._scene = Scene(ghost=self.render_ghost)
         q, _ = self._plant.joint_state()
-        q_ref = self._tables.ref_q[self._step] if self._episode is not None and self.render_ghost else None
+        q_ref = self._tables.ref_q[self._arms.k] if self._episode is not None and self.render_ghost else None
         self._scene.pose(q, q_ref)
         return self._scene.rgb() if self.render_mode == "rgb_array" else None
 

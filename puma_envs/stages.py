@@ -22,7 +22,6 @@ import numpy as np
 from puma_envs.config import DIVERGENCE_MARGIN, DIVERGENCE_SPEED, KERNEL_WIDTHS, Q_HIGH, Q_LOW, EnvConfig
 from puma_envs.constants import N_JOINTS
 from puma_envs.numerics import dot, exp, square_dot
-from puma_envs.observation import assemble
 
 PERIOD_KEYS = ("error", "true_error", "torque", "disturbance_torque", "clipped", "saturated", "time")
 """What one control period reports in ``info`` (and, per period, in ``info["trace"]``)."""
@@ -161,19 +160,6 @@ def divergence_cost(config: EnvConfig, velocity_bound: Any, periods_left: Any) -
         + w["divergence"]
     )
     return (periods_left + 1.0) * config.control_dt * bound
-
-
-def observation(
-    config: EnvConfig,
-    measurement: np.ndarray,
-    ref_row: np.ndarray,
-    error_integral: np.ndarray,
-    previous_action: np.ndarray,
-) -> np.ndarray:
-    """The observation of one arm or a batch (:func:`puma_envs.observation.assemble` for the config's blocks)."""
-    return assemble(
-        config.observation_extras, len(config.preview_steps), measurement, ref_row, error_integral, previous_action
-    )
 
 
 def safe_observation(low: np.ndarray, high: np.ndarray, obs: np.ndarray) -> np.ndarray:

@@ -38,6 +38,9 @@ class EpisodeTables:
         has_measurement_offset: Whether any measurement offset is non-zero.
         payload_events: (period, mass kg, offset m) of each pickup, sorted by period.
         velocity_bound: Largest velocity cost of a period that has not diverged (rad/s).
+        period_rows: Everything a control period reads, one gather: row k holds ``ref_rows[k]``, the input
+            torque of period k - 1 (zeros in row 0), ``output_offset[k]`` and ``measurement_offset[k]``,
+            laid out by :func:`row_layout`; (n_steps + 1, width + 24).
     """
 
     n_steps: int
@@ -53,6 +56,44 @@ class EpisodeTables:
     has_measurement_offset: bool
     payload_events: tuple[tuple[int, float, float], ...]
     velocity_bound: float
+    period_rows: np.ndarray
+
+
+@dataclass(frozen=True)
+class RowLayout:
+    """Where each table sits in a row of ``EpisodeTables.period_rows``."""
+
+    reference: slice
+    input: slice
+    output: slice
+    measurement: slice
+
+    @property
+    def width(self) -> int:
+        """Entries per row."""
+        return self.measurement.stop
+
+
+def row_layout(reference_width: int) -> RowLayout:
+    """The layout of ``period_rows`` after a reference row of ``reference_width`` entries."""
+    w = reference_width
+    return RowLayout(
+        slice(0, w),
+        slice(w, w + N_JOINTS),
+        slice(w + N_JOINTS, w + 2 * N_JOINTS),
+        slice(w + 2 * N_JOINTS, w + 4 * N_JOINTS),
+    )
+
+
+def _period_rows(ref_rows: np.ndarray, input_torque: np.ndarray, output: np.ndarray, offset: np.ndarray) -> np.ndarray:
+    length, layout = ref_rows.shape[0], row_layout(ref_rows.shape[1])
+    rows = np.zeros((length, layout.width))
+    rows[:, layout.reference] = ref_rows
+    rows[1:, layout.input] = input_torque[: length - 1]
+    rows[:, layout.output] = output[:length]
+    rows[:, layout.measurement] = offset[:length]
+    rows.flags.writeable = False
+    return rows
 
 
 def lay_out(episode: Episode, config: EnvConfig) -> EpisodeTables:
@@ -68,17 +109,18 @@ def lay_out(episode: Episode, config: EnvConfig) -> EpisodeTables:
     schedule = episode.schedule
     # The measurement of (q, qd): output offset and noise on q, noise on qd.
     measurement = np.hstack([schedule.output_offset + schedule.position_noise, schedule.velocity_noise])
+    ref_rows = reference_row(
+        {
+            "q_ref": q[steps],
+            "qd_ref": qd[steps],
+            "qdd_ref": qdd[steps],
+            "preview": ref_preview,
+            "time": t[steps, None],
+        }
+    )
     tables = EpisodeTables(
         n_steps=n_steps,
-        ref_rows=reference_row(
-            {
-                "q_ref": q[steps],
-                "qd_ref": qd[steps],
-                "qdd_ref": qdd[steps],
-                "preview": ref_preview,
-                "time": t[steps, None],
-            }
-        ),
+        ref_rows=ref_rows,
         ref_q=q[steps],
         ref_qd=qd[steps],
         ref_preview=ref_preview,
@@ -90,6 +132,7 @@ def lay_out(episode: Episode, config: EnvConfig) -> EpisodeTables:
         has_measurement_offset=bool(np.any(measurement)),
         payload_events=tuple(schedule.payload_events),
         velocity_bound=norm(DIVERGENCE_SPEED + np.max(np.abs(qd[steps]), axis=0)),
+        period_rows=_period_rows(ref_rows, schedule.input_torque, schedule.output_offset, measurement),
     )
     for array in (tables.ref_rows, tables.ref_q, tables.ref_qd, tables.ref_preview, measurement):
         array.flags.writeable = False
@@ -110,5 +153,6 @@ EMPTY_TABLES = EpisodeTables(
     has_measurement_offset=False,
     payload_events=(),
     velocity_bound=0.0,
+    period_rows=np.zeros((1, 4 * N_JOINTS)),
 )
 """The tables of an env that has not been reset."""

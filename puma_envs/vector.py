@@ -24,22 +24,19 @@ from gymnasium.utils import EzPickle
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from puma_envs import stages
-from puma_envs.actuation import actuate, clip
 from puma_envs.config import REWARD_TERMS, ConfiguredEnv
 from puma_envs.constants import N_JOINTS
 from puma_envs.env import PumaTrackingEnv, real_array
+from puma_envs.period import Arms, Held, Period
 from puma_envs.plant import PlantBatch
 from puma_envs.render import Scene
-from puma_envs.stages import PERIOD_KEYS, divergence_reason, due_payloads
+from puma_envs.stages import PERIOD_KEYS, divergence_reason
 
 VECTOR_RENDER_MODES = (None, "rgb_array")
 """Render modes of the vector env (a GUI window per arm is not offered)."""
 
 MAX_NUM_ENVS = 1024
 """Most arms one vector env runs (each holds a PyBullet client)."""
-
-_TRACKING, _VELOCITY, _EFFORT, _DIVERGENCE = range(len(REWARD_TERMS))
 
 
 class PumaTrackingVectorEnv(ConfiguredEnv, VectorEnv, EzPickle):
@@ -111,39 +108,12 @@ class PumaTrackingVectorEnv(ConfiguredEnv, VectorEnv, EzPickle):
         self.single_observation_space = first.observation_space
         self.action_space = batch_space(self.single_action_space, n)
         self.observation_space = batch_space(self.single_observation_space, n)
-        self._actuator = first.actuator
-        self._integrate = "error_integral" in config.observation_extras
-        self._remember_action = "previous_action" in config.observation_extras
-        self._velocity_charged = config.reward_weights["velocity"] != 0.0
-        box = config.observation_space()
-        self._obs_low, self._obs_high = box.low, box.high
         self._plants = PlantBatch([env.plant for env in self.envs])
+        # The batch's episode state, row i for arm i, and its control period (puma_envs.period).
+        self._arms = Arms(config, first.actuator, self._plants)
         self._scenes: list[Scene | None] = [None] * n
         self._arange = np.arange(n)
-        # The batch's episode state, row i for arm i; the tables are laid out by _adopt_episode.
-        self._k = np.zeros(n, dtype=np.int64)
-        self._n_steps = np.zeros(n, dtype=np.int64)
-        self._velocity_bound = np.zeros(n)
-        self._has_input = np.zeros(n, dtype=bool)
-        self._has_output = np.zeros(n, dtype=bool)
-        self._has_measurement_offset = np.zeros(n, dtype=bool)
-        # One wide table per arm, row k holding everything period k reads after its step:
-        # the reference row of the observation, then the input torque of period k-1 (so
-        # one gather serves a whole period), the output offset and the measurement offset.
-        self._ref_width = config.obs_slices["time"].stop - 2 * N_JOINTS
-        self._input_at = slice(self._ref_width, self._ref_width + N_JOINTS)
-        self._output_at = slice(self._ref_width + N_JOINTS, self._ref_width + 2 * N_JOINTS)
-        self._offset_at = slice(self._ref_width + 2 * N_JOINTS, self._ref_width + 4 * N_JOINTS)
-        self._table = np.zeros((n, 1, self._offset_at.stop))
-        self._events: list[list[tuple[int, float, float]]] = [[] for _ in range(n)]
-        self._next_event = np.full(n, -1, dtype=np.int64)
-        self._nominal = [env.nominal_model for env in self.envs]
-        self._state = np.zeros((n, 2 * N_JOINTS))
-        self._measurement = np.zeros((n, 2 * N_JOINTS))
-        self._error_integral = np.zeros((n, N_JOINTS))
-        self._previous_action = np.zeros((n, N_JOINTS))
-        self._returns = np.zeros((n, len(REWARD_TERMS)))
-        self._observation_rows = np.zeros((n, self._obs_low.shape[0]))
+        self._observation_rows = np.zeros((n, self.single_observation_space.shape[0]))
         self._every_arm = np.ones(n, dtype=bool)  # copied into every info key's mask
         self._autoreset = np.zeros(n, dtype=bool)
         self._started = False
@@ -204,39 +174,9 @@ class PumaTrackingVectorEnv(ConfiguredEnv, VectorEnv, EzPickle):
             )
         obs, info = env.reset(seed=seed, options=options or None)
         self._plants.refresh(arm)
-        self._adopt_episode(arm, env)
+        self._arms.adopt(arm, env.tables, env.nominal_model, env.plant.state_vector())
         self._observation_rows[arm] = obs
         return info
-
-    def _adopt_episode(self, arm: int, env: PumaTrackingEnv) -> None:
-        """Copy the tables ``env.reset`` laid out into row ``arm`` of the batch's tables."""
-        tables = env.tables
-        length = tables.ref_rows.shape[0]  # n_steps + 1: periods 0..n_steps
-        if length > self._table.shape[1]:
-            # The table only ever grows: an episode longer than any before.
-            grown = np.zeros((self.num_envs, length, self._table.shape[2]))
-            grown[:, : self._table.shape[1]] = self._table
-            self._table = grown
-        table = self._table[arm]
-        table[:] = 0.0
-        table[:length, : self._ref_width] = tables.ref_rows
-        table[1:length, self._input_at] = tables.input_torque[: length - 1]
-        table[:length, self._output_at] = tables.output_offset[:length]
-        table[:length, self._offset_at] = tables.measurement_offset[:length]
-        self._k[arm] = 0
-        self._n_steps[arm] = tables.n_steps
-        self._velocity_bound[arm] = tables.velocity_bound
-        self._has_input[arm] = tables.has_input
-        self._has_output[arm] = tables.has_output
-        self._has_measurement_offset[arm] = tables.has_measurement_offset
-        self._events[arm] = list(tables.payload_events)
-        self._next_event[arm] = self._events[arm][0][0] if self._events[arm] else -1
-        self._nominal[arm] = env.nominal_model
-        self._state[arm] = env.plant.state_vector()
-        self._measurement[arm] = env.measurement
-        self._error_integral[arm] = 0.0
-        self._previous_action[arm] = 0.0
-        self._returns[arm] = 0.0
 
     # -- the step ---------------------------------------------------------------------------
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
@@ -301,172 +241,14 @@ class PumaTrackingVectorEnv(ConfiguredEnv, VectorEnv, EzPickle):
         """
         every = arms.size == self.num_envs
         select: slice | np.ndarray = slice(None) if every else arms
-        n = arms.size
-        terms = np.zeros((n, len(REWARD_TERMS)))
-        diverged = np.zeros(n, dtype=bool)
-        trace: dict[str, list[tuple[np.ndarray, np.ndarray]]] | None = None
-        if self.action_repeat == 1:
-            last = self._period(select, arms, actions)
-            self._charge(terms, slice(None), last)
-            self._integrate_error(select, arms, last)
-            diverged = last["diverged"]
-        else:
-            # Arms end at different periods: each period runs the arms still going.
-            last, trace = {}, {key: [] for key in PERIOD_KEYS}
-            rows = np.arange(n)
-            for _ in range(self.action_repeat):
-                going = arms[rows]
-                period = self._period(slice(None) if rows.size == self.num_envs else going, going, actions[rows])
-                self._charge(terms, rows, period)
-                self._integrate_error(going, going, period)
-                diverged[rows] = period["diverged"]
-                for key in PERIOD_KEYS:
-                    trace[key].append((rows, period[key]))
-                    if key not in last:
-                        last[key] = np.zeros((n, *period[key].shape[1:]), dtype=period[key].dtype)
-                    last[key][rows] = period[key]
-                # An episode that ends inside a policy period makes its last step shorter.
-                running = ~period["diverged"] & (period["k"] < self._n_steps[going])
-                if not running.any():
-                    break
-                rows = rows[running]
-        if self._remember_action:
-            self._previous_action[select] = clip(self._actuator, actions)[0]
-        k = self._k[select]
-        self._returns[select] += terms
-        rewards[select] = stages.total_reward(
-            terms[:, _TRACKING], terms[:, _VELOCITY], terms[:, _EFFORT], terms[:, _DIVERGENCE]
-        )
-        terminated[select] = diverged
-        truncated[select] = (k >= self._n_steps[select]) & ~diverged
-        # One period: its gathered rows are the observation's; otherwise arms stopped at different periods.
-        rows = last["row"][:, : self._ref_width] if trace is None else self._table[arms, k, : self._ref_width]
-        obs = self._observe(select, rows, diverged)
-        self._observation_rows[select] = obs
-        return self._step_infos(arms, every, last, terms, trace, diverged)
+        held = self._arms.hold(actions, arms)
+        rewards[select] = held.reward
+        terminated[select] = held.diverged
+        truncated[select] = held.truncated
+        self._observation_rows[select] = self._arms.observe(select, held.diverged)
+        return self._step_infos(arms, every, held)
 
-    def _period(self, select: slice | np.ndarray, arms: np.ndarray, actions: np.ndarray) -> dict[str, Any]:
-        """One control period of ``arms``: actuate -> disturb -> simulate -> measure.
-
-        ``select`` indexes the batch's arrays for these arms (a slice when they are all the arms).
-        """
-        k = self._k[select]
-        measurement = self._measurement[select]
-        actuation = actuate(
-            self._actuator,
-            actions,
-            measurement[:, :N_JOINTS],
-            measurement[:, N_JOINTS:],
-            [self._nominal[arm] for arm in arms] if self._actuator.linearize else (),
-        )
-        tau = actuation.torque
-        # Everything this period reads from the episode tables, in one gather.
-        row = self._table[arms, k + 1]
-        disturbance = row[:, self._input_at]
-        applied = stages.with_offset(tau, disturbance, self._has_input[select])
-        state = self._state[select]
-        due = np.flatnonzero(k == self._next_event[select])  # -1: no event left, never a period
-        if due.size:
-            state = state.copy()
-            for r in due:
-                state[r] = self._pick_up(int(arms[r]), state[r])
-        state = self._plants.step(arms, state, applied)
-        k = k + 1
-        self._k[select] = k
-        self._state[select] = state
-        q = state[:, :N_JOINTS]
-        y = stages.with_offset(q, row[:, self._output_at], self._has_output[select])
-        measurement = stages.with_offset(state, row[:, self._offset_at], self._has_measurement_offset[select])
-        self._measurement[select] = measurement
-        ref_q = row[:, :N_JOINTS]
-        error = y - ref_q
-        within = stages.healthy(self.config, state, error)
-        any_diverged = not within.all()
-        return {
-            "error": error,
-            "true_error": q - ref_q,
-            "torque": tau,
-            "disturbance_torque": disturbance,
-            "clipped": actuation.clipped,
-            "saturated": actuation.saturated,
-            "time": k * self.config.control_dt,
-            "diverged": ~within,
-            "any_diverged": any_diverged,
-            "k": k,
-            "row": row,
-            "state": state,
-            "measurement": measurement,
-            "select": select,
-            "arms": arms,
-        }
-
-    def _pick_up(self, arm: int, state: np.ndarray) -> np.ndarray:
-        """Arm ``arm`` picks up the payloads due now; returns its true state after the reload."""
-        due, self._next_event[arm] = due_payloads(self._events[arm], int(self._k[arm]))
-        for mass, offset in due:
-            state = self._plants.pick_up(arm, state, mass, offset)
-        return state
-
-    def _charge(self, terms: np.ndarray, rows: slice | np.ndarray, period: dict[str, Any]) -> None:
-        """Add one period's costs (:mod:`puma_envs.stages`, as the single env does) to ``terms[rows]``."""
-        diverged, any_diverged = period["diverged"], period["any_diverged"]
-        select = period["select"]
-        velocity_bound = self._velocity_bound[select]
-        velocity_error = (
-            period["state"][:, N_JOINTS:] - period["row"][:, N_JOINTS : 2 * N_JOINTS]
-            if self._velocity_charged
-            else None
-        )
-        tracking, velocity, effort = stages.period_costs(
-            self.config, period["error"], velocity_error, period["torque"], velocity_bound
-        )
-        charged = [(_TRACKING, tracking), (_EFFORT, effort)]
-        if velocity_error is not None:
-            charged.insert(1, (_VELOCITY, velocity))
-        for term, cost in charged:
-            # A diverged period charges only the divergence term (x - 0.0 is x, bit for bit).
-            terms[rows, term] -= np.where(diverged, 0.0, cost) if any_diverged else cost
-        if any_diverged:
-            hit = np.flatnonzero(diverged)
-            arms, k = period["arms"][hit], period["k"][hit]
-            left = (self._n_steps[arms] - k).astype(np.float64)
-            rows_hit = hit if isinstance(rows, slice) else rows[hit]
-            terms[rows_hit, _DIVERGENCE] -= stages.divergence_cost(self.config, self._velocity_bound[arms], left)
-
-    def _integrate_error(self, select: slice | np.ndarray, arms: np.ndarray, period: dict[str, Any]) -> None:
-        """Advance the ``error_integral`` block of the arms that did not diverge (when it is observed)."""
-        if not self._integrate:
-            return
-        integral = stages.integrated_error(
-            self.config,
-            self._error_integral[select],
-            period["measurement"][:, :N_JOINTS],
-            period["row"][:, :N_JOINTS],
-        )
-        keep = period["diverged"]
-        if period["any_diverged"]:
-            integral[keep] = self._error_integral[select][keep]
-        self._error_integral[select] = integral
-
-    def _observe(self, select: slice | np.ndarray, rows: np.ndarray, diverged: np.ndarray) -> np.ndarray:
-        """Observations of the ``select``ed arms from their reference rows; a diverged arm's finite and in bounds."""
-        obs = stages.observation(
-            self.config, self._measurement[select], rows, self._error_integral[select], self._previous_action[select]
-        )
-        if diverged.any():
-            hit = np.flatnonzero(diverged)
-            obs[hit] = stages.safe_observation(self._obs_low, self._obs_high, obs[hit])
-        return obs
-
-    def _step_infos(
-        self,
-        arms: np.ndarray,
-        every: bool,
-        last: dict[str, Any],
-        terms: np.ndarray,
-        trace: dict[str, list[tuple[np.ndarray, np.ndarray]]] | None,
-        diverged: np.ndarray,
-    ) -> dict[str, Any]:
+    def _step_infos(self, arms: np.ndarray, every: bool, held: Held) -> dict[str, Any]:
         """The step's infos in ``SyncVectorEnv``'s layout (zeros and a False mask for arms not stepped).
 
         Every key gets a mask array of its own, as ``SyncVectorEnv`` gives: code that merges infos writes to them.
@@ -486,11 +268,11 @@ class PumaTrackingVectorEnv(ConfiguredEnv, VectorEnv, EzPickle):
             return out
 
         infos: dict[str, Any] = {}
-        for key in PERIOD_KEYS:
-            infos[key] = spread(last[key])
+        for key, values in _last_period(held.periods, arms.size).items():
+            infos[key] = spread(values)
             infos[f"_{key}"] = mask.copy()
-        rewards = spread(terms)
-        returns = spread(self._returns[arms])
+        rewards = spread(held.terms)
+        returns = spread(self._arms.returns[arms])
         nested: dict[str, Any] = {}
         for index, name in enumerate(REWARD_TERMS):
             nested[name] = infos[f"reward_{name}"] = rewards[:, index]
@@ -500,28 +282,31 @@ class PumaTrackingVectorEnv(ConfiguredEnv, VectorEnv, EzPickle):
             infos[f"_return_{name}"] = mask.copy()
         infos["reward_terms"] = nested
         infos["_reward_terms"] = mask.copy()
-        if trace is not None:
-            infos["trace"] = self._trace_infos(arms, trace, mask)
+        if self.action_repeat > 1:
+            infos["trace"] = self._trace_infos(arms, held.periods, mask)
             infos["_trace"] = mask.copy()
+        diverged = held.diverged
         if diverged.any():
             reasons = np.full(n, None, dtype=object)
             reason_mask = np.zeros(n, dtype=bool)
             for arm in arms[diverged]:
-                reasons[arm] = divergence_reason(self._state[arm], infos["error"][arm], self.config.terminate_error)
+                reasons[arm] = divergence_reason(
+                    self._arms.state[arm], infos["error"][arm], self.config.terminate_error
+                )
                 reason_mask[arm] = True
             infos["termination_reason"], infos["_termination_reason"] = reasons, reason_mask
         return infos
 
     def _trace_infos(
-        self, arms: np.ndarray, trace: dict[str, list[tuple[np.ndarray, np.ndarray]]], mask: np.ndarray
+        self, arms: np.ndarray, periods: list[tuple[np.ndarray, Period]], mask: np.ndarray
     ) -> dict[str, Any]:
         """``info["trace"]``: per key (N, periods, ...), zero past an arm's last period."""
         out: dict[str, Any] = {}
-        for key, periods in trace.items():
-            sample = periods[0][1]
+        for field, key in enumerate(PERIOD_KEYS):
+            sample = periods[0][1][field]
             table = np.zeros((self.num_envs, len(periods), *sample.shape[1:]), dtype=sample.dtype)
-            for index, (rows, values) in enumerate(periods):
-                table[arms[rows], index] = values
+            for index, (rows, period) in enumerate(periods):
+                table[arms[rows], index] = period[field]
             out[key] = table
             out[f"_{key}"] = mask.copy()
         return out
@@ -536,9 +321,9 @@ class PumaTrackingVectorEnv(ConfiguredEnv, VectorEnv, EzPickle):
             scene = self._scenes[arm]
             if scene is None:
                 scene = self._scenes[arm] = Scene(ghost=self.render_ghost)
-            k = int(self._k[arm])
-            q_ref = self._table[arm, k, :N_JOINTS] if self._started and self.render_ghost else None
-            scene.pose(self._state[arm, :N_JOINTS], q_ref)
+            k = int(self._arms.k[arm])
+            q_ref = self._arms.table[arm, k, :N_JOINTS] if self._started and self.render_ghost else None
+            scene.pose(self._arms.state[arm, :N_JOINTS], q_ref)
             frames.append(scene.rgb())
         return tuple(frames)
 
@@ -550,3 +335,16 @@ class PumaTrackingVectorEnv(ConfiguredEnv, VectorEnv, EzPickle):
             if scene is not None:
                 scene.close()
         self._scenes = [None] * self.num_envs
+
+
+def _last_period(periods: list[tuple[np.ndarray, Period]], n: int) -> dict[str, np.ndarray]:
+    """Each stepped arm's last period, per info key, shape (n, ...): arms stop at different periods."""
+    if len(periods) == 1:
+        return dict(zip(PERIOD_KEYS, periods[0][1], strict=False))
+    last: dict[str, np.ndarray] = {}
+    for rows, period in periods:
+        for key, values in zip(PERIOD_KEYS, period, strict=False):
+            if key not in last:
+                last[key] = np.zeros((n, *values.shape[1:]), dtype=values.dtype)
+            last[key][rows] = values
+    return last

@@ -98,16 +98,16 @@ BUGS: tuple[Bug, ...] = (
     ),
     Bug(
         "linearize with the true state",
-        "puma_envs/env.py",
-        "actuation = drive(actuator, held, self._q_meas, self._qd_meas, nominal)",
-        "actuation = drive(actuator, held, self._q_true, self._qd_true, nominal)",
+        "puma_envs/period.py",
+        "return drive(self.actuator, held, m[:N_JOINTS], m[N_JOINTS:], self.nominal)",
+        "return drive(self.actuator, held, self.state[:N_JOINTS], self.state[N_JOINTS:], self.nominal)",
         "the outer loop sees through sensor noise and offsets",
     ),
     Bug(
         "reward tracks the true angle, not the output",
-        "puma_envs/env.py",
-        "error = self._y - self._tables.ref_q[self._step]",
-        "error = self._q_true - self._tables.ref_q[self._step]",
+        "puma_envs/period.py",
+        "error = y - ref",
+        "error = q - ref",
         "output disturbances stop costing anything",
     ),
     Bug(
@@ -127,15 +127,15 @@ BUGS: tuple[Bug, ...] = (
     Bug(
         "a diverged episode goes on",
         "puma_envs/env.py",
-        "self._done = diverged or truncated",
-        "self._done = truncated",
+        "self._done = held.diverged or held.truncated",
+        "self._done = held.truncated",
         "step() after a divergence keeps simulating instead of asking for reset()",
     ),
     Bug(
         "measurement offset one period late",
-        "puma_envs/env.py",
-        "self._state_true, tables.measurement_offset, k, tables.has_measurement_offset",
-        "self._state_true, tables.measurement_offset, k - 1, tables.has_measurement_offset",
+        "puma_envs/period.py",
+        "measurement = stages.offset_at(state, row, layout.measurement, self.has_measurement_offset)",
+        "measurement = stages.offset_at(state, self.table[k - 1], layout.measurement, self.has_measurement_offset)",
         "sensor noise and output steps start one period late",
     ),
     Bug(
@@ -182,9 +182,9 @@ BUGS: tuple[Bug, ...] = (
     ),
     Bug(
         "error integral of the true angle",
-        "puma_envs/env.py",
-        "self._error_integral = stages.integrated_error(self.config, self._error_integral, self._q_meas, q_ref)",
-        "self._error_integral = stages.integrated_error(self.config, self._error_integral, self._q_true, q_ref)",
+        "puma_envs/period.py",
+        "measured_q = measurement[:N_JOINTS]",
+        "measured_q = self.state[:N_JOINTS]",
         "the error_integral observation leaks the hidden true state",
     ),
     Bug(

@@ -89,8 +89,7 @@ def test_gravity_compensation_holds_a_pose_for_two_seconds() -> None:
     for label, compensate in (("held", True), ("dropped", False)):
         env = make()
         env.reset(seed=0)
-        env.unwrapped.plant.reset(pose, np.zeros(N_JOINTS))
-        env.unwrapped._measure()  # the pose set by hand becomes the measurement
+        env.unwrapped.place(pose, np.zeros(N_JOINTS))  # the pose set by hand becomes the measurement
         model = env.unwrapped.nominal_model
         layout = env.unwrapped.obs_slices
         q = pose

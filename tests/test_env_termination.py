@@ -146,7 +146,7 @@ def test_terminate_error_ends_the_episode_on_the_first_period_beyond_it() -> Non
     assert info["termination_reason"].startswith(f"tracking error {errors[-1]:.4g} rad beyond terminate_error")
     config = base.config
     assert config.tracking_bound == limit
-    left = base.tables.n_steps - base._step
+    left = base.tables.n_steps - base.periods_done
     bound = limit + config.reward_weights["effort"] * config.effort_bound + config.reward_weights["divergence"]
     assert reward == info["reward_terms"]["divergence"]
     assert reward == pytest.approx(-(left + 1) * base.control_dt * bound, rel=1e-12)

@@ -80,11 +80,10 @@ def puma_reference(t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 def _divergence_cost_per_period(env: gym.Env) -> float:
     """The per-period charge of a divergence, read off a forced divergence at the first step."""
     base = env.unwrapped
-    base.plant.reset(np.asarray(JOINT_UPPER) + 4.0, np.zeros(N_JOINTS))
-    base._measure()
+    base.place(np.asarray(JOINT_UPPER) + 4.0, np.zeros(N_JOINTS))
     _, reward, terminated, _, info = env.step(np.zeros(N_JOINTS))
     assert terminated and reward == info["reward_terms"]["divergence"]
-    return -reward / (base.tables.n_steps - base._step + 1) / base.control_dt
+    return -reward / (base.tables.n_steps - base.periods_done + 1) / base.control_dt
 
 
 @pytest.mark.parametrize("torque_limits", ["default", None])
@@ -125,8 +124,7 @@ def _worst_surviving_cost(
     worst, survived = 0.0, 0
     for i in range(300):
         env.reset(seed=i)
-        base.plant.reset(*state(base.tables.ref_q[0]))
-        base._measure()
+        base.place(*state(base.tables.ref_q[0]))
         action = rng.uniform(-1.0, 1.0, N_JOINTS) * env.action_space.high * rng.choice([1e-6, 1e-4, 1e-2, 1.0])
         _, reward, terminated, _, _ = env.step(action)
         if not terminated:
@@ -214,8 +212,7 @@ def test_divergence_penalty_exceeds_the_old_one_rad_bound() -> None:
     charge = _divergence_cost_per_period(env)
     env.reset(seed=0)
     base = env.unwrapped
-    base.plant.reset(np.array([3.0, 0, 0, 0, 0, 0]), np.zeros(N_JOINTS))
-    base._measure()
+    base.place(np.array([3.0, 0, 0, 0, 0, 0]), np.zeros(N_JOINTS))
     _, reward, terminated, _, info = env.step(np.zeros(N_JOINTS))
     assert not terminated
     assert -reward / base.control_dt == pytest.approx(np.linalg.norm(info["error"]))
