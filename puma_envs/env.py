@@ -394,14 +394,15 @@ class PumaTrackingEnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray], EzPickle):
         action = _checked_action(action)
         arms, loop = self._arms, self._inner_loop
         held = arms.hold(action, command=None if loop is None else lambda a: loop.command(arms.observe(), a))
-        self._done = held.diverged or held.truncated
+        _, reward, _, diverged, truncated = held
+        self._done = diverged or truncated
         info = self._step_info(held)
         if self.render_mode == "human":
             self.render()  # Gymnasium's convention: the window follows every step
-        if held.diverged:
+        if diverged:
             info["termination_reason"] = divergence_reason(arms.state, info["error"], self.config.terminate_error)
-            return arms.observe(diverged=True), held.reward, True, False, info
-        return arms.observe(), held.reward, False, held.truncated, info
+            return arms.observe(diverged=True), reward, True, False, info
+        return arms.observe(), reward, False, truncated, info
 
     def _step_info(self, held: Held) -> dict[str, Any]:
         """The step's info: the last period, the reward terms (nested and flat), the trace of every period."""

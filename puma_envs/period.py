@@ -34,7 +34,9 @@ from puma_envs.stages import due_payloads
 from puma_envs.tables import EpisodeTables, row_layout
 
 TRACKING, VELOCITY, EFFORT, DIVERGENCE = range(len(REWARD_TERMS))
-"""Indices of :data:`~puma_envs.config.REWARD_TERMS` in a step's terms."""
+"""Indices of :data:`~puma_envs.config.REWARD_TERMS` in a batch's terms."""
+
+_N_TERMS = len(REWARD_TERMS)
 
 
 class Period(NamedTuple):
@@ -89,7 +91,7 @@ class Rows(NamedTuple):
 def _rows(arms: np.ndarray, stepping: np.ndarray | slice, n: int) -> Rows:
     """The :class:`Rows` of ``arms[stepping]``; slices (views, not gathers) where they are every row or arm."""
     going = arms if isinstance(stepping, slice) else arms[stepping]
-    return Rows(stepping, going, slice(None) if going.size == n else going)
+    return _new(Rows, (stepping, going, slice(None) if going.size == n else going))
 
 
 class Arms:
@@ -111,6 +113,7 @@ class Arms:
         self._remember = "previous_action" in config.observation_extras
         self._velocity_charged = config.reward_weights["velocity"] != 0.0
         self._extras, self._n_preview = config.observation_extras, len(config.preview_steps)
+        self._every = np.arange(n)
         box = config.observation_space()
         self._box = (box.low, box.high)
         if self.one:
@@ -139,7 +142,7 @@ class Arms:
             self.measurement = np.zeros((n, 2 * N_JOINTS))
             self.error_integral = np.zeros((n, N_JOINTS))
             self.previous_action = np.zeros((n, N_JOINTS))
-            self.returns = np.zeros((n, len(REWARD_TERMS)))
+            self.returns = np.zeros((n, _N_TERMS))
 
     # -- episodes -----------------------------------------------------------------------
     def adopt(self, arm: int, tables: EpisodeTables, nominal: RigidBodyModel, state: np.ndarray) -> None:
@@ -180,7 +183,7 @@ class Arms:
         """One arm only: take the true state (12,) its plant was put in by hand, and measure it."""
         self.state = state
         row = self.table[self.k]
-        self.measurement = stages.offset_at(state, row, self.layout.measurement, self.has_measurement_offset)
+        self.measurement = stages.with_offset(state, row[self.layout.measurement], self.has_measurement_offset)
 
     def observe(self, select: Any = None, diverged: Any = False) -> np.ndarray:
         """The observation of the arm, or of the batch's ``select``ed arms; a diverged one's finite and in bounds."""
@@ -189,7 +192,7 @@ class Arms:
             ref = self.table[self.k, :width]
             obs = assemble(extras, n_preview, self.measurement, ref, self.error_integral, self.previous_action)
             return stages.safe_observation(*self._box, obs) if diverged else obs
-        ref = self.table[np.arange(self.n)[select], self.k[select], :width]
+        ref = self.table[self._every[select], self.k[select], :width]
         obs = assemble(
             extras, n_preview, self.measurement[select], ref, self.error_integral[select], self.previous_action[select]
         )
@@ -223,11 +226,13 @@ class Arms:
             terms: Any = dict.fromkeys(REWARD_TERMS, 0.0)
             diverged: Any = False
         else:
-            rows = _rows(arms, slice(None), self.n)  # type: ignore[arg-type]
-            terms = np.zeros((arms.size, len(REWARD_TERMS)))  # type: ignore[union-attr]
+            rows = _new(Rows, (slice(None), arms, slice(None) if arms.size == self.n else arms))  # type: ignore[union-attr]
+            terms = np.zeros((arms.size, _N_TERMS))  # type: ignore[union-attr]
             diverged = np.zeros(arms.size, dtype=bool)  # type: ignore[union-attr]
+            every_row = self._every if arms.size == self.n else np.arange(arms.size)  # type: ignore[union-attr]
         periods: list[tuple[Any, Period]] = []
-        for _ in range(self.config.action_repeat):
+        last = self.config.action_repeat - 1
+        for index in range(last + 1):
             # An inner loop commands every period anew; a bare action is held as clipped.
             actuation = (
                 self._commanded(command(action))  # type: ignore[misc]
@@ -242,10 +247,12 @@ class Arms:
                 if diverged or period.k >= self.n_steps:
                     break
                 continue
-            stepping = np.arange(arms.size)[rows.stepping]  # type: ignore[union-attr]
+            stepping = every_row if isinstance(rows.stepping, slice) else rows.stepping  # type: ignore[union-attr]
             periods.append((stepping, period))
             diverged[stepping] = period.diverged
-            running = ~period.diverged & (period.k < self.n_steps[rows.going])
+            if index == last:
+                break
+            running = ~period.diverged & (period.k < self.n_steps[rows.going])  # type: ignore[union-attr]
             if not running.any():
                 break
             if not running.all():
@@ -276,17 +283,16 @@ class Arms:
             k = self.k
             row = self.table[k + 1]  # everything this period reads from the tables, in one row
             disturbance = row[layout.input]
-            applied = stages.with_offset(tau, disturbance, self.has_input)
+            # stages.with_offset on one arm's Python bools, inline: the hot path's calls cost more than its adds.
+            applied = tau + disturbance if self.has_input else tau
             if k == self.next_event:
                 self._pick_up(None, None)
-            plant: Any = self.plant  # the one arm's plant keeps its own state
-            plant.step(applied)
-            state = plant.state_vector()
+            state = self.plant.step(applied)  # type: ignore[call-arg]
             k += 1
             self.k = k
             q, ref = state[:N_JOINTS], row[:N_JOINTS]
-            y = stages.offset_at(q, row, layout.output, self.has_output)
-            measurement = stages.offset_at(state, row, layout.measurement, self.has_measurement_offset)
+            y = q + row[layout.output] if self.has_output else q
+            measurement = state + row[layout.measurement] if self.has_measurement_offset else state
             self.state, self.measurement = state, measurement
         else:
             going, select = rows.going, rows.select
@@ -310,11 +316,15 @@ class Arms:
             self.measurement[select] = measurement
         error = y - ref
         within = stages.healthy(config, state, error)
-        diverged = (not within) if rows is None else ~within
+        if rows is None:
+            diverged = any_diverged = not within
+        else:
+            diverged = ~within
+            any_diverged = not within.all()
         velocity_error = state[..., N_JOINTS:] - row[..., N_JOINTS : 2 * N_JOINTS] if self._velocity_charged else None
-        self._charge(terms, rows, diverged, k, error, velocity_error, tau)
+        self._charge(terms, rows, diverged, any_diverged, k, error, velocity_error, tau)
         if self._integrate:
-            self._integrated(rows, diverged, measurement, ref)
+            self._integrated(rows, diverged, any_diverged, measurement, ref)
         return _new(
             Period,
             (
@@ -348,6 +358,7 @@ class Arms:
         terms: Any,
         rows: Rows | None,
         diverged: Any,
+        any_diverged: bool,
         k: Any,
         error: np.ndarray,
         velocity_error: np.ndarray | None,
@@ -372,7 +383,6 @@ class Arms:
         charged = [(TRACKING, tracking), (EFFORT, effort)]
         if velocity_error is not None:
             charged.insert(1, (VELOCITY, velocity))
-        any_diverged = bool(diverged.any())
         for term, cost in charged:
             # A diverged period charges only the divergence term (x - 0.0 is x, bit for bit).
             terms[stepping, term] -= np.where(diverged, 0.0, cost) if any_diverged else cost
@@ -382,7 +392,9 @@ class Arms:
             rows_hit = hit if isinstance(stepping, slice) else stepping[hit]
             terms[rows_hit, DIVERGENCE] -= stages.divergence_cost(config, bound[hit], left)
 
-    def _integrated(self, rows: Rows | None, diverged: Any, measurement: np.ndarray, ref: np.ndarray) -> None:
+    def _integrated(
+        self, rows: Rows | None, diverged: Any, any_diverged: bool, measurement: np.ndarray, ref: np.ndarray
+    ) -> None:
         """Advance the ``error_integral`` block of the arms that did not diverge."""
         if rows is None:
             if not diverged:
@@ -392,7 +404,7 @@ class Arms:
         select = rows.select
         before = self.error_integral[select]
         integral = stages.integrated_error(self.config, before, measurement[:, :N_JOINTS], ref)
-        if diverged.any():
+        if any_diverged:
             integral[diverged] = before[diverged]
         self.error_integral[select] = integral
 
@@ -404,8 +416,10 @@ class Arms:
                 # A fresh array: the actuation's own command may be the torque an info holds.
                 self.previous_action = remembered
             returns = self.returns
-            for name, term in terms.items():
-                returns[name] += term
+            returns["tracking"] += terms["tracking"]
+            returns["velocity"] += terms["velocity"]
+            returns["effort"] += terms["effort"]
+            returns["divergence"] += terms["divergence"]
             reward = stages.total_reward(terms["tracking"], terms["velocity"], terms["effort"], terms["divergence"])
             return _new(Held, (terms, reward, periods, diverged, self.k >= self.n_steps and not diverged))
         select = slice(None) if arms.size == self.n else arms

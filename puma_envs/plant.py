@@ -147,12 +147,13 @@ class BulletPlant:
         self._read_state()
 
     # -- the hot path ----------------------------------------------------------------
-    def step(self, tau: np.ndarray) -> None:
-        """Apply joint torques tau (N m, shape (6,)) for one control period."""
+    def step(self, tau: np.ndarray) -> np.ndarray:
+        """Apply joint torques tau (N m, shape (6,)) for one control period; returns :meth:`state_vector` after it."""
         for _ in range(self.substeps):
             self._set_torques(forces=self._rigid_torque(self._q, self._qd, tau))
             self._step_simulation()
             self._read_state()
+        return self._state
 
     def _rigid_torque(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> list[float]:
         """What PyBullet's rigid links must receive at (q, qd) for the full arm's acceleration (see the module doc)."""

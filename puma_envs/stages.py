@@ -45,14 +45,6 @@ def with_offset(values: np.ndarray, offsets: np.ndarray, has: Any) -> np.ndarray
     return values
 
 
-def offset_at(values: np.ndarray, table: np.ndarray, k: int, has: bool) -> np.ndarray:
-    """One arm's :func:`with_offset` at period ``k``: ``table``'s row is read only when the episode has that offset.
-
-    On the single env's hot path, where slicing a row it does not need costs more than the test.
-    """
-    return with_offset(values, table[k], True) if has else values
-
-
 def within_bounds(config: EnvConfig, state: np.ndarray) -> Any:
     """Not diverged: angles within the limits' margin and speeds within the bound; NaN compares False.
 

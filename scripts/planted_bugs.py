@@ -127,15 +127,15 @@ BUGS: tuple[Bug, ...] = (
     Bug(
         "a diverged episode goes on",
         "puma_envs/env.py",
-        "self._done = held.diverged or held.truncated",
-        "self._done = held.truncated",
+        "self._done = diverged or truncated",
+        "self._done = truncated",
         "step() after a divergence keeps simulating instead of asking for reset()",
     ),
     Bug(
         "measurement offset one period late",
         "puma_envs/period.py",
-        "measurement = stages.offset_at(state, row, layout.measurement, self.has_measurement_offset)",
-        "measurement = stages.offset_at(state, self.table[k - 1], layout.measurement, self.has_measurement_offset)",
+        "measurement = state + row[layout.measurement] if self.has_measurement_offset else state",
+        "measurement = state + self.table[k - 1, layout.measurement] if self.has_measurement_offset else state",
         "sensor noise and output steps start one period late",
     ),
     Bug(

@@ -52,6 +52,8 @@ def test_non_finite_state_terminates_with_a_finite_in_bounds_observation(monkeyp
     env.reset(seed=0)
     plant = env.unwrapped.plant
     poisoned = np.full(2 * N_JOINTS, np.nan)
+    step = plant.step
+    monkeypatch.setattr(plant, "step", lambda tau: (step(tau), poisoned)[1])  # the state the period ends in
     monkeypatch.setattr(plant, "state_vector", lambda: poisoned)
     monkeypatch.setattr(plant, "joint_state", lambda: (poisoned[:N_JOINTS], poisoned[N_JOINTS:]))
     obs, reward, terminated, truncated, info = env.step(np.zeros(N_JOINTS))
