@@ -220,39 +220,37 @@ class Arms:
         """
         # Without an inner loop the command is the action for every period: clipped once.
         held = clip(self.actuator, action) if command is None else None
-        one = self.one
-        if one:
-            rows: Rows | None = None
-            terms: Any = dict.fromkeys(REWARD_TERMS, 0.0)
-            diverged: Any = False
-        else:
-            rows = _new(Rows, (slice(None), arms, slice(None) if arms.size == self.n else arms))  # type: ignore[union-attr]
-            terms = np.zeros((arms.size, _N_TERMS))  # type: ignore[union-attr]
-            diverged = np.zeros(arms.size, dtype=bool)  # type: ignore[union-attr]
-            every_row = self._every if arms.size == self.n else np.arange(arms.size)  # type: ignore[union-attr]
         periods: list[tuple[Any, Period]] = []
+        if self.one:
+            terms: Any = dict.fromkeys(REWARD_TERMS, 0.0)
+            actuator, nominal, n_steps = self.actuator, self.nominal, self.n_steps
+            for _ in range(self.config.action_repeat):
+                m = self.measurement
+                # An inner loop commands every period anew; a bare action is held as clipped.
+                actuation = (
+                    self._commanded(command(action))  # type: ignore[misc]
+                    if held is None
+                    else drive(actuator, held, m[:N_JOINTS], m[N_JOINTS:], nominal)
+                )
+                period = self._period(actuation, None, terms)
+                periods.append((None, period))
+                # An episode that ends inside a policy period makes its last step shorter.
+                if period.diverged or period.k >= n_steps:
+                    break
+            return self._ending(action, None, terms, periods, period.diverged)
+        rows = _new(Rows, (slice(None), arms, slice(None) if arms.size == self.n else arms))  # type: ignore[union-attr]
+        terms = np.zeros((arms.size, _N_TERMS))  # type: ignore[union-attr]
+        diverged = np.zeros(arms.size, dtype=bool)  # type: ignore[union-attr]
+        every_row = self._every if arms.size == self.n else np.arange(arms.size)  # type: ignore[union-attr]
         last = self.config.action_repeat - 1
         for index in range(last + 1):
-            # An inner loop commands every period anew; a bare action is held as clipped.
-            actuation = (
-                self._commanded(command(action))  # type: ignore[misc]
-                if held is None
-                else self._actuation(held, rows)
-            )
-            period = self._period(actuation, rows, terms)
-            if one:
-                periods.append((None, period))
-                diverged = period.diverged
-                # An episode that ends inside a policy period makes its last step shorter.
-                if diverged or period.k >= self.n_steps:
-                    break
-                continue
-            stepping = every_row if isinstance(rows.stepping, slice) else rows.stepping  # type: ignore[union-attr]
+            period = self._period(self._actuation(held, rows), rows, terms)  # type: ignore[arg-type]
+            stepping = every_row if isinstance(rows.stepping, slice) else rows.stepping
             periods.append((stepping, period))
             diverged[stepping] = period.diverged
             if index == last:
                 break
-            running = ~period.diverged & (period.k < self.n_steps[rows.going])  # type: ignore[union-attr]
+            running = ~period.diverged & (period.k < self.n_steps[rows.going])
             if not running.any():
                 break
             if not running.all():
@@ -264,11 +262,8 @@ class Arms:
         m = self.measurement
         return drive(self.actuator, clip(self.actuator, command), m[:N_JOINTS], m[N_JOINTS:], self.nominal)
 
-    def _actuation(self, held: tuple[np.ndarray, np.ndarray], rows: Rows | None) -> Actuation:
-        """The held command's actuation at the measured state of the arm, or of the stepping arms."""
-        if rows is None:
-            m = self.measurement
-            return drive(self.actuator, held, m[:N_JOINTS], m[N_JOINTS:], self.nominal)
+    def _actuation(self, held: tuple[np.ndarray, np.ndarray], rows: Rows) -> Actuation:
+        """The held command's actuation at the measured state of the stepping arms (one arm: :meth:`hold`)."""
         stepping = rows.stepping
         command = held if isinstance(stepping, slice) else (held[0][stepping], held[1][stepping])
         m = self.measurement[rows.select]
