@@ -103,6 +103,24 @@ class Arms:
         plant: One arm's plant, or a batch's.
     """
 
+    # One arm: Python scalars and (6,) or (12,) arrays; a batch: the same as (n,) and (n, 6) arrays, row i arm i.
+    plant: Any
+    table: Any
+    k: Any
+    n_steps: Any
+    velocity_bound: Any
+    has_input: Any
+    has_output: Any
+    has_measurement_offset: Any
+    events: Any
+    next_event: Any
+    nominal: Any
+    state: Any
+    measurement: Any
+    error_integral: Any
+    previous_action: Any
+    returns: Any
+
     def __init__(self, config: EnvConfig, actuator: Actuator, plant: BulletPlant | PlantBatch) -> None:
         self.config, self.actuator, self.plant = config, actuator, plant
         self.one = isinstance(plant, BulletPlant)
@@ -121,12 +139,12 @@ class Arms:
             self.k = self.n_steps = 0
             self.velocity_bound = 0.0
             self.has_input = self.has_output = self.has_measurement_offset = False
-            self.events: Any = []
-            self.next_event: Any = -1
-            self.nominal: Any = None
+            self.events = []
+            self.next_event = -1
+            self.nominal = None
             self.state = self.measurement = np.zeros(2 * N_JOINTS)
             self.error_integral = self.previous_action = np.zeros(N_JOINTS)
-            self.returns: Any = dict.fromkeys(REWARD_TERMS, 0.0)
+            self.returns = dict.fromkeys(REWARD_TERMS, 0.0)
         else:
             self.table = np.zeros((n, 1, self.layout.width))
             self.k = np.zeros(n, dtype=np.int64)

@@ -113,7 +113,7 @@ class PumaTrackingVectorEnv(ConfiguredEnv, VectorEnv, EzPickle):
         self._arms = Arms(config, first.actuator, self._plants)
         self._scenes: list[Scene | None] = [None] * n
         self._arange = np.arange(n)
-        self._observation_rows = np.zeros((n, self.single_observation_space.shape[0]))
+        self._observation_rows = np.zeros((n, max(where.stop for where in config.obs_slices.values())))
         self._every_arm = np.ones(n, dtype=bool)  # copied into every info key's mask
         self._autoreset = np.zeros(n, dtype=bool)
         self._started = False
