@@ -256,7 +256,7 @@ class Arms:
                 if period.diverged or period.k >= n_steps:
                     break
             return self._ending(action, None, terms, periods, period.diverged)
-        rows = _new(Rows, (slice(None), arms, slice(None) if arms.size == self.n else arms))  # type: ignore[union-attr]
+        rows = _rows(arms, slice(None), self.n)  # type: ignore[arg-type]
         terms = np.zeros((arms.size, _N_TERMS))  # type: ignore[union-attr]
         diverged = np.zeros(arms.size, dtype=bool)  # type: ignore[union-attr]
         every_row = self._every if arms.size == self.n else np.arange(arms.size)  # type: ignore[union-attr]
