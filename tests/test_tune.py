@@ -3,13 +3,17 @@
 from __future__ import annotations
 
 import json
+import multiprocessing
+import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 
+from baselines.learning import tune
 from baselines.learning.manifest import read_manifest
 from baselines.learning.sweep import load_sweep
-from baselines.learning.tune import load_tuning, main, run_study, score
+from baselines.learning.tune import load_tuning, main, run_study, sample, score
 
 TINY = """
 out = "{out}"
@@ -165,3 +169,41 @@ def test_every_shipped_tuning_file_loads(path: Path) -> None:
     """The tuning files in tuning/ parse, their fixed options are accepted and their space is well formed."""
     spec = load_tuning(path)
     assert spec["trials"] >= 1 and spec["space"]
+
+
+def _quick_objective(fixed: Any, space: Any, out: Path) -> Any:
+    """A stand-in for training: the sampled values, held long enough for two processes' trials to overlap."""
+
+    def objective(trial: Any) -> float:
+        values = sample(trial, space)
+        trial.set_user_attr("config", values)  # what best.toml is written from
+        time.sleep(0.2)
+        return float(values["learning_rate"])
+
+    return objective
+
+
+def _study_in_a_process(path: Path) -> None:
+    tune._objective = _quick_objective  # the child's own module: the parent's is left alone
+    run_study(path)
+
+
+def test_two_processes_on_one_study_draw_their_own_values_and_stop_at_its_total(tmp_path: Path) -> None:
+    """Two processes sharing a study never propose the same values for a trial, and together they finish the
+    file's number of trials (a process may overshoot by the one trial it had begun)."""
+    path = _file(tmp_path, 8)
+    context = multiprocessing.get_context("spawn")
+    workers = [context.Process(target=_study_in_a_process, args=(path,)) for _ in range(2)]
+    for worker in workers:
+        worker.start()
+        time.sleep(0.5)
+    for worker in workers:
+        worker.join(timeout=300)
+        assert worker.exitcode == 0
+    import optuna
+
+    study = optuna.load_study(study_name=path.stem, storage=f"sqlite:///{tmp_path / 'study' / 'study.db'}")
+    finished = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
+    assert 8 <= len(finished) <= 9
+    drawn = [tuple(sorted(t.params.items())) for t in finished]
+    assert len(set(drawn)) == len(drawn), "two trials drew the same values"

@@ -29,8 +29,10 @@ full difficulty is reported to the pruner at its step count (Optuna's median rul
 and after two validations' worth of steps), which stops the trials that trail the others there. The
 sampler is TPE seeded by the file's ``seed`` (default 0). The study lives in ``out/study.db``
 (SQLite) with heartbeats, so a killed run, started again, marks its stale trial failed and goes on;
-two processes started on the same file share the study. ``out/best.toml`` is then a
-``puma-train sweep`` file of the best trial's configuration over three seeds.
+two processes started on the same file share the study, each trial's values drawn by a sampler seeded by
+the file's seed and the trial's number, and both stop once the study holds ``trials`` complete or pruned
+trials (a failed one is replaced; a process may finish the one trial it had begun beyond that).
+``out/best.toml`` is then a ``puma-train sweep`` file of the best trial's configuration over three seeds.
 """
 
 from __future__ import annotations
@@ -203,7 +205,7 @@ def run_study(path: Path) -> Any:
         storage=storage,
         load_if_exists=True,
         direction="minimize",
-        sampler=optuna.samplers.TPESampler(seed=spec["seed"]),
+        sampler=_sampler(spec["seed"], 0),
         pruner=optuna.pruners.MedianPruner(
             n_startup_trials=PRUNER_STARTUP_TRIALS,
             n_warmup_steps=PRUNER_WARMUP_VALIDATIONS * int(spec["fixed"]["eval_every"]),
@@ -212,15 +214,38 @@ def run_study(path: Path) -> Any:
     with warnings.catch_warnings():  # heartbeats are "experimental" in Optuna 4-5, and what resuming needs
         warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
         optuna.storages.fail_stale_trials(study)
-    done = [t for t in study.trials if t.state.is_finished()]
-    remaining = spec["trials"] - len(done)
+    counted = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED)
+    remaining = spec["trials"] - sum(t.state in counted for t in study.trials)
     if remaining > 0:
-        # A trial whose training fails (a NaN in the networks, say) is recorded failed; the study goes on.
+        objective = _objective(spec["fixed"], spec["space"], out)
+
+        def seeded(trial: Any) -> float:
+            # Values are drawn inside the objective (TPE's independent sampling), by this sampler.
+            trial.study.sampler = _sampler(spec["seed"], trial.number)
+            return float(objective(trial))
+
+        # A trial whose training fails (a NaN in the networks, say) is recorded failed and replaced; the study
+        # goes on. The callback stops this process once the study as a whole (every process's trials) is full.
         study.optimize(
-            _objective(spec["fixed"], spec["space"], out), n_trials=remaining, catch=(ValueError, RuntimeError)
+            seeded,
+            n_trials=remaining,
+            catch=(ValueError, RuntimeError),
+            callbacks=[optuna.study.MaxTrialsCallback(spec["trials"], states=counted)],
         )
     write_best(study, out)
     return study
+
+
+def _sampler(seed: int, number: int) -> Any:
+    """TPE for trial ``number``, seeded by the file's seed and that number, which the study gives once.
+
+    One sampler seeded once per process would make two processes on one study draw the same values trial for
+    trial (tuning/ppo-scratch.toml's first two trials did). Seeded per trial, no two trials share a stream,
+    and a study that one process runs draws the same values from the same file.
+    """
+    import optuna
+
+    return optuna.samplers.TPESampler(seed=seed * 1_000_003 + number)
 
 
 def write_best(study: Any, out: Path) -> Path | None:
