@@ -13,7 +13,7 @@ import pytest
 from baselines.learning import tune
 from baselines.learning.manifest import read_manifest
 from baselines.learning.sweep import load_sweep
-from baselines.learning.tune import load_tuning, main, run_study, sample, score
+from baselines.learning.tune import load_tuning, main, run_study, sample, score, trial_config
 
 TINY = """
 out = "{out}"
@@ -207,3 +207,17 @@ def test_two_processes_on_one_study_draw_their_own_values_and_stop_at_its_total(
     assert 8 <= len(finished) <= 9
     drawn = [tuple(sorted(t.params.items())) for t in finished]
     assert len(set(drawn)) == len(drawn), "two trials drew the same values"
+
+
+def test_the_none_choice_leaves_an_option_unset(tmp_path: Path) -> None:
+    """A "none" choice gives the option its unset value (no curriculum) and a hyperparameter its default."""
+    import optuna
+
+    space = {"curriculum_start": {"choices": ["none", 0.5]}, "n_epochs": {"choices": ["none", 5]}}
+    fixed = load_tuning(_file(tmp_path, 1))["fixed"]
+    unset = trial_config(
+        fixed, sample(optuna.trial.FixedTrial({"curriculum_start": "none", "n_epochs": "none"}), space)
+    )
+    assert unset.curriculum_start is None and "n_epochs" not in json.loads(unset.hyperparams or "{}")
+    chosen = trial_config(fixed, sample(optuna.trial.FixedTrial({"curriculum_start": 0.5, "n_epochs": 5}), space))
+    assert chosen.curriculum_start == 0.5 and json.loads(chosen.hyperparams or "{}")["n_epochs"] == 5

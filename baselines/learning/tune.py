@@ -17,7 +17,9 @@ The tuning file is TOML::
 A name in ``[space]`` is a :data:`~baselines.learning.config.TUNABLE` hyperparameter of the
 algorithm (it goes into ``--hyperparams``) or any other ``puma-train`` option (``reward``,
 ``curriculum_start``, ``net`` as "64,64", ...). A range has ``low`` and ``high`` (integers give an
-integer range) and an optional ``log``; a list of ``choices`` may hold numbers, strings or booleans.
+integer range) and an optional ``log``; a list of ``choices`` may hold numbers, strings or booleans, and
+``"none"`` (:data:`UNSET`), which leaves the option unset (``curriculum_start = {choices = ["none", 0.5]}``:
+no curriculum, or one from d = 0.5).
 Every sampled trial is a :class:`~baselines.learning.config.TrainConfig` checked as the command line
 checks it: a trial Optuna proposes that the rules refuse is recorded as pruned, with the reason.
 
@@ -64,6 +66,9 @@ HEARTBEAT_SECONDS = 60
 
 BEST_SEEDS = (0, 1, 2)
 """The seeds of best.toml's sweep."""
+
+UNSET = "none"
+"""The choice that leaves an option unset (None; for a hyperparameter, the algorithm's default): TOML has no null."""
 
 
 def _fail(path: Path, message: str) -> ValueError:
@@ -125,7 +130,8 @@ def sample(trial: Any, space: Mapping[str, Any]) -> dict[str, Any]:
     values: dict[str, Any] = {}
     for name, spec in space.items():
         if "choices" in spec:
-            values[name] = trial.suggest_categorical(name, spec["choices"])
+            choice = trial.suggest_categorical(name, spec["choices"])
+            values[name] = None if choice == UNSET else choice
         elif all(isinstance(spec[k], int) for k in ("low", "high")):
             values[name] = trial.suggest_int(name, spec["low"], spec["high"], log=spec.get("log", False))
         else:
@@ -141,7 +147,8 @@ def trial_config(fixed: Mapping[str, Any], values: Mapping[str, Any]) -> TrainCo
     """
     tunable = TUNABLE[str(fixed["algo"])]
     options = {k: v for k, v in values.items() if k not in tunable}
-    given = {**json.loads(fixed["hyperparams"] or "{}"), **{k: v for k, v in values.items() if k in tunable}}
+    chosen = {k: v for k, v in values.items() if k in tunable and v is not None}
+    given = {**json.loads(fixed["hyperparams"] or "{}"), **chosen}
     return TrainConfig(**{**fixed, **options, "hyperparams": json.dumps(given, sort_keys=True) if given else None})
 
 
