@@ -14,6 +14,7 @@ from typing import NamedTuple
 import numpy as np
 
 from puma_envs.model import RigidBodyModel
+from puma_envs.numerics import bounded
 
 
 @dataclass(frozen=True)
@@ -69,6 +70,11 @@ class Actuation(NamedTuple):
         return bool(self.clipped.any() or self.saturated.any())
 
 
+_new = tuple.__new__
+"""Builds an :class:`Actuation` from a tuple of its fields in C: the NamedTuple's own ``__new__`` is a Python frame,
+which every control period would pay."""
+
+
 def actuate(
     actuator: Actuator,
     action: np.ndarray,
@@ -98,7 +104,7 @@ def clip(actuator: Actuator, action: np.ndarray) -> tuple[np.ndarray, np.ndarray
 
     Split from :func:`drive` so that an action held for several control periods is clipped once.
     """
-    command = np.minimum(np.maximum(action, actuator._action_low), actuator.action_bound)
+    command = bounded(action, actuator._action_low, actuator.action_bound)
     return command, command != action
 
 
@@ -112,7 +118,7 @@ def drive(
     """The actuation of a clipped command (:func:`clip`'s result) at the measured state: linearized, saturated."""
     command, clipped = clipped_command
     if actuator.cannot_saturate:
-        return Actuation(command, command, clipped, np.zeros(command.shape, dtype=bool))
+        return _new(Actuation, (command, command, clipped, np.zeros(command.shape, dtype=bool)))
     if not actuator.linearize:
         tau = command
     elif command.ndim == 1:
@@ -129,10 +135,10 @@ def _saturate(actuator: Actuator, command: np.ndarray, tau: np.ndarray, clipped:
     limits = actuator.torque_limits
     if limits is None:
         # A fresh array each call: callers keep infos, and shared objects bite.
-        return Actuation(command, tau, clipped, np.zeros(tau.shape, dtype=bool))
+        return _new(Actuation, (command, tau, clipped, np.zeros(tau.shape, dtype=bool)))
     low = actuator._torque_low if actuator._torque_low is not None else -limits
-    saturated_tau = np.minimum(np.maximum(tau, low), limits)
-    return Actuation(command, saturated_tau, clipped, saturated_tau != tau)
+    saturated_tau = bounded(tau, low, limits)
+    return _new(Actuation, (command, saturated_tau, clipped, saturated_tau != tau))
 
 
 def applied_acceleration(

@@ -217,7 +217,7 @@ class PumaTrackingEnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray], EzPickle):
         self._tables: EpisodeTables = EMPTY_TABLES
         self._done = True
         # The episode's state and its control period (one arm of puma_envs.period).
-        self._arms = Arms(config, self.actuator, self._plant)
+        self._arms = Arms(config, self.actuator, self._plant, self.observation_space)
 
     @property
     def scenario(self) -> Scenario:

@@ -10,8 +10,8 @@ way. A last-bit difference in a torque then grows along a trajectory. Every
 number the env, the scenarios and the classical laws decide with is computed
 here instead, from operations whose result IEEE 754 fixes:
 
-- element-wise ``+ - * /``, ``sqrt``, ``minimum``/``maximum``, comparisons
-  (correctly rounded, whatever the SIMD width);
+- element-wise ``+ - * /``, ``sqrt``, ``minimum``/``maximum`` (and :func:`bounded`, the two in one
+  call), comparisons (correctly rounded, whatever the SIMD width);
 - sums in a fixed order: :func:`total` is ``np.add.accumulate`` along the last
   axis, whose every partial sum is defined as the previous one plus the next
   element, so no library may reorder it, and row r of an (N, k) sum has the
@@ -32,8 +32,25 @@ from typing import Any
 
 import numpy as np
 
+try:
+    from numpy._core import umath as _umath
+except ImportError:  # numpy 1.x
+    from numpy.core import umath as _umath  # type: ignore[no-redef]
+
+# numpy's clip ufunc itself: np.clip wraps it in Python calls that cost more than it does on six joints.
+_clip: Callable[..., np.ndarray] = _umath.clip  # type: ignore[attr-defined]
+
 _accumulate = np.add.accumulate
 _JOINT_VECTOR = (6,)
+
+
+def bounded(x: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
+    """``minimum(maximum(x, low), high)`` element by element, in one ufunc call; the same bits (NaN stays NaN).
+
+    Args:
+        x: Any shape; ``low`` and ``high`` broadcast against it, with ``low <= high``.
+    """
+    return _clip(x, low, high)
 
 
 def total(x: np.ndarray) -> np.ndarray:

@@ -22,6 +22,7 @@ from collections.abc import Callable
 from typing import Any, NamedTuple
 
 import numpy as np
+from gymnasium import spaces
 
 from puma_envs import stages
 from puma_envs.actuation import Actuation, Actuator, clip, drive
@@ -101,6 +102,7 @@ class Arms:
         config: The env's configuration, shared by every arm.
         actuator: Clip, linearize and saturate (:class:`~puma_envs.actuation.Actuator`).
         plant: One arm's plant, or a batch's.
+        observation_space: One arm's observation box, into which a diverged arm's observation is put.
     """
 
     # One arm: Python scalars and (6,) or (12,) arrays; a batch: the same as (n,) and (n, 6) arrays, row i arm i.
@@ -121,7 +123,9 @@ class Arms:
     previous_action: Any
     returns: Any
 
-    def __init__(self, config: EnvConfig, actuator: Actuator, plant: BulletPlant | PlantBatch) -> None:
+    def __init__(
+        self, config: EnvConfig, actuator: Actuator, plant: BulletPlant | PlantBatch, observation_space: spaces.Box
+    ) -> None:
         self.config, self.actuator, self.plant = config, actuator, plant
         self.one = isinstance(plant, BulletPlant)
         n = 1 if self.one else len(plant.plants)  # type: ignore[union-attr]
@@ -132,8 +136,7 @@ class Arms:
         self._velocity_charged = config.reward_weights["velocity"] != 0.0
         self._extras, self._n_preview = config.observation_extras, len(config.preview_steps)
         self._every = np.arange(n)
-        box = config.observation_space()
-        self._box = (box.low, box.high)
+        self._box = (observation_space.low, observation_space.high)
         if self.one:
             self.table = np.zeros((1, self.layout.width))
             self.k = self.n_steps = 0
@@ -243,13 +246,10 @@ class Arms:
             terms: Any = dict.fromkeys(REWARD_TERMS, 0.0)
             actuator, nominal, n_steps = self.actuator, self.nominal, self.n_steps
             for _ in range(self.config.action_repeat):
-                m = self.measurement
                 # An inner loop commands every period anew; a bare action is held as clipped.
-                actuation = (
-                    self._commanded(command(action))  # type: ignore[misc]
-                    if held is None
-                    else drive(actuator, held, m[:N_JOINTS], m[N_JOINTS:], nominal)
-                )
+                clipped = clip(actuator, command(action)) if held is None else held  # type: ignore[misc]
+                m = self.measurement
+                actuation = drive(actuator, clipped, m[:N_JOINTS], m[N_JOINTS:], nominal)
                 period = self._period(actuation, None, terms)
                 periods.append((None, period))
                 # An episode that ends inside a policy period makes its last step shorter.
@@ -274,11 +274,6 @@ class Arms:
             if not running.all():
                 rows = _rows(arms, stepping[running], self.n)  # type: ignore[arg-type]
         return self._ending(action, arms, terms, periods, diverged)
-
-    def _commanded(self, command: np.ndarray) -> Actuation:
-        """One arm's actuation of an inner loop's command: clipped, linearized, saturated."""
-        m = self.measurement
-        return drive(self.actuator, clip(self.actuator, command), m[:N_JOINTS], m[N_JOINTS:], self.nominal)
 
     def _actuation(self, held: tuple[np.ndarray, np.ndarray], rows: Rows) -> Actuation:
         """The held command's actuation at the measured state of the stepping arms (one arm: :meth:`hold`)."""

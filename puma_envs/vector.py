@@ -17,9 +17,10 @@ vector env then takes over that env's episode tables and plant.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
+from gymnasium import spaces
 from gymnasium.utils import EzPickle
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
@@ -110,7 +111,7 @@ class PumaTrackingVectorEnv(ConfiguredEnv, VectorEnv, EzPickle):
         self.observation_space = batch_space(self.single_observation_space, n)
         self._plants = PlantBatch([env.plant for env in self.envs])
         # The batch's episode state, row i for arm i, and its control period (puma_envs.period).
-        self._arms = Arms(config, first.actuator, self._plants)
+        self._arms = Arms(config, first.actuator, self._plants, cast(spaces.Box, first.observation_space))
         self._scenes: list[Scene | None] = [None] * n
         self._arange = np.arange(n)
         self._observation_rows = np.zeros((n, max(where.stop for where in config.obs_slices.values())))

@@ -99,8 +99,8 @@ BUGS: tuple[Bug, ...] = (
     Bug(
         "linearize with the true state",
         "puma_envs/period.py",
-        "else drive(actuator, held, m[:N_JOINTS], m[N_JOINTS:], nominal)",
-        "else drive(actuator, held, self.state[:N_JOINTS], self.state[N_JOINTS:], nominal)",
+        "actuation = drive(actuator, clipped, m[:N_JOINTS], m[N_JOINTS:], nominal)",
+        "actuation = drive(actuator, clipped, self.state[:N_JOINTS], self.state[N_JOINTS:], nominal)",
         "the outer loop sees through sensor noise and offsets",
     ),
     Bug(

@@ -109,6 +109,19 @@ def test_elementary_functions_are_maths_element_by_element() -> None:
     assert numerics.integer_power(2.0, 10) == 1024.0
 
 
+def test_bounded_has_the_bits_of_maximum_then_minimum_nan_and_signed_zero_included() -> None:
+    """bounded(x, low, high) is minimum(maximum(x, low), high) bit for bit, for one vector and a batch alike."""
+    rng = np.random.default_rng(5)
+    x = rng.normal(0.0, 3.0, (257, 6))
+    x[::7, 0], x[::5, 1], x[::3, 2], x[::2, 3] = np.nan, np.inf, -np.inf, -0.0
+    x[1::4, 4], x[2::4, 5] = 1.0, -2.0  # on a bound
+    high = np.array([1.0, 2.0, 0.5, 1.0, 1.0, 2.0])
+    expected = np.minimum(np.maximum(x, -high), high)
+    assert numerics.bounded(x, -high, high).tobytes() == expected.tobytes()
+    for row, want in zip(x, expected, strict=True):
+        assert numerics.bounded(row, -high, high).tobytes() == want.tobytes()
+
+
 # Calls whose rounding depends on the CPU (BLAS, LAPACK, numpy's SIMD-dispatched functions and reductions).
 _CPU_DEPENDENT = re.compile(
     r"[^@]@ |\.dot\(|np\.(linalg|dot|matmul|einsum|inner|sin|cos|tan|tanh|exp|log|log2|log1p|expm1|power|arctan2"
