@@ -72,7 +72,7 @@ class Actuation(NamedTuple):
 
 _new = tuple.__new__
 """Builds an :class:`Actuation` from a tuple of its fields in C: the NamedTuple's own ``__new__`` is a Python frame,
-which every control period would pay."""
+which every control period would pay (as would keyword arguments: ``np.zeros(shape, bool)`` below is positional)."""
 
 
 def actuate(
@@ -118,7 +118,7 @@ def drive(
     """The actuation of a clipped command (:func:`clip`'s result) at the measured state: linearized, saturated."""
     command, clipped = clipped_command
     if actuator.cannot_saturate:
-        return _new(Actuation, (command, command, clipped, np.zeros(command.shape, dtype=bool)))
+        return _new(Actuation, (command, command, clipped, np.zeros(command.shape, bool)))
     if not actuator.linearize:
         tau = command
     elif command.ndim == 1:
@@ -135,7 +135,7 @@ def _saturate(actuator: Actuator, command: np.ndarray, tau: np.ndarray, clipped:
     limits = actuator.torque_limits
     if limits is None:
         # A fresh array each call: callers keep infos, and shared objects bite.
-        return _new(Actuation, (command, tau, clipped, np.zeros(tau.shape, dtype=bool)))
+        return _new(Actuation, (command, tau, clipped, np.zeros(tau.shape, bool)))
     low = actuator._torque_low if actuator._torque_low is not None else -limits
     saturated_tau = bounded(tau, low, limits)
     return _new(Actuation, (command, saturated_tau, clipped, saturated_tau != tau))

@@ -64,6 +64,7 @@ __all__ = [  # the env's names, and the configuration's that users import from h
 ]
 
 _FLAT_REWARD_KEYS = tuple((name, f"reward_{name}", f"return_{name}") for name in REWARD_TERMS)
+_FLOAT64 = np.dtype(np.float64)
 
 
 class InnerLoop(Protocol):
@@ -472,7 +473,8 @@ def real_array(value: Any, shape: tuple[int, ...], name: str) -> np.ndarray:
 def _checked_action(action: Any) -> np.ndarray:
     """The action as float64 (6,), or a ValueError saying what is wrong with it."""
     if type(action) is np.ndarray and action.shape == (N_JOINTS,) and action.dtype.kind == "f":
-        checked = action.astype(np.float64, copy=False)  # a policy's usual action: real_array's result, sooner
+        # A policy's usual action: real_array's result, sooner (a float64 one as it is, as astype(copy=False) gives it).
+        checked = action if action.dtype == _FLOAT64 else action.astype(np.float64)
     else:
         checked = real_array(action, (N_JOINTS,), "action")
     # On 6 Python floats: a quarter of the cost of np.isfinite(x).all().

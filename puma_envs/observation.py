@@ -251,7 +251,7 @@ def assemble(
         previous_action: The last action, clipped to the box, (6,) or (N, 6).
     """
     if not extras:
-        return np.concatenate((measurement, ref_row), axis=-1)
+        return np.concatenate((measurement, ref_row), measurement.ndim - 1)  # the last axis, positionally: cheaper
     parts = [measurement, ref_row]
     for name in extras:
         if name == "tracking_error":
