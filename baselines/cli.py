@@ -194,15 +194,25 @@ class Perf(Subcommand):
             default=None,
             help="another checkout (e.g. from git worktree add) whose step rates are timed beside this one's",
         )
+        parser.add_argument(
+            "--against-only",
+            action="store_true",
+            help="time only the step rates against --against (out/against.md), not the whole benchmark",
+        )
 
     def run(self, parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
-        from baselines.bench.perf import checkout
+        from baselines.bench.perf import checkout, run_against
         from baselines.bench.perf import run as run_perf
 
+        if args.against_only and args.against is None:
+            parser.error("--against-only needs --against DIR, the checkout to time beside this one")
         try:
             against = None if args.against is None else checkout(args.against)
         except ValueError as exc:
             parser.error(str(exc))
+        if args.against_only:
+            print(run_against(args.out, against, args.repeats, args.steps))  # type: ignore[arg-type]
+            return 0
         print(run_perf(args.out, args.repeats, args.steps, args.resets, args.rss_cycles, against=against))
         return 0
 

@@ -98,3 +98,32 @@ def test_against_times_each_checkouts_own_package_and_pairs_the_ratios(tmp_path:
     assert "| **no** |" in against_table({**result, **low})
     with pytest.raises(ValueError, match="a directory holding puma_envs"):
         against_rates(root, tmp_path / "nothing", repeats=1, steps=1)
+
+
+def test_against_only_writes_the_paired_table_and_says_how_it_was_made(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """--against-only times only the paired rows into out/against.{json,md}; without --against it is refused."""
+    import shutil
+
+    from baselines.cli import main as bench_main
+
+    root = Path(__file__).resolve().parent.parent
+    other = tmp_path / "other"
+    shutil.copytree(root / "puma_envs", other / "puma_envs", ignore=shutil.ignore_patterns("__pycache__"))
+    monkeypatch.chdir(root)
+    out = tmp_path / "out"
+    with pytest.raises(SystemExit):
+        bench_main(["perf", "--against-only", "--out", str(out)])
+    assert "--against-only needs --against" in capsys.readouterr().err and not out.exists()
+    assert (
+        bench_main(
+            ["perf", "--against-only", "--out", str(out), "--against", str(other), "--repeats", "1", "--steps", "30"]
+        )
+        == 0
+    )
+    written = json.loads((out / "against.json").read_text())
+    assert set(written) == {"repeats", "steps", "against"} and written["repeats"] == 1
+    text = (out / "against.md").read_text()
+    assert f"Made by `puma-bench perf --against-only --out {out} --against {other} --repeats 1 --steps 30`" in text
+    assert text.count("| yes |") + text.count("| **no** |") == len(written["against"]["rows"])

@@ -601,15 +601,36 @@ def report(results: dict[str, Any]) -> str:
         f" {results['vector_rss_mb_per_arm']:.1f} MB per arm.",
     ]
     if "against" in results:
-        against = results["against"]
-        sections += [
-            f"Against another checkout (`--against`): the same loops on `{against['roots']['this']}` and"
-            f" `{against['roots']['other']}`, each pass in a fresh process, the order alternating"
-            f" ({results['repeats']} passes each, the fastest of three loops of {results['steps']} control"
-            " periods per row and pass). The check column compares the fastest passes.",
-            against_table(against),
-        ]
+        sections += _against_sections(results)
     return "\n\n".join(sections)
+
+
+def run_against(out: Path, against: Path, repeats: int = REPEATS, steps: int = STEPS) -> str:
+    """Only the paired step rates against another checkout: write ``against.json`` and ``against.md``.
+
+    The speed check of a change to the step, without the rest of the benchmark (whose tables the README
+    shows): :func:`against_rates` on this checkout (the working directory) and ``against``.
+    """
+    out.mkdir(parents=True, exist_ok=True)
+    results = {"repeats": repeats, "steps": steps, "against": against_rates(Path.cwd(), against, repeats, steps)}
+    (out / "against.json").write_text(json.dumps(results, indent=2) + "\n")
+    command = f"puma-bench perf --against-only --out {out} --against {against}"
+    command += f" --repeats {repeats}" if repeats != REPEATS else ""
+    command += f" --steps {steps}" if steps != STEPS else ""
+    text = "\n\n".join(_against_sections(results))
+    (out / "against.md").write_text(f"# puma-bench perf --against-only\n\nMade by `{command}`.\n\n{text}\n")
+    return text
+
+
+def _against_sections(results: dict[str, Any]) -> list[str]:
+    against = results["against"]
+    return [
+        f"Against another checkout (`--against`): the same loops on `{against['roots']['this']}` and"
+        f" `{against['roots']['other']}`, each pass in a fresh process, the order alternating"
+        f" ({results['repeats']} passes each, the fastest of three loops of {results['steps']} control"
+        " periods per row and pass). The check column compares the fastest passes.",
+        against_table(against),
+    ]
 
 
 def run(

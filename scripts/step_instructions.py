@@ -1,0 +1,105 @@
+"""Instructions per env step of this checkout and another, by valgrind: a speed check the VM's noise cannot move.
+
+Usage: python scripts/step_instructions.py /tmp/before [--short 500 --long 1500]
+
+For each single-env row of ``puma-bench perf --against`` at one action per period (torque and outer loop,
+nominal and ``robustness``), each checkout's ``puma_envs`` steps the arm held still (``step_probe``'s
+action) ``--short`` and ``--long`` times under ``valgrind --tool=callgrind``; the difference of the two
+totals over the difference of the lengths is the cost of one step, start-up and imports cancelled.
+OpenBLAS runs one thread and the hash seed is fixed, and the count of OpenBLAS's thread server (its idle
+spinning, which follows the clock, not the code) is left out. Needs valgrind; a row takes minutes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+ROWS = (
+    ("torque, nominal", "PumaTracking-v0", "paper-tracking"),
+    ("outer loop, nominal", "PumaTrackingOuterLoop-v0", "paper-tracking"),
+    ("torque, robustness", "PumaTracking-v0", "robustness"),
+    ("outer loop, robustness", "PumaTrackingOuterLoop-v0", "robustness"),
+)
+
+_STEPS = """
+import sys
+sys.path.insert(0, sys.argv[1])
+import gymnasium as gym
+import numpy as np
+import puma_envs  # noqa: F401  (registers the ids)
+def holding_action(env, obs):  # baselines.bench.step_probe's, which the other checkout may not have
+    unwrapped = env.unwrapped
+    if unwrapped.action_mode == "outer_loop":
+        return np.zeros(6)
+    return np.asarray(unwrapped.nominal_model.gravity_torque(obs[:6]))
+env = gym.make(sys.argv[2], scenario=sys.argv[3])
+obs, _ = env.reset(seed=0)
+action = holding_action(env, obs)
+for _ in range(int(sys.argv[4])):
+    _, _, terminated, truncated, _ = env.step(action)
+    if terminated or truncated:
+        obs, _ = env.reset()
+        action = holding_action(env, obs)
+"""
+
+
+def _instructions(root: Path, env_id: str, scenario: str, steps: int) -> int:
+    """Callgrind's total for ``steps`` steps, less OpenBLAS's thread server."""
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "callgrind.out"
+        env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "PYTHONHASHSEED": "0"}
+        command = [sys.executable, "-c", _STEPS, str(root), env_id, scenario, str(steps)]
+        subprocess.run(
+            ["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", *command],
+            env=env,
+            check=True,
+            capture_output=True,
+        )
+        report = subprocess.run(
+            ["callgrind_annotate", "--inclusive=no", "--threshold=100", "--auto=no", str(out)],
+            check=True,
+            capture_output=True,
+            text=True,
+        ).stdout
+    total = spinning = 0
+    for line in report.splitlines():
+        match = re.match(r"\s*([\d,]+)\s+\(\s*[\d.]+%\)\s+(.*)", line)
+        if match is None:
+            continue
+        count = int(match.group(1).replace(",", ""))
+        if "PROGRAM TOTALS" in match.group(2):
+            total = count
+        elif "blas_thread_server" in match.group(2):
+            spinning += count
+    return total - spinning
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("other", type=Path, help="the other checkout (e.g. from git worktree add)")
+    parser.add_argument("--short", type=int, default=500)
+    parser.add_argument("--long", type=int, default=1500)
+    args = parser.parse_args()
+    if not args.long > args.short > 0:
+        parser.error(f"--long must exceed --short and both be positive, got {args.short} and {args.long}")
+    here = Path(__file__).resolve().parents[1]
+    print("| row | this (instructions per step) | other | this / other |")
+    print("|---|---|---|---|")
+    for label, env_id, scenario in ROWS:
+        per_step = [
+            (_instructions(root, env_id, scenario, args.long) - _instructions(root, env_id, scenario, args.short))
+            / (args.long - args.short)
+            for root in (here, args.other.resolve())
+        ]
+        print(f"| {label} | {per_step[0]:.0f} | {per_step[1]:.0f} | {per_step[0] / per_step[1]:.3f} |", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
