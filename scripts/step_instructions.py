@@ -20,33 +20,29 @@ import sys
 import tempfile
 from pathlib import Path
 
-ROWS = (
-    ("torque, nominal", "PumaTracking-v0", "paper-tracking"),
-    ("outer loop, nominal", "PumaTrackingOuterLoop-v0", "paper-tracking"),
-    ("torque, robustness", "PumaTracking-v0", "robustness"),
-    ("outer loop, robustness", "PumaTrackingOuterLoop-v0", "robustness"),
-)
+from baselines.bench.perf import AGAINST_STEP_CASES
+
+ROWS = tuple((label, env_id, scenario) for label, env_id, scenario, repeat in AGAINST_STEP_CASES if repeat == 1)
+"""The single-env rows of ``puma-bench perf --against`` at one action per period: (label, env id, scenario)."""
 
 _STEPS = """
-import sys
-sys.path.insert(0, sys.argv[1])
+import importlib.util, sys
+sys.path.insert(0, sys.argv[1])  # the checkout measured; step_probe is this one's, on the envs' public API only
+spec = importlib.util.spec_from_file_location("step_probe", sys.argv[5])
+probe = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(probe)
 import gymnasium as gym
-import numpy as np
-import puma_envs  # noqa: F401  (registers the ids)
-def holding_action(env, obs):  # baselines.bench.step_probe's, which the other checkout may not have
-    unwrapped = env.unwrapped
-    if unwrapped.action_mode == "outer_loop":
-        return np.zeros(6)
-    return np.asarray(unwrapped.nominal_model.gravity_torque(obs[:6]))
+import puma_envs  # the ids
 env = gym.make(sys.argv[2], scenario=sys.argv[3])
 obs, _ = env.reset(seed=0)
-action = holding_action(env, obs)
+action = probe.holding_action(env, obs)
 for _ in range(int(sys.argv[4])):
     _, _, terminated, truncated, _ = env.step(action)
     if terminated or truncated:
         obs, _ = env.reset()
-        action = holding_action(env, obs)
+        action = probe.holding_action(env, obs)
 """
+_PROBE = Path(__file__).resolve().parents[1] / "baselines" / "bench" / "step_probe.py"
 
 
 def _instructions(root: Path, env_id: str, scenario: str, steps: int) -> int:
@@ -54,7 +50,7 @@ def _instructions(root: Path, env_id: str, scenario: str, steps: int) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "callgrind.out"
         env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "PYTHONHASHSEED": "0"}
-        command = [sys.executable, "-c", _STEPS, str(root), env_id, scenario, str(steps)]
+        command = [sys.executable, "-c", _STEPS, str(root), env_id, scenario, str(steps), str(_PROBE)]
         subprocess.run(
             ["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", *command],
             env=env,
