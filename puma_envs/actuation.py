@@ -158,7 +158,7 @@ def applied_acceleration(
     if actuator.linearize and actuator.torque_limits is None:
         # Nothing saturates: skip the linearization, only clipping can change u.
         bound = actuator.action_bound
-        return action if (np.abs(action) <= bound).all() else np.minimum(np.maximum(action, -bound), bound)
+        return action if (np.abs(action) <= bound).all() else bounded(action, -bound, bound)
     actuation = actuate(actuator, action, q, qd, model)
     if actuator.linearize and not actuation.limited:
         return action
