@@ -70,9 +70,10 @@ class Actuation(NamedTuple):
         return bool(self.clipped.any() or self.saturated.any())
 
 
-_new = tuple.__new__
-"""Builds an :class:`Actuation` from a tuple of its fields in C: the NamedTuple's own ``__new__`` is a Python frame,
-which every control period would pay (as would keyword arguments: ``np.zeros(shape, bool)`` below is positional)."""
+record = tuple.__new__
+"""Builds a NamedTuple from a tuple of its fields in C (``record(Actuation, fields)``): the NamedTuple's own
+``__new__`` is a Python frame, which every control period would pay (as would keyword arguments:
+``np.zeros(shape, bool)`` below is positional). :mod:`puma_envs.period` builds its records with it too."""
 
 
 def actuate(
@@ -118,7 +119,7 @@ def drive(
     """The actuation of a clipped command (:func:`clip`'s result) at the measured state: linearized, saturated."""
     command, clipped = clipped_command
     if actuator.cannot_saturate:
-        return _new(Actuation, (command, command, clipped, np.zeros(command.shape, bool)))
+        return record(Actuation, (command, command, clipped, np.zeros(command.shape, bool)))
     if not actuator.linearize:
         tau = command
     elif command.ndim == 1:
@@ -135,10 +136,10 @@ def _saturate(actuator: Actuator, command: np.ndarray, tau: np.ndarray, clipped:
     limits = actuator.torque_limits
     if limits is None:
         # A fresh array each call: callers keep infos, and shared objects bite.
-        return _new(Actuation, (command, tau, clipped, np.zeros(tau.shape, bool)))
+        return record(Actuation, (command, tau, clipped, np.zeros(tau.shape, bool)))
     low = actuator._torque_low if actuator._torque_low is not None else -limits
     saturated_tau = bounded(tau, low, limits)
-    return _new(Actuation, (command, saturated_tau, clipped, saturated_tau != tau))
+    return record(Actuation, (command, saturated_tau, clipped, saturated_tau != tau))
 
 
 def applied_acceleration(

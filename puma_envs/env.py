@@ -408,7 +408,7 @@ class PumaTrackingEnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray], EzPickle):
     def _step_info(self, held: Held) -> dict[str, Any]:
         """The step's info: the last period, the reward terms (nested and flat), the trace of every period."""
         periods = held.periods
-        error, true_error, torque, disturbance, clipped, saturated, time, _, _ = periods[-1][1]
+        error, true_error, torque, disturbance, clipped, saturated, time, _, _, _ = periods[-1][1]
         # stages.PERIOD_KEYS spelled out: a dict display costs a third of dict(zip(...)) on the hot path.
         info = {
             "error": error,

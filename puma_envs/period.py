@@ -25,7 +25,7 @@ import numpy as np
 from gymnasium import spaces
 
 from puma_envs import stages
-from puma_envs.actuation import Actuation, Actuator, clip, drive
+from puma_envs.actuation import Actuation, Actuator, clip, drive, record
 from puma_envs.config import REWARD_TERMS, EnvConfig
 from puma_envs.constants import N_JOINTS
 from puma_envs.model import RigidBodyModel
@@ -55,6 +55,8 @@ class Period(NamedTuple):
     time: Any
     diverged: Any
     k: Any
+    row: np.ndarray
+    """The episode tables' row this period read, (width,) or (n, width): after it, the observation's reference."""
 
 
 class Held(NamedTuple):
@@ -76,11 +78,6 @@ class Held(NamedTuple):
     truncated: Any
 
 
-_new = tuple.__new__
-"""Builds a NamedTuple from a tuple of its fields in C (``_new(Period, fields)``): its generated ``__new__`` is a
-Python frame, a cost the single env's hot path pays twice a step."""
-
-
 class Rows(NamedTuple):
     """The batch's arms a period runs: rows of the step's arrays, the arms, and the index of the batch's arrays."""
 
@@ -92,7 +89,7 @@ class Rows(NamedTuple):
 def _rows(arms: np.ndarray, stepping: np.ndarray | slice, n: int) -> Rows:
     """The :class:`Rows` of ``arms[stepping]``; slices (views, not gathers) where they are every row or arm."""
     going = arms if isinstance(stepping, slice) else arms[stepping]
-    return _new(Rows, (stepping, going, slice(None) if going.size == n else going))
+    return record(Rows, (stepping, going, slice(None) if going.size == n else going))
 
 
 class Arms:
@@ -206,14 +203,22 @@ class Arms:
         row = self.table[self.k]
         self.measurement = stages.with_offset(state, row[self.layout.measurement], self.has_measurement_offset)
 
-    def observe(self, select: Any = None, diverged: Any = False) -> np.ndarray:
-        """The observation of the arm, or of the batch's ``select``ed arms; a diverged one's finite and in bounds."""
+    def observe(self, select: Any = None, diverged: Any = False, held: Held | None = None) -> np.ndarray:
+        """The observation of the arm, or of the batch's ``select``ed arms; a diverged one's finite and in bounds.
+
+        ``held``: the batch's step just held for the ``select``ed arms; where its last period ran every one of them,
+        the table rows that period read are the observation's (no second gather).
+        """
         extras, n_preview, width = self._extras, self._n_preview, self.layout.reference.stop
         if self.one:
             ref = self.table[self.k, :width]
             obs = assemble(extras, n_preview, self.measurement, ref, self.error_integral, self.previous_action)
             return stages.safe_observation(*self._box, obs) if diverged else obs
-        ref = self.table[self._every[select], self.k[select], :width]
+        stepped, last = (None, None) if held is None else held.periods[-1]
+        if last is not None and stepped.size == held.diverged.size:  # type: ignore[union-attr]
+            ref = last.row[:, :width]
+        else:
+            ref = self.table[self._every[select], self.k[select], :width]
         obs = assemble(
             extras, n_preview, self.measurement[select], ref, self.error_integral[select], self.previous_action[select]
         )
@@ -265,7 +270,7 @@ class Arms:
             period = self._period(self._actuation(held, rows), rows, terms)  # type: ignore[arg-type]
             stepping = every_row if isinstance(rows.stepping, slice) else rows.stepping
             periods.append((stepping, period))
-            diverged[stepping] = period.diverged
+            diverged[rows.stepping] = period.diverged
             if index == last:
                 break
             running = ~period.diverged & (period.k < self.n_steps[rows.going])
@@ -280,7 +285,12 @@ class Arms:
         stepping = rows.stepping
         command = held if isinstance(stepping, slice) else (held[0][stepping], held[1][stepping])
         m = self.measurement[rows.select]
-        nominal = [self.nominal[arm] for arm in rows.going] if self.actuator.linearize else ()
+        if not self.actuator.linearize:
+            nominal: Any = ()
+        else:
+            nominal = (
+                self.nominal if isinstance(rows.select, slice) else [self.nominal[arm] for arm in rows.going.tolist()]
+            )
         return drive(self.actuator, command, m[:, :N_JOINTS], m[:, N_JOINTS:], nominal)
 
     def _period(self, actuation: Actuation, rows: Rows | None, terms: Any) -> Period:
@@ -333,7 +343,7 @@ class Arms:
         self._charge(terms, rows, diverged, any_diverged, k, error, velocity_error, tau)
         if self._integrate:
             self._integrated(rows, diverged, any_diverged, measurement, ref)
-        return _new(
+        return record(
             Period,
             (
                 error,
@@ -345,6 +355,7 @@ class Arms:
                 k * config.control_dt,
                 diverged,
                 k,
+                row,
             ),
         )
 
@@ -429,10 +440,10 @@ class Arms:
             returns["effort"] += terms["effort"]
             returns["divergence"] += terms["divergence"]
             reward = stages.total_reward(terms["tracking"], terms["velocity"], terms["effort"], terms["divergence"])
-            return _new(Held, (terms, reward, periods, diverged, self.k >= self.n_steps and not diverged))
+            return record(Held, (terms, reward, periods, diverged, self.k >= self.n_steps and not diverged))
         select = slice(None) if arms.size == self.n else arms
         if remembered is not None:
             self.previous_action[select] = remembered
         self.returns[select] += terms
         reward = stages.total_reward(terms[:, TRACKING], terms[:, VELOCITY], terms[:, EFFORT], terms[:, DIVERGENCE])
-        return Held(terms, reward, periods, diverged, (self.k[select] >= self.n_steps[select]) & ~diverged)
+        return record(Held, (terms, reward, periods, diverged, (self.k[select] >= self.n_steps[select]) & ~diverged))

@@ -270,6 +270,7 @@ class PlantBatch:
         self._rotor_inertia = np.zeros((n, N_JOINTS))
         self._paths: list[str] = [""] * n  # how each arm's rigid torque is computed
         self._calls: list[tuple[Any, Any, Any]] = [(None, None, None)] * n
+        self._order = list(range(n))
         for arm in range(n):
             self.refresh(arm)
 
@@ -301,28 +302,34 @@ class PlantBatch:
         Returns:
             The new true states, shape (n, 12), row r for plant ``arms[r]``.
         """
-        calls = self._calls
+        # Python ints index the lists below at a fraction of numpy integers' cost.
+        arm_list = arms.tolist() if isinstance(arms, np.ndarray) else list(arms)
+        every = arm_list == self._order  # every arm in order: the batch's own lists and rows, not gathers
+        calls = self._calls if every else [self._calls[arm] for arm in arm_list]
         for _ in range(self.substeps):
             rows = []
-            for arm, forces in zip(arms, self._rigid_torques(arms, state, tau), strict=True):
-                set_torques, step_simulation, get_joint_states = calls[arm]
+            for (set_torques, step_simulation, get_joint_states), forces in zip(
+                calls, self._rigid_torques(arm_list, every, state, tau), strict=True
+            ):
                 set_torques(forces=forces)
                 step_simulation()
                 rows.append(joint_state_row(get_joint_states()))
             state = np.array(rows)
         return state
 
-    def _rigid_torques(self, arms: Sequence[int] | np.ndarray, state: np.ndarray, tau: np.ndarray) -> list[list[float]]:
-        """:meth:`BulletPlant._rigid_torque` for every arm, as rows of Python floats."""
+    def _rigid_torques(self, arms: list[int], every: bool, state: np.ndarray, tau: np.ndarray) -> list[list[float]]:
+        """:meth:`BulletPlant._rigid_torque` for ``arms`` (``every``: they are all the batch's, in order), as rows of
+        Python floats."""
         qdd = np.zeros(tau.shape)
         frictional = []
+        paths, plants = self._paths, self.plants
         for row, arm in enumerate(arms):
-            path = self._paths[arm]
+            path = paths[arm]
             if path == "rotor":
-                qdd[row] = self.plants[arm]._aba(state[row, :N_JOINTS], state[row, N_JOINTS:], tau[row])
+                qdd[row] = plants[arm]._aba(state[row, :N_JOINTS], state[row, N_JOINTS:], tau[row])
             elif path == "friction":
                 frictional.append((row, arm))
-        rigid = tau - self._rotor_inertia[arms] * qdd
+        rigid = tau - (self._rotor_inertia if every else self._rotor_inertia[arms]) * qdd
         for row, arm in frictional:
             rigid[row] = self.plants[arm]._rigid_torque(state[row, :N_JOINTS], state[row, N_JOINTS:], tau[row])
         return rigid.tolist()

@@ -613,13 +613,22 @@ def run_against(out: Path, against: Path, repeats: int = REPEATS, steps: int = S
     """
     out.mkdir(parents=True, exist_ok=True)
     results = {"repeats": repeats, "steps": steps, "against": against_rates(Path.cwd(), against, repeats, steps)}
-    (out / "against.json").write_text(json.dumps(results, indent=2) + "\n")
-    command = f"puma-bench perf --against-only --out {out} --against {against}"
-    command += f" --repeats {repeats}" if repeats != REPEATS else ""
-    command += f" --steps {steps}" if steps != STEPS else ""
     text = "\n\n".join(_against_sections(results))
-    (out / "against.md").write_text(f"# puma-bench perf --against-only\n\nMade by `{command}`.\n\n{text}\n")
+    settings = (("repeats", repeats, REPEATS), ("steps", steps, STEPS))
+    _write(
+        out / "against", "puma-bench perf --against-only", results, text, f"--out {out} --against {against}", settings
+    )
     return text
+
+
+def _write(
+    stem: Path, title: str, results: dict[str, Any], text: str, options: str, settings: Sequence[tuple[str, Any, Any]]
+) -> None:
+    """``stem.json`` and ``stem.md``, whose heading is ``title`` and whose first line the command that made it:
+    ``title``, ``options``, then each (option, value, default) of ``settings`` not at its default."""
+    stem.with_suffix(".json").write_text(json.dumps(results, indent=2) + "\n")
+    command = f"{title} {options}" + "".join(f" --{k} {v}" for k, v, default in settings if v != default)
+    stem.with_suffix(".md").write_text(f"# {title}\n\nMade by `{command}`.\n\n{text}\n")
 
 
 def _against_sections(results: dict[str, Any]) -> list[str]:
@@ -646,15 +655,13 @@ def run(
     """Measure, write ``perf.json`` and ``perf.md`` into ``out``; return the Markdown."""
     out.mkdir(parents=True, exist_ok=True)
     results = measure(repeats, steps, resets, rss_cycles, vector_sizes=vector_sizes, ppo_envs=ppo_envs, against=against)
-    (out / "perf.json").write_text(json.dumps(results, indent=2) + "\n")
     text = report(results)
     settings = (
         ("repeats", repeats, REPEATS),
         ("steps", steps, STEPS),
         ("resets", resets, RESETS),
         ("rss-cycles", rss_cycles, RSS_CYCLES),
+        ("against", against, None),
     )
-    command = f"puma-bench perf --out {out}" + "".join(f" --{k} {v}" for k, v, default in settings if v != default)
-    command += f" --against {against}" if against is not None else ""
-    (out / "perf.md").write_text(f"# puma-bench perf\n\nMade by `{command}`.\n\n{text}\n")
+    _write(out / "perf", "puma-bench perf", results, text, f"--out {out}", settings)
     return text
