@@ -4,6 +4,8 @@
 - the speed tables, ``docs/perf/perf.md`` and the README's speed table from ``docs/perf/perf.json``
   (``puma-bench perf --out docs/perf``);
 - the paper reproduction's tables, ``docs/paper/paper.md`` (``puma-bench paper --out docs/paper``);
+- the kept tuning study's trials, ``tuning/studies/ppo-scratch.db`` (``puma-train tune tuning/ppo-scratch.toml``,
+  its ``study.db`` copied there);
 - the parallel throughput, ``docs/throughput/throughput.md`` (``puma-bench throughput --out docs/throughput``);
 - the benchmark on other CPUs' code paths, ``docs/cpu/cpu.md``
   (``python scripts/cpu_configurations.py --out results/cpu --write docs/cpu/cpu.md``);
@@ -36,6 +38,10 @@ TARGETS_BEGIN = "<!-- vector-targets:begin (scripts/update_readme.py) -->"
 TARGETS_END = "<!-- vector-targets:end -->"
 OBSERVATION_BEGIN = "<!-- observation:begin (scripts/update_readme.py) -->"
 OBSERVATION_END = "<!-- observation:end -->"
+TUNING_BEGIN = "<!-- tuning:begin (scripts/update_readme.py) -->"
+TUNING_END = "<!-- tuning:end -->"
+TUNING_STUDY = ("tuning/studies/ppo-scratch.db", "ppo-scratch")
+"""The tuning study docs/learning.md shows: its database in the repository and its name."""
 BUDGETS_BEGIN = "<!-- controller-budgets:begin (scripts/update_readme.py) -->"
 BUDGETS_END = "<!-- controller-budgets:end -->"
 CONTROLLER_BUDGETS_US = {
@@ -177,6 +183,14 @@ def controller_budgets_block(root: Path = ROOT) -> str:
             median = data[name]["median_us"]
             rows.append(f"| {name} | {median:.3g} | ≤ {budget:g} | {'met' if median <= budget else '**not met**'} |")
     return "\n".join(rows)
+
+
+def tuning_block(root: Path = ROOT) -> str:
+    """The kept tuning study's trials (``baselines.learning.tune.trials_table``), read from its database."""
+    from baselines.learning.tune import load_study, trials_table
+
+    database, name = TUNING_STUDY
+    return trials_table(load_study(root / database, name))
 
 
 def throughput_block(root: Path = ROOT) -> str:
@@ -392,6 +406,7 @@ def sections() -> list[tuple[str, str, str]]:
         (TARGETS_BEGIN, TARGETS_END, vector_targets_block()),
         (BUDGETS_BEGIN, BUDGETS_END, controller_budgets_block()),
         (OBSERVATION_BEGIN, OBSERVATION_END, observation_block()),
+        (TUNING_BEGIN, TUNING_END, tuning_block()),
         (PAPER_FINDINGS_BEGIN, PAPER_FINDINGS_END, paper_findings_block()),
     ]
     out += [(*paper_markers(slug), paper_block(slug)) for slug in PAPER_SECTIONS]

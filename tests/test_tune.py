@@ -221,3 +221,34 @@ def test_the_none_choice_leaves_an_option_unset(tmp_path: Path) -> None:
     assert unset.curriculum_start is None and "n_epochs" not in json.loads(unset.hyperparams or "{}")
     chosen = trial_config(fixed, sample(optuna.trial.FixedTrial({"curriculum_start": 0.5, "n_epochs": 5}), space))
     assert chosen.curriculum_start == 0.5 and json.loads(chosen.hyperparams or "{}")["n_epochs"] == 5
+
+
+def test_the_trials_table_ranks_by_score_with_pruned_at_their_last_report_and_unscored_last() -> None:
+    """trials_table: best score first, a pruned trial at its last reported score, a failed one last, every value."""
+    import optuna
+
+    lr = optuna.distributions.FloatDistribution(1e-5, 1e-3, log=True)
+    reward = optuna.distributions.CategoricalDistribution(["cost", "kernel"])
+    study = optuna.create_study(direction="minimize")
+    states = optuna.trial.TrialState
+    made = [
+        (states.COMPLETE, 0.5, {}, 1e-4, "cost"),
+        (states.PRUNED, None, {50: 2.0, 100: 0.2}, 2e-4, "kernel"),
+        (states.FAIL, None, {}, 3e-4, "cost"),
+        (states.COMPLETE, 0.3, {}, 4e-4, "kernel"),
+    ]
+    for state, value, reports, rate, kind in made:
+        study.add_trial(
+            optuna.trial.create_trial(
+                state=state,
+                value=value,
+                params={"learning_rate": rate, "reward": kind},
+                distributions={"learning_rate": lr, "reward": reward},
+                intermediate_values=reports,
+            )
+        )
+    lines = tune.trials_table(study).splitlines()
+    assert lines[0] == "| trial | state | score (rad) | learning_rate | reward |"
+    assert [line.split(" | ")[0] for line in lines[2:]] == ["| 1", "| 3", "| 0", "| 2"]
+    assert lines[2] == "| 1 | pruned | 0.2 | 0.0002 | kernel |"
+    assert lines[5] == "| 2 | fail | – | 0.0003 | cost |"

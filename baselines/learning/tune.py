@@ -240,6 +240,7 @@ def run_study(path: Path) -> Any:
             callbacks=[optuna.study.MaxTrialsCallback(spec["trials"], states=counted)],
         )
     write_best(study, out)
+    (out / "trials.md").write_text(trials_table(study) + "\n")
     return study
 
 
@@ -277,6 +278,55 @@ def write_best(study: Any, out: Path) -> Path | None:
     target = out / "best.toml"
     target.write_text("\n".join(lines))
     return target
+
+
+def trials_table(study: Any) -> str:
+    """A Markdown table of the study's trials, best score first: state, score (rad) and every sampled value.
+
+    A trial still running or failed has no score and comes last; one pruned shows its last reported score.
+    """
+    names: list[str] = []
+    for trial in study.trials:
+        names += [name for name in trial.params if name not in names]
+
+    def scored(trial: Any) -> float | None:
+        if trial.value is not None:
+            return float(trial.value)
+        reported = trial.intermediate_values
+        return float(reported[max(reported)]) if reported else None
+
+    def key(trial: Any) -> tuple[bool, float, int]:
+        value = scored(trial)
+        return (value is None, math.inf if value is None else value, trial.number)
+
+    def cell(value: Any) -> str:
+        if isinstance(value, float):
+            return f"{value:.3g}"
+        return "–" if value is None else str(value)
+
+    lines = [
+        "| trial | state | score (rad) | " + " | ".join(names) + " |",
+        "|" + "---|" * (3 + len(names)),
+    ]
+    for trial in sorted(study.trials, key=key):
+        values = [cell(trial.params.get(name)) for name in names]
+        lines.append(
+            f"| {trial.number} | {trial.state.name.lower()} | {cell(scored(trial))} | " + " | ".join(values) + " |"
+        )
+    return "\n".join(lines)
+
+
+def load_study(database: Path, name: str) -> Any:
+    """The study ``name`` in the SQLite file ``database`` (e.g. tuning/studies/ppo-scratch.db), to read.
+
+    Raises:
+        ValueError: If the file does not exist (Optuna would create an empty one).
+    """
+    import optuna
+
+    if not database.is_file():
+        raise ValueError(f"no study database at {database}")
+    return optuna.load_study(study_name=name, storage=f"sqlite:///{database}")
 
 
 def _toml(value: Any) -> str:
