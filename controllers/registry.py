@@ -141,6 +141,7 @@ class ControllerEntry:
         model_based: Whether the law learns or estimates what its model misses (adaptation, an observer).
         design_options: The design fields a caller may change (:func:`make_policy`'s ``options``).
         build_designed: Makes the policy with changed design options (for a law that has any).
+        paper: Whether it is one of the paper's own two laws (``puma-bench paper`` draws its figures from them).
     """
 
     build: Callable[[Any, float], ControllerPolicy]
@@ -151,6 +152,7 @@ class ControllerEntry:
     model_based: bool = False
     design_options: tuple[str, ...] = ()
     build_designed: Callable[[Any, float, Mapping[str, float]], ControllerPolicy] | None = None
+    paper: bool = False
 
 
 def _squared(omega: float | tuple[float, ...]) -> tuple[float, ...]:
@@ -163,6 +165,7 @@ CONTROLLERS: dict[str, ControllerEntry] = {
         "the paper's eq. 18: computed torque with Table 4 gains, no feedforward",
         # The paper's gains are the paper's, for its 1 ms loop: not redesigned for other periods.
         control_period_only=True,
+        paper=True,
     ),
     "ctc": ControllerEntry(
         _ctc,
@@ -177,6 +180,7 @@ CONTROLLERS: dict[str, ControllerEntry] = {
         control_period_only=True,
         design_options=PFC_DESIGN_OPTIONS,
         build_designed=_pfc_designed,
+        paper=True,
     ),
     "pfc-robust": ControllerEntry(
         lambda env, period: pfc_robust_policy(env),
@@ -224,6 +228,9 @@ RESIDUAL_BASES: tuple[str, ...] = CONTROLLER_NAMES
 
 TRAINABLE_BASES: tuple[str, ...] = tuple(name for name, entry in CONTROLLERS.items() if entry.trainable_base)
 """The bases ``puma-train --residual-on`` offers."""
+
+PAPER_LAWS: tuple[str, ...] = tuple(name for name, entry in CONTROLLERS.items() if entry.paper)
+"""The paper's computed torque and PFC, in the registry's order."""
 
 MODEL_BASED: tuple[str, ...] = tuple(name for name, entry in CONTROLLERS.items() if entry.model_based)
 """The laws that learn or estimate what the model misses (the verdict's classical line judges them)."""

@@ -752,3 +752,11 @@ def test_design_options_are_the_registry_entrys_and_change_only_their_fields() -
     with pytest.raises(ValueError, match=r"'ctc' has no design options .*laws with some: \['pfc'\]"):
         make_policy("ctc", env, options={"smoothing": 0.5})
     env.close()
+
+
+def test_the_paper_laws_are_the_registered_paper_ctc_and_pfc() -> None:
+    """PAPER_LAWS, which the paper's reproduction and perf's episode timings read, is the paper's eq. 18 and its PFC."""
+    from controllers.registry import CONTROLLERS, PAPER_LAWS
+
+    assert PAPER_LAWS == ("ctc-paper", "pfc")
+    assert all(CONTROLLERS[name].description.startswith("the paper's") for name in PAPER_LAWS)

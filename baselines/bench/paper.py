@@ -37,7 +37,7 @@ from baselines.report import (
 from baselines.stats import DIVERGED_SCORE
 from controllers.ctc import ComputedTorqueGains
 from controllers.pfc import PAPER_SMOOTHING, PFCDesign, design_pfc
-from controllers.registry import CONTROLLER_NAMES
+from controllers.registry import CONTROLLER_NAMES, PAPER_LAWS
 from puma_envs.constants import PAPER_OUTPUT_STEP_TIME
 
 PAPER_SCENARIOS = ("paper-tracking", "paper-output-disturbance", "paper-model-error")
@@ -296,7 +296,7 @@ def write_csv(records: Mapping[JobName, EpisodeRecord], path: Path) -> None:
 def write_figures(records: Mapping[JobName, EpisodeRecord], out: Path) -> None:
     """The paper's figures and the extra ones, from the main records."""
 
-    def pick(setting: str, scenario: str, names: tuple[str, ...] = ("ctc-paper", "pfc")) -> list[EpisodeRecord]:
+    def pick(setting: str, scenario: str, names: tuple[str, ...] = PAPER_LAWS) -> list[EpisodeRecord]:
         return [records[("main", setting, scenario, n)] for n in names]
 
     plot_joints(

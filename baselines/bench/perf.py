@@ -31,7 +31,7 @@ from baselines.bench.step_probe import env_step_rate, vector_rate
 from baselines.evaluate import EpisodeRecord
 from baselines.jobs import PolicySpec, make_job, run_job_record
 from baselines.report import markdown_table
-from controllers.registry import CONTROLLER_NAMES
+from controllers.registry import CONTROLLER_NAMES, PAPER_LAWS
 from puma_envs.bullet import connect, pybullet
 from puma_envs.constants import GRAVITY, N_JOINTS
 from puma_envs.env import PumaTrackingEnv
@@ -407,7 +407,7 @@ def measure(
     log("perf: controllers")
     costs = {name: controller_cost(name) for name in CONTROLLERS}
     log("perf: paper episodes")
-    walls = {f"{name} / {s}": paper_wall_time(name, s) for name in ("ctc-paper", "pfc") for s in PAPER_SCENARIOS}
+    walls = {f"{name} / {s}": paper_wall_time(name, s) for name in PAPER_LAWS for s in PAPER_SCENARIOS}
     results = {
         "repeats": repeats,
         "steps": steps,
