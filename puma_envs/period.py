@@ -203,27 +203,30 @@ class Arms:
         row = self.table[self.k]
         self.measurement = stages.with_offset(state, row[self.layout.measurement], self.has_measurement_offset)
 
-    def observe(self, select: Any = None, diverged: Any = False, held: Held | None = None) -> np.ndarray:
-        """The observation of the arm, or of the batch's ``select``ed arms; a diverged one's finite and in bounds.
+    def observe(self, select: Any = None, diverged: bool = False, held: Held | None = None) -> np.ndarray:
+        """The observation of the arm (``diverged``: put finite and in bounds), or of a batch's ``select``ed arms
+        after ``held``, the step just held for them (a diverged arm's put so).
 
-        ``held``: the batch's step just held for the ``select``ed arms; where its last period ran every one of them,
-        the table rows that period read are the observation's (no second gather).
+        Where the held step's last period ran every one of those arms, the table rows it read are the observation's
+        (no second gather).
         """
         extras, n_preview, width = self._extras, self._n_preview, self.layout.reference.stop
         if self.one:
             ref = self.table[self.k, :width]
             obs = assemble(extras, n_preview, self.measurement, ref, self.error_integral, self.previous_action)
             return stages.safe_observation(*self._box, obs) if diverged else obs
-        stepped, last = (None, None) if held is None else held.periods[-1]
-        if last is not None and stepped.size == held.diverged.size:  # type: ignore[union-attr]
+        if held is None:
+            raise TypeError("a batch is observed after the step it held (held=)")
+        stepped, last = held.periods[-1]
+        if stepped.size == held.diverged.size:
             ref = last.row[:, :width]
         else:
             ref = self.table[self._every[select], self.k[select], :width]
         obs = assemble(
             extras, n_preview, self.measurement[select], ref, self.error_integral[select], self.previous_action[select]
         )
-        if diverged.any():
-            hit = np.flatnonzero(diverged)
+        if held.diverged.any():
+            hit = np.flatnonzero(held.diverged)
             obs[hit] = stages.safe_observation(*self._box, obs[hit])
         return obs
 

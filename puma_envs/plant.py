@@ -331,5 +331,5 @@ class PlantBatch:
                 frictional.append((row, arm))
         rigid = tau - (self._rotor_inertia if every else self._rotor_inertia[arms]) * qdd
         for row, arm in frictional:
-            rigid[row] = self.plants[arm]._rigid_torque(state[row, :N_JOINTS], state[row, N_JOINTS:], tau[row])
+            rigid[row] = plants[arm]._rigid_torque(state[row, :N_JOINTS], state[row, N_JOINTS:], tau[row])
         return rigid.tolist()

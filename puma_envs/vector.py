@@ -246,7 +246,7 @@ class PumaTrackingVectorEnv(ConfiguredEnv, VectorEnv, EzPickle):
         rewards[select] = held.reward
         terminated[select] = held.diverged
         truncated[select] = held.truncated
-        self._observation_rows[select] = self._arms.observe(select, held.diverged, held)
+        self._observation_rows[select] = self._arms.observe(select, held=held)
         return self._step_infos(arms, every, held)
 
     def _step_infos(self, arms: np.ndarray, every: bool, held: Held) -> dict[str, Any]:
