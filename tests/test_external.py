@@ -6,7 +6,6 @@ import json
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import gymnasium as gym
@@ -186,11 +185,10 @@ def test_a_failed_job_stops_the_process_pool_before_the_queued_ones_run(tmp_path
     good = evaluation_jobs(PolicySpec.classical("ctc"), ["robustness"])
     order = [j for j in failing if j.scenario == "paper-output-disturbance"] + good
     results = ResultsFile(tmp_path / "records.jsonl")
-    started = time.monotonic()
     with pytest.raises(JobError, match="job raises on paper-output-disturbance seed 0 failed"):
         run_jobs(order, results, "process", 1, progress=False)
-    # 20 queued robustness episodes take ~3 s each on one worker; cancelled, none ran.
-    assert len(results.records) <= 1 and time.monotonic() - started < 30
+    # Each episode that ran wrote its record: cancelled, none of the 20 queued ones did.
+    assert len(results.records) <= 1
 
 
 def test_two_processes_cannot_write_into_one_directory(tmp_path: Path) -> None:

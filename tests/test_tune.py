@@ -183,20 +183,21 @@ def _quick_objective(fixed: Any, space: Any, out: Path) -> Any:
     return objective
 
 
-def _study_in_a_process(path: Path) -> None:
+def _study_in_a_process(path: Path, start: Any) -> None:
     tune._objective = _quick_objective  # the child's own module: the parent's is left alone
+    start.wait()  # both open the new database together, as two `puma-train tune` started at once do
     run_study(path)
 
 
 def test_two_processes_on_one_study_draw_their_own_values_and_stop_at_its_total(tmp_path: Path) -> None:
-    """Two processes sharing a study never propose the same values for a trial, and together they finish the
-    file's number of trials (a process may overshoot by the one trial it had begun)."""
+    """Two processes started at once on a new study both run, never propose the same values for a trial, and
+    together finish the file's number of trials (a process may overshoot by the one trial it had begun)."""
     path = _file(tmp_path, 8)
     context = multiprocessing.get_context("spawn")
-    workers = [context.Process(target=_study_in_a_process, args=(path,)) for _ in range(2)]
+    start = context.Barrier(2)
+    workers = [context.Process(target=_study_in_a_process, args=(path, start)) for _ in range(2)]
     for worker in workers:
         worker.start()
-        time.sleep(0.5)
     for worker in workers:
         worker.join(timeout=300)
         assert worker.exitcode == 0
