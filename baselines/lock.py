@@ -16,15 +16,20 @@ class DirectoryBusyError(RuntimeError):
 
 
 @contextmanager
-def exclusive(directory: str | Path) -> Iterator[None]:
+def exclusive(directory: str | Path, *, wait: bool = False) -> Iterator[None]:
     """Hold ``directory/.lock`` for the block, or fail at once if another run holds it.
 
     The lock is ``flock``'s: the kernel drops it when its holder exits, however it
     exits, so a killed run never leaves the directory locked.
 
+    Args:
+        directory: The directory to hold (created if missing).
+        wait: Wait for the holder to let go instead of failing: for a short section that
+            processes sharing the directory take in turn.
+
     Raises:
-        DirectoryBusyError: If another process (or another open in this one) holds it;
-            the message names the directory and the holder's pid.
+        DirectoryBusyError: If another process (or another open in this one) holds it and
+            ``wait`` is false; the message names the directory and the holder's pid.
     """
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
@@ -32,7 +37,7 @@ def exclusive(directory: str | Path) -> Iterator[None]:
     fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
     try:
         try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            fcntl.flock(fd, fcntl.LOCK_EX if wait else fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
             raise DirectoryBusyError(

@@ -177,6 +177,36 @@ def test_a_second_run_into_a_busy_directory_is_refused(tmp_path: Path, capsys: p
         pass
 
 
+def test_a_waiting_holder_enters_only_after_the_first_lets_go(tmp_path: Path) -> None:
+    """exclusive(wait=True) blocks on a held directory instead of failing, and enters once it is released."""
+    import threading
+
+    from baselines.lock import exclusive
+
+    order: list[str] = []
+    held, release = threading.Event(), threading.Event()
+
+    def first() -> None:
+        with exclusive(tmp_path):
+            held.set()
+            release.wait()
+            order.append("first out")
+
+    def second() -> None:
+        with exclusive(tmp_path, wait=True):
+            order.append("second in")
+
+    threads = [threading.Thread(target=first), threading.Thread(target=second)]
+    threads[0].start()
+    held.wait()
+    threads[1].start()
+    threads[1].join(timeout=0.5)  # it is blocked on the lock: without waiting it would have failed by now
+    release.set()
+    for thread in threads:
+        thread.join()
+    assert order == ["first out", "second in"]
+
+
 def test_a_failed_job_stops_the_process_pool_before_the_queued_ones_run(tmp_path: Path) -> None:
     """With 1 worker and a first job that fails, the queued jobs are cancelled: no record is written."""
     from baselines.jobs import run_jobs

@@ -40,7 +40,6 @@ trials (a failed one is replaced; a process may finish the one trial it had begu
 from __future__ import annotations
 
 import argparse
-import fcntl
 import json
 import math
 import sys
@@ -52,6 +51,7 @@ from typing import Any
 
 from baselines.learning.config import TUNABLE, TrainConfig
 from baselines.learning.sweep import read_toml
+from baselines.lock import exclusive
 
 TOP_LEVEL = ("out", "trials", "seed", "fixed", "space")
 """Keys a tuning file may have at its top level."""
@@ -204,8 +204,7 @@ def run_study(path: Path) -> Any:
     # Two processes opening a new database at once both stamp its schema version, and one dies of the other's
     # row (sqlite3.IntegrityError on alembic_version, seen when CI started both within half a second); the
     # lock makes the first create the schema and the study, and the second find them.
-    with open(out / "study.lock", "a") as lock, warnings.catch_warnings():
-        fcntl.flock(lock, fcntl.LOCK_EX)
+    with exclusive(out, wait=True), warnings.catch_warnings():
         warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
         storage = optuna.storages.RDBStorage(
             f"sqlite:///{out / 'study.db'}",
