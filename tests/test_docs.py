@@ -184,3 +184,19 @@ def test_the_ablation_page_is_what_its_runs_render() -> None:
     entries = ablation.load(ROOT / "docs" / "ablation", ROOT / sweep)
     assert (ROOT / "docs" / "ablation.md").read_text() == ablation.render(entries, sweep)
     assert entries[0]["changed"] == {} and all(e["changed"] for e in entries[1:])
+
+
+def test_the_configurations_table_counts_the_shipped_seeds() -> None:
+    """Each row of learning.md's configurations table gives as many seeds as models/ holds for its names."""
+    text = (ROOT / "docs" / "learning.md").read_text()
+    table = text.split("#### Configurations in the tables", 1)[1].split("\n\n", 2)[1]
+    rows = [line.split("|")[1:3] for line in table.splitlines()[2:]]
+    assert len(rows) >= 10
+    models = [p.name for p in (ROOT / "models").iterdir() if p.is_dir()]
+    for names, seeds in rows:
+        listed = [n for n in re.findall(r"`([^`]+)`", names) if not n.startswith("-")]
+        counts = seeds.replace("each", "").split(",")
+        counts = counts * len(listed) if len(counts) == 1 else counts
+        for name, count in zip(listed, counts, strict=True):
+            shipped = sum(re.fullmatch(rf"{re.escape(name)}(-s\d+)?", m) is not None for m in models)
+            assert shipped == int(count), f"{name}: the table says {count.strip()} seeds, models/ holds {shipped}"
