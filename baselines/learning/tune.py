@@ -201,29 +201,28 @@ def run_study(path: Path) -> Any:
     spec = load_tuning(path)
     out: Path = spec["out"]
     out.mkdir(parents=True, exist_ok=True)
-    # Two processes opening a new database at once both stamp its schema version, and one dies of the other's
-    # row (sqlite3.IntegrityError on alembic_version, seen when CI started both within half a second); the
-    # lock makes the first create the schema and the study, and the second find them.
-    with exclusive(out, wait=True), warnings.catch_warnings():
-        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
-        storage = optuna.storages.RDBStorage(
-            f"sqlite:///{out / 'study.db'}",
-            heartbeat_interval=HEARTBEAT_SECONDS,
-            grace_period=3 * HEARTBEAT_SECONDS,
-        )
-        study = optuna.create_study(
-            study_name=path.stem,
-            storage=storage,
-            load_if_exists=True,
-            direction="minimize",
-            sampler=_sampler(spec["seed"], 0),
-            pruner=optuna.pruners.MedianPruner(
-                n_startup_trials=PRUNER_STARTUP_TRIALS,
-                n_warmup_steps=PRUNER_WARMUP_VALIDATIONS * int(spec["fixed"]["eval_every"]),
-            ),
-        )
     with warnings.catch_warnings():  # heartbeats are "experimental" in Optuna 4-5, and what resuming needs
         warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        # Two processes opening a new database at once both stamp its schema version, and one dies of the
+        # other's row (sqlite3.IntegrityError on alembic_version, seen when CI started both within half a
+        # second); the lock makes the first create the schema and the study, and the second find them.
+        with exclusive(out, wait=True):
+            storage = optuna.storages.RDBStorage(
+                f"sqlite:///{out / 'study.db'}",
+                heartbeat_interval=HEARTBEAT_SECONDS,
+                grace_period=3 * HEARTBEAT_SECONDS,
+            )
+            study = optuna.create_study(
+                study_name=path.stem,
+                storage=storage,
+                load_if_exists=True,
+                direction="minimize",
+                sampler=_sampler(spec["seed"], 0),
+                pruner=optuna.pruners.MedianPruner(
+                    n_startup_trials=PRUNER_STARTUP_TRIALS,
+                    n_warmup_steps=PRUNER_WARMUP_VALIDATIONS * int(spec["fixed"]["eval_every"]),
+                ),
+            )
         optuna.storages.fail_stale_trials(study)
     counted = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED)
     remaining = spec["trials"] - sum(t.state in counted for t in study.trials)
